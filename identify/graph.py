@@ -1,0 +1,407 @@
+"""Data graph and model graph (method.md §3, §4)."""
+
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ._cameras import StereoCameras, check_cameras
+from ._errors import IdentifyError
+from ._hue import PAPER_HUES_DEG, hue_class
+from .extract import ExtractParams, extract_dots
+from .stereo import Dots3D, StereoParams, match_stereo
+
+__all__ = [
+    "DataGraph",
+    "ModelGraph",
+    "build_data_graph",
+    "enroll_model_graph",
+    "neighbour_edges",
+    "edges_to_csr",
+]
+
+_log = logging.getLogger(__name__)
+
+
+def neighbour_edges(xyz_m: np.ndarray, d_th_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """All pairs of points closer than ``d_th_m`` (KD-tree, method.md §3).
+
+    Parameters
+    ----------
+    xyz_m : (N, 3) float64 [m]
+    d_th_m : float [m]
+
+    Returns
+    -------
+    edges : (E, 2) int64, ``edges[:, 0] < edges[:, 1]``, lexicographically sorted.
+    d_m : (E,) float64 edge lengths [m].
+    """
+    xyz_m = np.asarray(xyz_m, dtype=np.float64).reshape(-1, 3)
+    if len(xyz_m) < 2:
+        return np.zeros((0, 2), dtype=np.int64), np.zeros(0)
+    e = cKDTree(xyz_m).query_pairs(d_th_m, output_type="ndarray").astype(np.int64)
+    if e.size == 0:
+        return np.zeros((0, 2), dtype=np.int64), np.zeros(0)
+    e = e[np.lexsort((e[:, 1], e[:, 0]))]
+    d = np.linalg.norm(xyz_m[e[:, 0]] - xyz_m[e[:, 1]], axis=1)
+    return e, d
+
+
+def edges_to_csr(
+    edges: np.ndarray, d_m: np.ndarray, n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Symmetric CSR adjacency of an undirected edge list.
+
+    Each node's neighbours are sorted by distance (then index), so anything summed over
+    them does not depend on the order in which nodes were given.
+
+    Returns
+    -------
+    indptr : (n + 1,) int64
+    indices : (2E,) int64 neighbour node of each entry
+    nbr_d_m : (2E,) float64 distance [m] of each entry
+    """
+    src = np.concatenate([edges[:, 0], edges[:, 1]])
+    dst = np.concatenate([edges[:, 1], edges[:, 0]])
+    dd = np.concatenate([d_m, d_m])
+    order = np.lexsort((dst, dd, src))
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(src, minlength=n), out=indptr[1:])
+    return indptr, dst[order].astype(np.int64), dd[order]
+
+
+def _segments_inside(
+    uv_a: np.ndarray, uv_b: np.ndarray, mask: np.ndarray, step_px: float
+) -> np.ndarray:
+    """True for segments ``uv_a[e] -> uv_b[e]`` whose samples all lie inside ``mask``."""
+    n = len(uv_a)
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    length = np.linalg.norm(uv_b - uv_a, axis=1)
+    n_s = np.maximum(np.ceil(length / step_px).astype(np.int64), 1) + 1
+    seg = np.repeat(np.arange(n), n_s)
+    start = np.cumsum(n_s) - n_s
+    k = np.arange(seg.size) - start[seg]
+    t = (k / (n_s[seg] - 1))[:, None]
+    pts = np.rint(uv_a[seg] * (1.0 - t) + uv_b[seg] * t).astype(np.int64)
+    h, w = mask.shape
+    inside = (pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)
+    inside[inside] = mask[pts[inside, 1], pts[inside, 0]]
+    bad = np.bincount(seg[~inside], minlength=n)
+    return bad == 0
+
+
+@dataclass(frozen=True)
+class DataGraph:
+    """Graph of the triangulated dots of one stereo frame (method.md §3).
+
+    Attributes
+    ----------
+    dots : Dots3D
+        The nodes (N dots).
+    edges : (E, 2) int64
+        Undirected neighbour edges, ``i < j``.
+    d_m : (E,) float64
+        3-D edge lengths [m].
+    indptr, indices, nbr_d_m : CSR adjacency
+        ``indices[indptr[j]:indptr[j + 1]]`` are the neighbours N^D(j) of node j, sorted by
+        distance, with distances ``nbr_d_m`` [m].
+    d_th_m : float
+        Neighbour distance threshold d_th [m].
+    """
+
+    dots: Dots3D
+    edges: np.ndarray
+    d_m: np.ndarray
+    indptr: np.ndarray
+    indices: np.ndarray
+    nbr_d_m: np.ndarray
+    d_th_m: float
+
+    @property
+    def xyz_m(self) -> np.ndarray:
+        """(N, 3) node positions [m] in the left camera frame."""
+        return self.dots.xyz_cam_m
+
+    @property
+    def hue_deg(self) -> np.ndarray:
+        """(N,) node hues [deg]."""
+        return self.dots.hue_deg
+
+    def __len__(self) -> int:
+        return len(self.dots)
+
+    def degree(self) -> np.ndarray:
+        """(N,) number of neighbours of each node."""
+        return np.diff(self.indptr)
+
+
+def build_data_graph(
+    dots: Dots3D,
+    d_th_m: float = 0.020,
+    glove_masks: tuple[np.ndarray, np.ndarray] | None = None,
+    cams: StereoCameras | None = None,
+    *,
+    mask_step_px: float = 2.0,
+) -> DataGraph:
+    """Link triangulated dots closer than ``d_th_m`` (method.md §3).
+
+    Neighbours come from a KD-tree. With ``glove_masks``, an edge is deleted when its
+    segment between the two dots' centroids leaves the glove mask in either image (so
+    dots on different fingers are not linked). The segment is sampled every
+    ``mask_step_px`` in the distorted image, i.e. the straight image segment between
+    the centroids stands in for the projection of the 3-D segment.
+
+    Parameters
+    ----------
+    dots : Dots3D
+    d_th_m : float
+        Neighbour threshold d_th [m] (paper: 20 mm).
+    glove_masks : (mask_left, mask_right) of (H, W) bool, optional
+    cams : StereoCameras, optional
+        When given, the masks must have the rig's image size.
+    mask_step_px : float
+        Sampling step along projected edges [px].
+
+    Returns
+    -------
+    DataGraph
+    """
+    if not d_th_m > 0:
+        raise IdentifyError(f"d_th_m must be > 0 [m]; received {d_th_m!r}")
+    n = len(dots)
+    edges, d = neighbour_edges(dots.xyz_cam_m, d_th_m)
+    if glove_masks is not None:
+        if len(glove_masks) != 2:
+            raise IdentifyError(
+                f"glove_masks must be (mask_left, mask_right); received {len(glove_masks)} items"
+            )
+        ml, mr = (np.asarray(m, dtype=bool) for m in glove_masks)
+        if ml.ndim != 2 or ml.shape != mr.shape:
+            raise IdentifyError(
+                f"glove masks must be 2-D of equal shape; received {ml.shape}, {mr.shape}"
+            )
+        if cams is not None:
+            cam = check_cameras(cams)
+            cam.check_image_shape(ml.shape, "the glove mask")
+        if edges.size:
+            keep = _segments_inside(
+                dots.uv_left_px[edges[:, 0]], dots.uv_left_px[edges[:, 1]], ml, mask_step_px
+            )
+            keep &= _segments_inside(
+                dots.uv_right_px[edges[:, 0]], dots.uv_right_px[edges[:, 1]], mr, mask_step_px
+            )
+            edges, d = edges[keep], d[keep]
+    indptr, indices, nbr_d = edges_to_csr(edges, d, n)
+    return DataGraph(
+        dots=dots,
+        edges=edges,
+        d_m=d,
+        indptr=indptr,
+        indices=indices,
+        nbr_d_m=nbr_d,
+        d_th_m=float(d_th_m),
+    )
+
+
+@dataclass(frozen=True)
+class ModelGraph:
+    """Model graph of the glove (method.md §4).
+
+    Attributes
+    ----------
+    ids : (M,) int64
+        Stable dot ids.
+    xyz_m : (M, 3) float64
+        Rest-pose positions [m] in any fixed frame per component.
+    hue_deg : (M,) float64
+        Dot hues [deg].
+    component : (M,) int64
+        0 palm side, 1 back side; no edges between components.
+    edges : (E, 2) int64
+        Neighbour edges (within ``d_th_m``, same component only), ``i < j``; indices
+        into the arrays above (not ids).
+    d_m : (E,) float64
+        Edge lengths [m].
+    indptr, indices, nbr_d_m : CSR adjacency, as in :class:`DataGraph`.
+    d_th_m : float
+    """
+
+    ids: np.ndarray
+    xyz_m: np.ndarray
+    hue_deg: np.ndarray
+    component: np.ndarray
+    edges: np.ndarray
+    d_m: np.ndarray
+    indptr: np.ndarray
+    indices: np.ndarray
+    nbr_d_m: np.ndarray
+    d_th_m: float
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    @classmethod
+    def from_arrays(
+        cls,
+        ids: np.ndarray,
+        xyz_m: np.ndarray,
+        hue_deg: np.ndarray,
+        component: np.ndarray,
+        d_th_m: float = 0.020,
+    ) -> ModelGraph:
+        """Model graph from dot arrays (e.g. the glove file's rest pose).
+
+        Parameters
+        ----------
+        ids : (M,) int
+        xyz_m : (M, 3) [m]
+        hue_deg : (M,) [deg]
+        component : (M,) int, 0 palm / 1 back (any non-negative ints are accepted)
+        d_th_m : float, neighbour threshold [m]
+        """
+        ids = np.asarray(ids).astype(np.int64).reshape(-1)
+        xyz_m = np.asarray(xyz_m, dtype=np.float64)
+        hue = np.asarray(hue_deg, dtype=np.float64).reshape(-1) % 360.0
+        comp = np.asarray(component).astype(np.int64).reshape(-1)
+        m = ids.size
+        if xyz_m.shape != (m, 3) or hue.shape != (m,) or comp.shape != (m,):
+            raise IdentifyError(
+                "ModelGraph.from_arrays needs ids (M,), xyz_m (M, 3), hue_deg (M,), "
+                f"component (M,); received {ids.shape}, {xyz_m.shape}, {hue.shape}, {comp.shape}"
+            )
+        if not np.all(np.isfinite(xyz_m)) or not np.all(np.isfinite(hue)):
+            raise IdentifyError("ModelGraph.from_arrays: xyz_m and hue_deg must be finite")
+        if np.unique(ids).size != m:
+            raise IdentifyError("ModelGraph.from_arrays: ids must be unique")
+        if not d_th_m > 0:
+            raise IdentifyError(f"d_th_m must be > 0 [m]; received {d_th_m!r}")
+        edges, d = neighbour_edges(xyz_m, d_th_m)
+        if edges.size:
+            same = comp[edges[:, 0]] == comp[edges[:, 1]]
+            edges, d = edges[same], d[same]
+        return cls._from_edges(ids, xyz_m, hue, comp, edges, d, d_th_m)
+
+    @classmethod
+    def _from_edges(cls, ids, xyz_m, hue, comp, edges, d, d_th_m) -> ModelGraph:  # noqa: ANN001
+        indptr, indices, nbr_d = edges_to_csr(edges, d, ids.size)
+        return cls(
+            ids=ids,
+            xyz_m=xyz_m,
+            hue_deg=hue,
+            component=comp,
+            edges=edges,
+            d_m=d,
+            indptr=indptr,
+            indices=indices,
+            nbr_d_m=nbr_d,
+            d_th_m=float(d_th_m),
+        )
+
+    @functools.cached_property
+    def _tables(self) -> dict:
+        return {}
+
+    def hue_tables(self, classes_deg: Sequence[float] = PAPER_HUES_DEG) -> tuple:
+        """Per-node neighbour tables grouped by hue class (cached per class set).
+
+        Returns
+        -------
+        node_class : (M,) int64
+            Hue class of each model node.
+        ptr : (M, K + 1) int64
+            Neighbours of node i with class k are entries ``ptr[i, k]:ptr[i, k + 1]``.
+        nbr_d_m : (2E,) float64
+            Their distances [m].
+        nbr_hue_deg : (2E,) float64
+            Their hues [deg].
+        """
+        key = tuple(float(c) for c in classes_deg)
+        cache = self._tables
+        if key not in cache:
+            cls_arr = np.asarray(key)
+            k = cls_arr.size
+            node_class = hue_class(self.hue_deg, cls_arr)
+            owner = np.repeat(np.arange(len(self)), np.diff(self.indptr))
+            nbr_cls = node_class[self.indices]
+            order = np.lexsort((self.nbr_d_m, nbr_cls, owner))
+            flat_key = owner[order] * k + nbr_cls[order]
+            starts = np.searchsorted(flat_key, np.arange(len(self) * k + 1))
+            ptr = np.empty((len(self), k + 1), dtype=np.int64)
+            ptr[:, :k] = starts[:-1].reshape(len(self), k)
+            ptr[:, k] = starts[k :: k] if len(self) else np.zeros(0, dtype=np.int64)
+            cache[key] = (
+                node_class,
+                ptr,
+                np.ascontiguousarray(self.nbr_d_m[order]),
+                np.ascontiguousarray(self.hue_deg[self.indices[order]]),
+            )
+        return cache[key]
+
+
+def enroll_model_graph(
+    pairs: Sequence[tuple[np.ndarray, np.ndarray]],
+    cams: StereoCameras,
+    *,
+    d_th_m: float = 0.020,
+    extract_params: ExtractParams | None = None,
+    stereo_params: StereoParams | None = None,
+) -> ModelGraph:
+    """Enroll a glove from stereo pairs of the flat hand (method.md §4).
+
+    Each pair is processed exactly like a data frame: extract dots in both images
+    (§2), match and triangulate them (§3), link neighbours within ``d_th_m`` whose
+    projected edge stays inside the glove mask (§3). Pair c becomes component c
+    (0 palm side, 1 back side); there are no edges between components.
+
+    Parameters
+    ----------
+    pairs : sequence of (left_bgr, right_bgr)
+        Normally two: palm side, then back side.
+    cams : StereoCameras
+    d_th_m : float
+        Neighbour threshold [m].
+    extract_params, stereo_params : optional
+
+    Returns
+    -------
+    ModelGraph
+        ``ids`` are 0..M-1 in enrollment order; ``xyz_m`` of component c is in the left
+        camera frame of pair c.
+    """
+    if len(pairs) == 0:
+        raise IdentifyError("enroll_model_graph needs at least one (left, right) pair")
+    ids, xyz, hue, comp, edges, dists = [], [], [], [], [], []
+    offset = 0
+    for c, pair in enumerate(pairs):
+        if len(pair) != 2:
+            raise IdentifyError(
+                f"enroll_model_graph: pair {c} must be (left_bgr, right_bgr); "
+                f"received {len(pair)} items"
+            )
+        left, right = (extract_dots(img, extract_params) for img in pair)
+        dots = match_stereo(left, right, cams, stereo_params)
+        g = build_data_graph(dots, d_th_m, (left.glove_mask, right.glove_mask), cams)
+        n = len(dots)
+        _log.info("enroll_model_graph: side %d: %d dots, %d edges", c, n, len(g.edges))
+        ids.append(np.arange(offset, offset + n))
+        xyz.append(dots.xyz_cam_m)
+        hue.append(dots.hue_deg)
+        comp.append(np.full(n, c, dtype=np.int64))
+        edges.append(g.edges + offset)
+        dists.append(g.d_m)
+        offset += n
+    return ModelGraph._from_edges(
+        np.concatenate(ids).astype(np.int64),
+        np.concatenate(xyz),
+        np.concatenate(hue),
+        np.concatenate(comp),
+        np.concatenate(edges).reshape(-1, 2).astype(np.int64),
+        np.concatenate(dists),
+        d_th_m,
+    )
