@@ -12,7 +12,7 @@ import numpy as np
 
 from ._errors import IdentifyError
 
-__all__ = ["StereoCameras", "CheckedCameras", "check_cameras"]
+__all__ = ["CheckedCameras", "StereoCameras", "check_cameras"]
 
 
 @runtime_checkable
@@ -46,7 +46,7 @@ class StereoCameras(Protocol):
 class CheckedCameras:
     """Validated float64 copy of a :class:`StereoCameras` (internal)."""
 
-    __slots__ = ("K_left", "dist_left", "K_right", "dist_right", "R", "T", "width", "height")
+    __slots__ = ("K_left", "K_right", "R", "T", "dist_left", "dist_right", "height", "width")
 
     def __init__(self, cams: StereoCameras) -> None:
         try:

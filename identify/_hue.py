@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["PAPER_HUES_DEG", "hue_distance_deg", "hue_class"]
+__all__ = ["PAPER_HUES_DEG", "hue_class", "hue_distance_deg"]
 
 #: The 11 dot hues of the paper's glove [deg]: every 30 deg except yellow (60 deg).
 PAPER_HUES_DEG: tuple[float, ...] = tuple(float(h) for h in range(0, 360, 30) if h != 60)

@@ -15,7 +15,7 @@ import numpy as np
 
 from ._errors import IdentifyError
 
-__all__ = ["ExtractParams", "Dots2D", "extract_dots", "glove_mask"]
+__all__ = ["Dots2D", "ExtractParams", "extract_dots", "glove_mask"]
 
 _log = logging.getLogger(__name__)
 _KERNEL3 = np.ones((3, 3), dtype=np.uint8)
@@ -169,9 +169,7 @@ def glove_mask(s: np.ndarray, v: np.ndarray, params: ExtractParams) -> np.ndarra
     bright = cv2.threshold(v, params.v_th, 1, cv2.THRESH_BINARY)[1]
     m = cv2.bitwise_or(_dot_pixels(s, v, params), bright)
     if params.glove_close_iterations:
-        m = cv2.morphologyEx(
-            m, cv2.MORPH_CLOSE, _KERNEL3, iterations=params.glove_close_iterations
-        )
+        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _KERNEL3, iterations=params.glove_close_iterations)
     return m.view(bool)
 
 
@@ -259,7 +257,7 @@ def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> 
     lut = np.zeros(n_lab, dtype=np.int64)
     lut[kept] = np.arange(1, n + 1)
     dot_of_px = lut[lab]
-    hh, ww = labels.shape
+    _hh, ww = labels.shape
     # 1-px zero border so that neighbour look-ups need no bounds checks (flat indices).
     padded = cv2.copyMakeBorder(labels, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0).ravel()
     flat = (ys + 1) * (ww + 2) + (xs + 1)

@@ -20,9 +20,9 @@ __all__ = [
     "DataGraph",
     "ModelGraph",
     "build_data_graph",
+    "edges_to_csr",
     "enroll_model_graph",
     "neighbour_edges",
-    "edges_to_csr",
 ]
 
 _log = logging.getLogger(__name__)
@@ -288,7 +288,7 @@ class ModelGraph:
         return cls._from_edges(ids, xyz_m, hue, comp, edges, d, d_th_m)
 
     @classmethod
-    def _from_edges(cls, ids, xyz_m, hue, comp, edges, d, d_th_m) -> ModelGraph:  # noqa: ANN001
+    def _from_edges(cls, ids, xyz_m, hue, comp, edges, d, d_th_m) -> ModelGraph:
         indptr, indices, nbr_d = edges_to_csr(edges, d, ids.size)
         return cls(
             ids=ids,
@@ -334,7 +334,7 @@ class ModelGraph:
             starts = np.searchsorted(flat_key, np.arange(len(self) * k + 1))
             ptr = np.empty((len(self), k + 1), dtype=np.int64)
             ptr[:, :k] = starts[:-1].reshape(len(self), k)
-            ptr[:, k] = starts[k :: k] if len(self) else np.zeros(0, dtype=np.int64)
+            ptr[:, k] = starts[k::k] if len(self) else np.zeros(0, dtype=np.int64)
             cache[key] = (
                 node_class,
                 ptr,

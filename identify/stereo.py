@@ -13,7 +13,7 @@ from ._errors import IdentifyError
 from ._hue import hue_distance_deg
 from .extract import Dots2D
 
-__all__ = ["StereoParams", "Dots3D", "match_stereo", "triangulate", "undistort_normalised"]
+__all__ = ["Dots3D", "StereoParams", "match_stereo", "triangulate", "undistort_normalised"]
 
 _log = logging.getLogger(__name__)
 
@@ -124,7 +124,11 @@ def undistort_normalised(uv_px: np.ndarray, K: np.ndarray, dist: np.ndarray) -> 
 def triangulate(
     xn_left: np.ndarray, xn_right: np.ndarray, R: np.ndarray, T: np.ndarray
 ) -> np.ndarray:
-    """Linear (DLT) triangulation from undistorted normalised coordinates.
+    """Linear triangulation (DLT) from undistorted normalised coordinates.
+
+    Solves the four DLT equations of ``P1 = [I | 0]``, ``P2 = [R | T]`` for the
+    inhomogeneous point in the least-squares sense, for all points at once (numpy;
+    ``cv2.triangulatePoints`` takes an SVD per point and was ~10x slower here).
 
     Parameters
     ----------
@@ -139,12 +143,22 @@ def triangulate(
     """
     if len(xn_left) == 0:
         return np.zeros((0, 3))
-    P1 = np.hstack([np.eye(3), np.zeros((3, 1))])
-    P2 = np.hstack([R, T.reshape(3, 1)])
-    X = cv2.triangulatePoints(
-        P1, P2, np.ascontiguousarray(xn_left.T), np.ascontiguousarray(xn_right.T)
-    )
-    return (X[:3] / X[3]).T
+    P2 = np.hstack([R, np.asarray(T, dtype=np.float64).reshape(3, 1)])
+    n = len(xn_left)
+    # Rows x * P[2] - P[0], y * P[2] - P[1] of both cameras, P1 = [I | 0], P2 = [R | T].
+    A = np.empty((n, 4, 4))
+    A[:, 0] = -np.eye(4)[0]
+    A[:, 0, 0:3] += xn_left[:, 0:1] * np.eye(4)[2, :3]
+    A[:, 1] = -np.eye(4)[1]
+    A[:, 1, 0:3] += xn_left[:, 1:2] * np.eye(4)[2, :3]
+    A[:, 2] = xn_right[:, 0:1] * P2[2] - P2[0]
+    A[:, 3] = xn_right[:, 1:2] * P2[2] - P2[1]
+    # Inhomogeneous linear least squares (X, 1): batched 3x3 normal equations.
+    M = A[:, :, :3]
+    b = -A[:, :, 3]
+    MtM = np.einsum("nki,nkj->nij", M, M)
+    Mtb = np.einsum("nki,nk->ni", M, b)
+    return np.linalg.solve(MtM, Mtb[..., None])[..., 0]
 
 
 def _skew(t: np.ndarray) -> np.ndarray:

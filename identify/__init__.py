@@ -1,0 +1,41 @@
+"""From a stereo pair to labelled 3-D glove dots (method.md §2-§5).
+
+Stands alone: knows model graphs, not hands (no import of the hand model, fitting,
+synthesis or application packages).
+
+Pipeline: :func:`extract_dots` per image (§2) -> :func:`match_stereo` (§3) ->
+:func:`build_data_graph` (§3) -> :func:`identify` against a :class:`ModelGraph` (§4, §5);
+:func:`identify_stereo_pair` runs all of it and times each stage.
+"""
+
+from ._cameras import StereoCameras
+from ._errors import IdentifyError
+from ._hue import PAPER_HUES_DEG, hue_distance_deg
+from .extract import Dots2D, ExtractParams, extract_dots
+from .graph import DataGraph, ModelGraph, build_data_graph, enroll_model_graph
+from .identification import IdentifyParams, Labels, identify
+from .pipeline import STAGES, identify_stereo_pair
+from .stereo import Dots3D, StereoParams, match_stereo, triangulate
+
+__all__ = [
+    "PAPER_HUES_DEG",
+    "STAGES",
+    "DataGraph",
+    "Dots2D",
+    "Dots3D",
+    "ExtractParams",
+    "IdentifyError",
+    "IdentifyParams",
+    "Labels",
+    "ModelGraph",
+    "StereoCameras",
+    "StereoParams",
+    "build_data_graph",
+    "enroll_model_graph",
+    "extract_dots",
+    "hue_distance_deg",
+    "identify",
+    "identify_stereo_pair",
+    "match_stereo",
+    "triangulate",
+]

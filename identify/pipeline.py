@@ -1,0 +1,83 @@
+"""The whole identification stage for one stereo pair (method.md §2-§5)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ._cameras import StereoCameras, check_cameras
+from ._errors import IdentifyError
+from .extract import ExtractParams, extract_dots
+from .graph import DataGraph, ModelGraph, build_data_graph
+from .identification import IdentifyParams, Labels, identify
+from .stereo import Dots3D, StereoParams, match_stereo
+
+__all__ = ["STAGES", "identify_stereo_pair"]
+
+#: Keys of the timings dict of :func:`identify_stereo_pair` (all in ms).
+STAGES: tuple[str, ...] = ("extract", "stereo", "graph", "identify", "total")
+
+
+def identify_stereo_pair(
+    left_bgr: np.ndarray,
+    right_bgr: np.ndarray,
+    cams: StereoCameras,
+    model: ModelGraph,
+    params: IdentifyParams | None = None,
+    *,
+    extract_params: ExtractParams | None = None,
+    stereo_params: StereoParams | None = None,
+) -> tuple[Dots3D, DataGraph, Labels, dict[str, float]]:
+    """Extract, match, triangulate, link and identify the dots of one stereo pair.
+
+    Parameters
+    ----------
+    left_bgr, right_bgr : (H, W, 3) uint8
+        The stereo pair (BGR), of the rig's ``image_size``.
+    cams : StereoCameras
+    model : ModelGraph
+    params : IdentifyParams, optional
+        Its ``d_th_m`` is also the data graph's neighbour threshold.
+    extract_params, stereo_params : optional
+
+    Returns
+    -------
+    dots : Dots3D
+    graph : DataGraph
+    labels : Labels
+    timings : dict
+        Wall time [ms] per stage, keys :data:`STAGES`.
+    """
+    p = IdentifyParams() if params is None else params
+    t0 = time.perf_counter()
+    cam = check_cameras(cams)
+    for name, img in (("left_bgr", left_bgr), ("right_bgr", right_bgr)):
+        if isinstance(img, np.ndarray) and img.ndim >= 2:
+            cam.check_image_shape(img.shape, name)
+    if (
+        isinstance(left_bgr, np.ndarray)
+        and isinstance(right_bgr, np.ndarray)
+        and left_bgr.shape != right_bgr.shape
+    ):
+        raise IdentifyError(
+            f"left and right images differ in shape: {left_bgr.shape} vs {right_bgr.shape}"
+        )
+    left = extract_dots(left_bgr, extract_params)
+    right = extract_dots(right_bgr, extract_params)
+    t1 = time.perf_counter()
+    dots = match_stereo(left, right, cam, stereo_params)
+    t2 = time.perf_counter()
+    graph = build_data_graph(dots, p.d_th_m, (left.glove_mask, right.glove_mask))
+    t3 = time.perf_counter()
+    labels = identify(graph, model, p)
+    t4 = time.perf_counter()
+    ms = 1000.0
+    timings = {
+        "extract": (t1 - t0) * ms,
+        "stereo": (t2 - t1) * ms,
+        "graph": (t3 - t2) * ms,
+        "identify": (t4 - t3) * ms,
+        "total": (t4 - t0) * ms,
+    }
+    return dots, graph, labels, timings
