@@ -84,8 +84,8 @@ class _Tube:
         loc = self.local(p)
         return np.abs(np.hypot(loc[:, 0], loc[:, 2]) - self.radius(loc[:, 1]))
 
-    def owner_and_weights(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Index of the owning link (0..2) and blend weights over (parent, l0, l1, l2)."""
+    def blend_weights(self, s: np.ndarray) -> np.ndarray:
+        """(n, 4) skinning weights over (parent, link 0, link 1, link 2) at axial ``s``."""
         r_j = self.radius(self.joints_s)
         w_band = _BLEND_RADII * r_j
         sig = np.stack(
@@ -99,8 +99,7 @@ class _Tube:
             [1 - sig[:, 0], sig[:, 0] * (1 - sig[:, 1]), sig[:, 1] * (1 - sig[:, 2]), sig[:, 2]],
             axis=-1,
         )
-        owner = np.searchsorted(self.joints_s[1:], s, side="right")
-        return owner, w
+        return w
 
 
 class _Palm:
@@ -249,17 +248,17 @@ class HandSurface:
         return n
 
     def _weights(self, part: str, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Owner link index and (n, L) skinning weights of parameter values ``u``."""
+        """Owning link index and (n, L) skinning weights at parameter values ``u``."""
         u = np.ravel(u)
         W = np.zeros((u.size, len(SKIN_LINKS)))
         if part == "palm":
             W[:, self._link_index["palm"]] = 1.0
             return np.full(u.size, self._link_index["palm"]), W
         tube = self.tubes[part]
-        owner, w = tube.owner_and_weights(u)
         cols = [self._link_index[n] for n in ("palm", *tube.links)]
-        W[:, cols] = w
-        return np.array(cols[1:])[owner], W
+        W[:, cols] = tube.blend_weights(u)
+        # A point sits on the link that moves it most (the fit attaches it rigidly there).
+        return np.argmax(W, axis=1), W
 
     # -- outputs ----------------------------------------------------------------------
     def mesh(self, n_theta: int = 32, segment_m: float = 0.002) -> SkinMesh:
@@ -304,10 +303,13 @@ class HandSurface:
             weights.append(cw)
             faces.append(ct + offset)
             offset += len(cv)
+        V, F = np.vstack(verts), np.vstack(faces)
+        # The tip ring collapses to a point: drop its zero-area triangles.
+        area2 = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
         return SkinMesh(
-            vertices_m=np.vstack(verts),
+            vertices_m=V,
             normals=np.vstack(norms),
-            faces=np.vstack(faces).astype(np.int32),
+            faces=F[area2 > 1e-14].astype(np.int32),
             weights=np.vstack(weights),
         )
 
@@ -369,14 +371,13 @@ class HandSurface:
                 inside |= tube.inside(P, margin)
         return inside
 
-    def surface_error(self, p_wrist_m: np.ndarray, link: np.ndarray) -> np.ndarray:
-        """Distance [m] of rest-pose points from the skin part of their link."""
+    def surface_error(self, p_wrist_m: np.ndarray) -> np.ndarray:
+        """Distance [m] of rest-pose points from the skin (the nearest part covering them)."""
         p = np.asarray(p_wrist_m, dtype=float)
-        out = np.full(len(p), np.inf)
-        names = np.asarray(SKIN_LINKS)[np.asarray(link)]
-        palm = names == "palm"
-        out[palm] = self.palm.surface_error(p[palm])
+        t, _ = self.palm._rho(p)
+        out = np.where((t >= 0) & (t <= 1), self.palm.surface_error(p), np.inf)
         for tube in self.tubes.values():
-            sel = np.isin(names, tube.links)
-            out[sel] = tube.surface_error(p[sel])
+            s = tube.local(p)[:, 1]
+            covered = (s >= tube.s0) & (s <= tube.s_tip)
+            out = np.where(covered, np.minimum(out, tube.surface_error(p)), out)
         return out
