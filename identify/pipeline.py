@@ -8,7 +8,7 @@ import numpy as np
 
 from ._cameras import StereoCameras, check_cameras
 from ._errors import IdentifyError
-from .extract import ExtractParams, extract_dots
+from .extract import ExtractParams, _check_image, extract_dots
 from .graph import DataGraph, ModelGraph, build_data_graph
 from .identification import IdentifyParams, Labels, identify
 from .stereo import Dots3D, StereoParams, match_stereo
@@ -52,17 +52,12 @@ def identify_stereo_pair(
     p = IdentifyParams() if params is None else params
     t0 = time.perf_counter()
     cam = check_cameras(cams)
-    for name, img in (("left_bgr", left_bgr), ("right_bgr", right_bgr)):
-        if isinstance(img, np.ndarray) and img.ndim >= 2:
-            cam.check_image_shape(img.shape, name)
-    if (
-        isinstance(left_bgr, np.ndarray)
-        and isinstance(right_bgr, np.ndarray)
-        and left_bgr.shape != right_bgr.shape
-    ):
+    left_bgr, right_bgr = _check_image(left_bgr), _check_image(right_bgr)
+    if left_bgr.shape != right_bgr.shape:
         raise IdentifyError(
             f"left and right images differ in shape: {left_bgr.shape} vs {right_bgr.shape}"
         )
+    cam.check_image_shape(left_bgr.shape, "the stereo pair")
     left = extract_dots(left_bgr, extract_params)
     right = extract_dots(right_bgr, extract_params)
     t1 = time.perf_counter()

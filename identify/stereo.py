@@ -39,11 +39,11 @@ class StereoParams:
         are dropped, never guessed.
     """
 
-    epipolar_band_px: float = 2.0
+    epipolar_band_px: float = 1.5
     hue_gate_deg: float = 15.0
     z_min_m: float = 0.15
     z_max_m: float = 1.5
-    ambiguity_margin: float = 0.25
+    ambiguity_margin: float = 0.05
 
     def __post_init__(self) -> None:
         if not self.epipolar_band_px > 0 or not self.hue_gate_deg > 0:
