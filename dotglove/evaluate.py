@@ -116,7 +116,7 @@ def pose_errors(hand: HandModel, q_est: np.ndarray, q_true: np.ndarray) -> dict[
     wrist_mm = np.linalg.norm(q_est[posed, :3] - q_true[posed, :3], axis=1) * 1e3
     wrist_deg = angle_between_quats_deg(q_est[posed, 3:7], q_true[posed, 3:7])
     return {
-        "frames": int(len(q_est)),
+        "frames": len(q_est),
         "frames_posed": int(np.count_nonzero(posed)),
         "joint_deg": _stats(joint),
         "fingertip_mm": _stats(tips),
