@@ -91,7 +91,7 @@ class _FallbackTake:
             if motion == "wrist_rotation":
                 rv = np.array([0.0, math.pi * s, 0.0]) + rng.normal(scale=0.05, size=3)
             Rm = base @ cv2.Rodrigues(rv)[0]
-            t = np.array([0.0, 0.09, 0.42]) + rng.normal(scale=0.02, size=3)
+            t = np.array([0.0, 0.0, 0.42]) + rng.normal(scale=0.02, size=3)
             x = (g.p_rest_m - [0.02, 0.09, 0.0]) @ Rm.T + t
             n = g.n_rest @ Rm.T
             xyz[f] = x

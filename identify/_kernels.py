@@ -16,7 +16,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["pair_log_scores", "winner_takes_all"]
+__all__ = ["group_top_two", "pair_log_scores", "winner_takes_all"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -44,6 +44,9 @@ def pair_log_scores(
 ) -> np.ndarray:
     """log p_ij of eq. (2) (eq. (1) when ``inv_2sd2 == 0``) for candidate pairs.
 
+    ``m_nbr_hue`` and ``d_nbr_hue`` are signed offsets [deg] of the neighbours' hues
+    from the centre of their hue class, so same-class differences need no modulo.
+
     ``log p_ij = log c_ij + sum_{j'} max(log_floor, max_{i'} [log phi + log c_i'j'])`` with
     i' restricted to model neighbours of i in the hue class of j'.
     """
@@ -60,7 +63,8 @@ def pair_log_scores(
             hq = d_nbr_hue[q]
             best = log_floor
             for r in range(m_ptr[i, k], m_ptr[i, k + 1]):
-                dhh = _hue_d(m_nbr_hue[r], hq)
+                # both hues are offsets from the same class centre: no wrap-around
+                dhh = m_nbr_hue[r] - hq
                 ddd = m_nbr_d[r] - dd
                 v = -dhh * dhh * inv_2sc2 - ddd * ddd * inv_2sd2
                 if v > best:
@@ -93,3 +97,21 @@ def winner_takes_all(
         if left == 0:
             break
     return chosen
+
+
+@numba.njit(cache=True, nogil=True)
+def group_top_two(pj: np.ndarray, s: np.ndarray, n_data: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per data node: index of its best pair (-1 if none) and the second-best score."""
+    best = np.full(n_data, -1, dtype=np.int64)
+    second = np.full(n_data, -np.inf)
+    for p in range(pj.size):
+        j = pj[p]
+        b = best[j]
+        if b < 0:
+            best[j] = p
+        elif s[p] > s[b]:
+            second[j] = s[b]
+            best[j] = p
+        elif s[p] > second[j]:
+            second[j] = s[p]
+    return best, second

@@ -318,8 +318,8 @@ class ModelGraph:
             Neighbours of node i with class k are entries ``ptr[i, k]:ptr[i, k + 1]``.
         nbr_d_m : (2E,) float64
             Their distances [m].
-        nbr_hue_deg : (2E,) float64
-            Their hues [deg].
+        nbr_hue_offset_deg : (2E,) float64
+            Their hues as signed offsets [deg] in [-180, 180) from their class centre.
         """
         key = tuple(float(c) for c in classes_deg)
         cache = self._tables
@@ -339,7 +339,10 @@ class ModelGraph:
                 node_class,
                 ptr,
                 np.ascontiguousarray(self.nbr_d_m[order]),
-                np.ascontiguousarray(self.hue_deg[self.indices[order]]),
+                np.ascontiguousarray(
+                    (self.hue_deg[self.indices[order]] - cls_arr[nbr_cls[order]] + 180.0) % 360.0
+                    - 180.0
+                ),
             )
         return cache[key]
 

@@ -12,7 +12,7 @@ from scipy.optimize import linear_sum_assignment
 
 from ._errors import IdentifyError
 from ._hue import PAPER_HUES_DEG, hue_class
-from ._kernels import pair_log_scores, winner_takes_all
+from ._kernels import group_top_two, pair_log_scores, winner_takes_all
 from .graph import DataGraph, ModelGraph
 
 __all__ = ["IdentifyParams", "Labels", "candidate_pairs", "identify", "log_scores"]
@@ -152,6 +152,11 @@ class Labels:
         )
 
 
+def _class_offset(hue_deg: np.ndarray, centre_deg: np.ndarray) -> np.ndarray:
+    """Signed hue offset [deg] in [-180, 180) from a class centre."""
+    return np.ascontiguousarray((hue_deg - centre_deg + 180.0) % 360.0 - 180.0)
+
+
 def candidate_pairs(
     data: DataGraph, model: ModelGraph, params: IdentifyParams
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -204,9 +209,12 @@ def log_scores(
     """
     if pi.size == 0:
         return np.zeros(0)
-    classes = params.hue_classes_deg
-    _, m_ptr, m_nd, m_nh = model.hue_tables(classes)
-    d_cls = hue_class(data.hue_deg, np.asarray(classes))[data.indices]
+    classes = np.asarray(params.hue_classes_deg, dtype=np.float64)
+    _, m_ptr, m_nd, m_off = model.hue_tables(params.hue_classes_deg)
+    node_cls = hue_class(data.hue_deg, classes)
+    d_cls = node_cls[data.indices]
+    # hues as signed offsets from their class centre (same class -> plain difference)
+    d_off = _class_offset(data.hue_deg, classes[node_cls])[data.indices]
     inv_2sc2 = 1.0 / (2.0 * params.sigma_c_deg**2)
     inv_2sd2 = 0.0 if params.score == "eq1" else 1.0 / (2.0 * params.sigma_d_m**2)
     return pair_log_scores(
@@ -216,11 +224,11 @@ def log_scores(
         np.ascontiguousarray(data.hue_deg, dtype=np.float64),
         m_ptr,
         m_nd,
-        m_nh,
+        m_off,
         np.ascontiguousarray(data.indptr, dtype=np.int64),
         np.ascontiguousarray(d_cls, dtype=np.int64),
         np.ascontiguousarray(data.nbr_d_m, dtype=np.float64),
-        np.ascontiguousarray(data.hue_deg[data.indices], dtype=np.float64),
+        np.ascontiguousarray(d_off, dtype=np.float64),
         inv_2sc2,
         inv_2sd2,
         params.effective_log_floor,
@@ -267,8 +275,12 @@ def identify(data: DataGraph, model: ModelGraph, params: IdentifyParams | None =
             return Labels.unlabelled(n)
 
     if p.assignment == "wta":
+        # ties: lower model index first, then the data node's position (lexicographic
+        # x, y, z), which does not depend on the order of the data nodes
         xyz = data.xyz_m
-        order = np.lexsort((xyz[pj, 2], xyz[pj, 1], xyz[pj, 0], pi, -s))
+        rank = np.empty(n, dtype=np.int64)
+        rank[np.lexsort((xyz[:, 2], xyz[:, 1], xyz[:, 0]))] = np.arange(n)
+        order = np.lexsort((rank[pj], pi, -s))
         chosen = winner_takes_all(order, pi, pj, len(model), n)
     else:
         chosen = _optimal(pi, pj, s, len(model), n)
@@ -282,28 +294,12 @@ def identify(data: DataGraph, model: ModelGraph, params: IdentifyParams | None =
     model_id[labelled] = model.ids[pi[cp]]
     log_score[labelled] = s[cp]
     # best score of another candidate of the same data node
-    other = _best_other(pj, s, cp, labelled, n)
+    best_p, second = group_top_two(pj, s, n)
+    bl = best_p[labelled]
+    other = np.where(bl == cp, second[labelled], s[np.maximum(bl, 0)])
     margin = s[cp] - other
     conf[labelled] = np.where(np.isinf(other), 1.0, -np.expm1(-np.maximum(margin, 0.0)))
     return out
-
-
-def _best_other(
-    pj: np.ndarray, s: np.ndarray, cp: np.ndarray, labelled: np.ndarray, n: int
-) -> np.ndarray:
-    """For each labelled data node, the best log-score among its other candidates."""
-    order = np.lexsort((-s, pj))
-    pj_o = pj[order]
-    first = np.ones(order.size, dtype=bool)
-    first[1:] = pj_o[1:] != pj_o[:-1]
-    best_idx = np.full(n, -1, dtype=np.int64)
-    best_idx[pj_o[first]] = order[first]
-    second = np.full(n, -np.inf)
-    is_second = np.zeros(order.size, dtype=bool)
-    is_second[1:] = first[:-1] & ~first[1:]
-    second[pj_o[is_second]] = s[order[is_second]]
-    best = s[best_idx[labelled]]
-    return np.where(best_idx[labelled] == cp, second[labelled], best)
 
 
 def _optimal(pi: np.ndarray, pj: np.ndarray, s: np.ndarray, m: int, n: int) -> np.ndarray:
