@@ -75,8 +75,8 @@ class _FallbackTake:
         rng = np.random.default_rng(seed)
         g = self.glove
         c_right = -self.rig.R.T @ self.rig.T
-        palm = np.diag([-1.0, -1.0, 1.0])  # palm (hand -z) faces the camera, fingers up
-        back = np.diag([1.0, -1.0, -1.0])
+        palm = np.diag([1.0, -1.0, -1.0])  # palmar side (glove side 0) faces the camera
+        back = np.diag([-1.0, -1.0, 1.0])  # dorsal side (side 1) faces the camera
         m = len(g)
         xyz = np.zeros((n_frames, m, 3))
         vis_l = np.zeros((n_frames, m), bool)
