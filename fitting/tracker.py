@@ -1,0 +1,238 @@
+"""Frame-to-frame tracking: a constant-velocity Kalman filter around :class:`HandFitter`.
+
+State
+-----
+``x = [δ (26), v (26)]`` with ``δ`` the tangent offset of the configuration from a
+reference ``q_ref`` (wrist linear and angular parts in the wrist's local frame, joint
+angles [rad]) and ``v`` its rate [m/s, rad/s]. After every update the reference moves
+to the estimate and ``δ`` is reset to zero, so the wrist is always a small local
+increment and no quaternion enters the filter. (The wrist velocity is not transported by
+the reference's small per-frame rotation: a second-order effect at 30 Hz.)
+
+Each frame
+----------
+1. ``predict`` with white-noise-acceleration process noise (per-axis spectral densities
+   in :class:`TrackerOptions`).
+2. The prediction, clamped to the joint limits, is the fit's warm start, and its
+   covariance's inverse is the fit's prior information (:class:`KalmanPrior`).
+3. The fit already combines prior and data (it is an iterated-EKF step); to update the
+   filter without counting the prior twice, the measurement is the *de-priored* estimate
+   ``z = δ̂ + R Λ (δ̂ − δ⁻)`` with ``R = (JᵀWJ + εI)⁻¹`` the data-only Gauss–Newton
+   covariance and ``Λ`` the prior information, which makes the linear Kalman update land
+   exactly on the fit's estimate while updating the velocity consistently.
+4. Frames without a usable fit are predicted only (status "predicted"); after
+   ``max_predicted_frames`` of them, or when a fit with the prior is implausible but a
+   fresh fit without it is fine, the tracker re-initialises from the dots.
+
+Tuning (documented defaults; measured on ``synth`` motions at 30 Hz in
+``benchmarks/fit_bench.py``): wrist translation 2 m²/s³, wrist rotation 60 rad²/s³,
+joints 300 rad²/s³ spectral densities, i.e. per-frame prediction standard deviations of
+about 5 mm, 1.4° and 3° for a 1/30 s step and a wrong velocity.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from filterpy.kalman import KalmanFilter
+
+from fitting.errors import FitError
+from fitting.solve import FitOptions, FitResult, HandFitter, KalmanPrior
+from handmodel import Glove, HandModel
+
+_NV = 26
+
+
+@dataclass(frozen=True)
+class TrackerOptions:
+    """Noise levels and recovery rules of :class:`HandTracker`.
+
+    Attributes
+    ----------
+    accel_wrist_m : float
+        Spectral density of the wrist's linear acceleration noise [m²/s³].
+    accel_wrist_rad : float
+        Spectral density of the wrist's angular acceleration noise [rad²/s³].
+    accel_joint_rad : float
+        Spectral density of the joints' angular acceleration noise [rad²/s³].
+    initial_velocity_std : tuple of float
+        Standard deviation of the unknown velocity at (re)initialisation: wrist linear
+        [m/s], wrist angular [rad/s], joints [rad/s].
+    information_floor : float
+        ``ε`` added to the fit's information before inverting it [1/m², 1/rad²]: a joint
+        without dots gets a measurement variance of 1/ε instead of infinity.
+    max_predicted_frames : int
+        Consecutive frames without a usable fit before the track is dropped.
+    """
+
+    accel_wrist_m: float = 2.0
+    accel_wrist_rad: float = 60.0
+    accel_joint_rad: float = 300.0
+    initial_velocity_std: tuple[float, float, float] = (0.3, 3.0, 5.0)
+    information_floor: float = 1e-2
+    max_predicted_frames: int = 10
+
+    def __post_init__(self) -> None:
+        for name in ("accel_wrist_m", "accel_wrist_rad", "accel_joint_rad", "information_floor"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise FitError(f"TrackerOptions.{name} must be a positive number, got {v!r}")
+        if len(self.initial_velocity_std) != 3 or min(self.initial_velocity_std) <= 0:
+            raise FitError(
+                "TrackerOptions.initial_velocity_std must be 3 positive numbers, got "
+                f"{self.initial_velocity_std!r}"
+            )
+        if self.max_predicted_frames < 0:
+            raise FitError(
+                f"TrackerOptions.max_predicted_frames must be >= 0, got {self.max_predicted_frames}"
+            )
+
+    def spectral_density(self) -> np.ndarray:
+        """Per-tangent-axis acceleration spectral density (26,)."""
+        return np.r_[
+            np.full(3, self.accel_wrist_m),
+            np.full(3, self.accel_wrist_rad),
+            np.full(_NV - 6, self.accel_joint_rad),
+        ]
+
+    def velocity_variance(self) -> np.ndarray:
+        """Per-tangent-axis initial velocity variance (26,)."""
+        lin, ang, joint = self.initial_velocity_std
+        return np.r_[np.full(3, lin**2), np.full(3, ang**2), np.full(_NV - 6, joint**2)]
+
+
+class HandTracker:
+    """Tracks the hand over frames: :class:`HandFitter` plus a Kalman temporal prior.
+
+    Parameters
+    ----------
+    hand, glove
+        As for :class:`HandFitter`.
+    fit_options : FitOptions, optional
+    options : TrackerOptions, optional
+    """
+
+    def __init__(
+        self,
+        hand: HandModel,
+        glove: Glove,
+        fit_options: FitOptions | None = None,
+        options: TrackerOptions | None = None,
+    ) -> None:
+        self.fitter = HandFitter(hand, glove, fit_options)
+        self.hand = hand
+        self.options = options or TrackerOptions()
+        self._qc = self.options.spectral_density()
+        self.reset()
+
+    @property
+    def tracking(self) -> bool:
+        """Whether the filter holds a state (False before the first good fit and after a loss)."""
+        return self._q_ref is not None
+
+    def reset(self) -> None:
+        """Forget the track: the next frame is fitted without a prior."""
+        self._q_ref: np.ndarray | None = None
+        self._kf = KalmanFilter(dim_x=2 * _NV, dim_z=_NV)
+        self._kf.H = np.hstack([np.eye(_NV), np.zeros((_NV, _NV))])
+        self._missed = 0
+
+    def _start(self, result: FitResult) -> None:
+        self._q_ref = result.q.copy()
+        self._kf.x = np.zeros((2 * _NV, 1))
+        P = np.zeros((2 * _NV, 2 * _NV))
+        P[:_NV, :_NV] = self._measurement_cov(result)
+        P[_NV:, _NV:] = np.diag(self.options.velocity_variance())
+        self._kf.P = P
+        self._missed = 0
+
+    def _measurement_cov(self, result: FitResult) -> np.ndarray:
+        info = result.information + self.options.information_floor * np.eye(_NV)
+        return np.linalg.inv(info)
+
+    def _transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        I = np.eye(_NV)
+        F = np.block([[I, dt * I], [np.zeros((_NV, _NV)), I]])
+        qc = self._qc
+        Q = np.block(
+            [
+                [np.diag(qc * dt**3 / 3), np.diag(qc * dt**2 / 2)],
+                [np.diag(qc * dt**2 / 2), np.diag(qc * dt)],
+            ]
+        )
+        return F, Q
+
+    def predict_q(self) -> np.ndarray | None:
+        """The current state's configuration (None when not tracking)."""
+        if self._q_ref is None:
+            return None
+        q = pin.integrate(self.hand.model, self._q_ref, self._kf.x[:_NV, 0])
+        return self.hand.clamp(q)
+
+    def step(self, model_ids: np.ndarray, xyz_cam_m: np.ndarray, dt: float) -> FitResult:
+        """Process one frame.
+
+        Parameters
+        ----------
+        model_ids : (N,) int
+            Glove dot ids of the labelled dots (may be empty).
+        xyz_cam_m : (N, 3) float
+            Their positions in the camera frame [m].
+        dt : float
+            Time since the previous frame [s], > 0.
+
+        Returns
+        -------
+        FitResult
+            The fit ("ok"), or the prediction ("predicted") when the frame gives no usable
+            fit while a track exists, or the fit's own failure status when there is none.
+        """
+        if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
+            raise FitError(f"dt must be a positive number of seconds, got {dt!r}")
+        fitter = self.fitter
+        if self._q_ref is None:
+            result = fitter.fit(model_ids, xyz_cam_m)
+            if result.ok:
+                self._start(result)
+            return result
+        F, Q = self._transition(float(dt))
+        self._kf.predict(F=F, Q=Q)
+        q_pred = self.hand.clamp(pin.integrate(self.hand.model, self._q_ref, self._kf.x[:_NV, 0]))
+        P_pos = self._kf.P[:_NV, :_NV]
+        prior = KalmanPrior(q_pred, np.linalg.inv(0.5 * (P_pos + P_pos.T)))
+        result = fitter.fit(model_ids, xyz_cam_m, prior=prior, q_init=q_pred)
+        if result.status == "implausible":
+            # The prior may have led the fit astray (fast motion, a wrong track).
+            fresh = fitter.fit(model_ids, xyz_cam_m)
+            if fresh.ok:
+                self._start(fresh)
+                return fresh
+        if result.ok:
+            self._update(result, prior)
+            return result
+        self._missed += 1
+        if self._missed > self.options.max_predicted_frames:
+            self.reset()
+            return result
+        return fitter.evaluate(
+            model_ids,
+            xyz_cam_m,
+            q_pred,
+            status="predicted",
+            message=f"no usable fit this frame ({result.status}: {result.message})",
+        )
+
+    def _update(self, result: FitResult, prior: KalmanPrior) -> None:
+        model = self.hand.model
+        d_hat = pin.difference(model, self._q_ref, result.q)
+        d_pred = self._kf.x[:_NV, 0]
+        R = self._measurement_cov(result)
+        z = d_hat + R @ prior.information @ (d_hat - d_pred)
+        self._kf.update(z.reshape(-1, 1), R=R)
+        # Re-centre: the reference moves to the estimate, δ back to zero.
+        self._q_ref = self.hand.clamp(pin.integrate(model, self._q_ref, self._kf.x[:_NV, 0]))
+        self._kf.x[:_NV] = 0.0
+        self._missed = 0
