@@ -1,0 +1,239 @@
+"""One object from stereo pair to hand pose: extraction → stereo → identification → fit.
+
+The same :class:`Pipeline` serves live capture and offline takes: it keeps the temporal
+state (the Kalman track) between calls to :meth:`Pipeline.process`, and a frame that could
+not be read is passed to :meth:`Pipeline.skip`, which predicts through it.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dotglove.formats import PoseRecord
+from fitting import FitOptions, FitResult
+from fitting.tracker import HandTracker, TrackerOptions
+from handmodel import DotGloveError, Glove, HandModel, load_glove, load_hand
+from identify import (
+    Dots3D,
+    ExtractParams,
+    IdentifyError,
+    IdentifyParams,
+    ModelGraph,
+    StereoCameras,
+    StereoParams,
+    identify_stereo_pair,
+)
+
+log = logging.getLogger(__name__)
+
+#: Frame statuses of a result (and of ``poses.jsonl``).
+STATUSES: dict[str, str] = {
+    "ok": "the hand was fitted to this frame's labelled dots",
+    "predicted": "no usable fit this frame; the pose is the tracker's prediction",
+    "no_hand": "too few labelled dots to fit a hand (and no track to predict from)",
+    "lost": "the fit failed or was implausible and there is no track to predict from",
+    "unreadable": "the frame could not be read or decoded; predicted if a track exists",
+    "error": "the frame was rejected (bad input); predicted if a track exists",
+}
+
+
+@dataclass(frozen=True)
+class PipelineOptions:
+    """Settings of every stage.
+
+    Attributes
+    ----------
+    identify : IdentifyParams
+        eq. (2) with the σ_d chosen by the identification benchmark.
+    extract, stereo : optional
+        Extraction and stereo parameters (identify's defaults when None).
+    fit : FitOptions
+    tracker : TrackerOptions
+    use_kalman : bool
+        Track with the Kalman prior; False fits every frame on its own.
+    model_grouping : {"side", "digit"}
+        How the model graph is split into components without edges between them:
+        ``"side"`` is the paper's (palm side, back side); ``"digit"`` also cuts edges
+        between digits and the palm, whose distances change with pose.
+    """
+
+    identify: IdentifyParams = field(default_factory=IdentifyParams.recommended)
+    extract: ExtractParams | None = None
+    stereo: StereoParams | None = None
+    fit: FitOptions = field(default_factory=FitOptions)
+    tracker: TrackerOptions = field(default_factory=TrackerOptions)
+    use_kalman: bool = True
+    model_grouping: str = "side"
+
+    def __post_init__(self) -> None:
+        if self.model_grouping not in ("side", "digit"):
+            raise DotGloveError(
+                f"model_grouping must be 'side' or 'digit', got {self.model_grouping!r}"
+            )
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """What the pipeline made of one stereo pair.
+
+    Attributes
+    ----------
+    frame : int
+    time_s : float
+        [s]
+    status : str
+        One of :data:`STATUSES`.
+    dots : Dots3D
+        Triangulated dots (left-camera frame, [m]).
+    model_id : (N,) int64
+        Glove dot id per triangulated dot, -1 unlabelled.
+    outlier : (N,) bool
+        Labelled dots the fit rejected.
+    fit : FitResult or None
+    ms : dict
+        Time per stage [ms]: extract, stereo, graph, identify, fit, total.
+    message : str
+    """
+
+    frame: int
+    time_s: float
+    status: str
+    dots: Dots3D
+    model_id: np.ndarray
+    outlier: np.ndarray
+    fit: FitResult | None
+    ms: dict[str, float]
+    message: str = ""
+
+    @property
+    def q(self) -> np.ndarray | None:
+        """(27,) configuration, or None when there is no pose."""
+        if self.fit is None or not np.all(np.isfinite(self.fit.q)):
+            return None
+        return self.fit.q
+
+    def record(self) -> PoseRecord:
+        """The ``poses.jsonl`` line of this frame."""
+        dots = np.column_stack([self.model_id, self.dots.xyz_cam_m]) if len(self.dots) else (
+            np.zeros((0, 4)))
+        rms = None
+        if self.fit is not None and self.fit.status == "ok":
+            rms = self.fit.inlier_rms_m * 1e3
+        return PoseRecord(
+            frame=self.frame,
+            time_s=self.time_s,
+            status=self.status,
+            q=self.q,
+            dots=dots,
+            outliers=self.model_id[self.outlier],
+            rms_mm=rms,
+            ms=self.ms,
+            message=self.message,
+        )
+
+
+def model_graph_from_glove(glove: Glove, grouping: str = "side", d_th_m: float = 0.020
+                           ) -> ModelGraph:
+    """The paper's model graph from the glove's rest pose (method.md §4).
+
+    ``grouping="side"`` keeps the palm side and the back side as two components;
+    ``"digit"`` splits each side further into palm and the five digits.
+    """
+    component = glove.side.copy()
+    if grouping == "digit":
+        digit = np.array([0 if n == "palm" else 1 + ("thumb", "index", "middle", "ring",
+                                                      "little").index(n.split("_")[0])
+                          for n in glove.link_names])
+        component = component * 6 + digit
+    return ModelGraph.from_arrays(glove.ids, glove.p_rest_m, glove.hue_deg, component, d_th_m)
+
+
+class Pipeline:
+    """Stereo pair in, hand pose out; keeps the track between frames.
+
+    Parameters
+    ----------
+    rig : StereoCameras
+        Calibrated stereo pair (e.g. ``synth.StereoRig``).
+    hand, glove : optional
+        Default: the committed hand and glove.
+    options : PipelineOptions, optional
+    """
+
+    def __init__(self, rig: StereoCameras, *, hand: HandModel | None = None,
+                 glove: Glove | None = None, options: PipelineOptions | None = None) -> None:
+        self.rig = rig
+        self.hand = hand or load_hand()
+        self.glove = glove or load_glove()
+        self.options = options or PipelineOptions()
+        self.model = model_graph_from_glove(self.glove, self.options.model_grouping,
+                                            self.options.identify.d_th_m)
+        self.tracker = HandTracker(self.hand, self.glove, self.options.fit,
+                                   self.options.tracker)
+        self.fitter = self.tracker.fitter
+        self._last_time: float | None = None
+
+    def reset(self) -> None:
+        """Forget the track (the next frame is fitted from scratch)."""
+        self.tracker.reset()
+        self._last_time = None
+
+    def _dt(self, time_s: float) -> float:
+        dt = 1.0 / 30.0 if self._last_time is None else max(time_s - self._last_time, 1e-3)
+        self._last_time = time_s
+        return dt
+
+    def process(self, left_bgr: np.ndarray, right_bgr: np.ndarray, *, frame: int,
+                time_s: float) -> FrameResult:
+        """Track one stereo pair.
+
+        Bad images (wrong size, grey-scale, …) do not raise: the frame gets status
+        ``error`` with the reason, and the track predicts through it.
+        """
+        t0 = time.perf_counter()
+        try:
+            dots, _graph, labels, ms = identify_stereo_pair(
+                left_bgr, right_bgr, self.rig, self.model, self.options.identify,
+                extract_params=self.options.extract, stereo_params=self.options.stereo)
+        except IdentifyError as exc:
+            return self.skip(frame=frame, time_s=time_s, status="error", message=str(exc))
+        labelled = labels.model_id >= 0
+        t1 = time.perf_counter()
+        dt = self._dt(time_s)
+        if self.options.use_kalman:
+            fit = self.tracker.step(labels.model_id[labelled], dots.xyz_cam_m[labelled], dt)
+        else:
+            fit = self.fitter.fit(labels.model_id[labelled], dots.xyz_cam_m[labelled])
+        ms = {**ms, "fit": (time.perf_counter() - t1) * 1e3,
+              "total": (time.perf_counter() - t0) * 1e3}
+        outlier = np.zeros(len(dots), dtype=bool)
+        outlier[np.flatnonzero(labelled)[fit.outlier]] = True
+        status, message = self._status(fit)
+        return FrameResult(frame=frame, time_s=time_s, status=status, dots=dots,
+                           model_id=labels.model_id, outlier=outlier, fit=fit, ms=ms,
+                           message=message)
+
+    def skip(self, *, frame: int, time_s: float, status: str = "unreadable",
+             message: str = "") -> FrameResult:
+        """A frame with no usable images: predict through it if a track exists."""
+        fit = None
+        if self.options.use_kalman and self.tracker.tracking:
+            fit = self.tracker.step(np.zeros(0, dtype=np.int64), np.zeros((0, 3)),
+                                    self._dt(time_s))
+        return FrameResult(frame=frame, time_s=time_s, status=status, dots=Dots3D.empty(),
+                           model_id=np.zeros(0, dtype=np.int64),
+                           outlier=np.zeros(0, dtype=bool), fit=fit, ms={}, message=message)
+
+    @staticmethod
+    def _status(fit: FitResult) -> tuple[str, str]:
+        if fit.status == "ok":
+            return "ok", ""
+        if fit.status == "predicted":
+            return "predicted", fit.message
+        if fit.status == "not_enough_dots":
+            return "no_hand", fit.message
+        return "lost", fit.message
