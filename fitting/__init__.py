@@ -8,6 +8,7 @@ constant-velocity Kalman filter whose prediction is the next frame's prior and w
 from fitting.errors import FitError, NoSolutionFound
 from fitting.kinematics import SymbolicKinematics
 from fitting.solve import STATUSES, FitOptions, FitResult, HandFitter, KalmanPrior
+from fitting.tracker import HandTracker, TrackerOptions
 
 __all__ = [
     "STATUSES",
@@ -15,7 +16,9 @@ __all__ = [
     "FitOptions",
     "FitResult",
     "HandFitter",
+    "HandTracker",
     "KalmanPrior",
     "NoSolutionFound",
     "SymbolicKinematics",
+    "TrackerOptions",
 ]

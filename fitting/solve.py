@@ -70,8 +70,11 @@ class FitOptions:
     robust_scale_m : float
         Scale ``c`` of the robust loss [m]: dots much farther than this lose their pull.
     anneal_start_m : float
-        The Cauchy/Huber scale starts here and halves every iteration down to
-        ``robust_scale_m`` (graduated non-convexity) [m].
+        Without a prior or start, the Cauchy/Huber scale starts here and halves every
+        iteration down to ``robust_scale_m`` (graduated non-convexity) [m].
+    anneal_start_warm_m : float
+        The same when the fit starts from a prior or a given ``q_init`` (a good start
+        needs less annealing) [m].
     outlier_m : float
         A dot whose final distance exceeds this is reported as an outlier [m].
     min_dots : int
@@ -97,10 +100,11 @@ class FitOptions:
     loss: str = "cauchy"
     robust_scale_m: float = 0.005
     anneal_start_m: float = 0.04
+    anneal_start_warm_m: float = 0.015
     outlier_m: float = 0.012
     min_dots: int = 6
     max_iterations: int = 30
-    step_tol: float = 1e-6
+    step_tol: float = 1e-5
     max_rms_m: float = 0.006
     max_outlier_share: float = 0.5
     weak_prior_information: float = 1e-2
@@ -108,7 +112,14 @@ class FitOptions:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        positive = ("sigma_m", "robust_scale_m", "anneal_start_m", "outlier_m", "max_rms_m")
+        positive = (
+            "sigma_m",
+            "robust_scale_m",
+            "anneal_start_m",
+            "anneal_start_warm_m",
+            "outlier_m",
+            "max_rms_m",
+        )
         for name in positive:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
@@ -265,6 +276,9 @@ def _box_solve(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> 
     Joints whose unconstrained step crosses a bound are fixed at it and the rest re-solved;
     a few rounds suffice because the outer Gauss–Newton loop repeats it every iteration.
     """
+    s = np.linalg.solve(A, b)
+    if np.all(s[6:] >= lo) and np.all(s[6:] <= hi):
+        return s  # the usual case: no bound in the way
     n = len(b)
     fixed = np.zeros(n, dtype=bool)
     s = np.zeros(n)
@@ -443,10 +457,10 @@ class HandFitter:
             return self._result(ids, xyz, rows, fallback, "not_enough_dots", msg, t0=t0)
         link, P = self._link[rows], self._p_link[rows]
         if q_init is not None or prior is not None:
-            starts = [fallback]
+            starts, anneal = [fallback], opt.anneal_start_warm_m
         else:
-            starts = self._initial_candidates(rows, xyz)
-        solutions = [self._solve(q0, link, P, xyz, prior) for q0 in starts]
+            starts, anneal = self._initial_candidates(rows, xyz), opt.anneal_start_m
+        solutions = [self._solve(q0, link, P, xyz, prior, anneal) for q0 in starts]
         best = min(solutions, key=lambda sol: sol.cost)
         status, msg = self._judge(best, len(ids))
         return self._result(ids, xyz, rows, best.q, status, msg, sol=best, t0=t0)
@@ -515,6 +529,7 @@ class HandFitter:
         P: np.ndarray,
         Y: np.ndarray,
         prior: KalmanPrior | None,
+        anneal_start_m: float,
     ) -> _Solution:
         opt = self.options
         model, kin = self.model, self.kin
@@ -545,7 +560,7 @@ class HandFitter:
         r = residuals(lin.T)
         e2 = np.einsum("na,na->n", r, r)
         lam = 1e-3
-        scale = max(opt.robust_scale_m, opt.anneal_start_m)
+        scale = max(opt.robust_scale_m, anneal_start_m)
         converged = False
         iterations = 0
         H_data = np.zeros((_NV, _NV))
@@ -553,11 +568,10 @@ class HandFitter:
             iterations += 1
             w = _weights(e2, scale, opt.loss) * inv_var
             M = (S @ (w[:, None] * XX)).reshape(K, 4, 4)
-            Jf = lin.J.reshape(K, 4, 3 * _NV)
-            A = np.matmul(M, Jf).reshape(K * 12, _NV)
-            H_data = lin.J.reshape(K * 12, _NV).T @ A
+            J_flat = lin.J.reshape(K * 12, _NV)
+            H_data = J_flat.T @ np.matmul(M, lin.J.reshape(K, 4, 3 * _NV)).reshape(K * 12, _NV)
             b = S @ ((w[:, None, None] * Xh[:, :, None] * r[:, None, :]).reshape(N, 12))
-            g = lin.J.reshape(K * 12, _NV).T @ b.reshape(K * 12)
+            g = J_flat.T @ b.reshape(K * 12)
             d = pin.difference(model, q_mu, q)
             H = H_data + Lam
             g = g + Lam @ d
