@@ -14,6 +14,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dotglove.formats import PoseRecord
+from dotglove.tracking import (
+    MergedLabels,
+    TrackingParams,
+    facing_cameras,
+    label_by_prediction,
+    merge_labels,
+    predict_dots,
+)
 from fitting import FitOptions, FitResult
 from fitting.tracker import HandTracker, TrackerOptions
 from handmodel import DotGloveError, Glove, HandModel, load_glove, load_hand
@@ -22,6 +30,7 @@ from identify import (
     ExtractParams,
     IdentifyError,
     IdentifyParams,
+    Labels,
     ModelGraph,
     StereoCameras,
     StereoParams,
@@ -55,6 +64,9 @@ class PipelineOptions:
     tracker : TrackerOptions
     use_kalman : bool
         Track with the Kalman prior; False fits every frame on its own.
+    tracking : TrackingParams or None
+        Label dots from the predicted hand (tracking-by-fitting, :mod:`dotglove.tracking`)
+        and merge with the from-scratch labels; None labels every frame from scratch.
     model_grouping : {"side", "digit"}
         How the model graph is split into components without edges between them:
         ``"side"`` is the paper's (palm side, back side); ``"digit"`` also cuts edges
@@ -67,6 +79,7 @@ class PipelineOptions:
     fit: FitOptions = field(default_factory=FitOptions)
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
     use_kalman: bool = True
+    tracking: TrackingParams | None = field(default_factory=TrackingParams)
     model_grouping: str = "side"
 
     def __post_init__(self) -> None:
@@ -91,6 +104,10 @@ class FrameResult:
         Triangulated dots (left-camera frame, [m]).
     model_id : (N,) int64
         Glove dot id per triangulated dot, -1 unlabelled.
+    scratch_id : (N,) int64
+        The from-scratch (eq. (2) + WTA) label of each dot, before merging with tracking.
+    label_source : (N,) int8
+        0 unlabelled, 1 tracking-by-fitting, 2 from scratch.
     outlier : (N,) bool
         Labelled dots the fit rejected.
     fit : FitResult or None
@@ -104,6 +121,8 @@ class FrameResult:
     status: str
     dots: Dots3D
     model_id: np.ndarray
+    scratch_id: np.ndarray
+    label_source: np.ndarray
     outlier: np.ndarray
     fit: FitResult | None
     ms: dict[str, float]
@@ -118,8 +137,11 @@ class FrameResult:
 
     def record(self) -> PoseRecord:
         """The ``poses.jsonl`` line of this frame."""
-        dots = np.column_stack([self.model_id, self.dots.xyz_cam_m]) if len(self.dots) else (
-            np.zeros((0, 4)))
+        dots = (
+            np.column_stack([self.model_id, self.dots.xyz_cam_m])
+            if len(self.dots)
+            else (np.zeros((0, 4)))
+        )
         rms = None
         if self.fit is not None and self.fit.status == "ok":
             rms = self.fit.inlier_rms_m * 1e3
@@ -136,8 +158,9 @@ class FrameResult:
         )
 
 
-def model_graph_from_glove(glove: Glove, grouping: str = "side", d_th_m: float = 0.020
-                           ) -> ModelGraph:
+def model_graph_from_glove(
+    glove: Glove, grouping: str = "side", d_th_m: float = 0.020
+) -> ModelGraph:
     """The paper's model graph from the glove's rest pose (method.md §4).
 
     ``grouping="side"`` keeps the palm side and the back side as two components;
@@ -145,9 +168,14 @@ def model_graph_from_glove(glove: Glove, grouping: str = "side", d_th_m: float =
     """
     component = glove.side.copy()
     if grouping == "digit":
-        digit = np.array([0 if n == "palm" else 1 + ("thumb", "index", "middle", "ring",
-                                                      "little").index(n.split("_")[0])
-                          for n in glove.link_names])
+        digit = np.array(
+            [
+                0
+                if n == "palm"
+                else 1 + ("thumb", "index", "middle", "ring", "little").index(n.split("_")[0])
+                for n in glove.link_names
+            ]
+        )
         component = component * 6 + digit
     return ModelGraph.from_arrays(glove.ids, glove.p_rest_m, glove.hue_deg, component, d_th_m)
 
@@ -164,18 +192,27 @@ class Pipeline:
     options : PipelineOptions, optional
     """
 
-    def __init__(self, rig: StereoCameras, *, hand: HandModel | None = None,
-                 glove: Glove | None = None, options: PipelineOptions | None = None) -> None:
+    def __init__(
+        self,
+        rig: StereoCameras,
+        *,
+        hand: HandModel | None = None,
+        glove: Glove | None = None,
+        options: PipelineOptions | None = None,
+    ) -> None:
         self.rig = rig
         self.hand = hand or load_hand()
         self.glove = glove or load_glove()
         self.options = options or PipelineOptions()
-        self.model = model_graph_from_glove(self.glove, self.options.model_grouping,
-                                            self.options.identify.d_th_m)
-        self.tracker = HandTracker(self.hand, self.glove, self.options.fit,
-                                   self.options.tracker)
+        self.model = model_graph_from_glove(
+            self.glove, self.options.model_grouping, self.options.identify.d_th_m
+        )
+        self.tracker = HandTracker(self.hand, self.glove, self.options.fit, self.options.tracker)
         self.fitter = self.tracker.fitter
         self._last_time: float | None = None
+        # Camera centres in the left-camera frame: the left origin and −Rᵀ T.
+        R, T = np.asarray(rig.R, dtype=float), np.asarray(rig.T, dtype=float).reshape(3)
+        self._camera_centres = np.stack([np.zeros(3), -R.T @ T])
 
     def reset(self) -> None:
         """Forget the track (the next frame is fitted from scratch)."""
@@ -187,8 +224,9 @@ class Pipeline:
         self._last_time = time_s
         return dt
 
-    def process(self, left_bgr: np.ndarray, right_bgr: np.ndarray, *, frame: int,
-                time_s: float) -> FrameResult:
+    def process(
+        self, left_bgr: np.ndarray, right_bgr: np.ndarray, *, frame: int, time_s: float
+    ) -> FrameResult:
         """Track one stereo pair.
 
         Bad images (wrong size, grey-scale, …) do not raise: the frame gets status
@@ -197,36 +235,84 @@ class Pipeline:
         t0 = time.perf_counter()
         try:
             dots, _graph, labels, ms = identify_stereo_pair(
-                left_bgr, right_bgr, self.rig, self.model, self.options.identify,
-                extract_params=self.options.extract, stereo_params=self.options.stereo)
+                left_bgr,
+                right_bgr,
+                self.rig,
+                self.model,
+                self.options.identify,
+                extract_params=self.options.extract,
+                stereo_params=self.options.stereo,
+            )
         except IdentifyError as exc:
             return self.skip(frame=frame, time_s=time_s, status="error", message=str(exc))
-        labelled = labels.model_id >= 0
         t1 = time.perf_counter()
         dt = self._dt(time_s)
+        merged = self._merge(dots, labels, dt)
+        model_id = merged.model_id
+        labelled = model_id >= 0
+        if merged.lost:
+            log.info(
+                "frame %d: from-scratch labels disagree with the track; re-initialising", frame
+            )
+            self.tracker.reset()
+        t2 = time.perf_counter()
         if self.options.use_kalman:
-            fit = self.tracker.step(labels.model_id[labelled], dots.xyz_cam_m[labelled], dt)
+            fit = self.tracker.step(model_id[labelled], dots.xyz_cam_m[labelled], dt)
         else:
-            fit = self.fitter.fit(labels.model_id[labelled], dots.xyz_cam_m[labelled])
-        ms = {**ms, "fit": (time.perf_counter() - t1) * 1e3,
-              "total": (time.perf_counter() - t0) * 1e3}
+            fit = self.fitter.fit(model_id[labelled], dots.xyz_cam_m[labelled])
+        t3 = time.perf_counter()
+        ms = {**ms, "tracking": (t2 - t1) * 1e3, "fit": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
         outlier = np.zeros(len(dots), dtype=bool)
         outlier[np.flatnonzero(labelled)[fit.outlier]] = True
         status, message = self._status(fit)
-        return FrameResult(frame=frame, time_s=time_s, status=status, dots=dots,
-                           model_id=labels.model_id, outlier=outlier, fit=fit, ms=ms,
-                           message=message)
+        return FrameResult(
+            frame=frame,
+            time_s=time_s,
+            status=status,
+            dots=dots,
+            model_id=model_id,
+            scratch_id=labels.model_id,
+            label_source=merged.source,
+            outlier=outlier,
+            fit=fit,
+            ms=ms,
+            message=message,
+        )
 
-    def skip(self, *, frame: int, time_s: float, status: str = "unreadable",
-             message: str = "") -> FrameResult:
+    def _merge(self, dots: Dots3D, labels: Labels, dt: float) -> MergedLabels:
+        """Tracking-by-fitting labels merged with the from-scratch ones."""
+        params = self.options.tracking
+        pred = self.tracker.peek(dt) if (params and self.options.use_kalman) else None
+        if pred is None:
+            source = np.where(labels.model_id >= 0, 2, 0).astype(np.int8)
+            return MergedLabels(labels.model_id, source, 0, 0, False)
+        q_pred, cov = pred
+        dots_pred = predict_dots(self.hand, self.glove, q_pred, cov)
+        seen = facing_cameras(dots_pred, self._camera_centres)
+        index, _ = label_by_prediction(dots, dots_pred, self.glove.hue_deg, seen, params)
+        return merge_labels(index, labels, self.glove.ids, params)
+
+    def skip(
+        self, *, frame: int, time_s: float, status: str = "unreadable", message: str = ""
+    ) -> FrameResult:
         """A frame with no usable images: predict through it if a track exists."""
         fit = None
         if self.options.use_kalman and self.tracker.tracking:
-            fit = self.tracker.step(np.zeros(0, dtype=np.int64), np.zeros((0, 3)),
-                                    self._dt(time_s))
-        return FrameResult(frame=frame, time_s=time_s, status=status, dots=Dots3D.empty(),
-                           model_id=np.zeros(0, dtype=np.int64),
-                           outlier=np.zeros(0, dtype=bool), fit=fit, ms={}, message=message)
+            fit = self.tracker.step(np.zeros(0, dtype=np.int64), np.zeros((0, 3)), self._dt(time_s))
+        none = np.zeros(0, dtype=np.int64)
+        return FrameResult(
+            frame=frame,
+            time_s=time_s,
+            status=status,
+            dots=Dots3D.empty(),
+            model_id=none,
+            scratch_id=none,
+            label_source=none.astype(np.int8),
+            outlier=none.astype(bool),
+            fit=fit,
+            ms={},
+            message=message,
+        )
 
     @staticmethod
     def _status(fit: FitResult) -> tuple[str, str]:

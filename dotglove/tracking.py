@@ -1,0 +1,257 @@
+"""Tracking-by-fitting: label the next frame's dots from the predicted hand.
+
+The paper identifies every frame from scratch and fails where few neighbours are seen
+(fingertips, self-occlusion, method.md §6). Once the hand is tracked, the Kalman
+prediction says where every glove dot should be: a detected 3D dot takes the label of the
+nearest predicted dot of compatible hue that faces the cameras, within a gate that grows
+with the prediction's uncertainty; where gates overlap the assignment is one-to-one and
+optimal. The from-scratch labels (eq. (2) + WTA) still run: they label what the
+prediction does not explain, and when they confidently disagree with most tracking labels
+the track is wrong and is dropped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
+
+from handmodel import SKIN_LINKS, Glove, HandModel
+from identify import Dots3D, Labels, hue_distance_deg
+
+_K_NEAREST = 4  # candidates per detection: dots are ≥ 5.3 mm apart, gates ≤ 10 mm
+_NO_EDGE = 1e6
+
+
+@dataclass(frozen=True)
+class TrackingParams:
+    """Gates and rules of tracking-by-fitting.
+
+    Attributes
+    ----------
+    gate_m : float
+        Gate radius around a predicted dot when the prediction is certain [m]; dots are at
+        least 5.3 mm apart, so a gate below half that cannot take a neighbour's label.
+    gate_sigmas : float
+        The gate grows by this many standard deviations of the dot's predicted position.
+    max_gate_m : float
+        Largest gate [m].
+    hue_gate_deg : float
+        A detection and a predicted dot must be this close in hue [deg].
+    confident : float
+        From-scratch labels at or above this confidence count as votes on the track.
+    scratch_min_confidence : float
+        From-scratch labels used for dots the prediction does not explain need this.
+    lost_disagreement : float
+        Share of confident from-scratch votes that disagree with the tracking labels above
+        which the track is declared lost (needs ``min_votes`` votes).
+    min_votes : int
+    """
+
+    gate_m: float = 0.0025
+    gate_sigmas: float = 3.0
+    max_gate_m: float = 0.010
+    hue_gate_deg: float = 20.0
+    confident: float = 0.9
+    scratch_min_confidence: float = 0.5
+    lost_disagreement: float = 0.5
+    min_votes: int = 15
+
+
+@dataclass(frozen=True)
+class PredictedDots:
+    """Glove dots at a predicted pose (rigidly attached, as the fit models them).
+
+    Attributes
+    ----------
+    xyz_cam_m : (M, 3) [m], left-camera frame
+    normal_cam : (M, 3) unit normals
+    sigma_m : (M,) standard deviation of each predicted position [m]
+    """
+
+    xyz_cam_m: np.ndarray
+    normal_cam: np.ndarray
+    sigma_m: np.ndarray
+
+
+def predict_dots(
+    hand: HandModel, glove: Glove, q: np.ndarray, cov_tangent: np.ndarray | None = None
+) -> PredictedDots:
+    """Glove dots at ``q`` with position uncertainties from a tangent covariance (26×26)."""
+    model = hand.model
+    data = model.createData()
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    xyz = np.empty((len(glove), 3))
+    nrm = np.empty((len(glove), 3))
+    sigma = np.zeros(len(glove))
+    for k, name in enumerate(SKIN_LINKS):
+        sel = np.flatnonzero(glove.link == k)
+        if sel.size == 0:
+            continue
+        fid = hand.frame_id(name)
+        T = data.oMf[fid]
+        p = glove.p_link_m[sel] @ T.rotation.T + T.translation
+        xyz[sel] = p
+        nrm[sel] = glove.n_link[sel] @ T.rotation.T
+        if cov_tangent is not None:
+            J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+            r = p - T.translation
+            # Point Jacobian: v + ω × r = Jv − [r]× Jω.
+            Jw = J[3:]
+            cross = np.stack(
+                [
+                    r[:, 1, None] * Jw[2] - r[:, 2, None] * Jw[1],
+                    r[:, 2, None] * Jw[0] - r[:, 0, None] * Jw[2],
+                    r[:, 0, None] * Jw[1] - r[:, 1, None] * Jw[0],
+                ],
+                axis=1,
+            )
+            Jp = J[None, :3, :] - cross
+            # trace(Jp P Jpᵀ) per dot, without forming the 3×3 covariances.
+            flat = Jp.reshape(-1, Jp.shape[-1])
+            tr = np.sum((flat @ cov_tangent) * flat, axis=1).reshape(-1, 3).sum(axis=1)
+            sigma[sel] = np.sqrt(np.clip(tr / 3.0, 0.0, None))
+    return PredictedDots(xyz, nrm, sigma)
+
+
+def facing_cameras(pred: PredictedDots, centres_cam_m: np.ndarray) -> np.ndarray:
+    """(M,) whether each predicted dot's normal faces at least one camera centre."""
+    out = np.zeros(len(pred.xyz_cam_m), dtype=bool)
+    for c in np.atleast_2d(centres_cam_m):
+        out |= np.sum(pred.normal_cam * (c - pred.xyz_cam_m), axis=1) > 0.0
+    return out
+
+
+def label_by_prediction(
+    dots: Dots3D,
+    pred: PredictedDots,
+    hue_deg: np.ndarray,
+    candidates: np.ndarray,
+    params: TrackingParams,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Label detections by the nearest compatible predicted dot.
+
+    Parameters
+    ----------
+    dots : Dots3D
+        Detections.
+    pred : PredictedDots
+    hue_deg : (M,) glove dot hues [deg]
+    candidates : (M,) bool, the predicted dots that may be seen (facing the cameras)
+    params : TrackingParams
+
+    Returns
+    -------
+    index : (N,) int64
+        Index into the glove arrays per detection, -1 where none is within its gate.
+    distance_m : (N,) float64
+        Distance to the assigned predicted dot [m] (inf when unassigned).
+    """
+    n = len(dots)
+    index = np.full(n, -1, dtype=np.int64)
+    dist = np.full(n, np.inf)
+    cand = np.flatnonzero(candidates)
+    if n == 0 or cand.size == 0:
+        return index, dist
+    gate = np.clip(params.gate_m + params.gate_sigmas * pred.sigma_m[cand], 0.0, params.max_gate_m)
+    k = min(_K_NEAREST, cand.size)
+    d, kk = cKDTree(pred.xyz_cam_m[cand]).query(
+        dots.xyz_cam_m, k=k, distance_upper_bound=float(gate.max())
+    )
+    d, kk = d.reshape(n, k), kk.reshape(n, k)
+    found = kk < cand.size
+    kk = np.where(found, kk, 0)
+    ok = (
+        found
+        & (d <= gate[kk])
+        & (hue_distance_deg(hue_deg[cand[kk]], dots.hue_deg[:, None]) <= params.hue_gate_deg)
+    )
+    rows, slot = np.nonzero(ok)
+    if rows.size == 0:
+        return index, dist
+    cols = kk[rows, slot]
+    cost = (d[rows, slot] / gate[cols]) ** 2
+    # Most detections have one candidate that nobody else wants: only the rest need the
+    # optimal assignment.
+    per_row = np.bincount(rows, minlength=n)
+    per_col = np.bincount(cols, minlength=cand.size)
+    simple = (per_row[rows] == 1) & (per_col[cols] == 1)
+    index[rows[simple]] = cand[cols[simple]]
+    hard = ~simple
+    if np.any(hard):
+        r, c, w = rows[hard], cols[hard], cost[hard]
+        ur, ri = np.unique(r, return_inverse=True)
+        uc, ci = np.unique(c, return_inverse=True)
+        C = np.full((ur.size, uc.size), _NO_EDGE)
+        C[ri, ci] = w
+        a, b = linear_sum_assignment(C)
+        keep = C[a, b] < _NO_EDGE
+        index[ur[a[keep]]] = cand[uc[b[keep]]]
+    got = index >= 0
+    dist[got] = np.linalg.norm(pred.xyz_cam_m[index[got]] - dots.xyz_cam_m[got], axis=1)
+    return index, dist
+
+
+@dataclass(frozen=True)
+class MergedLabels:
+    """Labels after merging tracking with from-scratch identification.
+
+    Attributes
+    ----------
+    model_id : (N,) int64, glove id per detection or -1
+    source : (N,) int8, 0 none, 1 tracking, 2 from scratch
+    votes : int, confident from-scratch labels on tracked detections
+    disagreements : int, of those, how many name another dot
+    lost : bool, the votes say the track is wrong
+    """
+
+    model_id: np.ndarray
+    source: np.ndarray
+    votes: int
+    disagreements: int
+    lost: bool
+
+
+def merge_labels(
+    track_index: np.ndarray, scratch: Labels, glove_ids: np.ndarray, params: TrackingParams
+) -> MergedLabels:
+    """Tracking labels first; from-scratch labels for what tracking leaves unlabelled."""
+    track_id = np.where(track_index >= 0, glove_ids[np.maximum(track_index, 0)], -1)
+    both = (track_id >= 0) & (scratch.model_id >= 0) & (scratch.confidence >= params.confident)
+    votes = int(np.count_nonzero(both))
+    disagree = int(np.count_nonzero(both & (scratch.model_id != track_id)))
+    lost = votes >= params.min_votes and disagree > params.lost_disagreement * votes
+    if lost:
+        source = np.where(scratch.model_id >= 0, 2, 0).astype(np.int8)
+        return MergedLabels(scratch.model_id.copy(), source, votes, disagree, True)
+    merged = track_id.copy()
+    source = np.where(track_id >= 0, 1, 0).astype(np.int8)
+    free = (
+        (track_id < 0)
+        & (scratch.model_id >= 0)
+        & (scratch.confidence >= params.scratch_min_confidence)
+    )
+    free &= ~np.isin(scratch.model_id, track_id[track_id >= 0])
+    # Two detections must not share a label: keep the more confident from-scratch one.
+    idx = np.flatnonzero(free)
+    order = idx[np.argsort(-scratch.confidence[idx], kind="stable")]
+    _, first = np.unique(scratch.model_id[order], return_index=True)
+    take = order[first]
+    merged[take] = scratch.model_id[take]
+    source[take] = 2
+    return MergedLabels(merged, source, votes, disagree, False)
+
+
+__all__ = [
+    "MergedLabels",
+    "PredictedDots",
+    "TrackingParams",
+    "facing_cameras",
+    "label_by_prediction",
+    "merge_labels",
+    "predict_dots",
+]
