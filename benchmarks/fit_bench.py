@@ -16,7 +16,9 @@ labels replaced by a random wrong id):
 * ``exact_rigid``   rigid, no noise, no drops, no wrong labels (target ≤ 1°, ≤ 1 mm);
 * ``noisy_skinned`` skinned, σ = 1 mm;
 * ``mislabel_10/20/30`` skinned, σ = 1 mm, 30 % dropped, 10/20/30 % wrong ids
-  (target fingertip median ≤ 5 mm at 20 %).
+  (target fingertip median ≤ 5 mm at 20 %);
+* ``sparse_20``     skinned, σ = 1 mm, 85 % dropped (about 70 dots left), 20 % wrong ids:
+  where the temporal prior should matter most.
 
 Variants per scenario: ``kalman`` (:class:`fitting.HandTracker`), ``no_prior``
 (:class:`fitting.HandFitter` warm-started from its own previous estimate, re-initialised
@@ -72,6 +74,7 @@ SCENARIOS = {
     "mislabel_10": (True, 0.001, 0.3, 0.1),
     "mislabel_20": (True, 0.001, 0.3, 0.2),
     "mislabel_30": (True, 0.001, 0.3, 0.3),
+    "sparse_20": (True, 0.001, 0.85, 0.2),
 }
 SCIPY_SCENARIOS = ("exact_rigid", "mislabel_20")
 
@@ -221,19 +224,20 @@ def summarise(joint, tips, ms, statuses, flags=None, extra_ms=None):
 
 
 def run_ours(hand, glove, takes, variant, options):
-    joint, tips, ms, step_ms, statuses = [], [], [], [], []
+    joint, tips, ms, step_ms, cpu_ms, statuses = [], [], [], [], [], []
     tp = fp = fn = 0
     for frames in takes.values():
         tracker = HandTracker(hand, glove, options) if variant == "kalman" else None
         fitter = tracker.fitter if tracker else HandFitter(hand, glove, options)
         prev = None
         for q_true, ids, xyz, wrong in frames:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             if tracker is not None:
                 res = tracker.step(ids, xyz, 1.0 / FPS)
             else:
                 res = fitter.fit(ids, xyz, q_init=prev)
             step_ms.append((time.perf_counter() - t0) * 1e3)
+            cpu_ms.append((time.thread_time() - c0) * 1e3)
             prev = res.q if res.ok else None
             statuses.append(res.status)
             if res.iterations > 0:  # a solve happened (not a bare prediction)
@@ -246,23 +250,36 @@ def run_ours(hand, glove, takes, variant, options):
                 fp += int(np.sum(res.outlier & ~wrong))
                 fn += int(np.sum(~res.outlier & wrong))
     summary = summarise(joint, tips, ms, statuses, (tp, fp, fn), step_ms if tracker else None)
+    # CPU time of the call (fit, plus the filter for "kalman"): unlike wall time it does
+    # not count the time other processes on the same core take.
+    summary["cpu_ms_per_call"] = {
+        "median": float(np.median(cpu_ms)),
+        "p95": float(np.percentile(cpu_ms, 95)),
+    }
     return summary
 
 
 def run_scipy(hand, glove, takes, options, ours_first):
     sp = ScipyFitter(hand, glove, options)
-    joint, tips, ms, statuses = [], [], [], []
+    joint, tips, ms, cpu_ms, statuses = [], [], [], [], []
     for motion, frames in takes.items():
         prev = ours_first[motion]  # frame 0 starts where our initialisation ended
         for q_true, ids, xyz, _ in frames:
+            c0 = time.thread_time()
             q, dt, _ = sp.fit(ids, xyz, prev)
+            cpu_ms.append((time.thread_time() - c0) * 1e3)
             prev = q
             ms.append(dt * 1e3)
             statuses.append("ok")
             j, t = errors(hand, q, q_true)
             joint.append(j)
             tips.append(t)
-    return summarise(joint, tips, ms, statuses)
+    summary = summarise(joint, tips, ms, statuses)
+    summary["cpu_ms_per_call"] = {
+        "median": float(np.median(cpu_ms)),
+        "p95": float(np.percentile(cpu_ms, 95)),
+    }
+    return summary
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -306,9 +323,11 @@ def main(argv: list[str] | None = None) -> int:
     sc = report["scenarios"]
     # Headline figures: speed of the Kalman-tracked fit on the 20 %-mislabel problems.
     report["ms_per_fit"] = sc["mislabel_20"]["kalman"]["ms_per_fit"]
+    report["cpu_ms_per_step"] = sc["mislabel_20"]["kalman"]["cpu_ms_per_call"]
     if "scipy" in sc.get("mislabel_20", {}):
         report["scipy"] = {
             "ms_per_fit": sc["mislabel_20"]["scipy"]["ms_per_fit"],
+            "cpu_ms_per_fit": sc["mislabel_20"]["scipy"]["cpu_ms_per_call"],
             "mislabel_20": {
                 k: sc["mislabel_20"]["scipy"][k] for k in ("joint_deg", "tip_mm", "ms_per_fit")
             },

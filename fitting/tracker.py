@@ -24,10 +24,17 @@ Each frame
    ``max_predicted_frames`` of them, or when a fit with the prior is implausible but a
    fresh fit without it is fine, the tracker re-initialises from the dots.
 
-Tuning (documented defaults; measured on ``synth`` motions at 30 Hz in
-``benchmarks/fit_bench.py``): wrist translation 2 m²/s³, wrist rotation 60 rad²/s³,
-joints 300 rad²/s³ spectral densities, i.e. per-frame prediction standard deviations of
-about 5 mm, 1.4° and 3° for a 1/30 s step and a wrong velocity.
+Tuning
+------
+White-noise-acceleration spectral densities: wrist translation 0.2 m²/s³, wrist rotation
+6 rad²/s³, joints 30 rad²/s³, i.e. per-frame (1/30 s) position standard deviations of
+about 1.6 mm, 0.5° and 1.1° on top of the velocity's own uncertainty. Chosen by a sweep
+of one common factor (0.01× … 10×) on ``synth`` motions at 30 Hz with 1 mm noise and
+20 % wrong labels (``benchmarks/fit_bench.py`` scenarios ``mislabel_20`` and
+``sparse_20``): fingertip error fell from 10× to 0.1× (sparse: median 1.75 → 1.22 mm,
+p95 13.2 → 5.2 mm) and flattened or worsened below (0.03×: p95 5.3 mm, 0.01×: 6.1 mm).
+The synthetic motions are smooth (minimum-jerk); real hands jerk more, so the default
+stays at the upper edge of that optimum.
 """
 
 from __future__ import annotations
@@ -68,9 +75,9 @@ class TrackerOptions:
         Consecutive frames without a usable fit before the track is dropped.
     """
 
-    accel_wrist_m: float = 2.0
-    accel_wrist_rad: float = 60.0
-    accel_joint_rad: float = 300.0
+    accel_wrist_m: float = 0.2
+    accel_wrist_rad: float = 6.0
+    accel_joint_rad: float = 30.0
     initial_velocity_std: tuple[float, float, float] = (0.3, 3.0, 5.0)
     information_floor: float = 1e-2
     max_predicted_frames: int = 10
