@@ -46,7 +46,7 @@ import pinocchio as pin
 from fitting.errors import FitError, NoSolutionFound
 from fitting.initial import ransac_kabsch, robust_kabsch
 from fitting.kinematics import SymbolicKinematics, points_world
-from handmodel import SKIN_LINKS, Glove, HandModel
+from handmodel import SKIN_LINKS, Glove, HandModel, HandModelError
 
 log = logging.getLogger(__name__)
 
@@ -450,8 +450,11 @@ class HandFitter:
             if q_init is not None
             else (prior.q_mean if prior is not None else np.full(27, np.nan))
         )
-        if q_init is not None:
-            fallback = self.hand.clamp(self.hand.check_q(fallback, enforce_limits=False))
+        if q_init is not None or prior is not None:
+            try:
+                fallback = self.hand.clamp(self.hand.check_q(fallback, enforce_limits=False))
+            except HandModelError as exc:
+                raise FitError(f"the start configuration is not valid: {exc}") from exc
         if len(ids) < opt.min_dots:
             msg = f"{len(ids)} labelled dots given, at least {opt.min_dots} needed"
             return self._result(ids, xyz, rows, fallback, "not_enough_dots", msg, t0=t0)

@@ -146,6 +146,8 @@ def test_bad_shapes_and_unknown_ids_are_rejected(fitter):
         fitter.fit(np.arange(4), np.zeros((4, 2)))
     with pytest.raises(FitError, match="match"):
         fitter.fit(np.arange(3), np.zeros((4, 3)))
+    with pytest.raises(FitError, match="start configuration"):
+        fitter.fit(np.arange(7), np.zeros((7, 3)), q_init=np.zeros(27))  # zero quaternion
     with pytest.raises(FitError, match="not on the glove"):
         fitter.fit(np.array([0, 1, 2, 99999, 4, 5, 6]), np.zeros((7, 3)))
 
