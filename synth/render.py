@@ -259,8 +259,7 @@ void main() {
     } else {
         albedo = vec3(pow(glove_albedo, 2.2));
     }
-    vec3 n = normalize(v_normal);
-    if (!gl_FrontFacing) n = -n;
+    vec3 n = normalize(v_normal);  // only outside faces survive culling: n points out
     vec3 to_light = light_pos - v_pos;
     float d2 = dot(to_light, to_light);
     float lambert = max(dot(n, to_light * inversesqrt(d2)), 0.0) * (0.16 / d2);

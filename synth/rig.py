@@ -219,7 +219,7 @@ def load_rig(path: str | Path) -> StereoRig:
                     raise RigError(f"{source}: {key} must be a number")
                 values[key] = node.real()
             else:
-                m = node.mat()
+                m = node.mat() if node.isMap() else None
                 if m is None:
                     raise RigError(f"{source}: {key} is not a matrix")
                 values[key] = m
