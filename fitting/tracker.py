@@ -179,6 +179,26 @@ class HandTracker:
         q = pin.integrate(self.hand.model, self._q_ref, self._kf.x[:_NV, 0])
         return self.hand.clamp(q)
 
+    def peek(self, dt: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """The prediction ``dt`` [s] ahead, without changing the filter.
+
+        Returns
+        -------
+        (q_pred (27,), cov_tangent (26, 26)) or None
+            Predicted configuration (clamped to the limits) and the covariance of its
+            tangent error [m², rad²]; None when not tracking.
+        """
+        if self._q_ref is None:
+            return None
+        if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
+            raise FitError(f"dt must be a positive number of seconds, got {dt!r}")
+        F, Q = self._transition(float(dt))
+        x = F @ self._kf.x
+        P = F @ self._kf.P @ F.T + Q
+        q = self.hand.clamp(pin.integrate(self.hand.model, self._q_ref, x[:_NV, 0]))
+        P_pos = P[:_NV, :_NV]
+        return q, 0.5 * (P_pos + P_pos.T)
+
     def step(self, model_ids: np.ndarray, xyz_cam_m: np.ndarray, dt: float) -> FitResult:
         """Process one frame.
 

@@ -217,6 +217,13 @@ def test_kalman_predicts_through_a_missing_frame(hand, glove):
             assert abs(res.q[pip] - q[pip]) < math.radians(1.0)
     assert statuses == ["ok"] * 6 + ["predicted", "ok"]
     assert tracker.tracking
+    # peek() predicts without consuming: the same answer twice, a larger spread further out.
+    q1, cov1 = tracker.peek(dt)
+    q1b, _ = tracker.peek(dt)
+    _, cov2 = tracker.peek(2 * dt)
+    np.testing.assert_array_equal(q1, q1b)
+    np.testing.assert_allclose(q1[:3], _moving_q(hand, 8 * dt)[:3], atol=1e-3)
+    assert cov1.shape == (26, 26) and np.all(np.diag(cov2) > np.diag(cov1))
 
 
 def test_tracker_drops_the_track_after_too_many_missing_frames(hand, glove):
@@ -230,5 +237,6 @@ def test_tracker_drops_the_track_after_too_many_missing_frames(hand, glove):
         "not_enough_dots",
     ]
     assert not tracker.tracking
+    assert tracker.peek(1 / 30) is None
     with pytest.raises(FitError, match="dt"):
         tracker.step(ids, xyz, 0.0)
