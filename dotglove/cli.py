@@ -1,4 +1,8 @@
-"""The ``dotglove`` command line."""
+"""The ``dotglove`` command line.
+
+Every user error ends as one line ``dotglove: error: …`` and exit status 2; an interrupted
+run exits with 130 after leaving its results valid.
+"""
 
 from __future__ import annotations
 
@@ -7,12 +11,20 @@ import json
 import logging
 import sys
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 from handmodel.errors import DotGloveError
 
 log = logging.getLogger("dotglove")
 
 Command = Callable[[argparse.Namespace], int]
+EXIT_USER_ERROR = 2
+EXIT_INTERRUPTED = 130
+
+
+def _out(doc: Any) -> None:
+    sys.stdout.write((doc if isinstance(doc, str) else json.dumps(doc, indent=2)) + "\n")
 
 
 def _cmd_model(args: argparse.Namespace) -> int:
@@ -20,16 +32,98 @@ def _cmd_model(args: argparse.Namespace) -> int:
 
     hand = load_hand(args.urdf)
     glove = load_glove(args.glove)
-    summary = {
-        "dof": hand.nv,
-        "nq": hand.nq,
-        "joints": list(hand.joint_names),
-        "hand_length_mm": round(hand.dims.length_m * 1e3, 1),
-        "hand_breadth_mm": round(hand.dims.breadth_m * 1e3, 1),
-        "glove": glove_stats(glove),
-    }
-    sys.stdout.write(json.dumps(summary, indent=2) + "\n")
+    _out(
+        {
+            "dof": hand.nv,
+            "nq": hand.nq,
+            "joints": list(hand.joint_names),
+            "hand_length_mm": round(hand.dims.length_m * 1e3, 1),
+            "hand_breadth_mm": round(hand.dims.breadth_m * 1e3, 1),
+            "glove": glove_stats(glove),
+        }
+    )
     return 0
+
+
+def _render_options(args: argparse.Namespace) -> Any:
+    from synth import RenderOptions
+
+    kw: dict[str, Any] = {"seed": args.seed}
+    if args.background:
+        kw["background"] = args.background
+    if args.noise is not None:
+        kw["noise_sigma_dn"] = args.noise
+    return RenderOptions(**kw)
+
+
+def _cmd_synth(args: argparse.Namespace) -> int:
+    from synth import record_to
+
+    path = record_to(
+        args.out,
+        args.motion,
+        args.frames,
+        seed=args.seed,
+        fps=args.fps,
+        options=_render_options(args),
+        layout=args.layout,
+        progress=not args.quiet,
+    )
+    _out(f"wrote take {path} ({args.frames} frames of {args.motion!r})")
+    return 0
+
+
+def _pipeline_options(args: argparse.Namespace) -> Any:
+    from dotglove.pipeline import PipelineOptions
+
+    kw: dict[str, Any] = {}
+    if getattr(args, "no_kalman", False):
+        kw["use_kalman"] = False
+    if getattr(args, "no_tracking", False):
+        kw["tracking"] = None
+    return PipelineOptions(**kw)
+
+
+def _cmd_track(args: argparse.Namespace) -> int:
+    from dotglove.offline import format_summary, track_take
+    from synth import read_take
+
+    if args.live:
+        from dotglove.live import run_live
+
+        return run_live(args)
+    if args.take is None:
+        raise DotGloveError("track needs a TAKE folder (or --live --camera ...)")
+    take = read_take(args.take)
+    summary = track_take(
+        take, args.out, options=_pipeline_options(args), resume=args.resume, progress=not args.quiet
+    )
+    doc = summary.to_json()
+    _out(format_summary(doc))
+    (Path(args.out) / "summary.json").write_text(json.dumps(doc, indent=2) + "\n")
+    return EXIT_INTERRUPTED if summary.interrupted else 0
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from dotglove.offline import evaluate_result, format_summary
+    from synth import load_truth
+
+    truth_path = Path(args.truth)
+    if truth_path.is_dir():
+        truth_path = truth_path / "truth.npz"
+    scores = evaluate_result(args.result, load_truth(truth_path))
+    _out(format_summary(scores))
+    if args.json:
+        Path(args.json).write_text(json.dumps(scores, indent=2) + "\n")
+    else:
+        _out(json.dumps(scores))
+    return 0
+
+
+def _add(sub: Any, name: str, func: Command, help_text: str) -> argparse.ArgumentParser:
+    p = sub.add_parser(name, help=help_text, description=help_text)
+    p.set_defaults(func=func)
+    return p
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -39,10 +133,46 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    p = sub.add_parser("model", help="describe the hand model and the glove")
+
+    p = _add(sub, "model", _cmd_model, "describe the hand model and the glove")
     p.add_argument("--urdf", default=None, help="hand URDF (default: models/right_hand.urdf)")
     p.add_argument("--glove", default=None, help="glove file (default: models/glove.json)")
-    p.set_defaults(func=_cmd_model)
+
+    p = _add(sub, "synth", _cmd_synth, "render a stereo take of the gloved hand with truth")
+    p.add_argument("--motion", required=True, help="motion name (see synth.MOTIONS)")
+    p.add_argument("--frames", type=int, default=60, help="number of frames (default 60)")
+    p.add_argument("--out", required=True, help="take folder to write (new or empty)")
+    p.add_argument("--seed", type=int, default=0, help="seed of motion and image noise")
+    p.add_argument("--fps", type=float, default=30.0)
+    p.add_argument("--layout", choices=("png", "video", "sbs"), default="png")
+    p.add_argument("--background", choices=("black", "grey", "clutter"), default=None)
+    p.add_argument("--noise", type=float, default=None, help="sensor noise std [grey levels]")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+    p = _add(sub, "track", _cmd_track, "track a take (or a live stereo camera)")
+    p.add_argument("take", nargs="?", help="take folder (PNG sequences, videos or SBS video)")
+    p.add_argument("--out", default="out/track", help="output folder (default out/track)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run")
+    p.add_argument("--no-kalman", action="store_true", help="fit every frame on its own")
+    p.add_argument(
+        "--no-tracking",
+        action="store_true",
+        help="identify every frame from scratch (no tracking-by-fitting)",
+    )
+    p.add_argument("--live", action="store_true", help="track a live stereo camera")
+    p.add_argument(
+        "--camera",
+        nargs="+",
+        default=None,
+        help="with --live: two device indices/paths, or one side-by-side device",
+    )
+    p.add_argument("--rig", default=None, help="with --live: the rig YAML of the camera")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+    p = _add(sub, "eval", _cmd_eval, "score a result (poses.jsonl) against a take's truth")
+    p.add_argument("result", help="poses.jsonl or the folder holding it")
+    p.add_argument("truth", help="truth.npz or the take folder holding it")
+    p.add_argument("--json", default=None, help="write the scores to this JSON file")
     return parser
 
 
@@ -50,20 +180,22 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.INFO,
+        level=logging.DEBUG if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    from identify import IdentifyError
+
     try:
         return int(args.func(args))
-    except DotGloveError as exc:
+    except (DotGloveError, IdentifyError) as exc:
         sys.stderr.write(f"dotglove: error: {exc}\n")
-        return 2
+        return EXIT_USER_ERROR
     except KeyboardInterrupt:
         sys.stderr.write("dotglove: interrupted\n")
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -1,0 +1,284 @@
+"""Offline tracking of a take: every frame through the pipeline, results on disk as they come.
+
+``track_take`` writes ``poses.jsonl`` one flushed line per input frame (an unreadable frame
+gets its own line with status ``unreadable``), stops cleanly on SIGINT/SIGTERM after the
+frame in hand, can resume an interrupted run, and at the end writes the exports (NPZ, C3D,
+BVH). ``evaluate_result`` scores a result against a take's truth.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from dotglove.evaluate import FrameTruth, identification_scores, pose_errors
+from dotglove.formats import (
+    PoseRecord,
+    PosesWriter,
+    ResultFileError,
+    export_bvh,
+    export_c3d,
+    export_npz,
+    poses_arrays,
+    read_poses,
+)
+from dotglove.pipeline import Pipeline, PipelineOptions
+from handmodel import Glove, HandModel, load_glove, load_hand
+from synth import Take, TakeError, Truth
+
+log = logging.getLogger(__name__)
+
+STAGES = ("extract", "stereo", "graph", "identify", "tracking", "fit", "total")
+
+
+@dataclass
+class TrackSummary:
+    """What a tracking run did, for a person and as JSON."""
+
+    frames: int = 0
+    processed: int = 0
+    statuses: dict[str, int] = field(default_factory=dict)
+    pipeline_s: float = 0.0
+    ms_per_stage: dict[str, float] = field(default_factory=dict)
+    interrupted: bool = False
+    resumed_from: int = 0
+    outputs: dict[str, str] = field(default_factory=dict)
+    scores: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def fps(self) -> float:
+        """Frames per second of the pipeline alone (reading, rendering and disk excluded)."""
+        return self.processed / self.pipeline_s if self.pipeline_s > 0 else 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "frames": self.frames,
+            "processed": self.processed,
+            "statuses": self.statuses,
+            "fps": round(self.fps, 2),
+            "ms_per_stage": self.ms_per_stage,
+            "interrupted": self.interrupted,
+            "resumed_from": self.resumed_from,
+            "outputs": self.outputs,
+            **self.scores,
+        }
+
+
+@contextmanager
+def _stop_on_signals() -> Iterator[dict[str, bool]]:
+    """A flag set by SIGINT/SIGTERM, so the loop stops after the frame in hand."""
+    flag = {"stop": False}
+
+    def handler(signum: int, _frame: object) -> None:
+        log.warning("received signal %d: stopping after this frame", signum)
+        flag["stop"] = True
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield flag
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def take_header(take: Take, hand: HandModel, glove: Glove) -> dict[str, Any]:
+    """The ``poses.jsonl`` header of a take."""
+    return {
+        "joint_names": list(hand.joint_names),
+        "fps": take.fps,
+        "n_frames": take.n_frames,
+        "take": take.source,
+        "hand": {"length_m": hand.dims.length_m, "breadth_m": hand.dims.breadth_m},
+        "glove_dots": len(glove),
+    }
+
+
+def track_take(
+    take: Take,
+    out_dir: str | Path,
+    *,
+    options: PipelineOptions | None = None,
+    hand: HandModel | None = None,
+    glove: Glove | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    exports: bool = True,
+    on_frame: Any = None,
+) -> TrackSummary:
+    """Track every frame of ``take`` into ``out_dir``.
+
+    Parameters
+    ----------
+    take : Take
+    out_dir : path
+        Created if needed; gets ``poses.jsonl`` and, unless interrupted, ``poses.npz``,
+        ``dots.c3d`` and ``hand.bvh``.
+    options : PipelineOptions, optional
+    hand, glove : optional
+        Default: the committed ones.
+    resume : bool
+        Continue an interrupted ``poses.jsonl`` instead of starting over; the track is
+        re-initialised at the first new frame.
+    progress : bool
+        Show a tqdm progress bar on stderr.
+    exports : bool
+        Write NPZ, C3D and BVH at the end.
+    on_frame : callable, optional
+        Called with ``(FrameResult, left_bgr, right_bgr)`` after each processed frame (for
+        overlays or a live viewer); ``left_bgr`` is None for an unreadable frame.
+    """
+    hand = hand or load_hand()
+    glove = glove or load_glove()
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ResultFileError(f"cannot create output folder {str(out)!r}: {exc.strerror}") from exc
+    pipeline = Pipeline(take.rig, hand=hand, glove=glove, options=options)
+    summary = TrackSummary(frames=take.n_frames)
+    times: dict[str, list[float]] = {s: [] for s in STAGES}
+    poses_path = out / "poses.jsonl"
+    with PosesWriter(poses_path, take_header(take, hand, glove), resume=resume) as writer:
+        start = writer.next_frame
+        summary.resumed_from = start
+        bar = tqdm(
+            total=take.n_frames, initial=start, desc="track", unit="frame", disable=not progress
+        )
+        with _stop_on_signals() as flag:
+            for i in range(start, take.n_frames):
+                t_s = i / take.fps
+                try:
+                    left, right = take.frame(i)
+                except TakeError as exc:
+                    result = pipeline.skip(
+                        frame=i, time_s=t_s, status="unreadable", message=str(exc)
+                    )
+                    left = right = None
+                else:
+                    t0 = time.perf_counter()
+                    result = pipeline.process(left, right, frame=i, time_s=t_s)
+                    summary.pipeline_s += time.perf_counter() - t0
+                    summary.processed += 1
+                    for s in STAGES:
+                        if s in result.ms:
+                            times[s].append(result.ms[s])
+                writer.write(result.record())
+                summary.statuses[result.status] = summary.statuses.get(result.status, 0) + 1
+                if on_frame is not None:
+                    on_frame(result, left, right)
+                bar.update(1)
+                if flag["stop"]:
+                    summary.interrupted = i + 1 < take.n_frames
+                    break
+        bar.close()
+    summary.ms_per_stage = {s: round(float(np.median(v)), 3) for s, v in times.items() if v}
+    summary.outputs["poses"] = str(poses_path)
+    if exports and not summary.interrupted:
+        summary.outputs.update(write_exports(out, hand, glove, take.fps))
+    if take.truth is not None and not summary.interrupted:
+        summary.scores = evaluate_result(poses_path, take.truth, hand, glove)
+    return summary
+
+
+def write_exports(out: Path, hand: HandModel, glove: Glove, fps: float) -> dict[str, str]:
+    """NPZ, C3D and BVH from ``out/poses.jsonl``."""
+    header, records = read_poses(out / "poses.jsonl")
+    q = poses_arrays(records, hand.nq)["q"]
+    return {
+        "npz": str(export_npz(out / "poses.npz", header, records, glove.ids)),
+        "c3d": str(export_c3d(out / "dots.c3d", records, glove.ids, fps)),
+        "bvh": str(export_bvh(out / "hand.bvh", hand, q, fps)),
+    }
+
+
+def fingertip_dot_ids(glove: Glove, hand: HandModel, within_m: float = 0.012) -> np.ndarray:
+    """Glove ids of the dots on distal phalanges within ``within_m`` of the tip."""
+    T = hand.placements(
+        hand.rest_q(), tuple(f"{d}_tip" for d in ("thumb", "index", "middle", "ring", "little"))
+    )
+    tips = np.array([t.translation for t in T.values()])
+    d = np.linalg.norm(glove.p_rest_m[:, None, :] - tips[None], axis=2).min(axis=1)
+    distal = np.char.endswith(glove.link_names.astype(str), "_distal")
+    return glove.ids[distal & (d <= within_m)]
+
+
+def evaluate_records(
+    records: list[PoseRecord], truth: Truth, hand: HandModel, glove: Glove
+) -> dict[str, Any]:
+    """Identification precision/recall and pose errors of records against truth."""
+    if len(records) != truth.n_frames:
+        raise ResultFileError(
+            f"the result has {len(records)} frames but the truth has {truth.n_frames}"
+        )
+    truths = [
+        FrameTruth(
+            truth.dot_ids, truth.xyz_cam_m[f], truth.visible_left[f] & truth.visible_right[f]
+        )
+        for f in range(truth.n_frames)
+    ]
+    q = poses_arrays(records, hand.nq)["q"]
+    return {
+        "identification": identification_scores(records, truths, fingertip_dot_ids(glove, hand)),
+        "pose": pose_errors(hand, q, truth.q),
+    }
+
+
+def evaluate_result(
+    result: str | Path, truth: Truth, hand: HandModel | None = None, glove: Glove | None = None
+) -> dict[str, Any]:
+    """Scores of a ``poses.jsonl`` (or a folder holding one) against a take's truth."""
+    path = Path(result)
+    if path.is_dir():
+        path = path / "poses.jsonl"
+    _, records = read_poses(path)
+    return evaluate_records(records, truth, hand or load_hand(), glove or load_glove())
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """A short table for a person."""
+    lines = []
+    if "frames" in summary:
+        st = ", ".join(f"{k} {v}" for k, v in sorted(summary.get("statuses", {}).items()))
+        lines.append(f"frames      {summary['frames']} ({st})")
+    if summary.get("fps"):
+        lines.append(f"speed       {summary['fps']:.1f} fps (pipeline only)")
+    ident = summary.get("identification")
+    if ident and ident.get("precision") is not None:
+        lines.append(
+            f"labels      precision {ident['precision']:.1%}, recall "
+            f"{ident['recall']:.1%} of {ident['matched']} triangulated dots"
+        )
+        tips = ident.get("fingertips") or {}
+        if tips.get("precision") is not None:
+            lines.append(
+                f"fingertips  precision {tips['precision']:.1%}, recall {tips['recall']:.1%}"
+            )
+    pose = summary.get("pose")
+    if pose and pose["joint_deg"]["median"] is not None:
+        lines.append(
+            f"joints      median {pose['joint_deg']['median']:.2f}°, p95 "
+            f"{pose['joint_deg']['p95']:.2f}°"
+        )
+        lines.append(
+            f"fingertips  median {pose['fingertip_mm']['median']:.2f} mm, p95 "
+            f"{pose['fingertip_mm']['p95']:.2f} mm"
+        )
+        lines.append(
+            f"wrist       median {pose['wrist_mm']['median']:.2f} mm, "
+            f"{pose['wrist_deg']['median']:.2f}°"
+        )
+    for name, p in summary.get("outputs", {}).items():
+        lines.append(f"{name:<11} {p}")
+    return "\n".join(lines)
+
+
+__all__ = ["TrackSummary", "evaluate_result", "format_summary", "track_take", "write_exports"]
