@@ -8,12 +8,13 @@
         {"frame": 12, "time_s": 0.4, "status": "ok", "q": [27 numbers] | null,
          "wrist": {"p_m": [x, y, z], "quat_xyzw": [qx, qy, qz, qw]} | null,
          "dots": [[model_id, x, y, z], ...], "outliers": [model_id, ...],
-         "rms_mm": 1.3, "ms": {"extract": …, "total": …}, "message": ""}
+         "rms_mm": 1.3, "message": ""}
 
     Positions are metres in the left-camera frame; ``model_id`` is the glove dot id or
     ``-1`` for a dot that was triangulated but not labelled. Each line is flushed when
     written, so an interrupted run leaves a valid file up to its last finished frame; a
-    torn last line (a kill during a write) is ignored by :func:`read_poses`.
+    torn last line (a kill during a write) is ignored by :func:`read_poses`. Timings are
+    not in this file (they go to ``summary.json``), so the same input gives the same bytes.
 """
 
 from __future__ import annotations
@@ -64,8 +65,6 @@ class PoseRecord:
         Model ids the fit rejected as outliers.
     rms_mm : float or None
         RMS distance of the inlier dots to their model points [mm].
-    ms : dict
-        Time per stage [ms].
     message : str
         Why a frame is not ``ok``, for a person.
     """
@@ -77,7 +76,6 @@ class PoseRecord:
     dots: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     outliers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     rms_mm: float | None = None
-    ms: dict[str, float] = field(default_factory=dict)
     message: str = ""
 
     def to_json(self) -> dict[str, Any]:
@@ -93,7 +91,6 @@ class PoseRecord:
             "dots": [[int(d[0]), *_r(d[1:])] for d in self.dots],
             "outliers": [int(i) for i in self.outliers],
             "rms_mm": None if self.rms_mm is None else round(float(self.rms_mm), 4),
-            "ms": {k: round(float(v), 3) for k, v in self.ms.items()},
             "message": self.message,
         }
 
@@ -109,7 +106,6 @@ class PoseRecord:
             dots=dots,
             outliers=np.asarray(doc.get("outliers", []), dtype=np.int64),
             rms_mm=doc.get("rms_mm"),
-            ms=dict(doc.get("ms", {})),
             message=str(doc.get("message", "")),
         )
 

@@ -153,7 +153,6 @@ class FrameResult:
             dots=dots,
             outliers=self.model_id[self.outlier],
             rms_mm=rms,
-            ms=self.ms,
             message=self.message,
         )
 

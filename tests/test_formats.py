@@ -48,7 +48,6 @@ def records(hand, n, rng):
                 dots=dots,
                 outliers=np.array([int(dots[1, 0])]),
                 rms_mm=1.5,
-                ms={"total": 3.0},
             )
         )
     return out
