@@ -106,6 +106,8 @@ class FrameResult:
         Glove dot id per triangulated dot, -1 unlabelled.
     scratch_id : (N,) int64
         The from-scratch (eq. (2) + WTA) label of each dot, before merging with tracking.
+    track_id : (N,) int64
+        The tracking-by-fitting label alone (-1 where the prediction explains nothing).
     label_source : (N,) int8
         0 unlabelled, 1 tracking-by-fitting, 2 from scratch.
     outlier : (N,) bool
@@ -122,6 +124,7 @@ class FrameResult:
     dots: Dots3D
     model_id: np.ndarray
     scratch_id: np.ndarray
+    track_id: np.ndarray
     label_source: np.ndarray
     outlier: np.ndarray
     fit: FitResult | None
@@ -209,6 +212,8 @@ class Pipeline:
         self.tracker = HandTracker(self.hand, self.glove, self.options.fit, self.options.tracker)
         self.fitter = self.tracker.fitter
         self._last_time: float | None = None
+        self._index_of_id = np.full(int(self.glove.ids.max()) + 1, -1, dtype=np.int64)
+        self._index_of_id[self.glove.ids] = np.arange(len(self.glove))
         # Camera centres in the left-camera frame: the left origin and −Rᵀ T.
         R, T = np.asarray(rig.R, dtype=float), np.asarray(rig.T, dtype=float).reshape(3)
         self._camera_centres = np.stack([np.zeros(3), -R.T @ T])
@@ -271,6 +276,7 @@ class Pipeline:
             dots=dots,
             model_id=model_id,
             scratch_id=labels.model_id,
+            track_id=merged.track_id,
             label_source=merged.source,
             outlier=outlier,
             fit=fit,
@@ -284,12 +290,17 @@ class Pipeline:
         pred = self.tracker.peek(dt) if (params and self.options.use_kalman) else None
         if pred is None:
             source = np.where(labels.model_id >= 0, 2, 0).astype(np.int8)
-            return MergedLabels(labels.model_id, source, 0, 0, False)
+            none = np.full(len(dots), -1, dtype=np.int64)
+            return MergedLabels(labels.model_id, none, source, 0, 0, False)
         q_pred, cov = pred
         dots_pred = predict_dots(self.hand, self.glove, q_pred, cov)
         seen = facing_cameras(dots_pred, self._camera_centres)
         index, _ = label_by_prediction(dots, dots_pred, self.glove.hue_deg, seen, params)
-        return merge_labels(index, labels, self.glove.ids, params)
+        ok = labels.model_id >= 0
+        named = np.where(ok, self._index_of_id[np.maximum(labels.model_id, 0)], -1)
+        gap = np.full(len(dots), np.inf)
+        gap[ok] = np.linalg.norm(dots_pred.xyz_cam_m[named[ok]] - dots.xyz_cam_m[ok], axis=1)
+        return merge_labels(index, labels, self.glove.ids, params, gap)
 
     def skip(
         self, *, frame: int, time_s: float, status: str = "unreadable", message: str = ""
@@ -306,6 +317,7 @@ class Pipeline:
             dots=Dots3D.empty(),
             model_id=none,
             scratch_id=none,
+            track_id=none,
             label_source=none.astype(np.int8),
             outlier=none.astype(bool),
             fit=fit,

@@ -45,6 +45,9 @@ class TrackingParams:
         From-scratch labels at or above this confidence count as votes on the track.
     scratch_min_confidence : float
         From-scratch labels used for dots the prediction does not explain need this.
+    scratch_gate_m : float
+        ... and the dot they name must be predicted within this distance [m] of the
+        detection: a wrong from-scratch label usually names a dot far away.
     lost_disagreement : float
         Share of confident from-scratch votes that disagree with the tracking labels above
         which the track is declared lost (needs ``min_votes`` votes).
@@ -57,6 +60,7 @@ class TrackingParams:
     hue_gate_deg: float = 20.0
     confident: float = 0.9
     scratch_min_confidence: float = 0.5
+    scratch_gate_m: float = 0.010
     lost_disagreement: float = 0.5
     min_votes: int = 15
 
@@ -203,6 +207,7 @@ class MergedLabels:
     Attributes
     ----------
     model_id : (N,) int64, glove id per detection or -1
+    track_id : (N,) int64, the tracking-by-fitting label alone (-1 where none)
     source : (N,) int8, 0 none, 1 tracking, 2 from scratch
     votes : int, confident from-scratch labels on tracked detections
     disagreements : int, of those, how many name another dot
@@ -210,6 +215,7 @@ class MergedLabels:
     """
 
     model_id: np.ndarray
+    track_id: np.ndarray
     source: np.ndarray
     votes: int
     disagreements: int
@@ -217,9 +223,18 @@ class MergedLabels:
 
 
 def merge_labels(
-    track_index: np.ndarray, scratch: Labels, glove_ids: np.ndarray, params: TrackingParams
+    track_index: np.ndarray,
+    scratch: Labels,
+    glove_ids: np.ndarray,
+    params: TrackingParams,
+    scratch_distance_m: np.ndarray | None = None,
 ) -> MergedLabels:
-    """Tracking labels first; from-scratch labels for what tracking leaves unlabelled."""
+    """Tracking labels first; from-scratch labels for what tracking leaves unlabelled.
+
+    ``scratch_distance_m`` (N,) is the distance from each detection to the predicted
+    position of the dot its from-scratch label names (inf when unlabelled); labels beyond
+    ``params.scratch_gate_m`` are not taken while the track holds.
+    """
     track_id = np.where(track_index >= 0, glove_ids[np.maximum(track_index, 0)], -1)
     both = (track_id >= 0) & (scratch.model_id >= 0) & (scratch.confidence >= params.confident)
     votes = int(np.count_nonzero(both))
@@ -227,7 +242,7 @@ def merge_labels(
     lost = votes >= params.min_votes and disagree > params.lost_disagreement * votes
     if lost:
         source = np.where(scratch.model_id >= 0, 2, 0).astype(np.int8)
-        return MergedLabels(scratch.model_id.copy(), source, votes, disagree, True)
+        return MergedLabels(scratch.model_id.copy(), track_id, source, votes, disagree, True)
     merged = track_id.copy()
     source = np.where(track_id >= 0, 1, 0).astype(np.int8)
     free = (
@@ -236,6 +251,8 @@ def merge_labels(
         & (scratch.confidence >= params.scratch_min_confidence)
     )
     free &= ~np.isin(scratch.model_id, track_id[track_id >= 0])
+    if scratch_distance_m is not None:
+        free &= scratch_distance_m <= params.scratch_gate_m
     # Two detections must not share a label: keep the more confident from-scratch one.
     idx = np.flatnonzero(free)
     order = idx[np.argsort(-scratch.confidence[idx], kind="stable")]
@@ -243,7 +260,7 @@ def merge_labels(
     take = order[first]
     merged[take] = scratch.model_id[take]
     source[take] = 2
-    return MergedLabels(merged, source, votes, disagree, False)
+    return MergedLabels(merged, track_id, source, votes, disagree, False)
 
 
 __all__ = [
