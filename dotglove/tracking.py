@@ -51,6 +51,9 @@ class TrackingParams:
     lost_disagreement : float
         Share of confident from-scratch votes that disagree with the tracking labels above
         which the track is declared lost (needs ``min_votes`` votes).
+    min_tracked_share : float
+        The track is also lost when the prediction explains less than this share of the
+        detections (a jump, a wrong track; needs ``min_votes`` detections).
     min_votes : int
     """
 
@@ -62,6 +65,7 @@ class TrackingParams:
     scratch_min_confidence: float = 0.5
     scratch_gate_m: float = 0.010
     lost_disagreement: float = 0.5
+    min_tracked_share: float = 0.5
     min_votes: int = 15
 
 
@@ -211,7 +215,7 @@ class MergedLabels:
     source : (N,) int8, 0 none, 1 tracking, 2 from scratch
     votes : int, confident from-scratch labels on tracked detections
     disagreements : int, of those, how many name another dot
-    lost : bool, the votes say the track is wrong
+    lost : bool, the votes (or too few tracked detections) say the track is wrong
     """
 
     model_id: np.ndarray
@@ -239,7 +243,10 @@ def merge_labels(
     both = (track_id >= 0) & (scratch.model_id >= 0) & (scratch.confidence >= params.confident)
     votes = int(np.count_nonzero(both))
     disagree = int(np.count_nonzero(both & (scratch.model_id != track_id)))
-    lost = votes >= params.min_votes and disagree > params.lost_disagreement * votes
+    tracked = int(np.count_nonzero(track_id >= 0))
+    lost = (votes >= params.min_votes and disagree > params.lost_disagreement * votes) or (
+        track_id.size >= params.min_votes and tracked < params.min_tracked_share * track_id.size
+    )
     if lost:
         source = np.where(scratch.model_id >= 0, 2, 0).astype(np.int8)
         return MergedLabels(scratch.model_id.copy(), track_id, source, votes, disagree, True)

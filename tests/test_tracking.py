@@ -182,3 +182,14 @@ def test_merge_declares_loss_when_confident_votes_disagree(glove):
     assert lost.lost
     np.testing.assert_array_equal(lost.model_id, wrong)
     assert np.all(lost.source == 2)
+
+
+def test_merge_declares_loss_when_the_prediction_explains_too_little(glove):
+    track = np.full(100, -1)
+    track[:20] = np.arange(20)  # a jump: the prediction explains a fifth of the dots
+    scratch = labels(np.arange(100, 200), np.full(100, 0.3))  # no confident votes
+    m = merge_labels(track, scratch, glove.ids, TrackingParams())
+    assert m.lost
+    np.testing.assert_array_equal(m.model_id, np.arange(100, 200))
+    track[:60] = np.arange(60)
+    assert not merge_labels(track, scratch, glove.ids, TrackingParams()).lost
