@@ -1,0 +1,39 @@
+"""See tracked hands: a meshcat scene (live and as a static HTML replay) and 2D overlays.
+
+``viewer`` depends only on ``handmodel``; results come in as plain arrays in a
+:class:`FrameView`, cameras as a :class:`StereoRig` (or any object with its attributes).
+"""
+
+from viewer.frame import FrameView, StereoRig, ViewerError
+from viewer.live import LiveViewer
+from viewer.overlay import (
+    BONES,
+    CameraView,
+    draw_overlay,
+    skeleton_points,
+    write_overlay_pngs,
+    write_overlay_video,
+)
+from viewer.replay import animate, export_html, replay_html
+from viewer.scene import COLOR_MODES, HandScene, dot_colors, hue_rgb, stand_in_frame
+
+__all__ = [
+    "BONES",
+    "COLOR_MODES",
+    "CameraView",
+    "FrameView",
+    "HandScene",
+    "LiveViewer",
+    "StereoRig",
+    "ViewerError",
+    "animate",
+    "dot_colors",
+    "draw_overlay",
+    "export_html",
+    "hue_rgb",
+    "replay_html",
+    "skeleton_points",
+    "stand_in_frame",
+    "write_overlay_pngs",
+    "write_overlay_video",
+]
