@@ -14,15 +14,15 @@ import cv2
 import numpy as np
 
 from ._errors import IdentifyError
+from ._kernels import dot_regions
 
-__all__ = ["Dots2D", "ExtractParams", "extract_dots", "glove_mask"]
+__all__ = ["Dots2D", "ExtractParams", "extract_dots"]
 
 _log = logging.getLogger(__name__)
 _KERNEL3 = np.ones((3, 3), dtype=np.uint8)
 # cos / sin of OpenCV's 8-bit hue (degrees / 2), indexed by hue 0..255
 _COS_H = np.cos(np.arange(256) * (np.pi / 90.0))
 _SIN_H = np.sin(np.arange(256) * (np.pi / 90.0))
-_NEIGHBOURS8 = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
 
 
 @dataclass(frozen=True)
@@ -68,6 +68,11 @@ class ExtractParams:
             val = getattr(self, name)
             if not 0 <= val <= 255:
                 raise IdentifyError(f"ExtractParams.{name} must be in 0..255; received {val!r}")
+        if self.v_min_dot > self.v_th:
+            raise IdentifyError(
+                "ExtractParams needs v_min_dot <= v_th (a glove pixel is brighter than the "
+                f"darkest dot pixel); received v_min_dot={self.v_min_dot!r}, v_th={self.v_th!r}"
+            )
         if not 0 <= self.canny_low <= self.canny_high:
             raise IdentifyError(
                 "ExtractParams needs 0 <= canny_low <= canny_high; received "
@@ -150,35 +155,53 @@ def _check_image(image_bgr: object) -> np.ndarray:
     return np.ascontiguousarray(image_bgr)
 
 
-def glove_mask(s: np.ndarray, v: np.ndarray, params: ExtractParams) -> np.ndarray:
-    """Glove region R_D u R_G from the S and V planes (method.md §2).
-
-    Threshold ``(s > s_th and v > v_min_dot) or v > v_th``, then
-    ``glove_close_iterations`` dilations and as many erosions.
-
-    Parameters
-    ----------
-    s, v : (H, W) uint8
-        Saturation and value planes (0..255).
-    params : ExtractParams
+def _glove_region(
+    img: np.ndarray, p: ExtractParams
+) -> tuple[np.ndarray, tuple[int, int, int, int] | None, np.ndarray | None]:
+    """Glove mask, the padded box around it and the HSV image inside that box.
 
     Returns
     -------
-    (H, W) bool
+    mask : (H, W) bool
+    box : (x0, y0, x1, y1) [px] or None when the mask is empty
+    hsv : (y1 - y0, x1 - x0, 3) uint8 or None
+
+    Same result as thresholding and closing the whole image, for less: every glove
+    pixel has v > v_min_dot (both of its conditions imply it; ``ExtractParams`` keeps
+    v_th >= v_min_dot), i.e. some channel > v_min_dot, so the HSV conversion and the
+    thresholds run only inside the box of those pixels (found on the raw bytes), and
+    the closing only inside the box of the thresholded region, padded by more than
+    ``glove_close_iterations`` so that nothing outside it could change.
     """
-    bright = cv2.threshold(v, params.v_th, 1, cv2.THRESH_BINARY)[1]
-    m = cv2.bitwise_or(_dot_pixels(s, v, params), bright)
-    if params.glove_close_iterations:
-        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _KERNEL3, iterations=params.glove_close_iterations)
-    return m.view(bool)
-
-
-def _dot_pixels(s: np.ndarray, v: np.ndarray, params: ExtractParams) -> np.ndarray:
-    """uint8 0/1 mask of R_D pixels: s > s_th and v > v_min_dot."""
-    return cv2.bitwise_and(
-        cv2.threshold(s, params.s_th, 1, cv2.THRESH_BINARY)[1],
-        cv2.threshold(v, params.v_min_dot, 1, cv2.THRESH_BINARY)[1],
-    )
+    hh, ww = img.shape[:2]
+    mask = np.zeros((hh, ww), dtype=np.uint8)
+    pad = 2 + max(p.close_iterations, p.glove_close_iterations)
+    any_bright = cv2.threshold(img.reshape(hh, ww * 3), p.v_min_dot, 255, cv2.THRESH_BINARY)[1]
+    bx, by, bw, bh = cv2.boundingRect(any_bright)
+    if bw == 0 or bh == 0:
+        return mask.view(bool), None, None
+    ox0, oy0 = max(bx // 3 - pad, 0), max(by - pad, 0)
+    ox1, oy1 = min((bx + bw + 2) // 3 + pad, ww), min(by + bh + pad, hh)
+    hsv = cv2.cvtColor(img[oy0:oy1, ox0:ox1], cv2.COLOR_BGR2HSV)
+    dot_px = cv2.inRange(hsv, (0, p.s_th + 1, p.v_min_dot + 1), (255, 255, 255))
+    if p.v_th < 255:
+        dot_px = cv2.bitwise_or(dot_px, cv2.inRange(hsv, (0, 0, p.v_th + 1), (255, 255, 255)))
+    x0, y0, bw, bh = cv2.boundingRect(dot_px)
+    if bw == 0 or bh == 0:
+        return mask.view(bool), None, None
+    # the mask's box in image coordinates, padded (still inside the HSV box's padding
+    # wherever the image allows)
+    x1, y1 = min(ox0 + x0 + bw + pad, ww), min(oy0 + y0 + bh + pad, hh)
+    x0, y0 = max(ox0 + x0 - pad, 0), max(oy0 + y0 - pad, 0)
+    mask[oy0:oy1, ox0:ox1] = dot_px
+    roi = mask[y0:y1, x0:x1]
+    if p.glove_close_iterations:
+        roi = cv2.morphologyEx(roi, cv2.MORPH_CLOSE, _KERNEL3, iterations=p.glove_close_iterations)
+    # inRange gives 0 / 255: store 0 / 1 so that the uint8 buffer is a valid bool array
+    np.minimum(roi, 1, out=mask[y0:y1, x0:x1])
+    x0c, y0c = max(x0, ox0), max(y0, oy0)
+    x1c, y1c = min(x1, ox1), min(y1, oy1)
+    return mask.view(bool), (x0c, y0c, x1c, y1c), hsv[y0c - oy0 : y1c - oy0, x0c - ox0 : x1c - ox0]
 
 
 def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> Dots2D:
@@ -190,6 +213,11 @@ def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> 
     s > s_th as dots. Each dot's node is its centroid with its mean colour: the centroid
     is weighted by ``s - s_th`` over the dot's saturated pixels, its own region grown by
     the edge ring (so it is sub-pixel), and the hue is the circular mean.
+
+    Speed (same result as running every step on the whole image): the HSV image is
+    converted once; everything after the glove mask runs only inside the glove's padded
+    bounding box (no dot can lie outside it); the region statistics, the growth over the
+    edge ring and the weighted means are one compiled pass (:func:`_kernels.dot_regions`).
 
     Parameters
     ----------
@@ -210,86 +238,40 @@ def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> 
     """
     p = ExtractParams() if params is None else params
     img = _check_image(image_bgr)
-    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
-    h, s, v = cv2.split(hsv)
-    mask = glove_mask(s, v, p)
-    # Dots lie inside the glove region: work on its bounding box only (pure speed-up).
-    x0, y0, bw, bh = cv2.boundingRect(mask.view(np.uint8))
-    if bw == 0 or bh == 0:
+    mask, box, hsv = _glove_region(img, p)
+    if box is None:
         return _empty_dots(mask)
-    pad = 2 + p.close_iterations
-    x0, y0 = max(x0 - pad, 0), max(y0 - pad, 0)
-    x1, y1 = min(x0 + bw + 2 * pad, s.shape[1]), min(y0 + bh + 2 * pad, s.shape[0])
-    h, s, v = h[y0:y1, x0:x1], s[y0:y1, x0:x1], v[y0:y1, x0:x1]
-
+    x0, y0 = box[0], box[1]
+    h, s, v = cv2.split(hsv)
     edges = cv2.bitwise_or(
         cv2.Canny(s, p.canny_low, p.canny_high), cv2.Canny(v, p.canny_low, p.canny_high)
     )
     if p.close_iterations:
         edges = cv2.morphologyEx(edges, cv2.MORPH_CLOSE, _KERNEL3, iterations=p.close_iterations)
     # Regions enclosed by edges; label 0 is the edge pixels themselves.
-    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(
+    n_lab, labels = cv2.connectedComponents(
         cv2.bitwise_not(edges), connectivity=4, ltype=cv2.CV_32S
     )
-    area = stats[:, cv2.CC_STAT_AREA]
-
-    sat = _dot_pixels(s, v, p)
-    nz = cv2.findNonZero(sat)
-    if nz is None:
-        return _empty_dots(mask)
-    xs, ys = nz[:, 0, 0].astype(np.intp), nz[:, 0, 1].astype(np.intp)
-    lab = labels[ys, xs]
-    n_sat = np.bincount(lab, minlength=n_lab)
-    keep = (
-        (area >= p.min_area_px)
-        & (area <= p.max_area_px)
-        & (n_sat >= p.min_saturated_fraction * area)
+    u, vv, hue, cnt = dot_regions(
+        labels,
+        n_lab,
+        s,
+        v,
+        h,
+        p.s_th,
+        p.v_min_dot,
+        p.min_area_px,
+        p.max_area_px,
+        p.min_saturated_fraction,
+        p.close_iterations + 1,
+        _COS_H,
+        _SIN_H,
     )
-    keep[0] = False
-    kept = np.flatnonzero(keep)
-    n = kept.size
-    if n == 0:
+    if u.size == 0:
         _log.debug("extract_dots: no dot regions among %d regions", n_lab - 1)
         return _empty_dots(mask)
-
-    # Grow each kept region over its edge ring: a saturated edge pixel joins the dot
-    # found among its 8 neighbours (repeated once per closing iteration + 1).
-    lut = np.zeros(n_lab, dtype=np.int64)
-    lut[kept] = np.arange(1, n + 1)
-    dot_of_px = lut[lab]
-    _hh, ww = labels.shape
-    # 1-px zero border so that neighbour look-ups need no bounds checks (flat indices).
-    padded = cv2.copyMakeBorder(labels, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0).ravel()
-    flat = (ys + 1) * (ww + 2) + (xs + 1)
-    offsets = [dy * (ww + 2) + dx for dy, dx in _NEIGHBOURS8]
-    for _ in range(p.close_iterations + 1):
-        todo = np.flatnonzero((dot_of_px == 0) & (lab == 0))
-        if todo.size == 0:
-            break
-        ft = flat[todo]
-        best = np.zeros(todo.size, dtype=np.int64)
-        for off in offsets:
-            np.maximum(best, lut[padded[ft + off]], out=best)
-        dot_of_px[todo] = best
-        # pixels adopted in this round act as dot pixels in the next one
-        adopted = best > 0
-        padded[ft[adopted]] = kept[best[adopted] - 1]
-        lab = lab.copy()
-        lab[todo[adopted]] = kept[best[adopted] - 1]
-    sel = dot_of_px > 0
-    dot_of_px = dot_of_px[sel] - 1
-    ys_d, xs_d = ys[sel], xs[sel]
-    w = s[ys_d, xs_d].astype(np.float64) - p.s_th
-    wsum = np.bincount(dot_of_px, weights=w, minlength=n)
-    u = np.bincount(dot_of_px, weights=w * xs_d, minlength=n) / wsum + x0
-    vv = np.bincount(dot_of_px, weights=w * ys_d, minlength=n) / wsum + y0
-    hp = h[ys_d, xs_d]
-    cs = np.bincount(dot_of_px, weights=w * _COS_H[hp], minlength=n)
-    sn = np.bincount(dot_of_px, weights=w * _SIN_H[hp], minlength=n)
-    hue = np.rad2deg(np.arctan2(sn, cs)) % 360.0
-    cnt = np.bincount(dot_of_px, minlength=n).astype(np.float64)
     return Dots2D(
-        uv_px=np.column_stack([u, vv]),
+        uv_px=np.column_stack([u + x0, vv + y0]),
         hue_deg=hue,
         area_px=cnt,
         glove_mask=mask,

@@ -13,6 +13,7 @@ from scipy.spatial import cKDTree
 from ._cameras import StereoCameras, check_cameras
 from ._errors import IdentifyError
 from ._hue import PAPER_HUES_DEG, hue_class
+from ._kernels import segments_inside, sorted_csr
 from .extract import ExtractParams, extract_dots
 from .stereo import Dots3D, StereoParams, match_stereo
 
@@ -26,6 +27,7 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
+_EMPTY_SLOT_HUE_DEG = 1.0e4
 
 
 def neighbour_edges(xyz_m: np.ndarray, d_th_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -47,7 +49,7 @@ def neighbour_edges(xyz_m: np.ndarray, d_th_m: float) -> tuple[np.ndarray, np.nd
     e = cKDTree(xyz_m).query_pairs(d_th_m, output_type="ndarray").astype(np.int64)
     if e.size == 0:
         return np.zeros((0, 2), dtype=np.int64), np.zeros(0)
-    e = e[np.lexsort((e[:, 1], e[:, 0]))]
+    e = e[np.argsort(e[:, 0] * len(xyz_m) + e[:, 1])]
     d = np.linalg.norm(xyz_m[e[:, 0]] - xyz_m[e[:, 1]], axis=1)
     return e, d
 
@@ -66,34 +68,11 @@ def edges_to_csr(
     indices : (2E,) int64 neighbour node of each entry
     nbr_d_m : (2E,) float64 distance [m] of each entry
     """
-    src = np.concatenate([edges[:, 0], edges[:, 1]])
-    dst = np.concatenate([edges[:, 1], edges[:, 0]])
-    dd = np.concatenate([d_m, d_m])
-    order = np.lexsort((dst, dd, src))
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(src, minlength=n), out=indptr[1:])
-    return indptr, dst[order].astype(np.int64), dd[order]
-
-
-def _segments_inside(
-    uv_a: np.ndarray, uv_b: np.ndarray, mask: np.ndarray, step_px: float
-) -> np.ndarray:
-    """True for segments ``uv_a[e] -> uv_b[e]`` whose samples all lie inside ``mask``."""
-    n = len(uv_a)
-    if n == 0:
-        return np.zeros(0, dtype=bool)
-    length = np.linalg.norm(uv_b - uv_a, axis=1)
-    n_s = np.maximum(np.ceil(length / step_px).astype(np.int64), 1) + 1
-    seg = np.repeat(np.arange(n), n_s)
-    start = np.cumsum(n_s) - n_s
-    k = np.arange(seg.size) - start[seg]
-    t = (k / (n_s[seg] - 1))[:, None]
-    pts = np.rint(uv_a[seg] * (1.0 - t) + uv_b[seg] * t).astype(np.int64)
-    h, w = mask.shape
-    inside = (pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)
-    inside[inside] = mask[pts[inside, 1], pts[inside, 0]]
-    bad = np.bincount(seg[~inside], minlength=n)
-    return bad == 0
+    return sorted_csr(
+        np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2),
+        np.ascontiguousarray(d_m, dtype=np.float64),
+        int(n),
+    )
 
 
 @dataclass(frozen=True)
@@ -190,12 +169,11 @@ def build_data_graph(
             cam = check_cameras(cams)
             cam.check_image_shape(ml.shape, "the glove mask")
         if edges.size:
-            keep = _segments_inside(
-                dots.uv_left_px[edges[:, 0]], dots.uv_left_px[edges[:, 1]], ml, mask_step_px
-            )
-            keep &= _segments_inside(
-                dots.uv_right_px[edges[:, 0]], dots.uv_right_px[edges[:, 1]], mr, mask_step_px
-            )
+            keep = np.ones(len(edges), dtype=bool)
+            for uv, m in ((dots.uv_left_px, ml), (dots.uv_right_px, mr)):
+                segments_inside(
+                    np.ascontiguousarray(uv, dtype=np.float64), edges, m, mask_step_px, keep
+                )
             edges, d = edges[keep], d[keep]
     indptr, indices, nbr_d = edges_to_csr(edges, d, n)
     return DataGraph(
@@ -344,6 +322,34 @@ class ModelGraph:
                     - 180.0
                 ),
             )
+        return cache[key]
+
+    def padded_hue_table(self, classes_deg: Sequence[float] = PAPER_HUES_DEG) -> np.ndarray:
+        """Neighbours per node and hue class in fixed-width slots (cached per class set).
+
+        Returns
+        -------
+        (M, K, W, 2) float64
+            ``[i, k, w]`` = (hue offset [deg] from class k's centre, distance [m]) of the
+            w-th neighbour of node i in class k, by distance; W is the largest such count.
+            Unused slots hold a hue offset of 1e4 deg (never the max of eq. (1)/(2)).
+        """
+        key = ("padded", *(float(c) for c in classes_deg))
+        cache = self._tables
+        if key not in cache:
+            _, ptr, nd, off = self.hue_tables(classes_deg)
+            m, k1 = ptr.shape
+            cnt = np.diff(ptr, axis=1)
+            width = max(int(cnt.max()) if cnt.size else 0, 1)
+            table = np.zeros((m, k1 - 1, width, 2))
+            table[..., 0] = _EMPTY_SLOT_HUE_DEG
+            # slot of every tabled entry: its rank within its (node, class) run
+            flat_run = np.repeat(np.arange(cnt.size), cnt.ravel())
+            slot = np.arange(flat_run.size) - np.repeat(ptr[:, :-1].ravel(), cnt.ravel())
+            node, cls = np.divmod(flat_run, k1 - 1)
+            table[node, cls, slot, 0] = off
+            table[node, cls, slot, 1] = nd
+            cache[key] = table
         return cache[key]
 
 

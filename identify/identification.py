@@ -12,7 +12,7 @@ from scipy.optimize import linear_sum_assignment
 
 from ._errors import IdentifyError
 from ._hue import PAPER_HUES_DEG, hue_class
-from ._kernels import group_top_two, pair_log_scores, winner_takes_all
+from ._kernels import break_ties, group_top_two, pair_log_scores, winner_takes_all
 from .graph import DataGraph, ModelGraph
 
 __all__ = ["IdentifyParams", "Labels", "candidate_pairs", "identify", "log_scores"]
@@ -210,7 +210,7 @@ def log_scores(
     if pi.size == 0:
         return np.zeros(0)
     classes = np.asarray(params.hue_classes_deg, dtype=np.float64)
-    _, m_ptr, m_nd, m_off = model.hue_tables(params.hue_classes_deg)
+    m_table = model.padded_hue_table(params.hue_classes_deg)
     node_cls = hue_class(data.hue_deg, classes)
     d_cls = node_cls[data.indices]
     # hues as signed offsets from their class centre (same class -> plain difference)
@@ -222,9 +222,7 @@ def log_scores(
         np.ascontiguousarray(pj, dtype=np.int64),
         np.ascontiguousarray(model.hue_deg, dtype=np.float64),
         np.ascontiguousarray(data.hue_deg, dtype=np.float64),
-        m_ptr,
-        m_nd,
-        m_off,
+        m_table,
         np.ascontiguousarray(data.indptr, dtype=np.int64),
         np.ascontiguousarray(d_cls, dtype=np.int64),
         np.ascontiguousarray(data.nbr_d_m, dtype=np.float64),
@@ -280,7 +278,10 @@ def identify(data: DataGraph, model: ModelGraph, params: IdentifyParams | None =
         xyz = data.xyz_m
         rank = np.empty(n, dtype=np.int64)
         rank[np.lexsort((xyz[:, 2], xyz[:, 1], xyz[:, 0]))] = np.arange(n)
-        order = np.lexsort((rank[pj], pi, -s))
+        # quicksort on the score, then the tie-break within equal scores (rare): a full
+        # 3-key lexsort of ~20k pairs cost ~2 ms here
+        order = np.argsort(-s)
+        break_ties(order, s, pi, rank[pj])
         chosen = winner_takes_all(order, pi, pj, len(model), n)
     else:
         chosen = _optimal(pi, pj, s, len(model), n)

@@ -10,7 +10,7 @@ import numpy as np
 
 from ._cameras import StereoCameras, check_cameras
 from ._errors import IdentifyError
-from ._hue import hue_distance_deg
+from ._kernels import mutual_best, stereo_candidates, triangulate_dlt
 from .extract import Dots2D
 
 __all__ = ["Dots3D", "StereoParams", "match_stereo", "triangulate", "undistort_normalised"]
@@ -127,8 +127,9 @@ def triangulate(
     """Linear triangulation (DLT) from undistorted normalised coordinates.
 
     Solves the four DLT equations of ``P1 = [I | 0]``, ``P2 = [R | T]`` for the
-    inhomogeneous point in the least-squares sense, for all points at once (numpy;
-    ``cv2.triangulatePoints`` takes an SVD per point and was ~10x slower here).
+    inhomogeneous point in the least-squares sense (3x3 normal equations in closed
+    form per point, compiled: :func:`_kernels.triangulate_dlt`; ``cv2.triangulatePoints``
+    takes an SVD per point and was ~10x slower here).
 
     Parameters
     ----------
@@ -143,22 +144,12 @@ def triangulate(
     """
     if len(xn_left) == 0:
         return np.zeros((0, 3))
-    P2 = np.hstack([R, np.asarray(T, dtype=np.float64).reshape(3, 1)])
-    n = len(xn_left)
-    # Rows x * P[2] - P[0], y * P[2] - P[1] of both cameras, P1 = [I | 0], P2 = [R | T].
-    A = np.empty((n, 4, 4))
-    A[:, 0] = -np.eye(4)[0]
-    A[:, 0, 0:3] += xn_left[:, 0:1] * np.eye(4)[2, :3]
-    A[:, 1] = -np.eye(4)[1]
-    A[:, 1, 0:3] += xn_left[:, 1:2] * np.eye(4)[2, :3]
-    A[:, 2] = xn_right[:, 0:1] * P2[2] - P2[0]
-    A[:, 3] = xn_right[:, 1:2] * P2[2] - P2[1]
-    # Inhomogeneous linear least squares (X, 1): batched 3x3 normal equations.
-    M = A[:, :, :3]
-    b = -A[:, :, 3]
-    MtM = np.einsum("nki,nkj->nij", M, M)
-    Mtb = np.einsum("nki,nk->ni", M, b)
-    return np.linalg.solve(MtM, Mtb[..., None])[..., 0]
+    return triangulate_dlt(
+        np.ascontiguousarray(xn_left, dtype=np.float64).reshape(-1, 2),
+        np.ascontiguousarray(xn_right, dtype=np.float64).reshape(-1, 2),
+        np.ascontiguousarray(R, dtype=np.float64),
+        np.ascontiguousarray(T, dtype=np.float64).reshape(3),
+    )
 
 
 def _skew(t: np.ndarray) -> np.ndarray:
@@ -215,23 +206,29 @@ def match_stereo(
     lines = np.column_stack([xl, np.ones(len(xl))]) @ E.T  # (Nl, 3) lines in right image
     lines /= np.hypot(lines[:, 0], lines[:, 1])[:, None]
     f_right = 0.5 * (cam.K_right[0, 0] + cam.K_right[1, 1])
-    epi = np.abs(lines[:, :2] @ xr.T + lines[:, 2:3]) * f_right  # (Nl, Nr) [px]
-    dh = hue_distance_deg(left.hue_deg[:, None], right.hue_deg[None, :])
-    il, ir = np.nonzero((epi <= p.epipolar_band_px) & (dh <= p.hue_gate_deg))
+    il, ir, epi, dh = stereo_candidates(
+        lines,
+        xr,
+        np.ascontiguousarray(left.hue_deg, dtype=np.float64),
+        np.ascontiguousarray(right.hue_deg, dtype=np.float64),
+        f_right,
+        p.epipolar_band_px,
+        p.hue_gate_deg,
+    )
     if il.size == 0:
         return Dots3D.empty()
     X = triangulate(xl[il], xr[ir], cam.R, cam.T)
     z_right = X @ cam.R[2] + cam.T[2]
     ok = (X[:, 2] >= p.z_min_m) & (X[:, 2] <= p.z_max_m) & (z_right > 0)
-    il, ir, X = il[ok], ir[ok], X[ok]
+    if not ok.all():
+        il, ir, X, epi, dh = il[ok], ir[ok], X[ok], epi[ok], dh[ok]
     if il.size == 0:
         return Dots3D.empty()
-    cost = (epi[il, ir] / p.epipolar_band_px) ** 2 + (dh[il, ir] / p.hue_gate_deg) ** 2
+    cost = (epi / p.epipolar_band_px) ** 2 + (dh / p.hue_gate_deg) ** 2
 
-    keep = _unambiguous(il, ir, cost, len(left), len(right), p.ambiguity_margin)
+    # candidates come sorted by il, so the kept pairs are sorted by index_left
+    keep = mutual_best(il, ir, cost, len(left), len(right), p.ambiguity_margin)
     il, ir, X = il[keep], ir[keep], X[keep]
-    order = np.argsort(il, kind="stable")
-    il, ir, X = il[order], ir[order], X[order]
     ang = np.deg2rad(np.stack([left.hue_deg[il], right.hue_deg[ir]]))
     hue = np.rad2deg(np.arctan2(np.sin(ang).sum(0), np.cos(ang).sum(0))) % 360.0
     _log.debug("match_stereo: %d left, %d right, %d pairs", len(left), len(right), il.size)
@@ -242,34 +239,4 @@ def match_stereo(
         uv_right_px=right.uv_px[ir],
         index_left=il.astype(np.int64),
         index_right=ir.astype(np.int64),
-    )
-
-
-def _best_two(owner: np.ndarray, cost: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per owner: index (into cost) of the cheapest entry and the second-lowest cost."""
-    order = np.lexsort((cost, owner))
-    o_sorted = owner[order]
-    first = np.ones(order.size, dtype=bool)
-    first[1:] = o_sorted[1:] != o_sorted[:-1]
-    best = np.full(n, -1, dtype=np.int64)
-    best[o_sorted[first]] = order[first]
-    second = np.full(n, np.inf)
-    is_second = np.zeros(order.size, dtype=bool)
-    is_second[1:] = first[:-1] & ~first[1:]
-    second[o_sorted[is_second]] = cost[order[is_second]]
-    return best, second
-
-
-def _unambiguous(
-    il: np.ndarray, ir: np.ndarray, cost: np.ndarray, nl: int, nr: int, margin: float
-) -> np.ndarray:
-    """Boolean mask of candidate pairs that are mutual best with the given margin."""
-    best_l, second_l = _best_two(il, cost, nl)
-    best_r, second_r = _best_two(ir, cost, nr)
-    idx = np.arange(il.size)
-    return (
-        (best_l[il] == idx)
-        & (best_r[ir] == idx)
-        & (second_l[il] - cost >= margin)
-        & (second_r[ir] - cost >= margin)
     )
