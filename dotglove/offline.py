@@ -90,13 +90,15 @@ def _stop_on_signals() -> Iterator[dict[str, bool]]:
             signal.signal(s, h)
 
 
-def take_header(take: Take, hand: HandModel, glove: Glove) -> dict[str, Any]:
-    """The ``poses.jsonl`` header of a take."""
+def poses_header(
+    hand: HandModel, glove: Glove, *, fps: float, n_frames: int, source: str
+) -> dict[str, Any]:
+    """The ``poses.jsonl`` header of a recording."""
     return {
         "joint_names": list(hand.joint_names),
-        "fps": take.fps,
-        "n_frames": take.n_frames,
-        "take": take.source,
+        "fps": fps,
+        "n_frames": n_frames,
+        "take": source,
         "hand": {"length_m": hand.dims.length_m, "breadth_m": hand.dims.breadth_m},
         "glove_dots": len(glove),
     }
@@ -147,7 +149,8 @@ def track_take(
     summary = TrackSummary(frames=take.n_frames)
     times: dict[str, list[float]] = {s: [] for s in STAGES}
     poses_path = out / "poses.jsonl"
-    with PosesWriter(poses_path, take_header(take, hand, glove), resume=resume) as writer:
+    header = poses_header(hand, glove, fps=take.fps, n_frames=take.n_frames, source=take.source)
+    with PosesWriter(poses_path, header, resume=resume) as writer:
         start = writer.next_frame
         summary.resumed_from = start
         bar = tqdm(
