@@ -1,0 +1,174 @@
+"""viewer/ in a real browser: headless chromium screenshots of the live viewer and the replay.
+
+The hand is "drawn" when the screenshot has many coloured (skin, dots) pixels inside the
+box where the hand's geometry projects through meshcat's default camera (75° vertical
+field of view, looking at the scene's target from ``view_offset_cam_m``), and few outside;
+the background, the controls bar and the frusta are grey or thin.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from handmodel import load_glove, load_hand
+from viewer import FrameView, HandScene, LiveViewer, StereoRig, export_html, stand_in_frame
+from viewer.scene import R_MESHCAT_CV
+
+pytestmark = pytest.mark.browser
+
+W, H = 1024, 768
+CHROMIUM = shutil.which("chromium")
+R_FACING = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
+K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
+
+
+def screenshot(url: str, out: Path, tmp: Path) -> np.ndarray:
+    """Render ``url`` in headless chromium; return the BGR screenshot."""
+    if CHROMIUM is None:
+        pytest.skip("chromium is not installed (scripts/test installs it with apt-get)")
+    profile = tmp / f"profile-{out.stem}"
+    profile.mkdir()
+    args = [
+        CHROMIUM,
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        f"--user-data-dir={profile}",
+        f"--window-size={W},{H}",
+        "--virtual-time-budget=5000",
+        f"--screenshot={out}",
+        url,
+    ]
+    proc = subprocess.Popen(
+        args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True
+    )
+    try:
+        _, err = proc.communicate(timeout=90)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)  # chromium's helpers share its session
+        proc.communicate()
+        pytest.fail(f"chromium did not finish rendering {url} within 90 s")
+    img = cv2.imread(str(out))
+    assert img is not None and img.shape == (H, W, 3), err.decode(errors="replace")[-2000:]
+    return img
+
+
+def coloured(img: np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels with chroma; the background gradient and the GUI are grey."""
+    i = img.astype(int)
+    return (i.max(axis=2) - i.min(axis=2)) > 40
+
+
+def skin(img: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the hand's tan (R > G > B, moderately saturated), not a printed dot's
+    fully saturated hue."""
+    i = img.astype(int)
+    b, g, r = i[..., 0], i[..., 1], i[..., 2]
+    top, chroma = i.max(axis=2), i.max(axis=2) - i.min(axis=2)
+    return (r > g) & (g > b) & (chroma > 25) & (chroma < 0.55 * top)
+
+
+def expected_box(scene: HandScene, frame: FrameView, pad_px: float = 40.0) -> tuple[int, ...]:
+    """(u0, v0, u1, v1) [px] around the hand's geometry centres and the frame's dots, as
+    meshcat's camera sees them."""
+    centres = np.array([T[:3, 3] for _, T in scene.geometry_poses(frame.q)])
+    pts_cv = np.vstack([centres, frame.dots_xyz_cam_m])
+    X = (pts_cv - scene.target_cam_m) @ R_MESHCAT_CV.T
+    eye = R_MESHCAT_CV @ scene.view_offset_cam_m
+    f = -eye / np.linalg.norm(eye)
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    d = X - eye
+    z = d @ f
+    focal = (H / 2) / np.tan(np.radians(75.0) / 2)
+    px = W / 2 + focal * (d @ r) / z
+    py = H / 2 - focal * (d @ u) / z
+    return (
+        int(px.min() - pad_px),
+        int(py.min() - pad_px),
+        int(px.max() + pad_px),
+        int(py.max() + pad_px),
+    )
+
+
+def assert_hand_drawn(img: np.ndarray, box: tuple[int, ...]) -> None:
+    u0, v0, u1, v1 = box
+    region = np.s_[max(v0, 0) : v1, max(u0, 0) : u1]
+    hand_px = int(skin(img)[region].sum())
+    assert hand_px > 10000, f"only {hand_px} skin pixels where the hand should be {box}"
+    mask = coloured(img)
+    inside, total = int(mask[region].sum()), int(mask.sum())
+    assert inside > 0.97 * total, f"{total - inside} of {total} coloured pixels outside {box}"
+
+
+@pytest.fixture(scope="module")
+def hand():
+    return load_hand()
+
+
+@pytest.fixture(scope="module")
+def poses(hand):
+    open_q = hand.configuration(
+        hand.neutral_q()[7:], R_world_wrist=R_FACING, p_world_wrist_m=[0, 0.08, 0.4]
+    )
+    fist = {j: 1.4 for j in hand.joint_names if j.endswith(("mcp_flex", "pip", "dip"))}
+    fist_q = hand.configuration(fist, R_world_wrist=R_FACING, p_world_wrist_m=[0, 0.08, 0.4])
+    return open_q, fist_q
+
+
+def differing(a: np.ndarray, b: np.ndarray) -> int:
+    return int((np.abs(a.astype(int) - b.astype(int)).max(axis=2) > 30).sum())
+
+
+def test_live_viewer_draws_the_hand_and_follows_the_pose(hand, poses, tmp_path):
+    glove = load_glove()
+    rig = StereoRig(K, K, np.eye(3), [-0.06, 0.0, 0.0], (640, 480))
+    frames = [stand_in_frame(hand, glove, q) for q in poses]
+    shots = []
+    with LiveViewer(hand, glove, rig=rig) as viewer:
+        for i, frame in enumerate(frames):
+            viewer.show(frame)
+            shots.append(screenshot(viewer.url, tmp_path / f"live{i}.png", tmp_path))
+        scene = viewer.scene
+    for frame, img in zip(frames, shots, strict=True):
+        assert_hand_drawn(img, expected_box(scene, frame))
+    assert differing(*shots) > 3000
+
+
+def test_static_html_draws_the_hand_without_a_server(hand, poses, tmp_path):
+    glove = load_glove()
+    frames = [stand_in_frame(hand, glove, q) for q in poses]
+    scene = HandScene(hand)
+    shots = {}
+    for name, take, play in (
+        ("open", [frames[0]], True),
+        ("fist", [frames[1]], True),
+        ("played", frames, True),  # plays once and stays on its last frame
+        ("paused", frames, False),  # shows frame 0
+    ):
+        path = export_html(hand, take, tmp_path / f"{name}.html", fps=10, play=play)
+        shots[name] = screenshot(path.as_uri(), tmp_path / f"{name}.png", tmp_path)
+    assert_hand_drawn(shots["open"], expected_box(scene, frames[0]))
+    assert_hand_drawn(shots["fist"], expected_box(scene, frames[1]))
+    assert differing(shots["open"], shots["fist"]) > 3000
+    # The time slider's animation really moves the hand from frame 0 to the last frame.
+    assert differing(shots["played"], shots["fist"]) < 0.2 * differing(
+        shots["played"], shots["open"]
+    )
+    assert differing(shots["paused"], shots["open"]) < 0.2 * differing(
+        shots["paused"], shots["fist"]
+    )
