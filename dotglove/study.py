@@ -241,8 +241,8 @@ class ConditionResult:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            **asdict(self.condition),
             **self.row(),
+            **asdict(self.condition),  # rate as a number or null, prior as a bool
             "pose": self.pose,
             "statuses": self.statuses,
         }
@@ -744,6 +744,18 @@ def plot_study(result: StudyResult, path: str | Path, metric: str = "fingertip_m
                     key=lambda r: r.condition.rate or 0.0,
                 )
                 pts = [(r.error_rate * 100, r.pose[metric]["median"]) for r in rows]
+                # No pose at all (every fit rejected): an x on the top edge.
+                lost = [x for x, y in pts if y is None]
+                if lost:
+                    ax.plot(
+                        lost,
+                        [0.97] * len(lost),
+                        "x",
+                        color=colours[kind],
+                        ms=8 if prior else 5,
+                        transform=ax.get_xaxis_transform(),
+                        label="_nolegend_",
+                    )
                 pts = [(x, y) for x, y in pts if y is not None and y > 0]
                 if not pts:
                     continue
@@ -757,7 +769,7 @@ def plot_study(result: StudyResult, path: str | Path, metric: str = "fingertip_m
                     label=kind if prior else "_nolegend_",
                 )
         ax.set_title(f"{title} (solid/filled: Kalman prior; dashed/hollow: none)", fontsize=9)
-        ax.set_xlabel(f"identification error rate: {title} [%]")
+        ax.set_xlabel(f"identification error rate: {title} [%]  (x on top: no pose)")
         ax.grid(True, alpha=0.3)
         if metric == "fingertip_mm":
             ax.axhline(result.options.tip_threshold_mm, color="k", lw=0.8, ls=":")
