@@ -15,7 +15,14 @@ from viewer.overlay import (
     write_overlay_video,
 )
 from viewer.replay import animate, export_html, replay_html
-from viewer.scene import COLOR_MODES, HandScene, dot_colors, hue_rgb, stand_in_frame
+from viewer.scene import (
+    COLOR_MODES,
+    HandScene,
+    dot_colors,
+    glove_positions,
+    hue_rgb,
+    stand_in_frame,
+)
 
 __all__ = [
     "BONES",
@@ -30,6 +37,7 @@ __all__ = [
     "dot_colors",
     "draw_overlay",
     "export_html",
+    "glove_positions",
     "hue_rgb",
     "replay_html",
     "skeleton_points",
