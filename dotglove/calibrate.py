@@ -754,6 +754,14 @@ class RigCheck:
         (NaN without matches).
     verdict : str
         ``"good"``, ``"marginal"``, ``"bad"`` or ``"inconclusive"`` (too few matches).
+
+    Notes
+    -----
+    Only errors across the epipolar lines show: a rotation about the baseline-normal axis
+    (yaw, for a horizontal pair) or a wrong baseline length moves dots along their lines
+    and changes depths, not this figure. With a badly wrong rig some matches are wrong
+    pairs that happen to lie near the line, so the median is then a lower bound and
+    ``n_matches`` drops.
     """
 
     n_frames: int
