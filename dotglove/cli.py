@@ -104,6 +104,50 @@ def _cmd_track(args: argparse.Namespace) -> int:
     return EXIT_INTERRUPTED if summary.interrupted else 0
 
 
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from dotglove.demo import format_summary, run_demo
+
+    doc = run_demo(args.out, seed=args.seed, live=args.live, progress=not args.quiet)
+    _out(f"dotglove demo: {', '.join(doc['clips'])}")
+    _out(format_summary(doc))
+    return 0
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from dotglove.evaluate import FrameTruth
+    from dotglove.formats import read_poses
+    from dotglove.present import views_of_records, write_html
+    from handmodel import load_glove, load_hand
+    from synth import load_rig, read_take
+
+    result = Path(args.result)
+    poses = result / "poses.jsonl" if result.is_dir() else result
+    header, records = read_poses(poses)
+    hand, glove = load_hand(), load_glove()
+    rig, truths, q_truth = None, None, None
+    if args.take:
+        take = read_take(args.take)
+        rig = take.rig
+        if take.truth is not None:
+            t = take.truth
+            truths = [
+                FrameTruth(t.dot_ids, t.xyz_cam_m[f], t.visible_left[f] & t.visible_right[f])
+                for f in range(t.n_frames)
+            ]
+            q_truth = t.q
+    elif args.rig:
+        rig = load_rig(args.rig)
+    if args.color_mode == "correct" and truths is None:
+        raise DotGloveError("--color-mode correct needs --take with a truth.npz")
+    views = views_of_records(records, glove, truths, q_truth, stride=args.stride)
+    if not views:
+        raise DotGloveError(f"{poses} has no frame with a pose to show")
+    fps = float(header.get("fps") or 30.0) / args.stride
+    path = write_html(args.html, hand, glove, views, rig, fps, color_mode=args.color_mode)
+    _out(f"wrote {path} ({len(views)} frames); open it in a browser")
+    return 0
+
+
 def _cmd_eval(args: argparse.Namespace) -> int:
     from dotglove.offline import evaluate_result, format_summary
     from synth import load_truth
@@ -138,6 +182,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--urdf", default=None, help="hand URDF (default: models/right_hand.urdf)")
     p.add_argument("--glove", default=None, help="glove file (default: models/glove.json)")
 
+    p = _add(
+        sub, "demo", _cmd_demo, "render a short take, track it and show the result (the main job)"
+    )
+    p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--live", action="store_true", help="also show it in the live viewer")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
     p = _add(sub, "synth", _cmd_synth, "render a stereo take of the gloved hand with truth")
     p.add_argument("--motion", required=True, help="motion name (see synth.MOTIONS)")
     p.add_argument("--frames", type=int, default=60, help="number of frames (default 60)")
@@ -167,7 +219,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --live: two device indices/paths, or one side-by-side device",
     )
     p.add_argument("--rig", default=None, help="with --live: the rig YAML of the camera")
+    p.add_argument("--view", action="store_true", help="with --live: open the meshcat viewer")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+    p = _add(sub, "view", _cmd_view, "write a tracked result as a self-contained HTML replay")
+    p.add_argument("result", help="poses.jsonl or the folder holding it")
+    p.add_argument("--html", required=True, help="the HTML file to write")
+    p.add_argument("--take", default=None, help="the take (for the rig, truth ghost, colours)")
+    p.add_argument("--rig", default=None, help="rig YAML, to draw the cameras (without --take)")
+    p.add_argument("--color-mode", choices=("hue", "correct", "outlier"), default="hue")
+    p.add_argument("--stride", type=int, default=1, help="keep every K-th frame")
 
     p = _add(sub, "eval", _cmd_eval, "score a result (poses.jsonl) against a take's truth")
     p.add_argument("result", help="poses.jsonl or the folder holding it")

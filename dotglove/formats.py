@@ -23,6 +23,7 @@ import itertools
 import json
 import logging
 import os
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -328,7 +329,11 @@ def export_bvh(path: str | Path, hand: HandModel, q: np.ndarray, fps: float) -> 
             M = data.liMi[j]
             if j == 1:
                 values += list(M.translation * 1000.0)
-            values += list(Rotation.from_matrix(M.rotation).as_euler(_EULER, degrees=True))
+            with warnings.catch_warnings():
+                # At ±90° the ZXY split is not unique; scipy's choice still reproduces R.
+                warnings.filterwarnings("ignore", "Gimbal lock detected", UserWarning)
+                euler = Rotation.from_matrix(M.rotation).as_euler(_EULER, degrees=True)
+            values += list(euler)
         lines.append(" ".join(f"{v:.6f}" for v in values))
     Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
     return Path(path)

@@ -74,7 +74,7 @@ class TrackSummary:
 
 
 @contextmanager
-def _stop_on_signals() -> Iterator[dict[str, bool]]:
+def stop_on_signals() -> Iterator[dict[str, bool]]:
     """A flag set by SIGINT/SIGTERM, so the loop stops after the frame in hand."""
     flag = {"stop": False}
 
@@ -156,7 +156,7 @@ def track_take(
         bar = tqdm(
             total=take.n_frames, initial=start, desc="track", unit="frame", disable=not progress
         )
-        with _stop_on_signals() as flag:
+        with stop_on_signals() as flag:
             for i in range(start, take.n_frames):
                 t_s = i / take.fps
                 try:

@@ -174,3 +174,90 @@ def test_bad_images_give_an_error_status_not_a_crash(hand, glove):
     res = pipeline.process(left[:100], right[:100], frame=1, time_s=0.03)
     assert res.status == "error"
     assert isinstance(take, Take)
+
+
+def test_demo_writes_everything(tmp_path):
+    from dotglove.demo import run_demo
+
+    doc = run_demo(tmp_path / "demo", clips=(("pinch", 4), ("fist", 4)), progress=False)
+    assert doc["frames"] == 8
+    for name in (
+        "poses.jsonl",
+        "overlay.mp4",
+        "overlay.png",
+        "viewer.html",
+        "summary.json",
+        "dots.c3d",
+        "hand.bvh",
+        "poses.npz",
+    ):
+        assert (tmp_path / "demo" / name).stat().st_size > 0, name
+    assert doc["identification"]["precision"] > 0.8
+    html = (tmp_path / "demo" / "viewer.html").read_text()
+    assert "<html" in html.lower() and "http://" not in html.split("<script", 1)[0]
+
+
+def test_view_writes_a_replay(pinch_take, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["track", str(pinch_take), "--out", str(out), "-q"]) == 0
+    html = tmp_path / "replay.html"
+    assert (
+        main(
+            [
+                "view",
+                str(out),
+                "--html",
+                str(html),
+                "--take",
+                str(pinch_take),
+                "--color-mode",
+                "correct",
+            ]
+        )
+        == 0
+    )
+    assert "6 frames" in capsys.readouterr().out
+    assert html.stat().st_size > 100_000
+    assert (
+        main(["view", str(out), "--html", str(tmp_path / "x.html"), "--color-mode", "correct"]) == 2
+    )
+
+
+def test_live_tracking_from_video_devices(pinch_take, tmp_path, capsys):
+    take = read_take(pinch_take)
+    videos = tmp_path / "videos"
+    write_take(videos, take.iter_frames(), take.rig, take.fps, layout="video")
+    out = tmp_path / "live"
+    code = main(
+        [
+            "track",
+            "--live",
+            "--camera",
+            str(videos / "left.mp4"),
+            str(videos / "right.mp4"),
+            "--rig",
+            str(videos / "rig.yaml"),
+            "--out",
+            str(out),
+        ]
+    )
+    assert code == 0
+    assert "tracked 6 frames" in capsys.readouterr().out
+    _, records = read_poses(out / "poses.jsonl")
+    assert len(records) == 6
+    assert sum(r.status == "ok" for r in records) >= 5
+    assert (
+        main(
+            [
+                "track",
+                "--live",
+                "--camera",
+                str(tmp_path / "nope.mp4"),
+                "--rig",
+                str(videos / "rig.yaml"),
+                "--out",
+                str(out),
+            ]
+        )
+        == 2
+    )

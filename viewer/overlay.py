@@ -154,8 +154,9 @@ def draw_overlay(
         front = dict(zip(names, camera.depth(xyz) > 1e-3, strict=True))
         for a, b in BONES:
             if front[a] and front[b]:
-                cv2.line(out, _pt(uv[a]), _pt(uv[b]), (255, 255, 255), 3, cv2.LINE_AA)
-                cv2.line(out, _pt(uv[a]), _pt(uv[b]), (40, 40, 40), 1, cv2.LINE_AA)
+                # Dark edge, bright core: visible on the white glove and the black room.
+                cv2.line(out, _pt(uv[a]), _pt(uv[b]), (20, 20, 20), 4, cv2.LINE_AA)
+                cv2.line(out, _pt(uv[a]), _pt(uv[b]), (0, 230, 255), 2, cv2.LINE_AA)
         for n in names:
             if front[n]:
                 cv2.circle(out, _pt(uv[n]), 3, (0, 200, 255), -1, cv2.LINE_AA)

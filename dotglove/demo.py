@@ -1,0 +1,142 @@
+"""``dotglove demo``: render a short take, track it, score it, and show it.
+
+The embedded default: three clips (wrist rotation palm-up ↔ palm-down, fist close/open, a
+pinch) rendered by ``synth`` with the committed hand and glove, tracked by the full
+pipeline, scored against the rendered truth. Writes the tracked results (``poses.jsonl``,
+NPZ, C3D, BVH), ``overlay.mp4`` (left camera with dots, labels and the fitted skeleton),
+``overlay.png`` (one frame of it), ``viewer.html`` (the 3D replay) and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from dotglove.evaluate import FrameTruth
+from dotglove.offline import format_summary, track_take
+from dotglove.pipeline import FrameResult, PipelineOptions
+from dotglove.present import overlay, view_of_result, write_html
+from handmodel import DotGloveError, load_glove, load_hand
+from synth import Take, Truth, record
+
+log = logging.getLogger(__name__)
+
+DEMO_CLIPS: tuple[tuple[str, int], ...] = (("wrist_rotation", 60), ("fist", 45), ("pinch", 45))
+
+
+def concat_takes(takes: list[Take]) -> Take:
+    """One in-memory take of several clips of the same rig (truth concatenated)."""
+    left, right = [], []
+    for t in takes:
+        for i in range(t.n_frames):
+            a, b = t.frame(i)
+            left.append(a)
+            right.append(b)
+    truths = [t.truth for t in takes]
+    truth = None
+    if all(tr is not None for tr in truths):
+        first = truths[0]
+        truth = Truth(
+            joint_names=first.joint_names,
+            q=np.vstack([tr.q for tr in truths]),
+            dot_ids=first.dot_ids,
+            xyz_cam_m=np.vstack([tr.xyz_cam_m for tr in truths]),
+            visible_left=np.vstack([tr.visible_left for tr in truths]),
+            visible_right=np.vstack([tr.visible_right for tr in truths]),
+            uv_left_px=np.vstack([tr.uv_left_px for tr in truths]),
+            uv_right_px=np.vstack([tr.uv_right_px for tr in truths]),
+        )
+    return Take.from_arrays(
+        takes[0].rig,
+        left,
+        right,
+        takes[0].fps,
+        truth,
+        meta={"clips": [t.meta.get("motion") for t in takes]},
+    )
+
+
+def run_demo(
+    out_dir: str | Path,
+    *,
+    clips: tuple[tuple[str, int], ...] = DEMO_CLIPS,
+    seed: int = 0,
+    live: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Render, track, score and write everything; returns the summary (JSON-ready)."""
+    out = Path(out_dir)
+    hand, glove = load_hand(), load_glove()
+    take = concat_takes([record(m, n, seed=seed + k) for k, (m, n) in enumerate(clips)])
+    truth = take.truth
+    if truth is None:  # synth.record always renders truth; guard the invariant anyway
+        raise DotGloveError("the demo take has no truth")
+    overlays: list[np.ndarray] = []
+    views = []
+    live_viewer = None
+    if live:
+        from viewer import LiveViewer
+
+        live_viewer = LiveViewer(hand, glove, rig=take.rig, color_mode="correct")
+        live_viewer.__enter__()
+        log.warning("live viewer at %s", live_viewer.url)
+
+    def on_frame(result: FrameResult, left: np.ndarray | None, _right: object) -> None:
+        f = result.frame
+        ft = FrameTruth(
+            truth.dot_ids, truth.xyz_cam_m[f], truth.visible_left[f] & truth.visible_right[f]
+        )
+        view = view_of_result(result, ft, truth.q[f])
+        if view is not None:
+            views.append(view)
+            if live_viewer is not None:
+                live_viewer.show(view)
+        if left is not None:
+            overlays.append(overlay(left, result, hand, take.rig))
+
+    try:
+        summary = track_take(
+            take,
+            out,
+            options=PipelineOptions(),
+            hand=hand,
+            glove=glove,
+            progress=progress,
+            on_frame=on_frame,
+        )
+    finally:
+        if live_viewer is not None:
+            live_viewer.__exit__(None, None, None)
+    doc = summary.to_json()
+    if overlays:
+        h, w = overlays[0].shape[:2]
+        video = cv2.VideoWriter(
+            str(out / "overlay.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), take.fps, (w, h)
+        )
+        for img in overlays:
+            video.write(img)
+        video.release()
+        cv2.imwrite(str(out / "overlay.png"), overlays[len(overlays) // 2])
+        doc["outputs"]["overlay"] = str(out / "overlay.mp4")
+    html = write_html(
+        out / "viewer.html",
+        hand,
+        glove,
+        views[::2],
+        take.rig,
+        take.fps / 2,
+        color_mode="correct",
+        title="dotglove demo",
+    )
+    doc["outputs"]["viewer"] = str(html)
+    doc["clips"] = [f"{m} ({n} frames)" for m, n in clips]
+    (out / "summary.json").write_text(json.dumps(doc, indent=2) + "\n")
+    return doc
+
+
+__all__ = ["DEMO_CLIPS", "concat_takes", "format_summary", "run_demo"]

@@ -1,0 +1,118 @@
+"""``dotglove track --live``: track a real stereo camera as it streams.
+
+Two devices (``--camera 0 1``) or one side-by-side device (``--camera 0``, left half |
+right half), opened with OpenCV; any path OpenCV can open (a video file) works as a
+device too, which is how this is tested. Writes ``poses.jsonl`` as ``track`` does, logs
+the frame rate every second, and with ``--view`` shows the hand in the meshcat viewer.
+Ctrl-C (or SIGTERM) stops after the frame in hand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from dotglove.formats import PosesWriter
+from dotglove.offline import poses_header, stop_on_signals
+from dotglove.pipeline import Pipeline, PipelineOptions
+from dotglove.present import view_of_result
+from handmodel import DotGloveError, load_glove, load_hand
+from synth import load_rig
+
+log = logging.getLogger(__name__)
+
+
+class CameraError(DotGloveError):
+    """A camera could not be opened or stopped delivering frames."""
+
+
+def _open(device: str) -> cv2.VideoCapture:
+    cap = cv2.VideoCapture(int(device) if device.isdigit() else device)
+    if not cap.isOpened():
+        raise CameraError(f"cannot open camera {device!r}")
+    return cap
+
+
+class StereoCamera:
+    """Frames from two devices or one side-by-side device."""
+
+    def __init__(self, devices: list[str]) -> None:
+        if len(devices) not in (1, 2):
+            raise CameraError(f"--camera takes one (side by side) or two devices, got {devices}")
+        self.caps = [_open(d) for d in devices]
+        self.devices = devices
+
+    def read(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The next pair, or None at the end of a stream."""
+        frames = []
+        for cap in self.caps:
+            ok, img = cap.read()
+            if not ok:
+                return None
+            frames.append(img)
+        if len(frames) == 1:
+            w = frames[0].shape[1] // 2
+            return frames[0][:, :w], frames[0][:, w : 2 * w]
+        return frames[0], frames[1]
+
+    def close(self) -> None:
+        for cap in self.caps:
+            cap.release()
+
+
+def run_live(args: argparse.Namespace) -> int:
+    """The ``track --live`` command."""
+    if not args.camera:
+        raise DotGloveError("track --live needs --camera DEVICE [DEVICE]")
+    if not args.rig:
+        raise DotGloveError("track --live needs --rig rig.yaml (see `dotglove calibrate`)")
+    rig = load_rig(args.rig)
+    hand, glove = load_hand(), load_glove()
+    options = PipelineOptions(
+        use_kalman=not args.no_kalman,
+        tracking=None if args.no_tracking else PipelineOptions().tracking,
+    )
+    pipeline = Pipeline(rig, hand=hand, glove=glove, options=options)
+    camera = StereoCamera(list(args.camera))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    header = poses_header(hand, glove, fps=0.0, n_frames=-1, source=f"live {args.camera}")
+    viewer = None
+    if getattr(args, "view", False):
+        from viewer import LiveViewer
+
+        viewer = LiveViewer(hand, glove, rig=rig)
+        viewer.__enter__()
+        sys.stdout.write(f"viewer: {viewer.url}\n")
+    frames, t_start, t_report, busy = 0, time.perf_counter(), time.perf_counter(), 0.0
+    try:
+        with PosesWriter(out / "poses.jsonl", header) as writer, stop_on_signals() as flag:
+            while not flag["stop"]:
+                pair = camera.read()
+                if pair is None:
+                    break
+                t0 = time.perf_counter()
+                res = pipeline.process(pair[0], pair[1], frame=frames, time_s=t0 - t_start)
+                busy += time.perf_counter() - t0
+                writer.write(res.record())
+                if viewer is not None and (view := view_of_result(res)) is not None:
+                    viewer.show(view)
+                frames += 1
+                if time.perf_counter() - t_report >= 1.0:
+                    t_report = time.perf_counter()
+                    sys.stderr.write(f"\r{frames} frames, {frames / busy:.1f} fps, {res.status}   ")
+    finally:
+        camera.close()
+        if viewer is not None:
+            viewer.__exit__(None, None, None)
+    fps = frames / busy if busy > 0 else 0.0
+    sys.stdout.write(
+        f"\ntracked {frames} frames at {fps:.1f} fps (pipeline); poses in {out / 'poses.jsonl'}\n"
+    )
+    return 0
