@@ -73,13 +73,14 @@ def main() -> None:
                     file=sys.stderr,
                 )
     renderer.close()
+    rss_end = rss_mb()  # before reading the result back, which holds it all in memory
     _, records = read_poses(out / "poses.jsonl")
     print(
         json.dumps(
             {
                 "frames": len(records),
                 "rss_mb_at_100": round(rss_100 or float("nan"), 1),
-                "rss_mb_at_end": round(rss_mb(), 1),
+                "rss_mb_at_end": round(rss_end, 1),
                 "fps": round(args.frames / wall, 1),
                 "statuses": statuses,
                 "poses_jsonl_mb": round((out / "poses.jsonl").stat().st_size / 2**20, 1),
