@@ -206,6 +206,10 @@ class ConditionResult:
         ``wrist_mm``, ``wrist_deg`` (each ``median``/``p95``), ``frames_posed``.
     statuses : dict
         Fit statuses and their frame counts.
+    fingertip_mm_median_all : float
+        Median fingertip error over all frames and tips [mm], a frame without a pose
+        counting as an infinite error (``inf`` when at least half the frames have none).
+        The break-down criterion.
     """
 
     condition: Condition
@@ -216,6 +220,7 @@ class ConditionResult:
     labelled_per_frame: float
     pose: dict[str, Any]
     statuses: dict[str, int]
+    fingertip_mm_median_all: float = math.inf
 
     def row(self) -> dict[str, Any]:
         """The condition's CSV row (flat; errors in deg and mm)."""
@@ -232,6 +237,11 @@ class ConditionResult:
             "frames": self.pose["frames"],
             "frames_posed": self.pose["frames_posed"],
             "frames_ok": self.statuses.get("ok", 0),
+            "fingertip_mm_median_all": (
+                round(self.fingertip_mm_median_all, 3)
+                if math.isfinite(self.fingertip_mm_median_all)
+                else ""
+            ),
         }
         for m in METRICS:
             for s in ("median", "p95"):
@@ -275,8 +285,10 @@ class StudyResult:
         """Per kind and prior: the largest error rate with fingertip median under threshold.
 
         The rates are walked upward; the break-down point is the last measured error rate
-        before the first rate whose fingertip median error reaches ``tip_threshold_mm``
-        (or has no pose). ``None`` when even the smallest rate fails.
+        before the first rate whose fingertip median error reaches ``tip_threshold_mm``,
+        frames without a pose counting as infinite errors
+        (:attr:`ConditionResult.fingertip_mm_median_all`). ``None`` when even the smallest
+        rate fails.
         """
         out: dict[str, dict[str, Any]] = {}
         th = self.options.tip_threshold_mm
@@ -294,8 +306,8 @@ class StudyResult:
                     continue
                 last, broke_at = None, None
                 for r in rows:
-                    tip = r.pose["fingertip_mm"]["median"]
-                    if tip is None or tip >= th or r.pose["frames_posed"] < r.pose["frames"]:
+                    tip = r.fingertip_mm_median_all
+                    if not tip < th:  # NaN/inf: most frames had no pose
                         broke_at = r
                         break
                     last = r
@@ -314,7 +326,8 @@ class StudyResult:
         th = self.options.tip_threshold_mm
         lines = [
             f"dotglove study of {self.take} ({self.frames} frames, seed {self.options.seed})",
-            f"largest identification error rate with fingertip median error < {th:g} mm:",
+            f"largest identification error rate with fingertip median error < {th:g} mm "
+            "(all frames; no pose = infinite error):",
         ]
         for b in self.breakdown().values():
             tag = f"  {b['kind']:<17} {'kalman' if b['prior'] else 'no prior':<9}"
@@ -531,8 +544,19 @@ def _result(
         fingertip_error_rate=tip_bad / tip_seen if tip_seen else 0.0,
         labelled_per_frame=labelled / max(len(q), 1),
         pose=pose_errors(hand, q, q_true),
+        fingertip_mm_median_all=_tip_median_all(hand, q, q_true),
         statuses=dict(sorted(statuses.items())),
     )
+
+
+def _tip_median_all(hand: HandModel, q: np.ndarray, q_true: np.ndarray) -> float:
+    """Median fingertip error [mm] over frames × tips, no pose = infinite error."""
+    err = np.full((len(q), 5), np.inf)
+    for f in range(len(q)):
+        if np.all(np.isfinite(q[f])):
+            d = hand.tip_positions(q[f]) - hand.tip_positions(q_true[f])
+            err[f] = np.linalg.norm(d, axis=1) * 1e3
+    return float(np.median(err)) if err.size else math.inf
 
 
 def _end_to_end(
@@ -775,10 +799,14 @@ def plot_study(result: StudyResult, path: str | Path, metric: str = "fingertip_m
             ax.axhline(result.options.tip_threshold_mm, color="k", lw=0.8, ls=":")
     markers = {"e2e_eq1": "s", "e2e_eq2": "^", "e2e_tracking": "*"}
     for r in result.results:
-        if r.condition.kind in METHODS and r.pose[metric]["median"]:
+        if r.condition.kind in METHODS:
+            y, transform = r.pose[metric]["median"], axes[0].transData
+            if not y:  # no pose: on the top edge
+                y, transform = 0.97, axes[0].get_xaxis_transform()
             axes[0].plot(
                 r.wrong_rate * 100,
-                r.pose[metric]["median"],
+                y,
+                transform=transform,
                 marker=markers[r.condition.kind],
                 ms=9,
                 ls="none",

@@ -213,3 +213,26 @@ def test_bad_input_is_a_clear_error(take: synth.Take) -> None:
     with pytest.raises(StudyError, match="finger"):
         StudyOptions(finger="sixth")
     assert set(WRONG_KINDS) | set(DROP_KINDS) == set(KINDS)
+
+
+def test_breakdown_points(cli_run: Path) -> None:
+    b = json.loads((cli_run / "study.json").read_text())["breakdown"]
+    # All fingertip dots mislabelled: the fingertips are lost whatever the prior.
+    assert b["wrong_fingertips/kalman"]["fails_at_rate"] == 0.5
+    assert b["wrong_fingertips/kalman"]["max_ok_rate"] == 0.0
+    # Uniformly dropped dots leave enough on every link.
+    assert b["drop_uniform/kalman"]["max_ok_rate"] == 0.6
+    assert b["drop_uniform/kalman"]["fails_at_rate"] is None
+
+
+def test_frames_without_pose_count_as_infinite_error() -> None:
+    from handmodel import load_hand
+
+    hand = load_hand()
+    q_true = np.stack([hand.neutral_q()] * 4)
+    assert study._tip_median_all(hand, q_true, q_true) == 0.0
+    q = q_true.copy()
+    q[:1] = np.nan  # a third of the frames without a pose: the median is still finite
+    assert study._tip_median_all(hand, q[:3], q_true[:3]) == 0.0
+    q[:3] = np.nan
+    assert study._tip_median_all(hand, q, q_true) == math.inf
