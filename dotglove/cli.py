@@ -94,9 +94,16 @@ def _cmd_track(args: argparse.Namespace) -> int:
         return run_live(args)
     if args.take is None:
         raise DotGloveError("track needs a TAKE folder (or --live --camera ...)")
+    from handmodel import load_glove
+
     take = read_take(args.take)
     summary = track_take(
-        take, args.out, options=_pipeline_options(args), resume=args.resume, progress=not args.quiet
+        take,
+        args.out,
+        options=_pipeline_options(args),
+        resume=args.resume,
+        progress=not args.quiet,
+        glove=load_glove(args.glove),
     )
     doc = summary.to_json()
     _out(format_summary(doc))
@@ -145,6 +152,46 @@ def _cmd_view(args: argparse.Namespace) -> int:
     fps = float(header.get("fps") or 30.0) / args.stride
     path = write_html(args.html, hand, glove, views, rig, fps, color_mode=args.color_mode)
     _out(f"wrote {path} ({len(views)} frames); open it in a browser")
+    return 0
+
+
+def _stereo_pair(paths: list[str], frame: int) -> tuple[Any, Any, Any]:
+    """(left, right, rig or None) from a take folder or two image files."""
+    import cv2
+
+    from synth import read_take
+
+    if len(paths) == 1:
+        take = read_take(paths[0])
+        left, right = take.frame(frame)
+        return left, right, take.rig
+    if len(paths) == 2:
+        imgs = [cv2.imread(p, cv2.IMREAD_COLOR) for p in paths]
+        for p, img in zip(paths, imgs, strict=True):
+            if img is None:
+                raise DotGloveError(f"cannot read image {p!r}")
+        return imgs[0], imgs[1], None
+    raise DotGloveError(f"a stereo pair is a take folder or two images, got {paths}")
+
+
+def _cmd_enroll(args: argparse.Namespace) -> int:
+    from dotglove.enroll import enroll
+    from handmodel import glove_stats, load_hand, save_glove
+    from synth import load_rig
+
+    pl, pr, rig_p = _stereo_pair(args.palm, args.frame)
+    bl, br, rig_b = _stereo_pair(args.back, args.frame)
+    rig = load_rig(args.rig) if args.rig else (rig_p or rig_b)
+    if rig is None:
+        raise DotGloveError("enroll from image files needs --rig rig.yaml")
+    glove, regs = enroll((pl, pr), (bl, br), rig, load_hand())
+    path = save_glove(glove, args.out)
+    stats = glove_stats(glove)
+    _out(
+        f"enrolled {len(glove)} dots ({stats['palmar_dorsal'][0]} palm side, "
+        f"{stats['palmar_dorsal'][1]} back side); skin RMS "
+        f"{regs[0].rms_m * 1e3:.2f} / {regs[1].rms_m * 1e3:.2f} mm; wrote {path}"
+    )
     return 0
 
 
@@ -205,6 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("take", nargs="?", help="take folder (PNG sequences, videos or SBS video)")
     p.add_argument("--out", default="out/track", help="output folder (default out/track)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run")
+    p.add_argument("--glove", default=None, help="glove file (default: models/glove.json)")
     p.add_argument("--no-kalman", action="store_true", help="fit every frame on its own")
     p.add_argument(
         "--no-tracking",
@@ -221,6 +269,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rig", default=None, help="with --live: the rig YAML of the camera")
     p.add_argument("--view", action="store_true", help="with --live: open the meshcat viewer")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+    p = _add(
+        sub,
+        "enroll",
+        _cmd_enroll,
+        "build a glove file from a palm-side and a back-side stereo pair of the flat hand",
+    )
+    p.add_argument(
+        "--palm",
+        nargs="+",
+        required=True,
+        help="palm-side pair: a take folder, or LEFT RIGHT image files",
+    )
+    p.add_argument("--back", nargs="+", required=True, help="back-side pair, likewise")
+    p.add_argument("--rig", default=None, help="rig YAML (default: the take's)")
+    p.add_argument("--frame", type=int, default=0, help="frame of a take to use (0)")
+    p.add_argument("--out", required=True, help="glove file to write (JSON)")
 
     p = _add(sub, "view", _cmd_view, "write a tracked result as a self-contained HTML replay")
     p.add_argument("result", help="poses.jsonl or the folder holding it")

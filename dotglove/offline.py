@@ -229,10 +229,13 @@ def evaluate_records(
         for f in range(truth.n_frames)
     ]
     q = poses_arrays(records, hand.nq)["q"]
-    return {
-        "identification": identification_scores(records, truths, fingertip_dot_ids(glove, hand)),
-        "pose": pose_errors(hand, q, truth.q),
-    }
+    out: dict[str, Any] = {"pose": pose_errors(hand, q, truth.q)}
+    # Labels can be scored only when the result's glove is the one the truth was made with
+    # (an enrolled glove has ids of its own).
+    if glove.seed >= 0 and np.array_equal(glove.ids, truth.dot_ids):
+        tips = fingertip_dot_ids(glove, hand)
+        out["identification"] = identification_scores(records, truths, tips)
+    return out
 
 
 def evaluate_result(

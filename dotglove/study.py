@@ -316,6 +316,9 @@ class StudyResult:
                     "prior": prior,
                     "max_ok_rate": None if last is None else last.condition.rate,
                     "max_ok_error_rate": None if last is None else round(last.error_rate, 4),
+                    "max_ok_fingertip_error_rate": (
+                        None if last is None else round(last.fingertip_error_rate, 4)
+                    ),
                     "fails_at_rate": None if broke_at is None else broke_at.condition.rate,
                     "tested_up_to": rows[-1].condition.rate,
                 }
@@ -335,10 +338,11 @@ class StudyResult:
                 lines.append(f"{tag} fails already at {b['fails_at_rate']:.0%}")
                 continue
             txt = f"{tag} {b['max_ok_error_rate']:6.1%}"
+            txt += f" (fingertip dots {b['max_ok_fingertip_error_rate']:6.1%})"
             if b["fails_at_rate"] is None:
-                txt += f"  (holds over all rates tested, up to {b['tested_up_to']:.0%})"
+                txt += f"  holds up to {b['tested_up_to']:.0%}, the largest rate tested"
             else:
-                txt += f"  (fails at {b['fails_at_rate']:.0%})"
+                txt += f"  fails at {b['fails_at_rate']:.0%}"
             lines.append(txt)
         e2e = [r for r in self.results if r.condition.kind in METHODS]
         if e2e:
@@ -681,7 +685,10 @@ def run_study(
     """
     options = options or StudyOptions()
     truth = getattr(take, "truth", None)
-    source = str(getattr(take, "source", "take"))
+    source = Path(str(getattr(take, "source", "take")).strip("'\"")).name
+    motion = getattr(take, "meta", {}).get("motion")
+    if motion:
+        source = f"{source} ({motion})"
     if truth is None:
         raise StudyError(
             f"take {source!r} has no truth.npz; the study needs a take with ground truth "
