@@ -25,6 +25,36 @@ def _hue_d(a: float, b: float) -> float:
     return min(d, 360.0 - d)
 
 
+@numba.njit(cache=True, nogil=True, fastmath=True, inline="always")
+def _term(
+    i: int,
+    q: int,
+    m_table: np.ndarray,
+    m_extra: np.ndarray,
+    m_n_extra: np.ndarray,
+    d_nbr_class: np.ndarray,
+    d_nbr_d: np.ndarray,
+    d_nbr_hue: np.ndarray,
+    inv_2sc2: float,
+    inv_2sd2: float,
+    log_floor: float,
+) -> float:
+    """max(log_floor, max_{i'} [log phi + log c_i'j']) for data neighbour entry q."""
+    k = d_nbr_class[q]
+    dd = d_nbr_d[q]
+    hq = d_nbr_hue[q]
+    best = log_floor
+    for w in range(m_table.shape[2]):
+        dhh = m_table[i, k, w, 0] - hq
+        ddd = m_table[i, k, w, 1] - dd
+        best = max(best, -dhh * dhh * inv_2sc2 - ddd * ddd * inv_2sd2)
+    for w in range(m_n_extra[i, k]):
+        dhh = m_extra[i, k, w, 0] - hq
+        ddd = m_extra[i, k, w, 1] - dd
+        best = max(best, -dhh * dhh * inv_2sc2 - ddd * ddd * inv_2sd2)
+    return best
+
+
 @numba.njit(cache=True, nogil=True, fastmath=True)
 def pair_log_scores(
     pi: np.ndarray,
@@ -32,6 +62,8 @@ def pair_log_scores(
     model_hue: np.ndarray,
     data_hue: np.ndarray,
     m_table: np.ndarray,
+    m_extra: np.ndarray,
+    m_n_extra: np.ndarray,
     d_indptr: np.ndarray,
     d_nbr_class: np.ndarray,
     d_nbr_d: np.ndarray,
@@ -39,38 +71,79 @@ def pair_log_scores(
     inv_2sc2: float,
     inv_2sd2: float,
     log_floor: float,
+    prune: float,
+    n_first: int,
 ) -> np.ndarray:
     """log p_ij of eq. (2) (eq. (1) when ``inv_2sd2 == 0``) for candidate pairs.
 
-    ``m_table`` (M, K, W, 2) holds, per model node and hue class, up to W neighbours as
-    (hue offset [deg] from the class centre, distance [m]); unused slots have a hue
-    offset so large that they never beat ``log_floor``. The fixed width makes the inner
-    max branch-free (vectorised), ~1.7x faster than ragged ranges. ``d_nbr_hue`` are the
+    ``log p_ij = log c_ij + sum_{j'} max(log_floor, max_{i'} [log phi + log c_i'j'])`` with
+    i' restricted to model neighbours of i in the hue class of j'.
+
+    ``m_table`` (M, K, W, 2) holds, per model node and hue class, its first W neighbours
+    as (hue offset [deg] from the class centre, distance [m]); unused slots have a hue
+    offset so large that they never beat ``log_floor``; the rare further neighbours are
+    in ``m_extra`` (``m_n_extra`` of them per cell). The fixed width makes the inner max
+    branch-free (vectorised): ~2x faster than ragged ranges here. ``d_nbr_hue`` are the
     data neighbours' offsets from their class centre, so same-class differences need no
     modulo.
 
-    ``log p_ij = log c_ij + sum_{j'} max(log_floor, max_{i'} [log phi + log c_i'j'])`` with
-    i' restricted to model neighbours of i in the hue class of j'.
+    Pruning (``prune < inf``; pairs grouped by data node, ``pj`` non-decreasing): a pair
+    scoring below ``max_i log p_ij - prune`` of its data node gets -inf. Every term is
+    <= 0, so a partial sum bounds the score from above and such a pair is abandoned as
+    soon as its partial sum falls below the best complete score so far minus ``prune``;
+    the best is found early by summing the ``n_first`` nearest neighbours of every
+    candidate and completing the leader first. A last pass applies the final threshold,
+    so the result does not depend on the order of visits.
     """
     n = pi.size
-    width = m_table.shape[2]
     out = np.empty(n)
-    for p in range(n):
-        i = pi[p]
-        j = pj[p]
-        dh = _hue_d(model_hue[i], data_hue[j])
-        s = -dh * dh * inv_2sc2
-        for q in range(d_indptr[j], d_indptr[j + 1]):
-            k = d_nbr_class[q]
-            dd = d_nbr_d[q]
-            hq = d_nbr_hue[q]
-            best = log_floor
-            for w in range(width):
-                dhh = m_table[i, k, w, 0] - hq
-                ddd = m_table[i, k, w, 1] - dd
-                best = max(best, -dhh * dhh * inv_2sc2 - ddd * ddd * inv_2sd2)
-            s += best
-        out[p] = s
+    p0 = 0
+    while p0 < n:
+        j = pj[p0]
+        p1 = p0 + 1
+        while p1 < n and pj[p1] == j:
+            p1 += 1
+        lo = d_indptr[j]
+        hi = d_indptr[j + 1]
+        mid = hi if prune == np.inf else min(lo + n_first, hi)
+        lead = p0
+        for p in range(p0, p1):
+            i = pi[p]
+            dh = _hue_d(model_hue[i], data_hue[j])
+            s = -dh * dh * inv_2sc2
+            for q in range(lo, mid):
+                s += _term(
+                    i, q, m_table, m_extra, m_n_extra, d_nbr_class, d_nbr_d, d_nbr_hue,
+                    inv_2sc2, inv_2sd2, log_floor,
+                )  # fmt: skip
+            out[p] = s
+            if s > out[lead]:
+                lead = p
+        if mid < hi:
+            best = -np.inf
+            for t in range(p1 - p0 + 1):
+                p = lead if t == 0 else p0 + t - 1  # the leader first, then the rest
+                if t > 0 and p == lead:
+                    continue
+                i = pi[p]
+                s = out[p]
+                thr = best - prune
+                if s >= thr:
+                    for q in range(mid, hi):
+                        s += _term(
+                            i, q, m_table, m_extra, m_n_extra, d_nbr_class, d_nbr_d,
+                            d_nbr_hue, inv_2sc2, inv_2sd2, log_floor,
+                        )  # fmt: skip
+                        if s < thr:
+                            break
+                out[p] = s if s >= thr else -np.inf
+                best = max(best, out[p])
+        if prune < np.inf:
+            thr = out[p0:p1].max() - prune
+            for p in range(p0, p1):
+                if out[p] < thr:
+                    out[p] = -np.inf
+        p0 = p1
     return out
 
 
@@ -156,7 +229,8 @@ def dot_regions(
     grow_rounds: int,
     cos_h: np.ndarray,
     sin_h: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    taken: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Dot nodes from the labelled regions enclosed by edges (method.md §2).
 
     ``labels`` (H, W) int32 are 4-connected regions of non-edge pixels (0 = edge). A
@@ -168,24 +242,48 @@ def dot_regions(
     pixels, the same-weighted circular mean of OpenCV hue (via ``cos_h``/``sin_h`` tables
     indexed by H) and the saturated pixel count. Dots are in label order.
 
+    ``taken`` is the ``dots`` map of an earlier call on the same image (or empty): a
+    region that shares a pixel with one of its dots is not a dot here.
+
     Returns
     -------
     u, v : (N,) float64 centroid [px] in the coordinates of ``labels``
     hue_deg : (N,) float64 in [0, 360)
     count : (N,) float64 number of saturated dot pixels
+    dots : ((H + 2) * (W + 2),) int32
+        Dot number + 1 of every pixel (0 none) on a 1-px border, row-major.
     """
     hh, ww = labels.shape
     area = np.zeros(n_lab, np.int64)
     n_sat = np.zeros(n_lab, np.int64)
+    blocked = np.zeros(n_lab, np.bool_)
+    pw = ww + 2
     for y in range(hh):
+        # run-length counts: most pixels sit in long runs of one big region, and
+        # incrementing one counter per pixel would serialise on its memory cell
+        cur = labels[y, 0]
+        run = 0
         for x in range(ww):
             lab = labels[y, x]
-            area[lab] += 1
+            if lab != cur:
+                area[cur] += run
+                cur = lab
+                run = 0
+            run += 1
             if s[y, x] > s_th and v[y, x] > v_min_dot:
                 n_sat[lab] += 1
+        area[cur] += run
+    if taken.size:
+        for y in range(hh):
+            row = (y + 1) * pw + 1
+            for x in range(ww):
+                if taken[row + x] > 0:
+                    blocked[labels[y, x]] = True
     lut = np.zeros(n_lab, np.int32)  # dot number + 1 of each region, 0 = not a dot
     n = 0
     for lab in range(1, n_lab):
+        if blocked[lab]:
+            continue
         if min_area <= area[lab] <= max_area and n_sat[lab] >= min_frac * area[lab]:
             n += 1
             lut[lab] = n
@@ -195,12 +293,11 @@ def dot_regions(
     sc = np.zeros(n)
     ss = np.zeros(n)
     cnt = np.zeros(n)
-    if n == 0:
-        return su, sv, sc, cnt
     # dot number + 1 of every pixel (its region's, or adopted for edge pixels), on a
     # 1-px zero border so that the 8 neighbours need no bounds checks
-    pw = ww + 2
     dot = np.zeros((hh + 2) * pw, np.int32)
+    if n == 0:
+        return su, sv, sc, cnt, dot
     edge = np.empty(n_sat[0], np.int64)  # padded flat index of saturated edge pixels
     pending = 0
     for y in range(hh):
@@ -251,7 +348,7 @@ def dot_regions(
         su[d] /= wsum[d]
         sv[d] /= wsum[d]
         hue[d] = np.rad2deg(np.arctan2(ss[d], sc[d])) % 360.0
-    return su, sv, hue, cnt
+    return su, sv, hue, cnt, dot
 
 
 # --------------------------------------------------------------------------- stereo

@@ -23,6 +23,7 @@ _KERNEL3 = np.ones((3, 3), dtype=np.uint8)
 # cos / sin of OpenCV's 8-bit hue (degrees / 2), indexed by hue 0..255
 _COS_H = np.cos(np.arange(256) * (np.pi / 90.0))
 _SIN_H = np.sin(np.arange(256) * (np.pi / 90.0))
+_NO_DOTS = np.zeros(0, dtype=np.int32)
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,14 @@ class ExtractParams:
         Hysteresis thresholds of both Canny detectors (on S and on V).
     close_iterations : int
         Dilations followed by as many erosions (3x3) that close the edge contours.
+    recover_small_dots : bool
+        Not in the paper: also label the regions of the edge map closed only on V (glove
+        / background borders), and add those dots that share no pixel with a dot of the
+        paper's (fully closed) map. At 40 cm a 2.5 mm dot is only 5-7 px across, and the
+        3x3 closing of its Canny ring fills its interior, so it has no region left; on
+        the project's renders that lost a third of the visible dots (512 of 530 missed
+        dots had no non-edge pixel). The closed map stays first, so dots it separates
+        (touching dots, leaky contours) are kept as the paper finds them.
     min_area_px, max_area_px : int
         Allowed area of a closed region (interior of a dot contour) [px].
     min_saturated_fraction : float
@@ -58,6 +67,7 @@ class ExtractParams:
     canny_low: float = 50.0
     canny_high: float = 150.0
     close_iterations: int = 1
+    recover_small_dots: bool = True
     min_area_px: int = 3
     max_area_px: int = 400
     min_saturated_fraction: float = 0.5
@@ -212,7 +222,9 @@ def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> 
     the 4-connected regions enclosed by edges; keep the small regions whose pixels have
     s > s_th as dots. Each dot's node is its centroid with its mean colour: the centroid
     is weighted by ``s - s_th`` over the dot's saturated pixels, its own region grown by
-    the edge ring (so it is sub-pixel), and the hue is the circular mean.
+    the edge ring (so it is sub-pixel), and the hue is the circular mean. Small dots
+    that the closing filled are recovered from the map closed on V only (see
+    ``ExtractParams.recover_small_dots``); they follow the paper's dots in the output.
 
     Speed (same result as running every step on the whole image): the HSV image is
     converted once; everything after the glove mask runs only inside the glove's padded
@@ -243,16 +255,49 @@ def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> 
         return _empty_dots(mask)
     x0, y0 = box[0], box[1]
     h, s, v = cv2.split(hsv)
-    edges = cv2.bitwise_or(
-        cv2.Canny(s, p.canny_low, p.canny_high), cv2.Canny(v, p.canny_low, p.canny_high)
-    )
+    # Saturation is noise on the dark background (S = (max - min) / max of a few DN), and
+    # Canny on it marked ~60 % of all S edges there: keep S only inside the glove region,
+    # which is where R_D / R_G borders are. Same dots, half the Canny and labelling work.
+    m_roi = mask.view(np.uint8)[y0 : y0 + s.shape[0], x0 : x0 + s.shape[1]]
+    edges_s = cv2.Canny(np.multiply(s, m_roi), p.canny_low, p.canny_high)
+    edges_v = cv2.Canny(v, p.canny_low, p.canny_high)
+    edges = cv2.bitwise_or(edges_s, edges_v)
     if p.close_iterations:
         edges = cv2.morphologyEx(edges, cv2.MORPH_CLOSE, _KERNEL3, iterations=p.close_iterations)
-    # Regions enclosed by edges; label 0 is the edge pixels themselves.
+    u, vv, hue, cnt, taken = _regions(edges, s, v, h, p, _NO_DOTS)
+    if p.recover_small_dots and p.close_iterations:
+        edges_v = cv2.morphologyEx(
+            edges_v, cv2.MORPH_CLOSE, _KERNEL3, iterations=p.close_iterations
+        )
+        extra = _regions(cv2.bitwise_or(edges_s, edges_v), s, v, h, p, taken)
+        if extra[0].size:
+            u, vv, hue, cnt = (
+                np.concatenate([a, b]) for a, b in zip((u, vv, hue, cnt), extra[:4], strict=True)
+            )
+    if u.size == 0:
+        _log.debug("extract_dots: no dot regions")
+        return _empty_dots(mask)
+    return Dots2D(
+        uv_px=np.column_stack([u + x0, vv + y0]),
+        hue_deg=hue,
+        area_px=cnt,
+        glove_mask=mask,
+    )
+
+
+def _regions(
+    edges: np.ndarray,
+    s: np.ndarray,
+    v: np.ndarray,
+    h: np.ndarray,
+    p: ExtractParams,
+    taken: np.ndarray,
+) -> tuple[np.ndarray, ...]:
+    """Dots of the regions enclosed by ``edges`` (label 0 = the edge pixels themselves)."""
     n_lab, labels = cv2.connectedComponents(
         cv2.bitwise_not(edges), connectivity=4, ltype=cv2.CV_32S
     )
-    u, vv, hue, cnt = dot_regions(
+    return dot_regions(
         labels,
         n_lab,
         s,
@@ -266,15 +311,7 @@ def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> 
         p.close_iterations + 1,
         _COS_H,
         _SIN_H,
-    )
-    if u.size == 0:
-        _log.debug("extract_dots: no dot regions among %d regions", n_lab - 1)
-        return _empty_dots(mask)
-    return Dots2D(
-        uv_px=np.column_stack([u + x0, vv + y0]),
-        hue_deg=hue,
-        area_px=cnt,
-        glove_mask=mask,
+        taken,
     )
 
 

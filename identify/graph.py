@@ -28,6 +28,8 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 _EMPTY_SLOT_HUE_DEG = 1.0e4
+# fixed slots per (node, hue class) scored branch-free; the glove has 2.3 on average
+_MAIN_SLOTS = 4
 
 
 def neighbour_edges(xyz_m: np.ndarray, d_th_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -324,15 +326,21 @@ class ModelGraph:
             )
         return cache[key]
 
-    def padded_hue_table(self, classes_deg: Sequence[float] = PAPER_HUES_DEG) -> np.ndarray:
+    def padded_hue_table(
+        self, classes_deg: Sequence[float] = PAPER_HUES_DEG
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Neighbours per node and hue class in fixed-width slots (cached per class set).
 
         Returns
         -------
-        (M, K, W, 2) float64
+        main : (M, K, 4, 2) float64
             ``[i, k, w]`` = (hue offset [deg] from class k's centre, distance [m]) of the
-            w-th neighbour of node i in class k, by distance; W is the largest such count.
-            Unused slots hold a hue offset of 1e4 deg (never the max of eq. (1)/(2)).
+            w-th neighbour of node i in class k, by distance, for w < 4. Unused slots
+            hold a hue offset of 1e4 deg (never the max of eq. (1)/(2)).
+        extra : (M, K, X, 2) float64
+            Neighbours w >= 4 (rare: ~4 % of (node, class) cells of the glove), X >= 1.
+        n_extra : (M, K) int64
+            How many slots of ``extra`` each cell uses.
         """
         key = ("padded", *(float(c) for c in classes_deg))
         cache = self._tables
@@ -340,7 +348,7 @@ class ModelGraph:
             _, ptr, nd, off = self.hue_tables(classes_deg)
             m, k1 = ptr.shape
             cnt = np.diff(ptr, axis=1)
-            width = max(int(cnt.max()) if cnt.size else 0, 1)
+            width = max(int(cnt.max()) if cnt.size else 0, _MAIN_SLOTS + 1)
             table = np.zeros((m, k1 - 1, width, 2))
             table[..., 0] = _EMPTY_SLOT_HUE_DEG
             # slot of every tabled entry: its rank within its (node, class) run
@@ -349,7 +357,11 @@ class ModelGraph:
             node, cls = np.divmod(flat_run, k1 - 1)
             table[node, cls, slot, 0] = off
             table[node, cls, slot, 1] = nd
-            cache[key] = table
+            cache[key] = (
+                np.ascontiguousarray(table[:, :, :_MAIN_SLOTS]),
+                np.ascontiguousarray(table[:, :, _MAIN_SLOTS:]),
+                np.maximum(cnt - _MAIN_SLOTS, 0).astype(np.int64),
+            )
         return cache[key]
 
 

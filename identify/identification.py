@@ -18,6 +18,8 @@ from .graph import DataGraph, ModelGraph
 __all__ = ["IdentifyParams", "Labels", "candidate_pairs", "identify", "log_scores"]
 
 _log = logging.getLogger(__name__)
+#: Nearest data neighbours summed for every candidate before the leader is completed.
+_N_FIRST = 4
 
 
 @dataclass(frozen=True)
@@ -62,6 +64,15 @@ class IdentifyParams:
     min_log_score : float
         WTA step (2) "if p_ij > 0 record the pair, else stop", in the log domain: pairs
         with log p_ij <= min_log_score are never recorded (default -inf: the paper).
+    prune_log_margin : float or None
+        Speed, not in the paper: a candidate of data node j scoring more than this below
+        j's best candidate is not recorded, and its sum is abandoned as soon as a partial
+        sum proves it (every term is <= 0). Default 24 = three neighbours left
+        unexplained at the default floor (-8 each): such a pair could only win j in WTA
+        after all better model nodes went elsewhere, and is then nearly always wrong.
+        With a sharp sigma_d most wrong candidates hit the floor within a few
+        neighbours, which makes scoring ~2x faster. None scores every candidate
+        completely (the paper's assignment exactly).
     """
 
     score: Literal["eq2", "eq1"] = "eq2"
@@ -74,6 +85,7 @@ class IdentifyParams:
     log_floor: float | None = None
     min_neighbours: int = 3
     min_log_score: float = -math.inf
+    prune_log_margin: float | None = 24.0
 
     def __post_init__(self) -> None:
         if self.score not in ("eq1", "eq2"):
@@ -95,6 +107,11 @@ class IdentifyParams:
             raise IdentifyError(
                 f"IdentifyParams.log_floor must be <= 0 or None; received {self.log_floor!r}"
             )
+        if self.prune_log_margin is not None and not self.prune_log_margin > 0:
+            raise IdentifyError(
+                "IdentifyParams.prune_log_margin must be > 0 or None; received "
+                f"{self.prune_log_margin!r}"
+            )
         if self.min_neighbours < 0:
             raise IdentifyError(
                 f"IdentifyParams.min_neighbours must be >= 0; received {self.min_neighbours!r}"
@@ -112,8 +129,15 @@ class IdentifyParams:
 
     @classmethod
     def recommended(cls, **overrides: object) -> IdentifyParams:
-        """eq. (2) with the sigma_d chosen by the benchmark sweep (5 mm)."""
-        kw: dict[str, object] = {"sigma_d_m": 0.005}
+        """eq. (2) with the sigma_d chosen by the benchmark sweep: 0.5 mm.
+
+        Tuned on the project's renders (``benchmarks/identify_bench.py``), where rest-pose
+        distances between dots on one link are exact and triangulation errs by ~0.1 mm;
+        0.3-0.5 mm was best (0.5 more robust on wrist rotation and pinch), 200 mm (the
+        paper's) clearly worst. A real glove stretches and a real rig errs more: re-run
+        the sweep on enrolled data; expect ~1-2 mm.
+        """
+        kw: dict[str, object] = {"sigma_d_m": 0.0005}
         kw.update(overrides)
         return cls(**kw)  # type: ignore[arg-type]
 
@@ -132,7 +156,7 @@ class Labels:
         ``1 - exp(-(log p_ij - max_{i' != i} log p_i'j))``: 0 when another candidate
         model node scores at least as well for this data node, -> 1 as the assigned pair
         beats every other candidate by a growing log-likelihood margin; 1 when it was the
-        only candidate; 0 when unlabelled.
+        only candidate (within ``IdentifyParams.prune_log_margin``); 0 when unlabelled.
     """
 
     model_id: np.ndarray
@@ -194,6 +218,8 @@ def log_scores(
     pi: np.ndarray,
     pj: np.ndarray,
     params: IdentifyParams,
+    *,
+    prune: bool = False,
 ) -> np.ndarray:
     """log p_ij of eq. (1) or eq. (2) (method.md §5) for the pairs (pi, pj).
 
@@ -203,26 +229,37 @@ def log_scores(
     over 20-30 neighbours cannot underflow. The max over i' runs over the model neighbours
     of i in the hue class of j', floored at ``params.effective_log_floor``.
 
+    With ``prune`` (and ``params.prune_log_margin`` set) the pairs must be grouped by
+    data node, as :func:`candidate_pairs` returns them, and pairs more than the margin
+    below their data node's best get -inf (see :class:`IdentifyParams`).
+
     Returns
     -------
-    (P,) float64 log-scores (<= 0).
+    (P,) float64 log-scores (<= 0; -inf when pruned).
     """
     if pi.size == 0:
         return np.zeros(0)
     classes = np.asarray(params.hue_classes_deg, dtype=np.float64)
-    m_table = model.padded_hue_table(params.hue_classes_deg)
+    m_table, m_extra, m_n_extra = model.padded_hue_table(params.hue_classes_deg)
     node_cls = hue_class(data.hue_deg, classes)
     d_cls = node_cls[data.indices]
     # hues as signed offsets from their class centre (same class -> plain difference)
     d_off = _class_offset(data.hue_deg, classes[node_cls])[data.indices]
     inv_2sc2 = 1.0 / (2.0 * params.sigma_c_deg**2)
     inv_2sd2 = 0.0 if params.score == "eq1" else 1.0 / (2.0 * params.sigma_d_m**2)
+    margin = math.inf
+    if prune and params.prune_log_margin is not None:
+        if pj.size > 1 and np.any(pj[1:] < pj[:-1]):
+            raise IdentifyError("log_scores(prune=True) needs the pairs grouped by data node")
+        margin = float(params.prune_log_margin)
     return pair_log_scores(
         np.ascontiguousarray(pi, dtype=np.int64),
         np.ascontiguousarray(pj, dtype=np.int64),
         np.ascontiguousarray(model.hue_deg, dtype=np.float64),
         np.ascontiguousarray(data.hue_deg, dtype=np.float64),
         m_table,
+        m_extra,
+        m_n_extra,
         np.ascontiguousarray(data.indptr, dtype=np.int64),
         np.ascontiguousarray(d_cls, dtype=np.int64),
         np.ascontiguousarray(data.nbr_d_m, dtype=np.float64),
@@ -230,6 +267,8 @@ def log_scores(
         inv_2sc2,
         inv_2sd2,
         params.effective_log_floor,
+        margin,
+        _N_FIRST,
     )
 
 
@@ -265,7 +304,7 @@ def identify(data: DataGraph, model: ModelGraph, params: IdentifyParams | None =
     pi, pj = candidate_pairs(data, model, p)
     if pi.size == 0:
         return Labels.unlabelled(n)
-    s = log_scores(data, model, pi, pj, p)
+    s = log_scores(data, model, pi, pj, p, prune=True)
     ok = s > p.min_log_score
     if not ok.all():
         pi, pj, s = pi[ok], pj[ok], s[ok]
