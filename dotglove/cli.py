@@ -295,9 +295,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--color-mode", choices=("hue", "correct", "outlier"), default="hue")
     p.add_argument("--stride", type=int, default=1, help="keep every K-th frame")
 
-    from dotglove import calibrate
+    from dotglove import calibrate, study
 
     calibrate.register(sub)
+    study.register(sub)
 
     p = _add(sub, "eval", _cmd_eval, "score a result (poses.jsonl) against a take's truth")
     p.add_argument("result", help="poses.jsonl or the folder holding it")
