@@ -1,38 +1,40 @@
-"""Benchmark of the identify stage (method.md §2-§6) on rendered takes.
+"""Benchmark of the identify stage (method.md §2-§6) on takes rendered by ``synth``.
 
-Runs extraction + stereo + data graph + identification on every frame of one take per
-motion and prints, as its last line, one JSON object:
+Renders one take per motion with the project's renderer (``synth.render.Renderer``,
+default options: black background, 10 deg hue jitter, noise, defocus) at 30 fps, runs
+extraction + stereo + data graph + identification on every frame and prints, as its last
+line, one JSON object:
 
     {"overall": {...}, "open_palm": {...}, ..., "sigma_d_sweep": {...},
-     "eq2_beats_eq1_every_motion": {...}, "data_source": ..., ...}
+     "eq2_beats_eq1_every_motion": {...}, "min_neighbours_sweep": {...},
+     "model_grouping": {...}, ...}
 
-Each per-motion object (and ``overall``, pooled over all frames) holds
-``eq1_wta``, ``eq2_wta``, ``eq2_optimal`` (eq. (2) at the chosen sigma_d) and
-``eq2_wta_paper_sigma_d`` (sigma_d = 200 mm) as ``{"precision", "recall"}``, the dot
-``detection`` precision/recall vs visible truth (both images pooled), the median
-``triangulation_error_mm`` and ``ms_per_stereo_pair`` (median per stage and total).
+Each per-motion object (and ``overall``, pooled over all frames) holds ``eq1_wta``,
+``eq2_wta``, ``eq2_optimal`` (eq. (2) at the recommended sigma_d), ``eq2_wta_paper_sigma_d``
+(sigma_d = 200 mm), ``eq2_wta_unpruned`` (no score pruning) as ``{"precision",
+"recall"}``; the dot ``detection`` precision / recall vs visible truth (both images
+pooled); ``triangulation_error_median_mm``; ``ms_per_stereo_pair`` (median per stage and
+``total``, recommended parameters); ``paper_extraction`` (detection and eq. (2) WTA with
+``ExtractParams(recover_small_dots=False)``); and ``funnel``, where the visible dots get
+lost (mean per frame).
 
-Definitions: a detection matches the nearest visible truth dot within ``--tol-px`` [px]
-of it (one-to-one). A 3-D dot's true id is the dot its left and right detections both
-match (else it has none). A label is correct when its model id is that true id.
-Identification precision = correct / labelled; recall = correct / truth dots visible in
-both images.
+Ground truth: the renderer's per-pixel dot-index images. A detection is dot t when the
+index image at its rounded centroid is t and t is visible in that camera (one detection
+per dot; further ones on the same dot are false). A 3-D dot's true id is the dot of its
+left and right detections when they agree, else none. A label is correct when its model
+id is that true id. Identification precision = correct / labelled; recall = correct /
+dots visible in both cameras.
 
-Data: :func:`load_take` uses ``synth.record`` when it exists; otherwise it falls back
-to a stand-in built here (the project's glove file, posed RIGIDLY per motion, dots facing
-a camera drawn as discs) -- no articulation and no self-occlusion, so the "fist" and
-"pinch" stand-ins are only oblique views. Adapt :func:`load_take` / :func:`load_model`
-if the synth API differs.
+Run with ``taskset -c 0`` for the one-core timing.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -43,112 +45,60 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import identify as idf
-from identify._testing import SimpleRig, project, render_view
+from handmodel import DIGITS, load_glove, load_hand
+from synth.motions import motion_q
+from synth.render import Renderer, RenderOptions
+from synth.rig import StereoRig
 
 MOTIONS = ("open_palm", "open_back", "wrist_rotation", "fist", "pinch")
-SIGMA_D_SWEEP_M = (0.200, 0.050, 0.020, 0.010, 0.005, 0.003, 0.002, 0.001)
+SIGMA_D_SWEEP_M = (0.200, 0.020, 0.005, 0.002, 0.001, 0.0007, 0.0005, 0.0003, 0.0002)
+MIN_NEIGHBOURS_SWEEP = (0, 2, 3, 4, 5)
 PAPER_SIGMA_D_M = 0.200
 
 
-# --------------------------------------------------------------------------- data loading
+def model_graph(glove: Any, grouping: str, d_th_m: float) -> idf.ModelGraph:
+    """The glove's rest-pose model graph.
+
+    ``"side"``: palm side / back side as components 0 / 1 (the paper); ``"digit"``: each
+    side further split into palm (0) and the digits thumb..little (1..5),
+    ``component = side * 6 + digit``.
+    """
+    comp = glove.side.astype(np.int64)
+    if grouping == "digit":
+        digit = np.array(
+            [0 if n == "palm" else 1 + DIGITS.index(n.split("_")[0]) for n in glove.link_names]
+        )
+        comp = comp * 6 + digit
+    return idf.ModelGraph.from_arrays(glove.ids, glove.p_rest_m, glove.hue_deg, comp, d_th_m)
 
 
-@dataclass
-class _Truth:
-    dot_ids: np.ndarray
-    xyz_cam_m: np.ndarray
-    visible_left: np.ndarray
-    visible_right: np.ndarray
-    uv_left_px: np.ndarray
-    uv_right_px: np.ndarray
+# --------------------------------------------------------------------------- truth
 
 
-class _FallbackTake:
-    """Rigidly posed glove, rendered as discs (stand-in until synth.record exists)."""
-
-    def __init__(self, motion: str, n_frames: int, seed: int) -> None:
-        from handmodel.glove import load_glove
-
-        self.glove = load_glove()
-        self.rig = SimpleRig()
-        self.n_frames = n_frames
-        rng = np.random.default_rng(seed)
-        g = self.glove
-        c_right = -self.rig.R.T @ self.rig.T
-        palm = np.diag([1.0, -1.0, -1.0])  # palmar side (glove side 0) faces the camera
-        back = np.diag([-1.0, -1.0, 1.0])  # dorsal side (side 1) faces the camera
-        m = len(g)
-        xyz = np.zeros((n_frames, m, 3))
-        vis_l = np.zeros((n_frames, m), bool)
-        vis_r = np.zeros((n_frames, m), bool)
-        for f in range(n_frames):
-            s = f / max(n_frames - 1, 1)
-            base = {"open_palm": palm, "open_back": back, "fist": palm, "pinch": back}.get(
-                motion, palm
-            )
-            tilt = {"fist": 0.8, "pinch": 0.7}.get(motion, 0.25)
-            rv = rng.normal(scale=tilt / 2, size=3) * [1, 1, 0.3]
-            if motion == "wrist_rotation":
-                rv = np.array([0.0, math.pi * s, 0.0]) + rng.normal(scale=0.05, size=3)
-            Rm = base @ cv2.Rodrigues(rv)[0]
-            t = np.array([0.0, 0.0, 0.42]) + rng.normal(scale=0.02, size=3)
-            x = (g.p_rest_m - [0.02, 0.09, 0.0]) @ Rm.T + t
-            n = g.n_rest @ Rm.T
-            xyz[f] = x
-            for vis, c in ((vis_l, np.zeros(3)), (vis_r, c_right)):
-                v = c - x
-                vis[f] = np.einsum("ij,ij->i", n, v) > 0.3 * np.linalg.norm(v, axis=1)
-        uv_l = np.stack([project(x, self.rig.K_left, self.rig.dist_left) for x in xyz])
-        x_r = xyz @ self.rig.R.T + self.rig.T
-        uv_r = np.stack([project(x, self.rig.K_right, self.rig.dist_right) for x in x_r])
-        self.truth = _Truth(g.ids, xyz, vis_l, vis_r, uv_l, uv_r)
-        self._x_r = x_r
-
-    def frame(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        t, g, out = self.truth, self.glove, []
-        for uv, vis, z, K in (
-            (t.uv_left_px[i], t.visible_left[i], t.xyz_cam_m[i, :, 2], self.rig.K_left),
-            (t.uv_right_px[i], t.visible_right[i], self._x_r[i, :, 2], self.rig.K_right),
-        ):
-            r = K[0, 0] * g.dot_radius_m / z
-            out.append(render_view(uv[vis], g.hue_deg[vis], r[vis], self.rig.image_size, 2.6))
-        return out[0], out[1]
-
-
-def load_take(motion: str, n_frames: int, seed: int) -> tuple[Any, str]:
-    """A take with ``rig``, ``n_frames``, ``frame(i)`` and ``truth`` (see synth)."""
-    try:
-        from synth import record
-    except ImportError:
-        return _FallbackTake(motion, n_frames, seed), "fallback-rigid-glove"
-    return record(motion, n_frames, seed=seed), "synth"
-
-
-def load_model(take: Any, d_th_m: float) -> idf.ModelGraph:
-    """The glove's model graph: rest positions, palm / back as components 0 / 1."""
-    from handmodel.glove import load_glove
-
-    g = getattr(take, "glove", None) or load_glove()
-    return idf.ModelGraph.from_arrays(g.ids, g.p_rest_m, g.hue_deg, g.side, d_th_m=d_th_m)
-
-
-# --------------------------------------------------------------------------- evaluation
-
-
-def _match_to_truth(uv_det: np.ndarray, uv_true: np.ndarray, tol: float) -> np.ndarray:
-    """One-to-one nearest matching; index into uv_true per detection, or -1."""
-    out = np.full(len(uv_det), -1, dtype=np.int64)
-    if len(uv_det) == 0 or len(uv_true) == 0:
+def _dot_at(ids_img: np.ndarray, uv_px: np.ndarray) -> np.ndarray:
+    """Dot index under each rounded centroid (-1 off the dots or off the image)."""
+    out = np.full(len(uv_px), -1, dtype=np.int64)
+    if len(uv_px) == 0:
         return out
-    d = np.linalg.norm(uv_det[:, None] - uv_true[None], axis=2)
-    di, ti = np.nonzero(d <= tol)
-    order = np.argsort(d[di, ti])
-    used_t = np.zeros(len(uv_true), bool)
-    for k in order:
-        if out[di[k]] < 0 and not used_t[ti[k]]:
-            out[di[k]] = ti[k]
-            used_t[ti[k]] = True
+    u = np.rint(uv_px).astype(np.int64)
+    h, w = ids_img.shape
+    ok = (u[:, 0] >= 0) & (u[:, 0] < w) & (u[:, 1] >= 0) & (u[:, 1] < h)
+    out[ok] = ids_img[u[ok, 1], u[ok, 0]]
     return out
+
+
+def _first_hits(dot: np.ndarray, visible: np.ndarray) -> np.ndarray:
+    """Detections that are the first on a visible dot (one detection per dot)."""
+    ok = dot >= 0
+    ok[ok] = visible[dot[ok]]
+    first = np.zeros(len(dot), dtype=bool)
+    idx = np.flatnonzero(ok)
+    _, where = np.unique(dot[idx], return_index=True)
+    first[idx[where]] = True
+    return first
+
+
+# --------------------------------------------------------------------------- tallies
 
 
 def _tally(
@@ -164,97 +114,160 @@ def _tally(
 
 def _pr(correct: int, labelled: int, total: int) -> dict[str, float]:
     return {
-        "precision": correct / labelled if labelled else 0.0,
-        "recall": correct / total if total else 0.0,
+        "precision": round(correct / labelled, 4) if labelled else 0.0,
+        "recall": round(correct / total, 4) if total else 0.0,
     }
 
 
-def run(motions: tuple[str, ...], n_frames: int, seed: int, tol_px: float) -> dict[str, Any]:
+def _f1(pr: dict[str, float]) -> float:
+    p, r = pr["precision"], pr["recall"]
+    return 2 * p * r / (p + r) if p + r else 0.0
+
+
+def _detection(frame: Any, left: idf.Dots2D, right: idf.Dots2D, c: dict[str, list[int]]) -> None:
+    hits = det = vis = 0
+    for d2, ids_img, visible in (
+        (left, frame.ids_left, frame.visible_left),
+        (right, frame.ids_right, frame.visible_right),
+    ):
+        hits += int(_first_hits(_dot_at(ids_img, d2.uv_px), visible).sum())
+        det += len(d2)
+        vis += int(visible.sum())
+    t = c.setdefault("detection", [0, 0, 0])
+    t[0] += hits
+    t[1] += det
+    t[2] += vis
+
+
+def run(motions: tuple[str, ...], n_frames: int, seed: int) -> dict[str, Any]:
     cv2.setNumThreads(1)
     d_th = 0.020
+    hand, glove, rig = load_hand(), load_glove(), StereoRig.default()
+    models = {g: model_graph(glove, g, d_th) for g in ("side", "digit")}
+    model = models["side"]
     chosen = idf.IdentifyParams.recommended()
     variants = {
         "eq1_wta": idf.IdentifyParams(score="eq1"),
         "eq2_wta": chosen,
-        "eq2_optimal": idf.IdentifyParams.recommended(assignment="optimal"),
+        "eq2_optimal": replace(chosen, assignment="optimal"),
         "eq2_wta_paper_sigma_d": idf.IdentifyParams(sigma_d_m=PAPER_SIGMA_D_M),
+        "eq2_wta_unpruned": replace(chosen, prune_log_margin=None),
     }
-    sweep = {f"{s * 1000:g}mm": idf.IdentifyParams(sigma_d_m=s) for s in SIGMA_D_SWEEP_M}
-    sweep_eq1 = idf.IdentifyParams(score="eq1")
+    sweep = {f"{s * 1000:g}mm": replace(chosen, sigma_d_m=s) for s in SIGMA_D_SWEEP_M}
+    mn_sweep = {str(k): replace(chosen, min_neighbours=k) for k in MIN_NEIGHBOURS_SWEEP}
+    paper_extract = idf.ExtractParams(recover_small_dots=False)
     result: dict[str, Any] = {}
     pooled: dict[str, Any] = {"counts": {}, "ms": {k: [] for k in idf.STAGES}, "tri": []}
+    pooled_funnel: dict[str, list[float]] = {}
     sweep_counts: dict[str, dict[str, list[int]]] = {}
-    source = "?"
-    for motion in motions:
-        take, source = load_take(motion, n_frames, seed)
-        model = load_model(take, d_th)
-        truth = take.truth
-        counts: dict[str, list[int]] = {}
-        ms: dict[str, list[float]] = {k: [] for k in idf.STAGES}
-        tri: list[float] = []
-        for f in range(take.n_frames):
-            left, right = take.frame(f)
-            if f == 0:  # warm-up (numba compile / caches), not timed
-                idf.identify_stereo_pair(left, right, take.rig, model, chosen)
-            dots, graph, labels, t = idf.identify_stereo_pair(left, right, take.rig, model, chosen)
+    grouping_counts: dict[str, dict[str, list[int]]] = {}
+    mn_counts: dict[str, dict[str, list[int]]] = {}
+    with Renderer(hand, glove, rig, RenderOptions(seed=seed)) as renderer:
+        warm = renderer.render(motion_q(motions[0], 1, seed=seed, hand=hand, rig=rig)[0])
+        idf.identify_stereo_pair(warm.left_bgr, warm.right_bgr, rig, model, chosen)
+        for motion in motions:
+            counts: dict[str, list[int]] = {}
+            ms: dict[str, list[float]] = {k: [] for k in idf.STAGES}
+            tri: list[float] = []
+            funnel: dict[str, list[float]] = {}
+            qs = motion_q(motion, n_frames, seed=seed, hand=hand, rig=rig)
+            for f, q in enumerate(qs):
+                fr = renderer.render(q, frame_index=f, ids=True)
+                dots, graph, labels, t = idf.identify_stereo_pair(
+                    fr.left_bgr, fr.right_bgr, rig, model, chosen
+                )
+                for k in idf.STAGES:
+                    ms[k].append(t[k])
+                left, right = idf.extract_dots(fr.left_bgr), idf.extract_dots(fr.right_bgr)
+                _detection(fr, left, right, counts)
+                tl = _dot_at(fr.ids_left, dots.uv_left_px)
+                tr = _dot_at(fr.ids_right, dots.uv_right_px)
+                true_idx = np.where((tl == tr) & (tl >= 0), tl, -1)
+                ok = true_idx >= 0
+                err = dots.xyz_cam_m[ok] - fr.xyz_cam_m[true_idx[ok]]
+                tri.extend((np.linalg.norm(err, axis=1) * 1000.0).tolist())
+                true_id = np.where(ok, glove.ids[np.maximum(true_idx, 0)], -1)
+                both = fr.visible_left & fr.visible_right
+                n_both = int(both.sum())
+
+                for name, params in variants.items():
+                    lab = labels if params is chosen else idf.identify(graph, model, params)
+                    _tally(counts, name, lab, true_id, n_both)
+                sc = sweep_counts.setdefault(motion, {})
+                _tally(
+                    sc, "eq1_wta", idf.identify(graph, model, variants["eq1_wta"]), true_id, n_both
+                )
+                for name, params in sweep.items():
+                    _tally(sc, name, idf.identify(graph, model, params), true_id, n_both)
+                gc = grouping_counts.setdefault(motion, {})
+                for g, m in models.items():
+                    _tally(gc, g, idf.identify(graph, m, chosen), true_id, n_both)
+                mc = mn_counts.setdefault(motion, {})
+                for name, params in mn_sweep.items():
+                    _tally(mc, name, idf.identify(graph, model, params), true_id, n_both)
+
+                # the paper's extraction (no small-dot recovery), for comparison
+                pl = idf.extract_dots(fr.left_bgr, paper_extract)
+                pr_ = idf.extract_dots(fr.right_bgr, paper_extract)
+                pc: dict[str, list[int]] = {}
+                _detection(fr, pl, pr_, pc)
+                c = counts.setdefault("paper_extraction_detection", [0, 0, 0])
+                for i in range(3):
+                    c[i] += pc["detection"][i]
+                pdots, _, plab, _ = idf.identify_stereo_pair(
+                    fr.left_bgr, fr.right_bgr, rig, model, chosen, extract_params=paper_extract
+                )
+                ptl = _dot_at(fr.ids_left, pdots.uv_left_px)
+                ptr = _dot_at(fr.ids_right, pdots.uv_right_px)
+                pidx = np.where((ptl == ptr) & (ptl >= 0), ptl, -1)
+                pid = np.where(pidx >= 0, glove.ids[np.maximum(pidx, 0)], -1)
+                _tally(counts, "paper_extraction_eq2_wta", plab, pid, n_both)
+
+                # where visible dots get lost
+                det_l = np.zeros(len(glove), bool)
+                det_r = np.zeros(len(glove), bool)
+                hl = _dot_at(fr.ids_left, left.uv_px)
+                hr = _dot_at(fr.ids_right, right.uv_px)
+                det_l[hl[_first_hits(hl, fr.visible_left)]] = True
+                det_r[hr[_first_hits(hr, fr.visible_right)]] = True
+                area = np.bincount(fr.ids_left[fr.ids_left >= 0], minlength=len(glove))
+                missed = both & ~det_l
+                correct = (labels.model_id == true_id) & (true_id >= 0)
+                for k, v in (
+                    ("visible_both", n_both),
+                    ("detected_both", int((both & det_l & det_r).sum())),
+                    ("triangulated_true", int(ok.sum())),
+                    ("labelled_correct_eq2_wta", int(correct.sum())),
+                    ("missed_left_with_area_lt_10px", int((missed & (area < 10)).sum())),
+                    ("missed_left", int(missed.sum())),
+                    ("stereo_pairs_without_truth", int((~ok).sum())),
+                ):
+                    funnel.setdefault(k, []).append(v)
+                    pooled_funnel.setdefault(k, []).append(v)
+            result[motion] = _summary(counts, ms, tri, funnel)
+            for k, v in counts.items():
+                pc = pooled["counts"].setdefault(k, [0, 0, 0])
+                for i in range(3):
+                    pc[i] += v[i]
             for k in idf.STAGES:
-                ms[k].append(t[k])
-            vl, vr = truth.visible_left[f], truth.visible_right[f]
-            # detection precision / recall, both images pooled
-            det_l = idf.extract_dots(left)
-            det_r = idf.extract_dots(right)
-            ml = _match_to_truth(det_l.uv_px, truth.uv_left_px[f][vl], tol_px)
-            mr = _match_to_truth(det_r.uv_px, truth.uv_right_px[f][vr], tol_px)
-            c = counts.setdefault("detection", [0, 0, 0])
-            hits = int((ml >= 0).sum() + (mr >= 0).sum())
-            c[0] += hits
-            c[1] += len(det_l) + len(det_r)
-            c[2] += int(vl.sum() + vr.sum())
-            # true id of each 3-D dot
-            idx_l = np.flatnonzero(vl)
-            idx_r = np.flatnonzero(vr)
-            tl = _match_to_truth(dots.uv_left_px, truth.uv_left_px[f][vl], tol_px)
-            tr = _match_to_truth(dots.uv_right_px, truth.uv_right_px[f][vr], tol_px)
-            gl = np.where(tl >= 0, idx_l[np.maximum(tl, 0)], -1)
-            gr = np.where(tr >= 0, idx_r[np.maximum(tr, 0)], -2)
-            true_idx = np.where(gl == gr, gl, -1)
-            ok = true_idx >= 0
-            tri.extend(
-                (
-                    np.linalg.norm(dots.xyz_cam_m[ok] - truth.xyz_cam_m[f][true_idx[ok]], axis=1)
-                    * 1000.0
-                ).tolist()
-            )
-            true_id = np.where(ok, truth.dot_ids[np.maximum(true_idx, 0)], -1)
-            n_both = int((vl & vr).sum())
+                pooled["ms"][k].extend(ms[k])
+            pooled["tri"].extend(tri)
+    result["overall"] = _summary(pooled["counts"], pooled["ms"], pooled["tri"], pooled_funnel)
 
-            for name, params in variants.items():
-                lab = labels if params is chosen else idf.identify(graph, model, params)
-                _tally(counts, name, lab, true_id, n_both)
-            sc = sweep_counts.setdefault(motion, {})
-            _tally(sc, "eq1_wta", idf.identify(graph, model, sweep_eq1), true_id, n_both)
-            for name, params in sweep.items():
-                _tally(sc, name, idf.identify(graph, model, params), true_id, n_both)
-        result[motion] = _summary(counts, ms, tri)
-        for k, v in counts.items():
-            pc = pooled["counts"].setdefault(k, [0, 0, 0])
-            for i in range(3):
-                pc[i] += v[i]
-        for k in idf.STAGES:
-            pooled["ms"][k].extend(ms[k])
-        pooled["tri"].extend(tri)
-    result["overall"] = _summary(pooled["counts"], pooled["ms"], pooled["tri"])
+    def per_motion(store: dict[str, dict[str, list[int]]], names: list[str]) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for name in names:
+            per = {m: _pr(*store[m][name]) for m in motions}
+            tot = [sum(store[m][name][i] for m in motions) for i in range(3)]
+            out[name] = {"overall": _pr(*tot), **per}
+        return out
 
-    # sigma_d sweep (eq. (2) + WTA), per motion and pooled
-    sweep_out: dict[str, Any] = {}
-    for name in ("eq1_wta", *sweep):
-        per = {m: _pr(*sweep_counts[m][name]) for m in motions}
-        tot = [sum(sweep_counts[m][name][i] for m in motions) for i in range(3)]
-        sweep_out[name] = {"overall": _pr(*tot), **per}
-    best = max(sweep, key=lambda n: _f1(sweep_out[n]["overall"]))
+    sweep_out = per_motion(sweep_counts, ["eq1_wta", *sweep])
     result["sigma_d_sweep"] = sweep_out
-    result["sigma_d_best_f1"] = best
+    result["sigma_d_best_f1"] = max(sweep, key=lambda n: _f1(sweep_out[n]["overall"]))
     result["sigma_d_chosen_m"] = chosen.sigma_d_m
+    result["min_neighbours_sweep"] = per_motion(mn_counts, list(mn_sweep))
+    result["model_grouping"] = per_motion(grouping_counts, list(models))
 
     def beats(name: str) -> dict[str, Any]:
         per = {
@@ -269,34 +282,34 @@ def run(motions: tuple[str, ...], n_frames: int, seed: int, tol_px: float) -> di
         "paper_sigma_d_200mm": beats(f"{PAPER_SIGMA_D_M * 1000:g}mm"),
         f"chosen_sigma_d_{chosen.sigma_d_m * 1000:g}mm": beats(f"{chosen.sigma_d_m * 1000:g}mm"),
     }
-    result["data_source"] = source
+    result["data_source"] = "synth.render.Renderer (default RenderOptions), synth.motions"
     result["n_frames_per_motion"] = n_frames
     return result
 
 
-def _f1(pr: dict[str, float]) -> float:
-    p, r = pr["precision"], pr["recall"]
-    return 2 * p * r / (p + r) if p + r else 0.0
-
-
 def _summary(
-    counts: dict[str, list[int]], ms: dict[str, list[float]], tri: list[float]
+    counts: dict[str, list[int]],
+    ms: dict[str, list[float]],
+    tri: list[float],
+    funnel: dict[str, list[float]],
 ) -> dict[str, Any]:
     out: dict[str, Any] = {k: _pr(*v) for k, v in counts.items()}
-    out["triangulation_error_median_mm"] = float(np.median(tri)) if tri else None
-    out["ms_per_stereo_pair"] = {k: float(np.median(v)) if v else None for k, v in ms.items()}
+    out["triangulation_error_median_mm"] = round(float(np.median(tri)), 4) if tri else None
+    out["ms_per_stereo_pair"] = {
+        k: round(float(np.median(v)), 3) if v else None for k, v in ms.items()
+    }
+    out["funnel"] = {k: round(float(np.mean(v)), 1) for k, v in funnel.items()}
     return out
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=8, help="frames per motion")
+    ap.add_argument("--frames", type=int, default=30, help="frames per motion (30 fps)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--motions", nargs="*", default=list(MOTIONS), choices=MOTIONS)
-    ap.add_argument("--tol-px", type=float, default=2.0, help="detection-to-truth tolerance")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    res = run(tuple(args.motions), args.frames, args.seed, args.tol_px)
+    res = run(tuple(args.motions), args.frames, args.seed)
     o = res["overall"]
     print(
         f"# {res['data_source']}: {args.frames} frames x {len(args.motions)} motions, "

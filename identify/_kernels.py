@@ -263,16 +263,19 @@ def dot_regions(
         # incrementing one counter per pixel would serialise on its memory cell
         cur = labels[y, 0]
         run = 0
+        run_sat = 0
         for x in range(ww):
             lab = labels[y, x]
             if lab != cur:
                 area[cur] += run
+                n_sat[cur] += run_sat
                 cur = lab
                 run = 0
+                run_sat = 0
             run += 1
-            if s[y, x] > s_th and v[y, x] > v_min_dot:
-                n_sat[lab] += 1
+            run_sat += (s[y, x] > s_th) & (v[y, x] > v_min_dot)
         area[cur] += run
+        n_sat[cur] += run_sat
     if taken.size:
         for y in range(hh):
             row = (y + 1) * pw + 1
@@ -300,16 +303,34 @@ def dot_regions(
         return su, sv, sc, cnt, dot
     edge = np.empty(n_sat[0], np.int64)  # padded flat index of saturated edge pixels
     pending = 0
+    # one pass: the dot map, the saturated edge pixels, and the sums over the dots' own
+    # (non-edge) saturated pixels
     for y in range(hh):
         row = (y + 1) * pw + 1
         for x in range(ww):
             lab = labels[y, x]
-            dot[row + x] = lut[lab]
-            if lab == 0 and s[y, x] > s_th and v[y, x] > v_min_dot:
+            d = lut[lab]
+            dot[row + x] = d
+            sp = s[y, x]
+            if sp <= s_th or v[y, x] <= v_min_dot:
+                continue
+            if lab == 0:
                 edge[pending] = row + x
                 pending += 1
+            elif d > 0:
+                d -= 1
+                w = float(sp) - s_th
+                wsum[d] += w
+                su[d] += w * x
+                sv[d] += w * y
+                hp = h[y, x]
+                sc[d] += w * cos_h[hp]
+                ss[d] += w * sin_h[hp]
+                cnt[d] += 1.0
     # grow the dots over their (saturated) edge ring, synchronously per round
     best = np.empty(pending, np.int32)
+    adopted = np.empty(pending, np.int64)
+    n_adopted = 0
     for _ in range(grow_rounds):
         if pending == 0:
             break
@@ -322,27 +343,26 @@ def dot_regions(
         for t in range(pending):
             if best[t] > 0:
                 dot[edge[t]] = best[t]
+                adopted[n_adopted] = edge[t]
+                n_adopted += 1
             else:
                 edge[left] = edge[t]
                 left += 1
         pending = left
-    for y in range(hh):
-        row = (y + 1) * pw + 1
-        for x in range(ww):
-            d = dot[row + x] - 1
-            if d < 0:
-                continue
-            sp = s[y, x]
-            if sp <= s_th or v[y, x] <= v_min_dot:
-                continue
-            w = float(sp) - s_th
-            wsum[d] += w
-            su[d] += w * x
-            sv[d] += w * y
-            hp = h[y, x]
-            sc[d] += w * cos_h[hp]
-            ss[d] += w * sin_h[hp]
-            cnt[d] += 1.0
+    for t in range(n_adopted):
+        q = adopted[t]
+        y = q // pw - 1
+        x = q - (y + 1) * pw - 1
+        d = dot[q] - 1
+        sp = s[y, x]
+        w = float(sp) - s_th
+        wsum[d] += w
+        su[d] += w * x
+        sv[d] += w * y
+        hp = h[y, x]
+        sc[d] += w * cos_h[hp]
+        ss[d] += w * sin_h[hp]
+        cnt[d] += 1.0
     hue = np.empty(n)
     for d in range(n):
         su[d] /= wsum[d]

@@ -131,6 +131,39 @@ def test_extract_params_validated():
         idf.ExtractParams(s_th=300)
 
 
+def test_extract_recovers_small_dots_that_the_closing_fills():
+    # discs 4 px across: the 3x3 closing of their Canny ring fills them (the paper's map)
+    rng = np.random.default_rng(3)
+    img = np.zeros((120, 160, 3), np.uint8)
+    cv2.rectangle(img, (10, 10), (150, 110), (235, 235, 235), -1)
+    pts = [
+        (u, v, float(HUES[rng.integers(HUES.size)])) for u in (30, 60, 90, 120) for v in (35, 75)
+    ]
+    for u, v, h in pts:
+        cv2.circle(img, (u * 16, v * 16), round(2.0 * 16), _bgr(h), -1, cv2.LINE_AA, 4)
+    img = cv2.GaussianBlur(img, (0, 0), 0.6)
+    paper = idf.extract_dots(img, idf.ExtractParams(recover_small_dots=False))
+    dots = idf.extract_dots(img)
+    assert len(paper) == 0 and len(dots) == len(pts)
+    d = np.linalg.norm(dots.uv_px[:, None] - np.array(pts)[None, :, :2], axis=2)
+    assert np.unique(d.argmin(1)).size == len(pts) and d.min(1).max() < 0.3
+    hue_err = idf.hue_distance_deg(dots.hue_deg, np.array(pts)[d.argmin(1), 2])
+    assert hue_err.max() < 5.0
+
+
+def test_extract_glove_box_shortcut_equals_whole_image_closing():
+    """The mask built inside the glove's box equals thresholding + closing everything."""
+    img, _ = _disc_image(np.random.default_rng(4), n=10)
+    img[400:, :40] = (0, 200, 200)  # a second, far-away saturated blob
+    p = idf.ExtractParams()
+    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    _, s, v = cv2.split(hsv)
+    full = ((s > p.s_th) & (v > p.v_min_dot)) | (v > p.v_th)
+    kernel = np.ones((3, 3), np.uint8)
+    full = cv2.morphologyEx(full.astype(np.uint8), cv2.MORPH_CLOSE, kernel, iterations=2)
+    np.testing.assert_array_equal(idf.extract_dots(img, p).glove_mask, full.astype(bool))
+
+
 # ---------------------------------------------------------------- stereo (§3)
 
 
@@ -317,6 +350,22 @@ def test_kernel_matches_naive_formula(patch):
                         best = max(best, -c - (di - dj) ** 2 / sd2)
                 s += best
             assert f == pytest.approx(s, abs=1e-9)
+
+
+def test_pruned_scores_are_exact_or_provably_far_below_the_best(patch):
+    model, data, _ = patch
+    for score in ("eq1", "eq2"):
+        params = idf.IdentifyParams(score=score, sigma_d_m=0.002, prune_log_margin=6.0)
+        pi, pj = candidate_pairs(data, model, params)
+        exact = log_scores(data, model, pi, pj, params)
+        pruned = log_scores(data, model, pi, pj, params, prune=True)
+        best = np.full(len(data), -np.inf)
+        np.maximum.at(best, pj, exact)
+        kept = np.isfinite(pruned)
+        np.testing.assert_allclose(pruned[kept], exact[kept], atol=1e-9)
+        np.testing.assert_array_equal(kept, exact >= best[pj] - 6.0)
+        with pytest.raises(idf.IdentifyError, match="grouped"):
+            log_scores(data, model, pi[::-1], pj[::-1], params, prune=True)
 
 
 def test_identify_empty_inputs():
