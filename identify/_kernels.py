@@ -8,7 +8,9 @@ class, that is ~36k pairs x ~25 ragged max-reductions. The numpy version (gather
 allocates several arrays of ~2-5 M elements per frame and took ~40-60 ms here, far over
 the 15 ms budget of the whole stage; the loop below takes a few ms. The winner-takes-all
 assignment (method.md §5) is a sequential greedy loop and is compiled for the same reason.
-Kernels use ``cache=True`` so the compile cost (~1-2 s) is paid once per machine.
+Kernels use ``cache=True`` so the compile cost (~1-2 s) is paid once per machine, and
+``error_model="numpy"`` so that a degenerate input (e.g. a singular triangulation) gives
+inf / nan like numpy instead of raising ZeroDivisionError deep inside a kernel.
 """
 
 from __future__ import annotations
@@ -19,13 +21,13 @@ import numpy as np
 __all__ = ["group_top_two", "pair_log_scores", "winner_takes_all"]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _hue_d(a: float, b: float) -> float:
     d = abs(a - b) % 360.0
     return min(d, 360.0 - d)
 
 
-@numba.njit(cache=True, nogil=True, fastmath=True, inline="always")
+@numba.njit(cache=True, nogil=True, fastmath=True, inline="always", error_model="numpy")
 def _term(
     i: int,
     q: int,
@@ -55,7 +57,7 @@ def _term(
     return best
 
 
-@numba.njit(cache=True, nogil=True, fastmath=True)
+@numba.njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
 def pair_log_scores(
     pi: np.ndarray,
     pj: np.ndarray,
@@ -147,7 +149,7 @@ def pair_log_scores(
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def break_ties(order: np.ndarray, s: np.ndarray, key1: np.ndarray, key2: np.ndarray) -> None:
     """Within runs of equal ``s[order]``, sort ``order`` by (key1, key2) in place."""
     n = order.size
@@ -168,7 +170,7 @@ def break_ties(order: np.ndarray, s: np.ndarray, key1: np.ndarray, key2: np.ndar
         a = b
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def winner_takes_all(
     order: np.ndarray, pi: np.ndarray, pj: np.ndarray, n_model: int, n_data: int
 ) -> np.ndarray:
@@ -193,7 +195,7 @@ def winner_takes_all(
     return chosen
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def group_top_two(pj: np.ndarray, s: np.ndarray, n_data: int) -> tuple[np.ndarray, np.ndarray]:
     """Per data node: index of its best pair (-1 if none) and the second-best score."""
     best = np.full(n_data, -1, dtype=np.int64)
@@ -214,7 +216,7 @@ def group_top_two(pj: np.ndarray, s: np.ndarray, n_data: int) -> tuple[np.ndarra
 # --------------------------------------------------------------------------- extraction
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def dot_regions(
     labels: np.ndarray,
     n_lab: int,
@@ -374,7 +376,7 @@ def dot_regions(
 # --------------------------------------------------------------------------- stereo
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def triangulate_dlt(xl: np.ndarray, xr: np.ndarray, R: np.ndarray, T: np.ndarray) -> np.ndarray:
     """Least-squares DLT points (N, 3) of ``P1 = [I | 0]``, ``P2 = [R | T]``.
 
@@ -420,7 +422,7 @@ def triangulate_dlt(xl: np.ndarray, xr: np.ndarray, R: np.ndarray, T: np.ndarray
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def stereo_candidates(
     lines: np.ndarray,
     xr: np.ndarray,
@@ -472,7 +474,7 @@ def stereo_candidates(
     return il[:k], ir[:k], epi[:k], dh[:k]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def mutual_best(
     il: np.ndarray, ir: np.ndarray, cost: np.ndarray, nl: int, nr: int, margin: float
 ) -> np.ndarray:
@@ -515,7 +517,7 @@ def mutual_best(
 # --------------------------------------------------------------------------- graphs
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def segments_inside(
     uv: np.ndarray, edges: np.ndarray, mask: np.ndarray, step_px: float, keep: np.ndarray
 ) -> None:
@@ -543,7 +545,7 @@ def segments_inside(
                 break
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def sorted_csr(
     edges: np.ndarray, d_m: np.ndarray, n: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

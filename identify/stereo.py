@@ -218,6 +218,8 @@ def match_stereo(
     if il.size == 0:
         return Dots3D.empty()
     X = triangulate(xl[il], xr[ir], cam.R, cam.T)
+    # parallel rays (e.g. identical left and right images) triangulate to inf / nan
+    X[~np.isfinite(X).all(axis=1)] = 0.0
     z_right = X @ cam.R[2] + cam.T[2]
     ok = (X[:, 2] >= p.z_min_m) & (X[:, 2] <= p.z_max_m) & (z_right > 0)
     if not ok.all():

@@ -444,3 +444,15 @@ def test_whole_stage_bad_inputs(rendered):
     dots, graph, labels, _ = idf.identify_stereo_pair(black, black, rig, model)
     assert dots.xyz_cam_m.shape == (0, 3) and graph.edges.shape == (0, 2)
     assert labels.model_id.shape == (0,)
+
+
+def test_identical_left_and_right_images_do_not_crash(rendered):
+    # zero disparity: the rays are parallel, the triangulation is singular
+    _, _, _, _, left, _, _ = rendered
+    base = TinyRig()
+    rig = replace(
+        base, K_right=base.K_left, dist_left=np.zeros(5), dist_right=np.zeros(5), R=np.eye(3)
+    )
+    model = idf.ModelGraph.from_arrays(np.arange(3), np.eye(3) * 0.01, [0.0, 30.0, 90.0], [0, 0, 0])
+    dots, _, labels, _ = idf.identify_stereo_pair(left, left.copy(), rig, model)
+    assert np.all(np.isfinite(dots.xyz_cam_m)) and len(labels) == len(dots)
