@@ -17,18 +17,7 @@ from dotglove.cli import main
 from dotglove.formats import read_poses
 from dotglove.offline import track_take
 from dotglove.pipeline import Pipeline
-from handmodel import load_glove, load_hand
 from synth import Take, read_take, record, write_take
-
-
-@pytest.fixture(scope="module")
-def hand():
-    return load_hand()
-
-
-@pytest.fixture(scope="module")
-def glove():
-    return load_glove()
 
 
 @pytest.fixture(scope="module")

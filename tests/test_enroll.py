@@ -35,27 +35,25 @@ def flat_pairs(tmp_path_factory):
     return folder, frames, hand, glove
 
 
+def enroll_argv(folder, out, rig=True):
+    argv = [
+        "enroll",
+        "--palm",
+        str(folder / "palm_left.png"),
+        str(folder / "palm_right.png"),
+        "--back",
+        str(folder / "back_left.png"),
+        str(folder / "back_right.png"),
+        "--out",
+        str(out),
+    ]
+    return [*argv, "--rig", str(folder / "rig.yaml")] if rig else argv
+
+
 def test_enroll_recovers_the_glove(flat_pairs, tmp_path, capsys):
     folder, frames, _, truth_glove = flat_pairs
     out = tmp_path / "enrolled.json"
-    assert (
-        main(
-            [
-                "enroll",
-                "--palm",
-                str(folder / "palm_left.png"),
-                str(folder / "palm_right.png"),
-                "--back",
-                str(folder / "back_left.png"),
-                str(folder / "back_right.png"),
-                "--rig",
-                str(folder / "rig.yaml"),
-                "--out",
-                str(out),
-            ]
-        )
-        == 0
-    )
+    assert main(enroll_argv(folder, out)) == 0
     assert "enrolled" in capsys.readouterr().out
     glove = load_glove(out)
     assert len(glove) > 500
@@ -83,24 +81,7 @@ def test_enroll_recovers_the_glove(flat_pairs, tmp_path, capsys):
 def test_a_take_tracks_with_the_enrolled_glove(flat_pairs, tmp_path):
     folder, *_ = flat_pairs
     out = tmp_path / "enrolled.json"
-    assert (
-        main(
-            [
-                "enroll",
-                "--palm",
-                str(folder / "palm_left.png"),
-                str(folder / "palm_right.png"),
-                "--back",
-                str(folder / "back_left.png"),
-                str(folder / "back_right.png"),
-                "--rig",
-                str(folder / "rig.yaml"),
-                "--out",
-                str(out),
-            ]
-        )
-        == 0
-    )
+    assert main(enroll_argv(folder, out)) == 0
     take = record("open_palm", 6, seed=1)
     write_take(tmp_path / "take", take.iter_frames(), take.rig, take.fps, truth=take.truth)
     assert (
@@ -133,19 +114,7 @@ def test_too_few_dots_on_a_side_is_refused():
 
 def test_enroll_needs_a_rig_for_image_files(flat_pairs, tmp_path, capsys):
     folder, *_ = flat_pairs
-    code = main(
-        [
-            "enroll",
-            "--palm",
-            str(folder / "palm_left.png"),
-            str(folder / "palm_right.png"),
-            "--back",
-            str(folder / "back_left.png"),
-            str(folder / "back_right.png"),
-            "--out",
-            str(tmp_path / "g.json"),
-        ]
-    )
+    code = main(enroll_argv(folder, tmp_path / "g.json", rig=False))
     assert code == 2
     assert "needs --rig" in capsys.readouterr().err
     assert not (tmp_path / "g.json").exists()

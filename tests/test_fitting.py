@@ -11,17 +11,7 @@ import pytest
 from fitting import FitError, FitOptions, HandFitter, KalmanPrior, NoSolutionFound
 from fitting.kinematics import SymbolicKinematics, points_jacobian, points_world
 from fitting.tracker import HandTracker, TrackerOptions
-from handmodel import SKIN_LINKS, TIP_FRAMES, load_glove, load_hand
-
-
-@pytest.fixture(scope="module")
-def hand():
-    return load_hand()
-
-
-@pytest.fixture(scope="module")
-def glove():
-    return load_glove()
+from handmodel import SKIN_LINKS, TIP_FRAMES
 
 
 @pytest.fixture(scope="module")

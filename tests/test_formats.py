@@ -17,12 +17,6 @@ from dotglove.formats import (
     read_bvh,
     read_poses,
 )
-from handmodel import load_hand
-
-
-@pytest.fixture(scope="module")
-def hand():
-    return load_hand()
 
 
 def random_q(hand, rng):

@@ -26,11 +26,6 @@ from handmodel.glove import DEFAULT_GLOVE, MIN_GAP_M
 from handmodel.hand import digit_links
 
 
-@pytest.fixture(scope="module")
-def glove():
-    return load_glove()
-
-
 def test_default_glove_is_the_paper_glove(glove):
     assert len(glove) == 1000
     assert glove.dot_radius_m == pytest.approx(0.0025)

@@ -21,11 +21,6 @@ from handmodel.hand import BUCHHOLZ, digit_links, finger_joint_names, thumb_cmc_
 from handmodel.model import DEFAULT_URDF
 
 
-@pytest.fixture(scope="module")
-def hand():
-    return load_hand()
-
-
 def random_q(hand, rng):
     angles = rng.uniform(hand.lower, hand.upper)
     R = pin.Quaternion(*rng.normal(size=4)).normalized().matrix()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from handmodel import load_glove, load_hand
+from handmodel import load_hand
 from synth.errors import RenderError
 from synth.motions import motion_q
 from synth.render import Renderer, RenderOptions, dot_colours_bgr
@@ -16,16 +16,6 @@ from synth.skin import skin_dots
 DISTORTED = StereoRig.default().with_distortion(
     [-0.25, 0.08, 0.001, -0.001, 0.0], [-0.2, 0.05, 0.0, 0.0, 0.0]
 )
-
-
-@pytest.fixture(scope="module")
-def hand():
-    return load_hand()
-
-
-@pytest.fixture(scope="module")
-def glove():
-    return load_glove()
 
 
 @pytest.fixture(scope="module", params=["pinhole", "distorted"])

@@ -9,21 +9,11 @@ import pytest
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from handmodel import HandSurface, load_glove, load_hand
+from handmodel import HandSurface
 from synth.errors import TakeError
 from synth.motions import MOTIONS, POSES, motion_q
 from synth.rig import StereoRig
 from synth.skin import skin_dots, skin_mesh_vertices
-
-
-@pytest.fixture(scope="module")
-def hand():
-    return load_hand()
-
-
-@pytest.fixture(scope="module")
-def glove():
-    return load_glove()
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-import pytest
 
 from dotglove.tracking import (
     PredictedDots,
@@ -14,18 +13,7 @@ from dotglove.tracking import (
     merge_labels,
     predict_dots,
 )
-from handmodel import load_glove, load_hand
 from identify import Dots3D, Labels
-
-
-@pytest.fixture(scope="module")
-def hand():
-    return load_hand()
-
-
-@pytest.fixture(scope="module")
-def glove():
-    return load_glove()
 
 
 def pose(hand, rng):

@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 import umsgpack
 
-from handmodel import load_glove, load_hand
 from viewer import (
     CameraView,
     FrameView,
@@ -39,16 +38,6 @@ from viewer.scene import DOTS, R_MESHCAT_CV, frustum_segments, look_from
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 # Palm toward the camera, fingers up (-y), wrist 0.4 m in front of the left camera.
 R_FACING = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
-
-
-@pytest.fixture(scope="module")
-def hand():
-    return load_hand()
-
-
-@pytest.fixture(scope="module")
-def glove():
-    return load_glove()
 
 
 @pytest.fixture(scope="module")

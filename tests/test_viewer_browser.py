@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 import pytest
 
-from handmodel import load_glove, load_hand
+from handmodel import load_glove
 from viewer import FrameView, HandScene, LiveViewer, StereoRig, export_html, stand_in_frame
 from viewer.scene import R_MESHCAT_CV
 
@@ -113,11 +113,6 @@ def assert_hand_drawn(img: np.ndarray, box: tuple[int, ...]) -> None:
     mask = coloured(img)
     inside, total = int(mask[region].sum()), int(mask.sum())
     assert inside > 0.97 * total, f"{total - inside} of {total} coloured pixels outside {box}"
-
-
-@pytest.fixture(scope="module")
-def hand():
-    return load_hand()
 
 
 @pytest.fixture(scope="module")
