@@ -15,8 +15,9 @@ Each per-motion object (and ``overall``, pooled over all frames) holds ``eq1_wta
 "recall"}``; the dot ``detection`` precision / recall vs visible truth (both images
 pooled); ``triangulation_error_median_mm``; ``ms_per_stereo_pair`` (median per stage and
 ``total``, recommended parameters); ``paper_extraction`` (detection and eq. (2) WTA with
-``ExtractParams(recover_small_dots=False)``); and ``funnel``, where the visible dots get
-lost (mean per frame).
+``ExtractParams(recover_small_dots=False)``); ``previous_defaults_eq2_wta`` (that
+extraction with sigma_d = 5 mm and no pruning: the package's defaults before tuning);
+and ``funnel``, where the visible dots get lost (mean per frame).
 
 Ground truth: the renderer's per-pixel dot-index images. A detection is dot t when the
 index image at its rounded centroid is t and t is visible in that camera (one detection
@@ -156,6 +157,8 @@ def run(motions: tuple[str, ...], n_frames: int, seed: int) -> dict[str, Any]:
     sweep = {f"{s * 1000:g}mm": replace(chosen, sigma_d_m=s) for s in SIGMA_D_SWEEP_M}
     mn_sweep = {str(k): replace(chosen, min_neighbours=k) for k in MIN_NEIGHBOURS_SWEEP}
     paper_extract = idf.ExtractParams(recover_small_dots=False)
+    # this package's defaults before the tuning (same code path, same results)
+    before = idf.IdentifyParams(sigma_d_m=0.005, prune_log_margin=None)
     result: dict[str, Any] = {}
     pooled: dict[str, Any] = {"counts": {}, "ms": {k: [] for k in idf.STAGES}, "tri": []}
     pooled_funnel: dict[str, list[float]] = {}
@@ -214,7 +217,7 @@ def run(motions: tuple[str, ...], n_frames: int, seed: int) -> dict[str, Any]:
                 c = counts.setdefault("paper_extraction_detection", [0, 0, 0])
                 for i in range(3):
                     c[i] += pc["detection"][i]
-                pdots, _, plab, _ = idf.identify_stereo_pair(
+                pdots, pgraph, plab, _ = idf.identify_stereo_pair(
                     fr.left_bgr, fr.right_bgr, rig, model, chosen, extract_params=paper_extract
                 )
                 ptl = _dot_at(fr.ids_left, pdots.uv_left_px)
@@ -222,6 +225,13 @@ def run(motions: tuple[str, ...], n_frames: int, seed: int) -> dict[str, Any]:
                 pidx = np.where((ptl == ptr) & (ptl >= 0), ptl, -1)
                 pid = np.where(pidx >= 0, glove.ids[np.maximum(pidx, 0)], -1)
                 _tally(counts, "paper_extraction_eq2_wta", plab, pid, n_both)
+                _tally(
+                    counts,
+                    "previous_defaults_eq2_wta",
+                    idf.identify(pgraph, model, before),
+                    pid,
+                    n_both,
+                )
 
                 # where visible dots get lost
                 det_l = np.zeros(len(glove), bool)
