@@ -46,8 +46,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None, help="folder for poses.jsonl (default: a temp dir)")
     args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {0})
+    if hasattr(os, "sched_setaffinity") and len(os.sched_getaffinity(0)) > 1:
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, unless taskset chose
     hand, glove, rig = load_hand(), load_glove(), StereoRig.default()
     q_all = motion_q("random", args.frames, seed=args.seed, hand=hand, rig=rig)
     renderer = Renderer(hand, glove, rig, RenderOptions(seed=args.seed))

@@ -80,8 +80,8 @@ def main() -> None:
     ap.add_argument("--motions", default=",".join(MOTIONS))
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {0})
+    if hasattr(os, "sched_setaffinity") and len(os.sched_getaffinity(0)) > 1:
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, unless taskset chose
     hand, glove = load_hand(), load_glove()
     tips = fingertip_dot_ids(glove, hand)
     full = PipelineOptions()

@@ -6,6 +6,8 @@ import ezc3d
 import numpy as np
 import pinocchio as pin
 import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 
 from dotglove.formats import (
     PoseRecord,
@@ -163,3 +165,32 @@ def test_npz_export(tmp_path, hand):
         assert np.all(np.isnan(z["q"][1]))
         assert z["dots_xyz_cam_m"].shape == (3, 1000, 3)
         assert list(z["status"]) == ["ok", "no_hand", "ok"]
+
+
+@settings(max_examples=40, deadline=None)
+@example(n_frames=2, cut=-1, seed=0)  # drops only the final newline
+@given(
+    n_frames=st.integers(min_value=1, max_value=5),
+    cut=st.integers(min_value=-1, max_value=10_000),
+    seed=st.integers(min_value=0, max_value=2**31 - 1),
+)
+def test_a_torn_file_at_any_byte_reads_back_its_complete_lines(
+    tmp_path_factory, hand, n_frames, cut, seed
+):
+    """Killed at any byte of the last line, the file keeps every finished frame."""
+    recs = records(hand, n_frames, np.random.default_rng(seed))
+    path = tmp_path_factory.mktemp("torn") / "poses.jsonl"
+    with PosesWriter(path, header(hand)) as w:
+        for r in recs:
+            w.write(r)
+    text = path.read_text()
+    lines = text.splitlines(keepends=True)
+    last = lines[-1]
+    keep = cut % len(last)  # a cut inside the last line (0: the line is gone)
+    path.write_text("".join(lines[:-1]) + last[:keep])
+    _, back = read_poses(path)
+    # Only the newline lost: the frame itself is complete and is kept.
+    finished = n_frames if keep == len(last) - 1 else n_frames - 1
+    assert [r.frame for r in back] == list(range(finished))
+    for a, b in zip(back, recs, strict=False):
+        assert a.status == b.status
