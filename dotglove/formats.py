@@ -11,9 +11,12 @@
          "rms_mm": 1.3, "message": ""}
 
     Positions are metres in the left-camera frame; ``model_id`` is the glove dot id or
-    ``-1`` for a dot that was triangulated but not labelled. Each line is flushed when
-    written, so an interrupted run leaves a valid file up to its last finished frame; a
-    torn last line (a kill during a write) is ignored by :func:`read_poses`. Timings are
+    ``-1`` for a dot that was triangulated but not labelled (or whose label was withdrawn
+    after the fit); ``outliers`` lists the withdrawn labels: dots that lie more than 2.5 mm
+    from their fitted model point, most of them merged or displaced detections. Each line
+    is flushed when written, so an interrupted run leaves a valid file up to its last
+    finished frame; a torn last line (a kill during a write) is ignored by
+    :func:`read_poses`. Timings are
     not in this file (they go to ``summary.json``), so the same input gives the same bytes.
 """
 
@@ -63,7 +66,7 @@ class PoseRecord:
     dots : (N, 4) float64
         ``[model_id, x, y, z]`` [m] per triangulated dot, ``model_id`` -1 if unlabelled.
     outliers : (K,) int64
-        Model ids the fit rejected as outliers.
+        Model ids withdrawn after the fit (their dots lie too far from the fitted hand).
     rms_mm : float or None
         RMS distance of the inlier dots to their model points [mm].
     message : str

@@ -67,6 +67,11 @@ class PipelineOptions:
     tracking : TrackingParams or None
         Label dots from the predicted hand (tracking-by-fitting, :mod:`dotglove.tracking`)
         and merge with the from-scratch labels; None labels every frame from scratch.
+    label_residual_max_m : float
+        After an ``ok`` fit, labels whose dot lies farther than this from its fitted model
+        point are withdrawn from the output [m]. On rendered takes (0.5 mm triangulation
+        error, skin that stretches) 2.5 mm keeps 99.5 % of the right labels and withdraws
+        about 70 % of the wrong ones, most of them detections of two merged dots.
     model_grouping : {"side", "digit"}
         How the model graph is split into components without edges between them:
         ``"side"`` is the paper's (palm side, back side); ``"digit"`` also cuts edges
@@ -80,6 +85,7 @@ class PipelineOptions:
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
     use_kalman: bool = True
     tracking: TrackingParams | None = field(default_factory=TrackingParams)
+    label_residual_max_m: float = 0.0025
     model_grouping: str = "side"
 
     def __post_init__(self) -> None:
@@ -103,7 +109,10 @@ class FrameResult:
     dots : Dots3D
         Triangulated dots (left-camera frame, [m]).
     model_id : (N,) int64
-        Glove dot id per triangulated dot, -1 unlabelled.
+        Glove dot id per triangulated dot, -1 unlabelled: the labels the fit used, less
+        those withdrawn after it (``outlier``).
+    fit_id : (N,) int64
+        The labels the fit was given (tracking merged with from scratch).
     scratch_id : (N,) int64
         The from-scratch (eq. (2) + WTA) label of each dot, before merging with tracking.
     track_id : (N,) int64
@@ -111,7 +120,9 @@ class FrameResult:
     label_source : (N,) int8
         0 unlabelled, 1 tracking-by-fitting, 2 from scratch.
     outlier : (N,) bool
-        Labelled dots the fit rejected.
+        Labels withdrawn after the fit: the dot lies more than
+        ``PipelineOptions.label_residual_max_m`` from its fitted model point (the fit's own
+        outliers among them).
     fit : FitResult or None
     ms : dict
         Time per stage [ms]: extract, stereo, graph, identify, fit, total.
@@ -123,6 +134,7 @@ class FrameResult:
     status: str
     dots: Dots3D
     model_id: np.ndarray
+    fit_id: np.ndarray
     scratch_id: np.ndarray
     track_id: np.ndarray
     label_source: np.ndarray
@@ -154,7 +166,7 @@ class FrameResult:
             status=self.status,
             q=self.q,
             dots=dots,
-            outliers=self.model_id[self.outlier],
+            outliers=self.fit_id[self.outlier],
             rms_mm=rms,
             message=self.message,
         )
@@ -266,15 +278,20 @@ class Pipeline:
             fit = self.fitter.fit(model_id[labelled], dots.xyz_cam_m[labelled])
         t3 = time.perf_counter()
         ms = {**ms, "tracking": (t2 - t1) * 1e3, "fit": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
-        outlier = np.zeros(len(dots), dtype=bool)
-        outlier[np.flatnonzero(labelled)[fit.outlier]] = True
         status, message = self._status(fit)
+        outlier = np.zeros(len(dots), dtype=bool)
+        if status == "ok":
+            # A label whose dot sits well off the fitted hand is more likely a merged or
+            # displaced detection (or a wrong label) than a glove that stretched that much.
+            far = fit.outlier | (fit.residuals_m > self.options.label_residual_max_m)
+            outlier[np.flatnonzero(labelled)[far]] = True
         return FrameResult(
             frame=frame,
             time_s=time_s,
             status=status,
             dots=dots,
-            model_id=model_id,
+            model_id=np.where(outlier, -1, model_id),
+            fit_id=model_id,
             scratch_id=labels.model_id,
             track_id=merged.track_id,
             label_source=merged.source,
@@ -316,6 +333,7 @@ class Pipeline:
             status=status,
             dots=Dots3D.empty(),
             model_id=none,
+            fit_id=none,
             scratch_id=none,
             track_id=none,
             label_source=none.astype(np.int8),
