@@ -46,8 +46,7 @@ import pinocchio as pin
 from fitting.errors import FitError, NoSolutionFound
 from fitting.initial import ransac_kabsch, robust_kabsch
 from fitting.kinematics import SymbolicKinematics, points_world
-from handmodel import DIGITS, SKIN_LINKS, Glove, HandModel, HandModelError
-from handmodel.hand import finger_joint_names
+from handmodel import SKIN_LINKS, Glove, HandModel, HandModelError
 
 log = logging.getLogger(__name__)
 
@@ -55,11 +54,6 @@ log = logging.getLogger(__name__)
 STATUSES = ("ok", "not_enough_dots", "failed", "implausible", "predicted")
 _LOSSES = ("cauchy", "huber", "l2")
 _NV = 26
-# Cold starts also try each digit open, half and fully curled [deg] (flexion joints only;
-# abduction keeps its fitted value): from a relaxed start, a strongly flexed finger's
-# dots can pull it into a wrong minimum (folded back, or curled the wrong way).
-_FINGER_FLEX_PRESETS_DEG = ((0.0, 0.0, 0.0), (45.0, 60.0, 40.0), (80.0, 100.0, 65.0))
-_THUMB_PRESETS_DEG = ((10.0, 0.0, 0.0, 0.0), (30.0, 25.0, 25.0, 30.0), (20.0, 45.0, 45.0, 50.0))
 
 
 @dataclass(frozen=True)
@@ -471,8 +465,6 @@ class HandFitter:
             starts, anneal = self._initial_candidates(rows, xyz), opt.anneal_start_m
         solutions = [self._solve(q0, link, P, xyz, prior, anneal) for q0 in starts]
         best = min(solutions, key=lambda sol: sol.cost)
-        if q_init is None and prior is None:
-            best = self._refine_digits(best, link, P, xyz)
         status, msg = self._judge(best, len(ids))
         return self._result(ids, xyz, rows, best.q, status, msg, sol=best, t0=t0)
 
@@ -531,27 +523,6 @@ class HandFitter:
                 )
             )
         return starts
-
-    def _refine_digits(
-        self, best: _Solution, link: np.ndarray, P: np.ndarray, xyz: np.ndarray
-    ) -> _Solution:
-        """Restart each digit from open, half and curled presets; keep what lowers the cost."""
-        warm = self.options.anneal_start_warm_m
-        for digit in DIGITS:
-            names = finger_joint_names(digit)
-            if digit == "thumb":
-                idx = [self.hand.q_index(j) for j in names]
-                presets = _THUMB_PRESETS_DEG
-            else:
-                idx = [self.hand.q_index(j) for j in names[1:]]  # not the abduction
-                presets = _FINGER_FLEX_PRESETS_DEG
-            for preset in presets:
-                q0 = best.q.copy()
-                q0[idx] = np.radians(preset)
-                sol = self._solve(self.hand.clamp(q0), link, P, xyz, None, warm)
-                if sol.cost < best.cost:
-                    best = sol
-        return best
 
     # ---------------------------------------------------------------------------- solver
     def _solve(
