@@ -266,12 +266,17 @@ class Pipeline:
         merged = self._merge(dots, labels, dt)
         model_id = merged.model_id
         labelled = model_id >= 0
-        if merged.lost:
-            log.info(
-                "frame %d: from-scratch labels disagree with the track; re-initialising", frame
-            )
-            self.tracker.reset()
         t2 = time.perf_counter()
+        if merged.lost:
+            # The track looks wrong: restart from the from-scratch labels, but only if they
+            # fit a hand; otherwise (an edge-on view, say) keep the track and its labels.
+            fresh = self.fitter.fit(model_id[labelled], dots.xyz_cam_m[labelled])
+            if fresh.ok:
+                log.info("frame %d: the track disagrees with the dots; re-initialised", frame)
+                self.tracker.reset()
+            else:
+                model_id = merged.track_id
+                labelled = model_id >= 0
         if self.options.use_kalman:
             fit = self.tracker.step(model_id[labelled], dots.xyz_cam_m[labelled], dt)
         else:
