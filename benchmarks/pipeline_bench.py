@@ -24,14 +24,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dotglove.evaluate import FrameTruth, LabelCounts, pose_errors, true_dot_of_detections
+from dotglove.evaluate import LabelCounts, frame_truth, pose_errors, true_dot_of_detections
 from dotglove.offline import fingertip_dot_ids
-from dotglove.pipeline import Pipeline, PipelineOptions
+from dotglove.pipeline import STAGES, Pipeline, PipelineOptions
 from handmodel import load_glove, load_hand
 from synth import record
 
 MOTIONS = ("open_palm", "open_back", "wrist_rotation", "fist", "pinch", "grasp_sequence")
-STAGES = ("extract", "stereo", "graph", "identify", "tracking", "fit", "total")
 
 
 def run(take, hand, glove, tips, options):
@@ -52,11 +51,7 @@ def run(take, hand, glove, tips, options):
                 times[s].append(res.ms[s])
         if res.q is not None:
             q[i] = res.q
-        truth = FrameTruth(
-            take.truth.dot_ids,
-            take.truth.xyz_cam_m[i],
-            take.truth.visible_left[i] & take.truth.visible_right[i],
-        )
+        truth = frame_truth(take.truth, i)
         true_ids = true_dot_of_detections(res.dots.xyz_cam_m, truth)
         on_tip = np.isin(true_ids, tips)
         for key, labels in (

@@ -121,7 +121,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from dotglove.evaluate import FrameTruth
+    from dotglove.evaluate import frame_truth
     from dotglove.formats import read_poses
     from dotglove.present import views_of_records, write_html
     from handmodel import load_glove, load_hand
@@ -137,10 +137,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
         rig = take.rig
         if take.truth is not None:
             t = take.truth
-            truths = [
-                FrameTruth(t.dot_ids, t.xyz_cam_m[f], t.visible_left[f] & t.visible_right[f])
-                for f in range(t.n_frames)
-            ]
+            truths = [frame_truth(t, f) for f in range(t.n_frames)]
             q_truth = t.q
     elif args.rig:
         rig = load_rig(args.rig)

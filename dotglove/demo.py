@@ -11,18 +11,20 @@ from __future__ import annotations
 
 import json
 import logging
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
-from dotglove.evaluate import FrameTruth
+from dotglove.evaluate import frame_truth
 from dotglove.offline import format_summary, track_take
 from dotglove.pipeline import FrameResult, PipelineOptions
 from dotglove.present import overlay, view_of_result, write_html
 from handmodel import DotGloveError, load_glove, load_hand
 from synth import Take, Truth, record
+from viewer import write_overlay_video
 
 log = logging.getLogger(__name__)
 
@@ -78,28 +80,26 @@ def run_demo(
         raise DotGloveError("the demo take has no truth")
     overlays: list[np.ndarray] = []
     views = []
-    live_viewer = None
-    if live:
-        from viewer import LiveViewer
+    with ExitStack() as stack:
+        live_viewer = None
+        if live:
+            from viewer import LiveViewer
 
-        live_viewer = LiveViewer(hand, glove, rig=take.rig, color_mode="correct")
-        live_viewer.__enter__()
-        log.warning("live viewer at %s", live_viewer.url)
+            live_viewer = stack.enter_context(
+                LiveViewer(hand, glove, rig=take.rig, color_mode="correct")
+            )
+            log.warning("live viewer at %s", live_viewer.url)
 
-    def on_frame(result: FrameResult, left: np.ndarray | None, _right: object) -> None:
-        f = result.frame
-        ft = FrameTruth(
-            truth.dot_ids, truth.xyz_cam_m[f], truth.visible_left[f] & truth.visible_right[f]
-        )
-        view = view_of_result(result, ft, truth.q[f])
-        if view is not None:
-            views.append(view)
-            if live_viewer is not None:
-                live_viewer.show(view)
-        if left is not None:
-            overlays.append(overlay(left, result, hand, take.rig))
+        def on_frame(result: FrameResult, left: np.ndarray | None, _right: object) -> None:
+            f = result.frame
+            view = view_of_result(result, frame_truth(truth, f), truth.q[f])
+            if view is not None:
+                views.append(view)
+                if live_viewer is not None:
+                    live_viewer.show(view)
+            if left is not None:
+                overlays.append(overlay(left, result, hand, take.rig))
 
-    try:
         summary = track_take(
             take,
             out,
@@ -109,18 +109,9 @@ def run_demo(
             progress=progress,
             on_frame=on_frame,
         )
-    finally:
-        if live_viewer is not None:
-            live_viewer.__exit__(None, None, None)
     doc = summary.to_json()
     if overlays:
-        h, w = overlays[0].shape[:2]
-        video = cv2.VideoWriter(
-            str(out / "overlay.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), take.fps, (w, h)
-        )
-        for img in overlays:
-            video.write(img)
-        video.release()
+        write_overlay_video(overlays, out / "overlay.mp4", take.fps)
         cv2.imwrite(str(out / "overlay.png"), overlays[len(overlays) // 2])
         doc["outputs"]["overlay"] = str(out / "overlay.mp4")
     html = write_html(

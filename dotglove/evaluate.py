@@ -28,6 +28,21 @@ class FrameTruth:
     visible: np.ndarray
 
 
+@dataclass(frozen=True)
+class _TakeTruth:  # the fields of synth.Truth this module reads (dotglove composes synth)
+    dot_ids: np.ndarray
+    xyz_cam_m: np.ndarray
+    visible_left: np.ndarray
+    visible_right: np.ndarray
+
+
+def frame_truth(truth: _TakeTruth, f: int) -> FrameTruth:
+    """Frame ``f`` of a take's truth (``synth.Truth``): the dots both cameras see."""
+    return FrameTruth(
+        truth.dot_ids, truth.xyz_cam_m[f], truth.visible_left[f] & truth.visible_right[f]
+    )
+
+
 def true_dot_of_detections(
     xyz_cam_m: np.ndarray, truth: FrameTruth, match_tol_m: float = MATCH_TOL_M
 ) -> np.ndarray:

@@ -13,6 +13,7 @@ import argparse
 import logging
 import sys
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 import cv2
@@ -83,34 +84,31 @@ def run_live(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     header = poses_header(hand, glove, fps=0.0, n_frames=-1, source=f"live {args.camera}")
-    viewer = None
-    if getattr(args, "view", False):
-        from viewer import LiveViewer
-
-        viewer = LiveViewer(hand, glove, rig=rig)
-        viewer.__enter__()
-        sys.stdout.write(f"viewer: {viewer.url}\n")
     frames, t_start, t_report, busy = 0, time.perf_counter(), time.perf_counter(), 0.0
-    try:
-        with PosesWriter(out / "poses.jsonl", header) as writer, stop_on_signals() as flag:
-            while not flag["stop"]:
-                pair = camera.read()
-                if pair is None:
-                    break
-                t0 = time.perf_counter()
-                res = pipeline.process(pair[0], pair[1], frame=frames, time_s=t0 - t_start)
-                busy += time.perf_counter() - t0
-                writer.write(res.record())
-                if viewer is not None and (view := view_of_result(res)) is not None:
-                    viewer.show(view)
-                frames += 1
-                if time.perf_counter() - t_report >= 1.0:
-                    t_report = time.perf_counter()
-                    sys.stderr.write(f"\r{frames} frames, {frames / busy:.1f} fps, {res.status}   ")
-    finally:
-        camera.close()
-        if viewer is not None:
-            viewer.__exit__(None, None, None)
+    with ExitStack() as stack:
+        stack.callback(camera.close)
+        viewer = None
+        if getattr(args, "view", False):
+            from viewer import LiveViewer
+
+            viewer = stack.enter_context(LiveViewer(hand, glove, rig=rig))
+            sys.stdout.write(f"viewer: {viewer.url}\n")
+        writer = stack.enter_context(PosesWriter(out / "poses.jsonl", header))
+        flag = stack.enter_context(stop_on_signals())
+        while not flag["stop"]:
+            pair = camera.read()
+            if pair is None:
+                break
+            t0 = time.perf_counter()
+            res = pipeline.process(pair[0], pair[1], frame=frames, time_s=t0 - t_start)
+            busy += time.perf_counter() - t0
+            writer.write(res.record())
+            if viewer is not None and (view := view_of_result(res)) is not None:
+                viewer.show(view)
+            frames += 1
+            if time.perf_counter() - t_report >= 1.0:
+                t_report = time.perf_counter()
+                sys.stderr.write(f"\r{frames} frames, {frames / busy:.1f} fps, {res.status}   ")
     fps = frames / busy if busy > 0 else 0.0
     sys.stdout.write(
         f"\ntracked {frames} frames at {fps:.1f} fps (pipeline); poses in {out / 'poses.jsonl'}\n"

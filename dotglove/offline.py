@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from dotglove.evaluate import FrameTruth, identification_scores, pose_errors
+from dotglove.evaluate import frame_truth, identification_scores, pose_errors
 from dotglove.formats import (
     PoseRecord,
     PosesWriter,
@@ -31,13 +31,11 @@ from dotglove.formats import (
     poses_arrays,
     read_poses,
 )
-from dotglove.pipeline import Pipeline, PipelineOptions
-from handmodel import Glove, HandModel, load_glove, load_hand
+from dotglove.pipeline import STAGES, Pipeline, PipelineOptions
+from handmodel import TIP_FRAMES, Glove, HandModel, load_glove, load_hand
 from synth import Take, TakeError, Truth
 
 log = logging.getLogger(__name__)
-
-STAGES = ("extract", "stereo", "graph", "identify", "tracking", "fit", "total")
 
 
 @dataclass
@@ -205,9 +203,7 @@ def write_exports(out: Path, hand: HandModel, glove: Glove, fps: float) -> dict[
 
 def fingertip_dot_ids(glove: Glove, hand: HandModel, within_m: float = 0.012) -> np.ndarray:
     """Glove ids of the dots on distal phalanges within ``within_m`` of the tip."""
-    T = hand.placements(
-        hand.rest_q(), tuple(f"{d}_tip" for d in ("thumb", "index", "middle", "ring", "little"))
-    )
+    T = hand.placements(hand.rest_q(), TIP_FRAMES)
     tips = np.array([t.translation for t in T.values()])
     d = np.linalg.norm(glove.p_rest_m[:, None, :] - tips[None], axis=2).min(axis=1)
     distal = np.char.endswith(glove.link_names.astype(str), "_distal")
@@ -222,12 +218,7 @@ def evaluate_records(
         raise ResultFileError(
             f"the result has {len(records)} frames but the truth has {truth.n_frames}"
         )
-    truths = [
-        FrameTruth(
-            truth.dot_ids, truth.xyz_cam_m[f], truth.visible_left[f] & truth.visible_right[f]
-        )
-        for f in range(truth.n_frames)
-    ]
+    truths = [frame_truth(truth, f) for f in range(truth.n_frames)]
     q = poses_arrays(records, hand.nq)["q"]
     out: dict[str, Any] = {"pose": pose_errors(hand, q, truth.q)}
     # Labels can be scored only when the result's glove is the one the truth was made with

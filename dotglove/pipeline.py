@@ -39,6 +39,9 @@ from identify import (
 
 log = logging.getLogger(__name__)
 
+#: Keys of ``FrameResult.ms``: time per stage [ms].
+STAGES: tuple[str, ...] = ("extract", "stereo", "graph", "identify", "tracking", "fit", "total")
+
 #: Frame statuses of a result (and of ``poses.jsonl``).
 STATUSES: dict[str, str] = {
     "ok": "the hand was fitted to this frame's labelled dots",
@@ -89,6 +92,10 @@ class PipelineOptions:
     model_grouping: str = "side"
 
     def __post_init__(self) -> None:
+        if not 0.0 < self.label_residual_max_m <= 0.05:
+            raise DotGloveError(
+                f"label_residual_max_m must be in (0, 0.05] m, got {self.label_residual_max_m!r}"
+            )
         if self.model_grouping not in ("side", "digit"):
             raise DotGloveError(
                 f"model_grouping must be 'side' or 'digit', got {self.model_grouping!r}"

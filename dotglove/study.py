@@ -43,7 +43,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from tqdm import tqdm
 
-from dotglove.evaluate import FrameTruth, pose_errors, true_dot_of_detections
+from dotglove.evaluate import frame_truth, pose_errors, true_dot_of_detections
 from fitting import FitOptions, HandFitter
 from fitting.tracker import HandTracker, TrackerOptions
 from handmodel import DIGITS, SKIN_LINKS, DotGloveError, Glove, HandModel, load_glove, load_hand
@@ -601,9 +601,7 @@ def _end_to_end(
     for f in tqdm(range(n_frames), desc="study: identify", unit="frame", disable=not progress):
         left, right = take.frame(f)
         t_s = f / take.fps
-        ft = FrameTruth(
-            truth.dot_ids, truth.xyz_cam_m[f], truth.visible_left[f] & truth.visible_right[f]
-        )
+        ft = frame_truth(truth, f)
         seen_total += int(np.count_nonzero(ft.visible))
         tips_seen_now = int(np.count_nonzero(injector.is_fingertip(truth.dot_ids[ft.visible])))
         tip_seen += tips_seen_now

@@ -19,7 +19,7 @@ import pinocchio as pin
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
-from handmodel import SKIN_LINKS, Glove, HandModel
+from handmodel import SKIN_LINKS, DotGloveError, Glove, HandModel
 from identify import Dots3D, Labels, hue_distance_deg
 
 _K_NEAREST = 4  # candidates per detection: dots are ≥ 5.3 mm apart, gates ≤ 10 mm
@@ -67,6 +67,24 @@ class TrackingParams:
     lost_disagreement: float = 0.5
     min_tracked_share: float = 0.5
     min_votes: int = 15
+
+    def __post_init__(self) -> None:
+        ranges = {
+            "gate_m": (1e-5, 0.05),
+            "gate_sigmas": (0.0, 10.0),
+            "max_gate_m": (self.gate_m, 0.05),
+            "hue_gate_deg": (0.0, 180.0),
+            "confident": (0.0, 1.0),
+            "scratch_min_confidence": (0.0, 1.0),
+            "scratch_gate_m": (1e-5, 0.1),
+            "lost_disagreement": (0.0, 1.0),
+            "min_tracked_share": (0.0, 1.0),
+            "min_votes": (1, 10_000),
+        }
+        for name, (lo, hi) in ranges.items():
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and lo <= v <= hi):
+                raise DotGloveError(f"TrackingParams.{name} must be in [{lo}, {hi}], got {v!r}")
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+import pytest
 
 from dotglove.tracking import (
     PredictedDots,
@@ -13,6 +14,7 @@ from dotglove.tracking import (
     merge_labels,
     predict_dots,
 )
+from handmodel import DotGloveError
 from identify import Dots3D, Labels
 
 
@@ -181,3 +183,18 @@ def test_merge_declares_loss_when_the_prediction_explains_too_little(glove):
     np.testing.assert_array_equal(m.model_id, np.arange(100, 200))
     track[:60] = np.arange(60)
     assert not merge_labels(track, scratch, glove.ids, TrackingParams()).lost
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("gate_m", 0.0),
+        ("max_gate_m", 0.001),
+        ("confident", 1.5),
+        ("min_votes", 0),
+        ("hue_gate_deg", -1.0),
+    ],
+)
+def test_bad_tracking_params_are_refused(field, value):
+    with pytest.raises(DotGloveError, match=f"TrackingParams.{field} must be in"):
+        TrackingParams(**{field: value})
