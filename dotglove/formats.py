@@ -12,7 +12,7 @@
 
     Positions are metres in the left-camera frame; ``model_id`` is the glove dot id or
     ``-1`` for a dot that was triangulated but not labelled (or whose label was withdrawn
-    after the fit); ``outliers`` lists the withdrawn labels: dots that lie more than 2.5 mm
+    after the fit); ``outliers`` lists the withdrawn labels: dots that lie more than 2 mm
     from their fitted model point, most of them merged or displaced detections. Each line
     is flushed when written, so an interrupted run leaves a valid file up to its last
     finished frame; a torn last line (a kill during a write) is ignored by

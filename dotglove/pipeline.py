@@ -72,9 +72,10 @@ class PipelineOptions:
         and merge with the from-scratch labels; None labels every frame from scratch.
     label_residual_max_m : float
         After an ``ok`` fit, labels whose dot lies farther than this from its fitted model
-        point are withdrawn from the output [m]. On rendered takes (0.5 mm triangulation
-        error, skin that stretches) 2.5 mm keeps 99.5 % of the right labels and withdraws
-        about 70 % of the wrong ones, most of them detections of two merged dots.
+        point are withdrawn from the output [m]. Measured on a rendered fist (0.5 mm
+        triangulation error, skin that stretches): 2 mm keeps 98.3 % of the right labels
+        and withdraws 78 % of the wrong ones, most of them two merged dots detected as one
+        (2.5 mm: 99.5 % and 69 %).
     model_grouping : {"side", "digit"}
         How the model graph is split into components without edges between them:
         ``"side"`` is the paper's (palm side, back side); ``"digit"`` also cuts edges
@@ -88,7 +89,7 @@ class PipelineOptions:
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
     use_kalman: bool = True
     tracking: TrackingParams | None = field(default_factory=TrackingParams)
-    label_residual_max_m: float = 0.0025
+    label_residual_max_m: float = 0.0020
     model_grouping: str = "side"
 
     def __post_init__(self) -> None:
