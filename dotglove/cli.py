@@ -11,6 +11,7 @@ import json
 import logging
 import sys
 from collections.abc import Callable
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -97,14 +98,28 @@ def _cmd_track(args: argparse.Namespace) -> int:
     from handmodel import load_glove
 
     take = read_take(args.take)
-    summary = track_take(
-        take,
-        args.out,
-        options=_pipeline_options(args),
-        resume=args.resume,
-        progress=not args.quiet,
-        glove=load_glove(args.glove),
-    )
+    with ExitStack() as stack:
+        on_frame = None
+        if args.overlay:
+            from dotglove.present import OverlayWriter
+            from handmodel import load_hand
+
+            writer = stack.enter_context(
+                OverlayWriter(args.out, load_hand(), take.rig, args.overlay, take.fps)
+            )
+
+            def on_frame(result: Any, left: Any, _right: Any) -> None:
+                writer.add(result, left)
+
+        summary = track_take(
+            take,
+            args.out,
+            options=_pipeline_options(args),
+            resume=args.resume,
+            progress=not args.quiet,
+            glove=load_glove(args.glove),
+            on_frame=on_frame,
+        )
     doc = summary.to_json()
     _out(format_summary(doc))
     (Path(args.out) / "summary.json").write_text(json.dumps(doc, indent=2) + "\n")
@@ -250,6 +265,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/track", help="output folder (default out/track)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run")
     p.add_argument("--glove", default=None, help="glove file (default: models/glove.json)")
+    p.add_argument(
+        "--overlay",
+        choices=("video", "png"),
+        default=None,
+        help="also write the left images with dots, labels and skeleton",
+    )
     p.add_argument("--no-kalman", action="store_true", help="fit every frame on its own")
     p.add_argument(
         "--no-tracking",

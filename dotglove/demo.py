@@ -21,10 +21,9 @@ import numpy as np
 from dotglove.evaluate import frame_truth
 from dotglove.offline import format_summary, track_take
 from dotglove.pipeline import FrameResult, PipelineOptions
-from dotglove.present import overlay, view_of_result, write_html
+from dotglove.present import OverlayWriter, view_of_result, write_html
 from handmodel import DotGloveError, load_glove, load_hand
 from synth import Take, Truth, record
-from viewer import write_overlay_video
 
 log = logging.getLogger(__name__)
 
@@ -78,9 +77,10 @@ def run_demo(
     truth = take.truth
     if truth is None:  # synth.record always renders truth; guard the invariant anyway
         raise DotGloveError("the demo take has no truth")
-    overlays: list[np.ndarray] = []
     views = []
+    middle = take.n_frames // 2
     with ExitStack() as stack:
+        overlays = stack.enter_context(OverlayWriter(out, hand, take.rig, "video", take.fps))
         live_viewer = None
         if live:
             from viewer import LiveViewer
@@ -97,8 +97,9 @@ def run_demo(
                 views.append(view)
                 if live_viewer is not None:
                     live_viewer.show(view)
-            if left is not None:
-                overlays.append(overlay(left, result, hand, take.rig))
+            img = overlays.add(result, left)
+            if img is not None and f == middle:
+                cv2.imwrite(str(out / "overlay.png"), img)
 
         summary = track_take(
             take,
@@ -110,10 +111,7 @@ def run_demo(
             on_frame=on_frame,
         )
     doc = summary.to_json()
-    if overlays:
-        write_overlay_video(overlays, out / "overlay.mp4", take.fps)
-        cv2.imwrite(str(out / "overlay.png"), overlays[len(overlays) // 2])
-        doc["outputs"]["overlay"] = str(out / "overlay.mp4")
+    doc["outputs"]["overlay"] = str(overlays.path)
     html = write_html(
         out / "viewer.html",
         hand,

@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from dotglove.evaluate import FrameTruth, true_dot_of_detections
@@ -16,7 +17,7 @@ from dotglove.formats import PoseRecord
 from dotglove.pipeline import FrameResult
 from handmodel import Glove, HandModel
 from identify import StereoCameras
-from viewer import CameraView, FrameView, draw_overlay, export_html
+from viewer import CameraView, FrameView, ViewerError, draw_overlay, export_html
 
 
 def _correct(labels: np.ndarray, xyz: np.ndarray, truth: FrameTruth | None) -> np.ndarray | None:
@@ -116,3 +117,58 @@ def overlay(
         status=text,
         dot_radius_px=3,
     )
+
+
+class OverlayWriter:
+    """Stream overlay frames to ``overlay.mp4`` or to ``overlay/NNNNNN.png`` as they come.
+
+    Use as a context manager; :meth:`add` takes each result with its left image (frames
+    without an image, like unreadable ones, are skipped).
+    """
+
+    def __init__(
+        self,
+        out_dir: str | Path,
+        hand: HandModel,
+        rig: StereoCameras,
+        kind: str = "video",
+        fps: float = 30.0,
+    ) -> None:
+        if kind not in ("video", "png"):
+            raise ViewerError(f"overlay kind must be 'video' or 'png', got {kind!r}")
+        self.hand, self.rig, self.kind, self.fps = hand, rig, kind, float(fps)
+        out = Path(out_dir)
+        self.path = out / ("overlay.mp4" if kind == "video" else "overlay")
+        (self.path if kind == "png" else out).mkdir(parents=True, exist_ok=True)
+        self._video: cv2.VideoWriter | None = None
+        self.count = 0
+
+    def add(self, result: FrameResult, left_bgr: np.ndarray | None) -> np.ndarray | None:
+        """Draw and write one frame; returns the overlay image (None without an image)."""
+        if left_bgr is None:
+            return None
+        img = overlay(left_bgr, result, self.hand, self.rig)
+        if self.kind == "png":
+            cv2.imwrite(str(self.path / f"{result.frame:06d}.png"), img)
+        else:
+            if self._video is None:
+                h, w = img.shape[:2]
+                self._video = cv2.VideoWriter(
+                    str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h)
+                )
+                if not self._video.isOpened():
+                    raise ViewerError(f"OpenCV cannot write the video {str(self.path)!r}")
+            self._video.write(img)
+        self.count += 1
+        return img
+
+    def close(self) -> None:
+        if self._video is not None:
+            self._video.release()
+            self._video = None
+
+    def __enter__(self) -> OverlayWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 
+import cv2
 import numpy as np
 import pytest
 
@@ -250,3 +251,20 @@ def test_live_tracking_from_video_devices(pinch_take, tmp_path, capsys):
         )
         == 2
     )
+
+
+@pytest.mark.parametrize("kind", ["video", "png"])
+def test_track_writes_overlays(pinch_take, tmp_path, kind):
+    out = tmp_path / "out"
+    assert main(["track", str(pinch_take), "--out", str(out), "--overlay", kind, "-q"]) == 0
+    if kind == "video":
+        cap = cv2.VideoCapture(str(out / "overlay.mp4"))
+        frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        cap.release()
+        assert frames == 6
+    else:
+        pngs = sorted((out / "overlay").glob("*.png"))
+        assert [p.name for p in pngs] == [f"{i:06d}.png" for i in range(6)]
+        img = cv2.imread(str(pngs[0]))
+        left = read_take(pinch_take).frame(0)[0]
+        assert img.shape == left.shape and np.any(img != left)
