@@ -183,16 +183,27 @@ def track_take(
         bar.close()
     summary.ms_per_stage = {s: round(float(np.median(v)), 3) for s, v in times.items() if v}
     summary.outputs["poses"] = str(poses_path)
-    if exports and not summary.interrupted:
-        summary.outputs.update(write_exports(out, hand, glove, take.fps))
-    if take.truth is not None and not summary.interrupted:
-        summary.scores = evaluate_result(poses_path, take.truth, hand, glove)
+    if summary.interrupted or not (exports or take.truth is not None):
+        return summary
+    # Read the finished file back once: it is the record of the run (a resumed run's
+    # earlier frames included).
+    header, records = read_poses(poses_path)
+    if exports:
+        summary.outputs.update(write_exports(out, hand, glove, take.fps, header, records))
+    if take.truth is not None:
+        summary.scores = evaluate_records(records, take.truth, hand, glove)
     return summary
 
 
-def write_exports(out: Path, hand: HandModel, glove: Glove, fps: float) -> dict[str, str]:
-    """NPZ, C3D and BVH from ``out/poses.jsonl``."""
-    header, records = read_poses(out / "poses.jsonl")
+def write_exports(
+    out: Path,
+    hand: HandModel,
+    glove: Glove,
+    fps: float,
+    header: dict[str, Any],
+    records: list[PoseRecord],
+) -> dict[str, str]:
+    """NPZ, C3D and BVH of a finished ``poses.jsonl`` (its header and records)."""
     q = poses_arrays(records, hand.nq)["q"]
     return {
         "npz": str(export_npz(out / "poses.npz", header, records, glove.ids)),

@@ -24,7 +24,7 @@ from dotglove.tracking import (
 )
 from fitting import FitOptions, FitResult
 from fitting.tracker import HandTracker, TrackerOptions
-from handmodel import DotGloveError, Glove, HandModel, load_glove, load_hand
+from handmodel import DIGITS, DotGloveError, Glove, HandModel, load_glove, load_hand
 from identify import (
     Dots3D,
     ExtractParams,
@@ -191,12 +191,7 @@ def model_graph_from_glove(
     component = glove.side.copy()
     if grouping == "digit":
         digit = np.array(
-            [
-                0
-                if n == "palm"
-                else 1 + ("thumb", "index", "middle", "ring", "little").index(n.split("_")[0])
-                for n in glove.link_names
-            ]
+            [0 if n == "palm" else 1 + DIGITS.index(n.split("_")[0]) for n in glove.link_names]
         )
         component = component * 6 + digit
     return ModelGraph.from_arrays(glove.ids, glove.p_rest_m, glove.hue_deg, component, d_th_m)
