@@ -82,6 +82,12 @@ def _pipeline_options(args: argparse.Namespace) -> Any:
         kw["use_kalman"] = False
     if getattr(args, "no_tracking", False):
         kw["tracking"] = None
+    if getattr(args, "dip_pip_prior", None) is not None:
+        import math
+
+        from fitting import FitOptions
+
+        kw["fit"] = FitOptions(dip_pip_sigma_rad=math.radians(args.dip_pip_prior))
     return PipelineOptions(**kw)
 
 
@@ -272,6 +278,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="also write the left images with dots, labels and skeleton",
     )
     p.add_argument("--no-kalman", action="store_true", help="fit every frame on its own")
+    p.add_argument(
+        "--dip-pip-prior",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="soft DIP = 2/3 PIP coupling with this spread [deg] (off by default)",
+    )
     p.add_argument(
         "--no-tracking",
         action="store_true",

@@ -46,7 +46,7 @@ import pinocchio as pin
 from fitting.errors import FitError, NoSolutionFound
 from fitting.initial import ransac_kabsch, robust_kabsch
 from fitting.kinematics import SymbolicKinematics, points_world
-from handmodel import SKIN_LINKS, Glove, HandModel, HandModelError
+from handmodel import FINGERS, SKIN_LINKS, Glove, HandModel, HandModelError
 
 log = logging.getLogger(__name__)
 
@@ -92,6 +92,13 @@ class FitOptions:
         that joints without dots stay put instead of drifting.
     ransac_hypotheses : int
         Triples tried by the RANSAC initialisation (no prior, no start given).
+    dip_pip_ratio : float
+        Soft coupling of each finger's DIP to its PIP flexion, DIP ≈ ratio × PIP
+        (method.md §7: it holds loosely, with errors of 6–14° per task).
+    dip_pip_sigma_rad : float or None
+        Standard deviation of that coupling [rad]; None turns it off. It weighs about as
+        much as a couple of dots 1 mm off, so it only decides when a finger's distal
+        phalanges are barely seen.
     seed : int
         Seed of the initialisation's random generator.
     """
@@ -109,6 +116,8 @@ class FitOptions:
     max_outlier_share: float = 0.5
     weak_prior_information: float = 1e-2
     ransac_hypotheses: int = 48
+    dip_pip_ratio: float = 2.0 / 3.0
+    dip_pip_sigma_rad: float | None = None
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -327,6 +336,13 @@ class HandFitter:
         self._p_link = np.asarray(glove.p_link_m, dtype=float)
         self._lower = hand.lower
         self._upper = hand.upper
+        # The DIP ≈ ratio × PIP coupling as rows over q (a revolute joint's tangent index is
+        # its q index minus one, the free-flyer's quaternion taking 4 q slots for 3).
+        self._couple = np.zeros((len(FINGERS), hand.nq))
+        for row, finger in enumerate(FINGERS):
+            self._couple[row, hand.q_index(f"{finger}_dip")] = 1.0
+            self._couple[row, hand.q_index(f"{finger}_pip")] = -self.options.dip_pip_ratio
+        self._couple_v = np.delete(self._couple, 6, axis=1)  # the same rows over the tangent
         # Reference point sets for the rigid initialisation: the palm in its own (= wrist)
         # frame, and every dot on the relaxed hand in the wrist frame.
         T_neutral = self.kin.poses(hand.neutral_q())
@@ -553,10 +569,14 @@ class HandFitter:
             Tl = T[link]
             return np.einsum("nj,nja->na", Xh, Tl) - Y
 
+        w_couple = 0.0 if opt.dip_pip_sigma_rad is None else opt.dip_pip_sigma_rad**-2
+        C, Cv = self._couple, self._couple_v
+
         def objective(e2: np.ndarray, q: np.ndarray, scale: float) -> float:
             d = pin.difference(model, q_mu, q)
             data = 0.5 * inv_var * float(np.sum(_rho(e2, scale, opt.loss)))
-            return data + 0.5 * float(d @ Lam @ d)
+            rc = C @ q
+            return data + 0.5 * float(d @ Lam @ d) + 0.5 * w_couple * float(rc @ rc)
 
         q = np.array(q_start, dtype=float)
         lin = kin.linearise(q)
@@ -576,8 +596,8 @@ class HandFitter:
             b = S @ ((w[:, None, None] * Xh[:, :, None] * r[:, None, :]).reshape(N, 12))
             g = J_flat.T @ b.reshape(K * 12)
             d = pin.difference(model, q_mu, q)
-            H = H_data + Lam
-            g = g + Lam @ d
+            H = H_data + Lam + w_couple * (Cv.T @ Cv)
+            g = g + Lam @ d + w_couple * (Cv.T @ (C @ q))
             cost = objective(e2, q, scale)
             lo, hi = self._lower - q[7:], self._upper - q[7:]
             diag = np.diag(H).copy() + 1e-9

@@ -230,3 +230,41 @@ def test_tracker_drops_the_track_after_too_many_missing_frames(hand, glove):
     assert tracker.peek(1 / 30) is None
     with pytest.raises(FitError, match="dt"):
         tracker.step(ids, xyz, 0.0)
+
+
+def test_dip_pip_coupling_helps_only_where_the_distal_dots_are_missing(hand, glove, fitter):
+    """The optional soft DIP ≈ 2/3 PIP prior (method.md §7) decides an unseen distal joint."""
+    rng = np.random.default_rng(11)
+    coupled = HandFitter(hand, glove, FitOptions(dip_pip_sigma_rad=math.radians(10.0)))
+    angles = {
+        f"{f}_{j}": math.radians(v)
+        for f in ("index", "middle", "ring", "little")
+        for j, v in (("mcp_flex", 30.0), ("pip", 75.0), ("dip", 50.0))
+    }
+    q = hand.configuration(
+        angles,
+        R_world_wrist=pin.exp3(rng.normal(scale=0.3, size=3)),
+        p_world_wrist_m=[0.0, 0.0, 0.4],
+    )
+    ids, xyz = _rigid_dots(fitter, glove, q, visible_only=False)
+    on_distal = np.isin(
+        glove.link_names[ids], [f"{f}_distal" for f in ("index", "middle", "ring", "little")]
+    )
+    keep = ~on_distal  # the fingertips are hidden: DIP is not observed
+    dip = [hand.q_index(f"{f}_dip") for f in ("index", "middle", "ring", "little")]
+    free = fitter.fit(ids[keep], xyz[keep])
+    prior = coupled.fit(ids[keep], xyz[keep])
+    assert free.ok and prior.ok
+    err_free = np.abs(free.q[dip] - q[dip]).mean()
+    err_prior = np.abs(prior.q[dip] - q[dip]).mean()
+    assert err_prior < 0.5 * err_free
+    # It is soft, not a constraint: with every dot seen, a straight DIP under a 75° PIP (50°
+    # off the coupling) comes back within 8°, a hard coupling would be 50° off; the bias
+    # is why the coupling is off by default.
+    q_straight = q.copy()
+    q_straight[dip] = 0.0
+    ids, xyz = _rigid_dots(fitter, glove, q_straight, visible_only=False)
+    full = coupled.fit(ids, xyz)
+    bias = np.degrees(np.abs(full.q[dip] - q_straight[dip]))
+    assert 0.5 < bias.max() < 8.0
+    assert np.degrees(np.abs(fitter.fit(ids, xyz).q[dip] - q_straight[dip])).max() < 0.5
