@@ -281,6 +281,11 @@ class StudyResult:
     results: tuple[ConditionResult, ...]
     triangulation_error_mm: dict[str, float | None] | None = None
 
+    def series(self, kind: str, prior: bool) -> list[ConditionResult]:
+        """The results of one error kind, with or without the prior, by increasing rate."""
+        rows = [r for r in self.results if r.condition.kind == kind and r.condition.prior == prior]
+        return sorted(rows, key=lambda r: r.condition.rate or 0.0)
+
     def breakdown(self) -> dict[str, dict[str, Any]]:
         """Per kind and prior: the largest error rate with fingertip median under threshold.
 
@@ -294,14 +299,7 @@ class StudyResult:
         th = self.options.tip_threshold_mm
         for kind in self.options.kinds:
             for prior in (True, False):
-                rows = sorted(
-                    (
-                        r
-                        for r in self.results
-                        if r.condition.kind == kind and r.condition.prior == prior
-                    ),
-                    key=lambda r: r.condition.rate or 0.0,
-                )
+                rows = self.series(kind, prior)
                 if not rows:
                     continue
                 last, broke_at = None, None
@@ -764,14 +762,7 @@ def plot_study(result: StudyResult, path: str | Path, metric: str = "fingertip_m
     for ax, kinds, title in panels:
         for kind in kinds:
             for prior in (True, False):
-                rows = sorted(
-                    (
-                        r
-                        for r in result.results
-                        if r.condition.kind == kind and r.condition.prior == prior
-                    ),
-                    key=lambda r: r.condition.rate or 0.0,
-                )
+                rows = result.series(kind, prior)
                 pts = [(r.error_rate * 100, r.pose[metric]["median"]) for r in rows]
                 # No pose at all (every fit rejected): an x on the top edge.
                 lost = [x for x, y in pts if y is None]
@@ -881,14 +872,7 @@ def _plot_grid(result: StudyResult, path: Path) -> Path:
                 if kind not in kinds:
                     continue
                 for prior in (True, False):
-                    rows = sorted(
-                        (
-                            r
-                            for r in result.results
-                            if r.condition.kind == kind and r.condition.prior == prior
-                        ),
-                        key=lambda r: r.condition.rate or 0.0,
-                    )
+                    rows = result.series(kind, prior)
                     pts = [(r.error_rate * 100, r.pose[metric]["median"]) for r in rows]
                     pts = [(x, y) for x, y in pts if y is not None]
                     if pts:
