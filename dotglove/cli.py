@@ -98,20 +98,20 @@ def _cmd_track(args: argparse.Namespace) -> int:
     if args.live:
         from dotglove.live import run_live
 
-        return run_live(args)
+        return run_live(args, _pipeline_options(args))
     if args.take is None:
         raise DotGloveError("track needs a TAKE folder (or --live --camera ...)")
-    from handmodel import load_glove
+    from handmodel import load_glove, load_hand
 
     take = read_take(args.take)
+    hand = load_hand()
     with ExitStack() as stack:
         on_frame = None
         if args.overlay:
             from dotglove.present import OverlayWriter
-            from handmodel import load_hand
 
             writer = stack.enter_context(
-                OverlayWriter(args.out, load_hand(), take.rig, args.overlay, take.fps)
+                OverlayWriter(args.out, hand, take.rig, args.overlay, take.fps)
             )
 
             def on_frame(result: Any, left: Any, _right: Any) -> None:
@@ -123,6 +123,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
             options=_pipeline_options(args),
             resume=args.resume,
             progress=not args.quiet,
+            hand=hand,
             glove=load_glove(args.glove),
             on_frame=on_frame,
         )

@@ -67,18 +67,14 @@ class StereoCamera:
             cap.release()
 
 
-def run_live(args: argparse.Namespace) -> int:
-    """The ``track --live`` command."""
+def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
+    """The ``track --live`` command (``options`` from the same flags as offline ``track``)."""
     if not args.camera:
         raise DotGloveError("track --live needs --camera DEVICE [DEVICE]")
     if not args.rig:
         raise DotGloveError("track --live needs --rig rig.yaml (see `dotglove calibrate`)")
     rig = load_rig(args.rig)
-    hand, glove = load_hand(), load_glove()
-    options = PipelineOptions(
-        use_kalman=not args.no_kalman,
-        tracking=None if args.no_tracking else PipelineOptions().tracking,
-    )
+    hand, glove = load_hand(), load_glove(args.glove)
     pipeline = Pipeline(rig, hand=hand, glove=glove, options=options)
     camera = StereoCamera(list(args.camera))
     out = Path(args.out)
