@@ -60,28 +60,54 @@ def true_dot_of_detections(
 
 @dataclass
 class LabelCounts:
-    """Running counts for precision (correct / labelled) and recall (correct / matched)."""
+    """Running label counts and the scores they give.
+
+    Two recalls, because they answer different questions: ``recall_visible`` (correct /
+    dots visible in both cameras, the headline: what a user gets of what the cameras see)
+    and ``recall_triangulated`` (correct / triangulated detections that have a true dot:
+    how well the identification does on what reached it). ``recall`` is the older name of
+    ``recall_triangulated``.
+    """
 
     labelled: int = 0
     correct: int = 0
     matched: int = 0
+    visible: int = 0
 
     def add(
-        self, labels: np.ndarray, true_ids: np.ndarray, subset: np.ndarray | None = None
+        self,
+        labels: np.ndarray,
+        true_ids: np.ndarray,
+        subset: np.ndarray | None = None,
+        n_visible: int = 0,
     ) -> None:
+        """Count one frame: ``labels`` and ``true_ids`` per detection (-1 none), and
+        ``n_visible`` dots of the truth seen by both cameras (in ``subset``'s scope)."""
         labels, true_ids = np.asarray(labels), np.asarray(true_ids)
         if subset is not None:
             labels, true_ids = labels[subset], true_ids[subset]
         self.labelled += int(np.sum(labels >= 0))
         self.correct += int(np.sum((labels >= 0) & (labels == true_ids)))
         self.matched += int(np.sum(true_ids >= 0))
+        self.visible += int(n_visible)
+
+    def merge(self, other: LabelCounts) -> None:
+        """Add another's counts to these."""
+        self.labelled += other.labelled
+        self.correct += other.correct
+        self.matched += other.matched
+        self.visible += other.visible
 
     def scores(self) -> dict[str, float | None]:
+        recall_t = round(self.correct / self.matched, 4) if self.matched else None
         return {
             "precision": round(self.correct / self.labelled, 4) if self.labelled else None,
-            "recall": round(self.correct / self.matched, 4) if self.matched else None,
+            "recall": recall_t,
+            "recall_triangulated": recall_t,
+            "recall_visible": round(self.correct / self.visible, 4) if self.visible else None,
             "labelled": self.labelled,
             "matched": self.matched,
+            "visible": self.visible,
         }
 
 
@@ -93,13 +119,14 @@ def identification_scores(
     """Precision and recall of the labels in ``records`` (overall and on fingertips)."""
     total, tips = LabelCounts(), LabelCounts()
     for rec, truth in zip(records, truths, strict=True):
-        if len(rec.dots) == 0:
-            continue
-        true_ids = true_dot_of_detections(rec.dots[:, 1:], truth)
-        labels = rec.dots[:, 0].astype(np.int64)
-        total.add(labels, true_ids)
+        # A frame without detections still counts the dots the cameras saw.
+        dots = np.asarray(rec.dots, dtype=float).reshape(-1, 4)
+        true_ids = true_dot_of_detections(dots[:, 1:], truth)
+        labels = dots[:, 0].astype(np.int64)
+        total.add(labels, true_ids, n_visible=int(np.count_nonzero(truth.visible)))
         if fingertip_ids is not None:
-            tips.add(labels, true_ids, np.isin(true_ids, fingertip_ids))
+            seen_tips = np.count_nonzero(truth.visible & np.isin(truth.dot_ids, fingertip_ids))
+            tips.add(labels, true_ids, np.isin(true_ids, fingertip_ids), n_visible=seen_tips)
     out: dict[str, object] = total.scores()
     if fingertip_ids is not None:
         out["fingertips"] = tips.scores()
