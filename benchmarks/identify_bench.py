@@ -46,31 +46,16 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import identify as idf
-from handmodel import DIGITS, load_glove, load_hand
+from capture import StereoRig
+from dotglove.pipeline import model_graph_from_glove
+from handmodel import load_glove, load_hand
 from synth.motions import motion_q
 from synth.render import Renderer, RenderOptions
-from synth.rig import StereoRig
 
 MOTIONS = ("open_palm", "open_back", "wrist_rotation", "fist", "pinch")
 SIGMA_D_SWEEP_M = (0.200, 0.020, 0.005, 0.002, 0.001, 0.0007, 0.0005, 0.0003, 0.0002)
 MIN_NEIGHBOURS_SWEEP = (0, 2, 3, 4, 5)
 PAPER_SIGMA_D_M = 0.200
-
-
-def model_graph(glove: Any, grouping: str, d_th_m: float) -> idf.ModelGraph:
-    """The glove's rest-pose model graph.
-
-    ``"side"``: palm side / back side as components 0 / 1 (the paper); ``"digit"``: each
-    side further split into palm (0) and the digits thumb..little (1..5),
-    ``component = side * 6 + digit``.
-    """
-    comp = glove.side.astype(np.int64)
-    if grouping == "digit":
-        digit = np.array(
-            [0 if n == "palm" else 1 + DIGITS.index(n.split("_")[0]) for n in glove.link_names]
-        )
-        comp = comp * 6 + digit
-    return idf.ModelGraph.from_arrays(glove.ids, glove.p_rest_m, glove.hue_deg, comp, d_th_m)
 
 
 # --------------------------------------------------------------------------- truth
@@ -144,7 +129,7 @@ def run(motions: tuple[str, ...], n_frames: int, seed: int) -> dict[str, Any]:
     cv2.setNumThreads(1)
     d_th = 0.020
     hand, glove, rig = load_hand(), load_glove(), StereoRig.default()
-    models = {g: model_graph(glove, g, d_th) for g in ("side", "digit")}
+    models = {g: model_graph_from_glove(glove, g, d_th) for g in ("side", "digit")}
     model = models["side"]
     chosen = idf.IdentifyParams.recommended()
     variants = {

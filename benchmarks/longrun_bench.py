@@ -22,11 +22,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from capture import StereoRig
 from dotglove.formats import PosesWriter, read_poses
 from dotglove.offline import poses_header
 from dotglove.pipeline import Pipeline
 from handmodel import load_glove, load_hand
-from synth import Renderer, RenderOptions, StereoRig, motion_q
+from synth import Renderer, RenderOptions, motion_q
 
 
 def rss_mb() -> float:

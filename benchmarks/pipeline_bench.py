@@ -35,7 +35,7 @@ MOTIONS = ("open_palm", "open_back", "wrist_rotation", "fist", "pinch", "grasp_s
 
 def run(take, hand, glove, tips, options):
     """Track one take; return label counts, q estimates and per-stage times."""
-    pipeline = Pipeline(take.rig, hand=hand, glove=glove, options=options)
+    pipeline = Pipeline(take.rig, hand=hand, glove=glove, options=options, fps=take.fps)
     counts = {k: LabelCounts() for k in ("eq2_wta", "tracking", "merged")}
     tip_counts = {k: LabelCounts() for k in counts}
     q = np.full((take.n_frames, hand.nq), np.nan)

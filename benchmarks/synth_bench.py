@@ -16,8 +16,9 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
+from capture import StereoRig
 from handmodel import load_glove, load_hand
-from synth import POSES, Renderer, RenderOptions, StereoRig, motion_q, skin_dots
+from synth import POSES, Renderer, RenderOptions, motion_q, skin_dots
 
 
 def neighbour_change(hand, glove) -> dict:

@@ -79,7 +79,9 @@ def _pipeline_options(args: argparse.Namespace) -> Any:
 
     kw: dict[str, Any] = {}
     if getattr(args, "no_kalman", False):
+        # Tracking-by-fitting labels from the Kalman prediction: without it, from scratch.
         kw["use_kalman"] = False
+        kw["tracking"] = None
     if getattr(args, "no_tracking", False):
         kw["tracking"] = None
     if getattr(args, "dip_pip_prior", None) is not None:
@@ -92,8 +94,8 @@ def _pipeline_options(args: argparse.Namespace) -> Any:
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
+    from capture import read_take
     from dotglove.offline import format_summary, track_take
-    from synth import read_take
 
     if args.live:
         from dotglove.live import run_live
@@ -143,11 +145,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
+    from capture import load_rig, read_take
     from dotglove.evaluate import frame_truth
     from dotglove.formats import read_poses
     from dotglove.present import views_of_records, write_html
     from handmodel import load_glove, load_hand
-    from synth import load_rig, read_take
 
     result = Path(args.result)
     poses = result / "poses.jsonl" if result.is_dir() else result
@@ -178,7 +180,7 @@ def _stereo_pair(paths: list[str], frame: int) -> tuple[Any, Any, Any]:
     """(left, right, rig or None) from a take folder or two image files."""
     import cv2
 
-    from synth import read_take
+    from capture import read_take
 
     if len(paths) == 1:
         take = read_take(paths[0])
@@ -194,9 +196,9 @@ def _stereo_pair(paths: list[str], frame: int) -> tuple[Any, Any, Any]:
 
 
 def _cmd_enroll(args: argparse.Namespace) -> int:
+    from capture import load_rig
     from dotglove.enroll import enroll
     from handmodel import glove_stats, load_hand, save_glove
-    from synth import load_rig
 
     pl, pr, rig_p = _stereo_pair(args.palm, args.frame)
     bl, br, rig_b = _stereo_pair(args.back, args.frame)
@@ -215,8 +217,8 @@ def _cmd_enroll(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
+    from capture import load_truth
     from dotglove.offline import evaluate_result, format_summary
-    from synth import load_truth
 
     truth_path = Path(args.truth)
     if truth_path.is_dir():
@@ -228,6 +230,95 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     else:
         _out(json.dumps(scores))
     return 0
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from capture import (
+        BoardSpec,
+        CalibrationOptions,
+        calibrate_stereo,
+        iter_pairs,
+        save_rig,
+        write_report,
+    )
+
+    board = BoardSpec.parse(args.board, args.square_mm)
+    options = CalibrationOptions(
+        min_pairs=args.min_pairs,
+        max_rms_px=args.max_rms,
+        force=args.force,
+        fix_k3=args.fix_k3,
+        refine=args.refine,
+    )
+    calib = calibrate_stereo(iter_pairs(args.pairs, args.stride), board, options)
+    out = Path(args.out)
+    if out.parent and not out.parent.exists():
+        out.parent.mkdir(parents=True)
+    save_rig(calib.rig, out)
+    lines = [calib.report.summary(), f"wrote rig {out}"]
+    if args.report:
+        written = write_report(calib, board, args.report)
+        lines.append("wrote report " + ", ".join(str(p) for p in written))
+    sys.stdout.write("\n".join(lines) + "\n")
+    return 0
+
+
+def _dots_of_image(image_bgr: Any) -> tuple[Any, Any]:
+    """The paper's extraction (§2) as ``rig check``'s dot detector."""
+    from identify import extract_dots
+
+    dots = extract_dots(image_bgr)
+    return dots.uv_px, dots.hue_deg
+
+
+def _cmd_rig_check(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from capture import check_rig, read_take
+
+    result = check_rig(read_take(args.take), _dots_of_image, max_frames=args.frames)
+    if args.json:
+        sys.stdout.write(json.dumps(asdict(result)) + "\n")
+    else:
+        sys.stdout.write(result.summary() + "\n")
+    return 0 if result.ok else 1
+
+
+def _register_calibration(sub: Any) -> None:
+    """The ``calibrate`` and ``rig check`` subcommands (:mod:`capture`)."""
+    text = "stereo calibration from chessboard pairs; writes the rig YAML of the take format"
+    p = sub.add_parser("calibrate", help=text, description=text)
+    p.add_argument(
+        "pairs",
+        nargs="+",
+        metavar="PAIRS",
+        help="a folder with left/ and right/ images (or left.mp4 and right.mp4, or "
+        "stereo.mp4), a side-by-side video, or two quoted globs: 'left/*.png' 'right/*.png'",
+    )
+    p.add_argument("--board", required=True, help="inner corners COLSxROWS, e.g. 9x6")
+    p.add_argument("--square-mm", type=float, required=True, help="side of a square [mm]")
+    p.add_argument("--out", required=True, help="rig YAML to write")
+    p.add_argument("--min-pairs", type=int, default=10, help="fewest usable pairs (10)")
+    p.add_argument("--max-rms", type=float, default=1.0, help="largest RMS error [px] (1.0)")
+    p.add_argument("--force", action="store_true", help="write even above --max-rms")
+    p.add_argument("--stride", type=int, default=1, help="use every K-th video frame (1)")
+    p.add_argument("--report", metavar="DIR", help="write report.json and PNG pictures here")
+    p.add_argument("--fix-k3", action="store_true", help="hold the k3 distortion at zero")
+    p.add_argument("--refine", action="store_true", help="refine intrinsics in the stereo step")
+    p.set_defaults(func=_cmd_calibrate)
+
+    text = "inspect a take's calibration"
+    rig = sub.add_parser("rig", help=text, description=text)
+    rig_sub = rig.add_subparsers(dest="rig_command", metavar="ACTION", required=True)
+    text = (
+        "epipolar error of the take's own dots under its rig (median px); exit 1 when the "
+        "rig is bad or the check inconclusive"
+    )
+    c = rig_sub.add_parser("check", help=text, description=text)
+    c.add_argument("take", metavar="TAKE", help="take folder")
+    c.add_argument("--frames", type=int, default=10, help="frames to examine (10)")
+    c.add_argument("--json", action="store_true", help="print the result as JSON")
+    c.set_defaults(func=_cmd_rig_check)
 
 
 def _add(sub: Any, name: str, func: Command, help_text: str) -> argparse.ArgumentParser:
@@ -327,9 +418,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--color-mode", choices=("hue", "correct", "outlier"), default="hue")
     p.add_argument("--stride", type=int, default=1, help="keep every K-th frame")
 
-    from dotglove import calibrate, study
+    from dotglove import study
 
-    calibrate.register(sub)
+    _register_calibration(sub)
     study.register(sub)
 
     p = _add(sub, "eval", _cmd_eval, "score a result (poses.jsonl) against a take's truth")
@@ -349,11 +440,12 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    from capture import CaptureError
     from identify import IdentifyError
 
     try:
         return int(args.func(args))
-    except (DotGloveError, IdentifyError) as exc:
+    except (DotGloveError, IdentifyError, CaptureError) as exc:
         sys.stderr.write(f"dotglove: error: {exc}\n")
         return EXIT_USER_ERROR
     except KeyboardInterrupt:

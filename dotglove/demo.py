@@ -18,12 +18,13 @@ from typing import Any
 import cv2
 import numpy as np
 
+from capture import Take, Truth
 from dotglove.evaluate import frame_truth
 from dotglove.offline import format_summary, track_take
 from dotglove.pipeline import FrameResult, PipelineOptions
 from dotglove.present import OverlayWriter, view_of_result, write_html
 from handmodel import DotGloveError, load_glove, load_hand
-from synth import Take, Truth, record
+from synth import record
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +76,7 @@ def run_demo(
     hand, glove = load_hand(), load_glove()
     take = concat_takes([record(m, n, seed=seed + k) for k, (m, n) in enumerate(clips)])
     truth = take.truth
-    if truth is None:  # synth.record always renders truth; guard the invariant anyway
+    if truth is None:  # a rendered take always has truth; guard the invariant anyway
         raise DotGloveError("the demo take has no truth")
     views = []
     middle = take.n_frames // 2

@@ -29,7 +29,7 @@ class FrameTruth:
 
 
 @dataclass(frozen=True)
-class _TakeTruth:  # the fields of synth.Truth this module reads (dotglove composes synth)
+class _TakeTruth:  # the fields of capture.Truth this module reads
     dot_ids: np.ndarray
     xyz_cam_m: np.ndarray
     visible_left: np.ndarray
@@ -37,7 +37,7 @@ class _TakeTruth:  # the fields of synth.Truth this module reads (dotglove compo
 
 
 def frame_truth(truth: _TakeTruth, f: int) -> FrameTruth:
-    """Frame ``f`` of a take's truth (``synth.Truth``): the dots both cameras see."""
+    """Frame ``f`` of a take's truth (``capture.Truth``): the dots both cameras see."""
     return FrameTruth(
         truth.dot_ids, truth.xyz_cam_m[f], truth.visible_left[f] & truth.visible_right[f]
     )

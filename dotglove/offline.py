@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from capture import Take, TakeError, Truth
 from dotglove.evaluate import frame_truth, identification_scores, pose_errors
 from dotglove.formats import (
     PoseRecord,
@@ -33,7 +34,6 @@ from dotglove.formats import (
 )
 from dotglove.pipeline import STAGES, Pipeline, PipelineOptions
 from handmodel import TIP_FRAMES, Glove, HandModel, load_glove, load_hand
-from synth import Take, TakeError, Truth
 
 log = logging.getLogger(__name__)
 
@@ -143,7 +143,7 @@ def track_take(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ResultFileError(f"cannot create output folder {str(out)!r}: {exc.strerror}") from exc
-    pipeline = Pipeline(take.rig, hand=hand, glove=glove, options=options)
+    pipeline = Pipeline(take.rig, hand=hand, glove=glove, options=options, fps=take.fps)
     summary = TrackSummary(frames=take.n_frames)
     times: dict[str, list[float]] = {s: [] for s in STAGES}
     poses_path = out / "poses.jsonl"

@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dotglove.formats import PoseRecord
-from dotglove.tracking import (
+from fitting import FitOptions, FitResult
+from fitting.tracker import HandTracker, TrackerOptions
+from fitting.tracking import (
     MergedLabels,
     TrackingParams,
     facing_cameras,
@@ -22,9 +24,8 @@ from dotglove.tracking import (
     merge_labels,
     predict_dots,
 )
-from fitting import FitOptions, FitResult
-from fitting.tracker import HandTracker, TrackerOptions
 from handmodel import DIGITS, DotGloveError, Glove, HandModel, load_glove, load_hand
+from identify import STAGES as IDENTIFY_STAGES
 from identify import (
     Dots3D,
     ExtractParams,
@@ -39,8 +40,8 @@ from identify import (
 
 log = logging.getLogger(__name__)
 
-#: Keys of ``FrameResult.ms``: time per stage [ms].
-STAGES: tuple[str, ...] = ("extract", "stereo", "graph", "identify", "tracking", "fit", "total")
+#: Keys of ``FrameResult.ms``: time per stage [ms] — identify's stages, then the method's.
+STAGES: tuple[str, ...] = (*IDENTIFY_STAGES[:-1], "tracking", "fit", "total")
 
 #: Frame statuses of a result (and of ``poses.jsonl``).
 STATUSES: dict[str, str] = {
@@ -66,9 +67,10 @@ class PipelineOptions:
     fit : FitOptions
     tracker : TrackerOptions
     use_kalman : bool
-        Track with the Kalman prior; False fits every frame on its own.
+        Track with the Kalman prior; False fits every frame on its own (then ``tracking``
+        must be None: tracking-by-fitting labels dots from the Kalman prediction).
     tracking : TrackingParams or None
-        Label dots from the predicted hand (tracking-by-fitting, :mod:`dotglove.tracking`)
+        Label dots from the predicted hand (tracking-by-fitting, :mod:`fitting.tracking`)
         and merge with the from-scratch labels; None labels every frame from scratch.
     label_residual_max_m : float
         After an ``ok`` fit, labels whose dot lies farther than this from its fitted model
@@ -96,6 +98,11 @@ class PipelineOptions:
         if not 0.0 < self.label_residual_max_m <= 0.05:
             raise DotGloveError(
                 f"label_residual_max_m must be in (0, 0.05] m, got {self.label_residual_max_m!r}"
+            )
+        if not self.use_kalman and self.tracking is not None:
+            raise DotGloveError(
+                "use_kalman=False needs tracking=None: tracking-by-fitting labels the dots "
+                "from the Kalman prediction"
             )
         if self.model_grouping not in ("side", "digit"):
             raise DotGloveError(
@@ -203,10 +210,13 @@ class Pipeline:
     Parameters
     ----------
     rig : StereoCameras
-        Calibrated stereo pair (e.g. ``synth.StereoRig``).
+        Calibrated stereo pair (e.g. ``capture.StereoRig``).
     hand, glove : optional
         Default: the committed hand and glove.
     options : PipelineOptions, optional
+    fps : float
+        Nominal frame rate [Hz] of the stream: the time step before two frames have been
+        seen (later steps come from the frames' ``time_s``).
     """
 
     def __init__(
@@ -216,8 +226,12 @@ class Pipeline:
         hand: HandModel | None = None,
         glove: Glove | None = None,
         options: PipelineOptions | None = None,
+        fps: float = 30.0,
     ) -> None:
+        if not (isinstance(fps, int | float) and 0.0 < fps <= 10_000.0):
+            raise DotGloveError(f"fps must be a frame rate in (0, 10000] Hz, got {fps!r}")
         self.rig = rig
+        self.frame_interval_s = 1.0 / float(fps)
         self.hand = hand or load_hand()
         self.glove = glove or load_glove()
         self.options = options or PipelineOptions()
@@ -239,7 +253,8 @@ class Pipeline:
         self._last_time = None
 
     def _dt(self, time_s: float) -> float:
-        dt = 1.0 / 30.0 if self._last_time is None else max(time_s - self._last_time, 1e-3)
+        last = self._last_time
+        dt = self.frame_interval_s if last is None else max(time_s - last, 1e-3)
         self._last_time = time_s
         return dt
 
@@ -320,12 +335,14 @@ class Pipeline:
         q_pred, cov = pred
         dots_pred = predict_dots(self.hand, self.glove, q_pred, cov)
         seen = facing_cameras(dots_pred, self._camera_centres)
-        index, _ = label_by_prediction(dots, dots_pred, self.glove.hue_deg, seen, params)
+        index, _ = label_by_prediction(
+            dots.xyz_cam_m, dots.hue_deg, dots_pred, self.glove.hue_deg, seen, params
+        )
         ok = labels.model_id >= 0
         named = np.where(ok, self._index_of_id[np.maximum(labels.model_id, 0)], -1)
         gap = np.full(len(dots), np.inf)
         gap[ok] = np.linalg.norm(dots_pred.xyz_cam_m[named[ok]] - dots.xyz_cam_m[ok], axis=1)
-        return merge_labels(index, labels, self.glove.ids, params, gap)
+        return merge_labels(index, labels.model_id, labels.confidence, self.glove.ids, params, gap)
 
     def skip(
         self, *, frame: int, time_s: float, status: str = "unreadable", message: str = ""

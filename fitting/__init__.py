@@ -5,9 +5,10 @@ Gaussian prior, a rigid initialisation when there is none); :class:`HandTracker`
 constant-velocity Kalman filter whose prediction is the next frame's prior and warm start.
 """
 
-from fitting.errors import FitError, NoSolutionFound
+from fitting.errors import FitError
 from fitting.kinematics import SymbolicKinematics
-from fitting.solve import STATUSES, FitOptions, FitResult, HandFitter, KalmanPrior
+from fitting.result import STATUSES, FitResult, NoSolutionFound
+from fitting.solve import FitOptions, HandFitter, KalmanPrior
 from fitting.tracker import HandTracker, TrackerOptions
 
 __all__ = [

@@ -38,20 +38,19 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
-from fitting.errors import FitError, NoSolutionFound
+from fitting.errors import FitError
 from fitting.initial import ransac_kabsch, robust_kabsch
 from fitting.kinematics import SymbolicKinematics, points_world
+from fitting.result import FitResult
 from handmodel import FINGERS, SKIN_LINKS, Glove, HandModel, HandModelError
 
 log = logging.getLogger(__name__)
 
-#: Statuses a :class:`FitResult` can carry.
-STATUSES = ("ok", "not_enough_dots", "failed", "implausible", "predicted")
 _LOSSES = ("cauchy", "huber", "l2")
 _NV = 26
 
@@ -172,81 +171,6 @@ class KalmanPrior:
             )
         object.__setattr__(self, "q_mean", q)
         object.__setattr__(self, "information", 0.5 * (L + L.T))
-
-
-@dataclass(frozen=True)
-class FitResult:
-    """One frame's fitted hand.
-
-    Attributes
-    ----------
-    q : (27,) float
-        Configuration: wrist position in the camera frame [m], wrist quaternion (x, y, z,
-        w), 20 joint angles [rad] in ``joint_names`` order. All NaN when there is no
-        estimate at all (no dots and no prior).
-    joint_names : tuple of str
-        Names of ``q[7:]``.
-    T_cam_wrist : (4, 4) float
-        Wrist pose in the camera frame [m].
-    model_ids : (N,) int
-        The glove dot ids that were given, in input order.
-    residuals_m : (N,) float
-        Distance of each dot's model point from its target at ``q`` [m].
-    outlier : (N,) bool
-        Dots the fit rejects (distance above ``FitOptions.outlier_m``).
-    cost : float
-        Final objective (robust data term in units of σ² plus prior term).
-    status : str
-        "ok", "not_enough_dots", "failed", "implausible" or "predicted" (a tracker's
-        prediction, no fit this frame).
-    message : str
-        Why the status is not "ok" (empty when it is).
-    iterations : int
-        Gauss–Newton iterations.
-    converged : bool
-        Whether the step became smaller than the tolerance.
-    time_s : float
-        Wall time of the fit [s].
-    information : (26, 26) float
-        Gauss–Newton information ``JᵀWJ`` of the data term alone at ``q`` [1/m², 1/rad²]
-        (zeros when there was no fit); its inverse is the fit's covariance.
-    """
-
-    q: np.ndarray
-    joint_names: tuple[str, ...]
-    T_cam_wrist: np.ndarray
-    model_ids: np.ndarray
-    residuals_m: np.ndarray
-    outlier: np.ndarray
-    cost: float
-    status: str
-    message: str = ""
-    iterations: int = 0
-    converged: bool = False
-    time_s: float = 0.0
-    information: np.ndarray = field(default_factory=lambda: np.zeros((_NV, _NV)))
-
-    @property
-    def ok(self) -> bool:
-        """True when the status is "ok"."""
-        return self.status == "ok"
-
-    @property
-    def angles(self) -> dict[str, float]:
-        """Joint angles [rad] by name."""
-        return dict(zip(self.joint_names, self.q[7:].tolist(), strict=True))
-
-    @property
-    def inlier_rms_m(self) -> float:
-        """RMS distance of the inlier dots [m] (NaN if none)."""
-        r = self.residuals_m[~self.outlier]
-        return float(np.sqrt(np.mean(r**2))) if r.size else math.nan
-
-    def raise_for_status(self) -> FitResult:
-        """Return ``self`` if the status is "ok", else raise :class:`NoSolutionFound`."""
-        if not self.ok:
-            raise NoSolutionFound(f"fit status {self.status!r}: {self.message}", self)
-        return self
 
 
 @dataclass(frozen=True)

@@ -47,7 +47,8 @@ import pinocchio as pin
 from filterpy.kalman import KalmanFilter
 
 from fitting.errors import FitError
-from fitting.solve import FitOptions, FitResult, HandFitter, KalmanPrior
+from fitting.result import FitResult
+from fitting.solve import FitOptions, HandFitter, KalmanPrior
 from handmodel import Glove, HandModel
 
 _NV = 26

@@ -89,6 +89,14 @@ class Glove:
     weights: np.ndarray
     seed: int = -1
 
+    def __post_init__(self) -> None:
+        # Frozen all the way down: a glove is shared (caches, fixtures), so its arrays are
+        # read-only and a change makes a new glove (dataclasses.replace).
+        for name in ("ids", "hue_index", "link", "side", "p_link_m", "n_link", "p_rest_m"):
+            getattr(self, name).flags.writeable = False
+        self.n_rest.flags.writeable = False
+        self.weights.flags.writeable = False
+
     def __len__(self) -> int:
         return int(self.ids.size)
 

@@ -1,6 +1,6 @@
 """The stereo-camera protocol and its validation.
 
-The project's rig class (``synth.rig.StereoRig``) satisfies :class:`StereoCameras`
+The project's rig class (``capture.StereoRig``) satisfies :class:`StereoCameras`
 structurally; ``identify`` never imports it.
 """
 

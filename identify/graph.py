@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import functools
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -210,6 +209,9 @@ class ModelGraph:
         Edge lengths [m].
     indptr, indices, nbr_d_m : CSR adjacency, as in :class:`DataGraph`.
     d_th_m : float
+
+    The neighbour tables eq. (1)/(2) read (:meth:`padded_hue_table`) are built once, with
+    the graph, for the paper's hue classes; other class sets are built on each call.
     """
 
     ids: np.ndarray
@@ -222,6 +224,12 @@ class ModelGraph:
     indices: np.ndarray
     nbr_d_m: np.ndarray
     d_th_m: float
+    _paper_tables: tuple = field(default=(), repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        # Derived once at construction (the graph never changes afterwards).
+        if not self._paper_tables:
+            object.__setattr__(self, "_paper_tables", self._padded(PAPER_HUES_DEG))
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -283,12 +291,8 @@ class ModelGraph:
             d_th_m=float(d_th_m),
         )
 
-    @functools.cached_property
-    def _tables(self) -> dict:
-        return {}
-
     def hue_tables(self, classes_deg: Sequence[float] = PAPER_HUES_DEG) -> tuple:
-        """Per-node neighbour tables grouped by hue class (cached per class set).
+        """Per-node neighbour tables grouped by hue class.
 
         Returns
         -------
@@ -301,35 +305,32 @@ class ModelGraph:
         nbr_hue_offset_deg : (2E,) float64
             Their hues as signed offsets [deg] in [-180, 180) from their class centre.
         """
-        key = tuple(float(c) for c in classes_deg)
-        cache = self._tables
-        if key not in cache:
-            cls_arr = np.asarray(key)
-            k = cls_arr.size
-            node_class = hue_class(self.hue_deg, cls_arr)
-            owner = np.repeat(np.arange(len(self)), np.diff(self.indptr))
-            nbr_cls = node_class[self.indices]
-            order = np.lexsort((self.nbr_d_m, nbr_cls, owner))
-            flat_key = owner[order] * k + nbr_cls[order]
-            starts = np.searchsorted(flat_key, np.arange(len(self) * k + 1))
-            ptr = np.empty((len(self), k + 1), dtype=np.int64)
-            ptr[:, :k] = starts[:-1].reshape(len(self), k)
-            ptr[:, k] = starts[k::k] if len(self) else np.zeros(0, dtype=np.int64)
-            cache[key] = (
-                node_class,
-                ptr,
-                np.ascontiguousarray(self.nbr_d_m[order]),
-                np.ascontiguousarray(
-                    (self.hue_deg[self.indices[order]] - cls_arr[nbr_cls[order]] + 180.0) % 360.0
-                    - 180.0
-                ),
-            )
-        return cache[key]
+        cls_arr = np.asarray([float(c) for c in classes_deg])
+        k = cls_arr.size
+        node_class = hue_class(self.hue_deg, cls_arr)
+        owner = np.repeat(np.arange(len(self)), np.diff(self.indptr))
+        nbr_cls = node_class[self.indices]
+        order = np.lexsort((self.nbr_d_m, nbr_cls, owner))
+        flat_key = owner[order] * k + nbr_cls[order]
+        starts = np.searchsorted(flat_key, np.arange(len(self) * k + 1))
+        ptr = np.empty((len(self), k + 1), dtype=np.int64)
+        ptr[:, :k] = starts[:-1].reshape(len(self), k)
+        ptr[:, k] = starts[k::k] if len(self) else np.zeros(0, dtype=np.int64)
+        return (
+            node_class,
+            ptr,
+            np.ascontiguousarray(self.nbr_d_m[order]),
+            np.ascontiguousarray(
+                (self.hue_deg[self.indices[order]] - cls_arr[nbr_cls[order]] + 180.0) % 360.0
+                - 180.0
+            ),
+        )
 
     def padded_hue_table(
         self, classes_deg: Sequence[float] = PAPER_HUES_DEG
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Neighbours per node and hue class in fixed-width slots (cached per class set).
+        """Neighbours per node and hue class in fixed-width slots (built with the graph for
+        the paper's classes).
 
         Returns
         -------
@@ -342,27 +343,28 @@ class ModelGraph:
         n_extra : (M, K) int64
             How many slots of ``extra`` each cell uses.
         """
-        key = ("padded", *(float(c) for c in classes_deg))
-        cache = self._tables
-        if key not in cache:
-            _, ptr, nd, off = self.hue_tables(classes_deg)
-            m, k1 = ptr.shape
-            cnt = np.diff(ptr, axis=1)
-            width = max(int(cnt.max()) if cnt.size else 0, _MAIN_SLOTS + 1)
-            table = np.zeros((m, k1 - 1, width, 2))
-            table[..., 0] = _EMPTY_SLOT_HUE_DEG
-            # slot of every tabled entry: its rank within its (node, class) run
-            flat_run = np.repeat(np.arange(cnt.size), cnt.ravel())
-            slot = np.arange(flat_run.size) - np.repeat(ptr[:, :-1].ravel(), cnt.ravel())
-            node, cls = np.divmod(flat_run, k1 - 1)
-            table[node, cls, slot, 0] = off
-            table[node, cls, slot, 1] = nd
-            cache[key] = (
-                np.ascontiguousarray(table[:, :, :_MAIN_SLOTS]),
-                np.ascontiguousarray(table[:, :, _MAIN_SLOTS:]),
-                np.maximum(cnt - _MAIN_SLOTS, 0).astype(np.int64),
-            )
-        return cache[key]
+        if tuple(float(c) for c in classes_deg) == tuple(PAPER_HUES_DEG) and self._paper_tables:
+            return self._paper_tables
+        return self._padded(classes_deg)
+
+    def _padded(self, classes_deg: Sequence[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        _, ptr, nd, off = self.hue_tables(classes_deg)
+        m, k1 = ptr.shape
+        cnt = np.diff(ptr, axis=1)
+        width = max(int(cnt.max()) if cnt.size else 0, _MAIN_SLOTS + 1)
+        table = np.zeros((m, k1 - 1, width, 2))
+        table[..., 0] = _EMPTY_SLOT_HUE_DEG
+        # slot of every tabled entry: its rank within its (node, class) run
+        flat_run = np.repeat(np.arange(cnt.size), cnt.ravel())
+        slot = np.arange(flat_run.size) - np.repeat(ptr[:, :-1].ravel(), cnt.ravel())
+        node, cls = np.divmod(flat_run, k1 - 1)
+        table[node, cls, slot, 0] = off
+        table[node, cls, slot, 1] = nd
+        return (
+            np.ascontiguousarray(table[:, :, :_MAIN_SLOTS]),
+            np.ascontiguousarray(table[:, :, _MAIN_SLOTS:]),
+            np.maximum(cnt - _MAIN_SLOTS, 0).astype(np.int64),
+        )
 
 
 def enroll_model_graph(

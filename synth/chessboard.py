@@ -21,8 +21,8 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from capture.rig import StereoRig
 from synth.errors import RenderError
-from synth.rig import StereoRig
 
 PAPER_DN = 225.0
 INK_DN = 30.0

@@ -21,9 +21,9 @@ from functools import cache
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from capture.errors import TakeError
+from capture.rig import StereoRig
 from handmodel import FINGERS, HandModel, load_hand
-from synth.errors import TakeError
-from synth.rig import StereoRig
 
 _Pose = Mapping[str, float]
 

@@ -12,12 +12,12 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from capture.rig import StereoRig
+from capture.take import ROOT_COORDS, Take, TakeWriter, Truth
 from handmodel import Glove, HandDimensions, HandModel, generate_glove, load_glove, load_hand
 from synth.errors import RenderError
 from synth.motions import motion_q
 from synth.render import RenderedFrame, Renderer, RenderOptions
-from synth.rig import StereoRig
-from synth.take import ROOT_COORDS, Take, TakeWriter, Truth
 
 log = logging.getLogger(__name__)
 
@@ -30,14 +30,26 @@ class _Setup:
     options: RenderOptions
 
 
+def _dims(length_m: float | None, breadth_m: float | None) -> HandDimensions:
+    default = HandDimensions()
+    return HandDimensions(length_m or default.length_m, breadth_m or default.breadth_m)
+
+
 @cache
+def _generated_glove(length_m: float, breadth_m: float) -> Glove:
+    # Generating a glove takes about a second; a Glove is immutable (read-only arrays),
+    # so one per hand size can be shared.
+    dims = HandDimensions(length_m, breadth_m)
+    log.info("generating a glove for a %s hand", dims)
+    return generate_glove(dims)
+
+
 def _hand_and_glove(length_m: float | None, breadth_m: float | None) -> tuple[HandModel, Glove]:
     if length_m is None and breadth_m is None:
         return load_hand(), load_glove()
-    default = HandDimensions()
-    dims = HandDimensions(length_m or default.length_m, breadth_m or default.breadth_m)
-    log.info("generating a glove for a %s hand", dims)
-    return load_hand(dims=dims), generate_glove(dims)
+    dims = _dims(length_m, breadth_m)
+    # A fresh HandModel each time (a few ms): it wraps a mutable Pinocchio model.
+    return load_hand(dims=dims), _generated_glove(dims.length_m, dims.breadth_m)
 
 
 def _setup(

@@ -16,6 +16,10 @@ hue variation) lit by a point light near the cameras with inverse-square fall-of
 exposure gain, sRGB encoding; then the background, lens distortion (render a pinhole
 image that covers the distorted view, then ``cv2.remap``), defocus blur and sensor
 noise. Images are BGR uint8, as OpenCV reads them.
+
+Why one file (~680 lines): the shaders, the uniforms and buffers the renderer fills for
+them and the options they read are one contract; split, a change to one side would be a
+change to three files that must agree.
 """
 
 from __future__ import annotations
@@ -29,9 +33,9 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from capture.rig import StereoRig
 from handmodel import Glove, HandModel, HandSurface
 from synth.errors import RenderError
-from synth.rig import StereoRig
 from synth.skin import _check_sizes, blend, skin_transforms
 
 log = logging.getLogger(__name__)

@@ -14,11 +14,12 @@ import cv2
 import numpy as np
 import pytest
 
+from capture import Take, read_take, write_take
 from dotglove.cli import main
 from dotglove.formats import read_poses
 from dotglove.offline import track_take
 from dotglove.pipeline import Pipeline
-from synth import Take, read_take, record, write_take
+from synth import record
 
 
 @pytest.fixture(scope="module")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -10,20 +9,23 @@ import cv2
 import numpy as np
 import pytest
 
-from dotglove.calibrate import (
+from capture import (
     BoardSpec,
     CalibrationError,
     CalibrationOptions,
     StereoImages,
+    StereoRig,
     calibrate_stereo,
     check_rig,
     detect_board,
     epipolar_matches,
     iter_pairs,
-    register,
+    load_rig,
+    write_take,
 )
+from dotglove.cli import build_parser
+from identify import extract_dots
 from synth.chessboard import Chessboard, board_poses, render_pairs
-from synth.rig import StereoRig, load_rig
 
 BOARD = BoardSpec(9, 6, 0.025)
 N_POSES = 18
@@ -82,10 +84,14 @@ def _images(pairs) -> list[StereoImages]:
 
 
 def _cli(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="dotglove")
-    register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
+    """Run a command without main()'s error handling, so refusals raise."""
+    args = build_parser().parse_args(argv)
     return args.func(args)
+
+
+def _dots(image_bgr):
+    dots = extract_dots(image_bgr)
+    return dots.uv_px, dots.hue_deg
 
 
 def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
@@ -262,7 +268,7 @@ def test_side_by_side_video_with_stride(pairs, tmp_path):
 
 
 def test_rectified_rows_line_up(calibration, rig):
-    from dotglove.calibrate import rectified_picture
+    from capture.calibrate import rectified_picture
 
     pic = rectified_picture(calibration.rig, calibration.preview.left, calibration.preview.right)
     assert pic.shape == (960, 1280, 3)
@@ -286,10 +292,10 @@ def _rotated(rig: StereoRig, rvec) -> StereoRig:
 
 
 def test_rig_check_separates_right_and_perturbed_rigs(glove_take):
-    good = check_rig(glove_take)
+    good = check_rig(glove_take, _dots)
     assert good.verdict == "good" and good.ok
     assert good.median_px < 0.5 and good.n_matches > 100
-    bad = check_rig(glove_take, _rotated(glove_take.rig, [np.deg2rad(1.0), 0.0, 0.0]))
+    bad = check_rig(glove_take, _dots, _rotated(glove_take.rig, [np.deg2rad(1.0), 0.0, 0.0]))
     assert bad.verdict == "bad" and not bad.ok
     assert bad.median_px > 3 * good.median_px + 1.0
     assert "recalibrate" in bad.summary()
@@ -308,11 +314,9 @@ def test_epipolar_matches_exact_on_projected_points(rig):
 
 
 def test_cli_rig_check_exit_codes(glove_take, tmp_path, capsys):
-    import synth
-
     frames = [glove_take.frame(i) for i in range(glove_take.n_frames)]
-    ok = synth.write_take(tmp_path / "ok", frames, glove_take.rig, 30.0)
-    off = synth.write_take(
+    ok = write_take(tmp_path / "ok", frames, glove_take.rig, 30.0)
+    off = write_take(
         tmp_path / "off", frames, _rotated(glove_take.rig, [np.deg2rad(1.0), 0, 0]), 30.0
     )
     assert _cli(["rig", "check", str(ok)]) == 0

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from capture import StereoRig, save_rig, write_take
 from dotglove.cli import main
 from dotglove.enroll import EnrollError, glove_from_model_graph
 from handmodel import load_glove, load_hand
 from identify import ModelGraph
-from synth import Renderer, RenderOptions, StereoRig, record, save_rig, write_take
+from synth import Renderer, RenderOptions, record
 
 PALM = np.array([[1.0, 0, 0], [0, -1, 0], [0, 0, -1]])  # palm (+z wrist) toward the camera
 BACK = np.array([[-1.0, 0, 0], [0, -1, 0], [0, 0, 1]])

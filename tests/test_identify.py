@@ -8,9 +8,9 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 import pytest
+from identify_scenes import SimpleRig, dot_patch, project, render_pair, rigid_motion
 
 import identify as idf
-from identify._testing import SimpleRig, dot_patch, project, render_pair, rigid_motion
 from identify.identification import candidate_pairs, log_scores
 
 HUES = np.asarray(idf.PAPER_HUES_DEG)

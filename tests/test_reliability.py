@@ -9,10 +9,11 @@ import cv2
 import numpy as np
 import pytest
 
+from capture import read_take, write_take
 from dotglove.cli import main
 from dotglove.offline import track_take
 from dotglove.pipeline import STATUSES, Pipeline
-from synth import read_take, record, write_take
+from synth import record
 
 
 @pytest.fixture(scope="module")

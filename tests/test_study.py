@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import capture
 import synth
 from dotglove import study
 from dotglove.study import (
@@ -33,8 +34,8 @@ def take_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def take(take_dir: Path) -> synth.Take:
-    return synth.read_take(take_dir)
+def take(take_dir: Path) -> capture.Take:
+    return capture.read_take(take_dir)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -136,7 +137,7 @@ def test_pose_error_grows_with_the_wrong_label_rate(cli_run: Path) -> None:
         assert tips > 2 * uniform
 
 
-def test_same_seed_same_numbers_other_seed_other_numbers(take: synth.Take, cli_run: Path) -> None:
+def test_same_seed_same_numbers_other_seed_other_numbers(take: capture.Take, cli_run: Path) -> None:
     opts = StudyOptions(rates=(0.0, 0.5), drop_rates=(0.0, 0.6), seed=3, end_to_end=False)
     again = run_study(take, opts).to_json()["conditions"]
     first = _conditions(cli_run)
@@ -149,7 +150,7 @@ def test_same_seed_same_numbers_other_seed_other_numbers(take: synth.Take, cli_r
     assert [r["pose"] for r in other_rows["conditions"]] != [r["pose"] for r in same_rows]
 
 
-def test_end_to_end_methods_side_by_side(take: synth.Take, tmp_path: Path) -> None:
+def test_end_to_end_methods_side_by_side(take: capture.Take, tmp_path: Path) -> None:
     opts = StudyOptions(rates=(0.0,), drop_rates=(0.0,), kinds=("wrong_uniform",), n_frames=3)
     result = run_study(take, opts)
     e2e = {
@@ -169,11 +170,11 @@ def test_end_to_end_methods_side_by_side(take: synth.Take, tmp_path: Path) -> No
     assert "e2e_eq1" in text and "triangulation error" in text
 
 
-def test_plausible_errors_are_plausible(take: synth.Take) -> None:
+def test_plausible_errors_are_plausible(take: capture.Take) -> None:
     glove = load_glove()
     opts = StudyOptions()
     (frame,) = study.clean_frames(take.truth, 1, opts)
-    injector = study._Injector(glove, opts)
+    injector = study.run._Injector(glove, opts)
     row = {int(i): k for k, i in enumerate(glove.ids)}
     rng = np.random.default_rng(0)
     nb = injector.apply(frame, "wrong_neighbour", 0.3, rng)
@@ -197,8 +198,8 @@ def test_plausible_errors_are_plausible(take: synth.Take) -> None:
     assert all(n.startswith("index_") for n in names)
 
 
-def test_bad_input_is_a_clear_error(take: synth.Take) -> None:
-    no_truth = synth.Take.from_arrays(take.rig, [take.frame(0)[0]], [take.frame(0)[1]], 30.0)
+def test_bad_input_is_a_clear_error(take: capture.Take) -> None:
+    no_truth = capture.Take.from_arrays(take.rig, [take.frame(0)[0]], [take.frame(0)[1]], 30.0)
     with pytest.raises(StudyError, match="no truth"):
         run_study(no_truth, StudyOptions(end_to_end=False))
     with pytest.raises(StudyError, match="percentages"):
@@ -230,9 +231,9 @@ def test_frames_without_pose_count_as_infinite_error() -> None:
 
     hand = load_hand()
     q_true = np.stack([hand.neutral_q()] * 4)
-    assert study._tip_median_all(hand, q_true, q_true) == 0.0
+    assert study.run._tip_median_all(hand, q_true, q_true) == 0.0
     q = q_true.copy()
     q[:1] = np.nan  # a third of the frames without a pose: the median is still finite
-    assert study._tip_median_all(hand, q[:3], q_true[:3]) == 0.0
+    assert study.run._tip_median_all(hand, q[:3], q_true[:3]) == 0.0
     q[:3] = np.nan
-    assert study._tip_median_all(hand, q, q_true) == math.inf
+    assert study.run._tip_median_all(hand, q, q_true) == math.inf

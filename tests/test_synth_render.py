@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from capture import StereoRig
 from handmodel import load_hand
 from synth.errors import RenderError
 from synth.motions import motion_q
 from synth.render import Renderer, RenderOptions, dot_colours_bgr
-from synth.rig import StereoRig
 from synth.skin import skin_dots
 
 DISTORTED = StereoRig.default().with_distortion(

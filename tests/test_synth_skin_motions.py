@@ -9,10 +9,9 @@ import pytest
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from capture import StereoRig, TakeError
 from handmodel import HandSurface
-from synth.errors import TakeError
 from synth.motions import MOTIONS, POSES, motion_q
-from synth.rig import StereoRig
 from synth.skin import skin_dots, skin_mesh_vertices
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from dotglove.tracking import (
+from fitting.tracking import (
     PredictedDots,
     TrackingParams,
     facing_cameras,
@@ -15,7 +15,6 @@ from dotglove.tracking import (
     predict_dots,
 )
 from handmodel import DotGloveError
-from identify import Dots3D, Labels
 
 
 def pose(hand, rng):
@@ -25,15 +24,8 @@ def pose(hand, rng):
 
 
 def detections(xyz, hue, rng, noise_m=0.0005):
-    n = len(xyz)
-    return Dots3D(
-        xyz + rng.normal(0.0, noise_m, (n, 3)),
-        hue.copy(),
-        np.zeros((n, 2)),
-        np.zeros((n, 2)),
-        np.arange(n),
-        np.arange(n),
-    )
+    """(xyz_cam_m, hue_deg) of noisy detections."""
+    return xyz + rng.normal(0.0, noise_m, (len(xyz), 3)), hue.copy()
 
 
 def test_predicted_dots_are_the_rigidly_attached_glove(hand, glove):
@@ -79,7 +71,7 @@ def test_labels_from_prediction_are_exact_and_one_to_one(hand, glove):
     truth = rng.choice(len(glove), 300, replace=False)
     dots = detections(pred.xyz_cam_m[truth], glove.hue_deg[truth], rng)
     index, dist = label_by_prediction(
-        dots, pred, glove.hue_deg, np.ones(len(glove), bool), TrackingParams()
+        *dots, pred, glove.hue_deg, np.ones(len(glove), bool), TrackingParams()
     )
     assert np.mean(index == truth) > 0.99
     assert np.all(dist[index >= 0] < TrackingParams().gate_m)
@@ -93,17 +85,10 @@ def test_labels_are_invariant_to_detection_order(hand, glove):
     truth = rng.choice(len(glove), 200, replace=False)
     dots = detections(pred.xyz_cam_m[truth], glove.hue_deg[truth], rng, noise_m=0.0015)
     cand = np.ones(len(glove), bool)
-    index, _ = label_by_prediction(dots, pred, glove.hue_deg, cand, TrackingParams())
+    index, _ = label_by_prediction(*dots, pred, glove.hue_deg, cand, TrackingParams())
     perm = rng.permutation(200)
-    shuffled = Dots3D(
-        dots.xyz_cam_m[perm],
-        dots.hue_deg[perm],
-        dots.uv_left_px[perm],
-        dots.uv_right_px[perm],
-        dots.index_left[perm],
-        dots.index_right[perm],
-    )
-    index2, _ = label_by_prediction(shuffled, pred, glove.hue_deg, cand, TrackingParams())
+    shuffled = (dots[0][perm], dots[1][perm])
+    index2, _ = label_by_prediction(*shuffled, pred, glove.hue_deg, cand, TrackingParams())
     np.testing.assert_array_equal(index2, index[perm])
 
 
@@ -113,9 +98,9 @@ def test_gate_grows_with_uncertainty(hand, glove):
     k = np.array([10])
     far = detections(pred.xyz_cam_m[k] + [0.005, 0.0, 0.0], glove.hue_deg[k], rng, 0.0)
     cand = np.ones(len(glove), bool)
-    certain, _ = label_by_prediction(far, pred, glove.hue_deg, cand, TrackingParams())
+    certain, _ = label_by_prediction(*far, pred, glove.hue_deg, cand, TrackingParams())
     unsure = PredictedDots(pred.xyz_cam_m, pred.normal_cam, np.full(len(glove), 0.002))
-    loose, _ = label_by_prediction(far, unsure, glove.hue_deg, cand, TrackingParams())
+    loose, _ = label_by_prediction(*far, unsure, glove.hue_deg, cand, TrackingParams())
     assert certain[0] == -1
     assert loose[0] == 10
 
@@ -126,7 +111,7 @@ def test_wrong_hue_is_never_taken(hand, glove):
     k = np.array([42])
     dots = detections(pred.xyz_cam_m[k], (glove.hue_deg[k] + 90.0) % 360.0, rng, 0.0)
     index, _ = label_by_prediction(
-        dots, pred, glove.hue_deg, np.ones(len(glove), bool), TrackingParams()
+        *dots, pred, glove.hue_deg, np.ones(len(glove), bool), TrackingParams()
     )
     assert index[0] != 42
 
@@ -134,29 +119,34 @@ def test_wrong_hue_is_never_taken(hand, glove):
 def test_empty_inputs(hand, glove):
     pred = predict_dots(hand, glove, pose(hand, np.random.default_rng(6)))
     index, dist = label_by_prediction(
-        Dots3D.empty(), pred, glove.hue_deg, np.ones(len(glove), bool), TrackingParams()
+        np.zeros((0, 3)),
+        np.zeros(0),
+        pred,
+        glove.hue_deg,
+        np.ones(len(glove), bool),
+        TrackingParams(),
     )
     assert index.shape == (0,) and dist.shape == (0,)
-    merged = merge_labels(index, Labels.unlabelled(0), glove.ids, TrackingParams())
+    merged = merge_labels(index, np.zeros(0, int), np.zeros(0), glove.ids, TrackingParams())
     assert merged.model_id.shape == (0,) and not merged.lost
 
 
 def labels(ids, conf):
-    ids = np.asarray(ids)
-    return Labels(ids, np.zeros(ids.size), np.asarray(conf, dtype=float))
+    """(scratch_id, scratch_confidence) of from-scratch labels."""
+    return np.asarray(ids), np.asarray(conf, dtype=float)
 
 
 def test_merge_prefers_tracking_and_fills_gaps_without_duplicates(glove):
     track = np.array([5, -1, -1, 7, -1])
     scratch = labels([6, 9, 5, 8, 9], [0.99, 0.95, 0.99, 0.2, 0.6])
-    m = merge_labels(track, scratch, glove.ids, TrackingParams())
+    m = merge_labels(track, *scratch, glove.ids, TrackingParams())
     # 0: tracked; 1: from scratch; 2: scratch says 5, already tracked; 3: tracked;
     # 4: scratch 9 again, less confident than detection 1.
     np.testing.assert_array_equal(m.model_id, [5, 9, -1, 7, -1])
     np.testing.assert_array_equal(m.source, [1, 2, 0, 1, 0])
     assert m.votes == 1 and m.disagreements == 1  # detection 0: scratch 6 vs track 5
     assert not m.lost  # one vote is too few to drop a track
-    assert merge_labels(track, scratch, glove.ids, TrackingParams(min_votes=1)).lost
+    assert merge_labels(track, *scratch, glove.ids, TrackingParams(min_votes=1)).lost
 
 
 def test_merge_declares_loss_when_confident_votes_disagree(glove):
@@ -164,11 +154,11 @@ def test_merge_declares_loss_when_confident_votes_disagree(glove):
     track = rng.permutation(100)
     agree = track.copy()
     agree[:30] = (agree[:30] + 500) % 1000  # 30 % disagree: still tracked
-    kept = merge_labels(track, labels(agree, np.ones(100)), glove.ids, TrackingParams())
+    kept = merge_labels(track, *labels(agree, np.ones(100)), glove.ids, TrackingParams())
     assert not kept.lost
     np.testing.assert_array_equal(kept.model_id, track)
     wrong = (track + 500) % 1000
-    lost = merge_labels(track, labels(wrong, np.ones(100)), glove.ids, TrackingParams())
+    lost = merge_labels(track, *labels(wrong, np.ones(100)), glove.ids, TrackingParams())
     assert lost.lost
     np.testing.assert_array_equal(lost.model_id, wrong)
     assert np.all(lost.source == 2)
@@ -178,11 +168,11 @@ def test_merge_declares_loss_when_the_prediction_explains_too_little(glove):
     track = np.full(100, -1)
     track[:20] = np.arange(20)  # a jump: the prediction explains a fifth of the dots
     scratch = labels(np.arange(100, 200), np.full(100, 0.3))  # no confident votes
-    m = merge_labels(track, scratch, glove.ids, TrackingParams())
+    m = merge_labels(track, *scratch, glove.ids, TrackingParams())
     assert m.lost
     np.testing.assert_array_equal(m.model_id, np.arange(100, 200))
     track[:60] = np.arange(60)
-    assert not merge_labels(track, scratch, glove.ids, TrackingParams()).lost
+    assert not merge_labels(track, *scratch, glove.ids, TrackingParams()).lost
 
 
 @pytest.mark.parametrize(

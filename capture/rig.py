@@ -19,7 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from synth.errors import RigError
+from capture.errors import RigError
 
 DEFAULT_SIZE = (640, 480)
 DEFAULT_HFOV_DEG = 60.0

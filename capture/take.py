@@ -3,7 +3,7 @@
 A take is a folder::
 
     take/
-      rig.yaml          the calibration (synth.rig, OpenCV FileStorage YAML)   required
+      rig.yaml          the calibration (capture.rig, OpenCV FileStorage YAML)   required
       take.json         {"format": "dotglove-take", "version": 1, "fps": 30.0,
                          "n_frames": F, "layout": "png"|"video"|"sbs",
                          "source": "synth"|"camera"|…, "motion": …, "seed": …,
@@ -34,8 +34,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from synth.errors import RigError, TakeError
-from synth.rig import StereoRig, load_rig, save_rig
+from capture.errors import RigError, TakeError
+from capture.rig import StereoRig, load_rig, save_rig
 
 log = logging.getLogger(__name__)
 
@@ -310,7 +310,7 @@ def read_take(path: str | Path) -> Take:
     ------
     TakeError
         Missing folder, no frames, left/right count mismatch, bad ``take.json`` or
-        ``truth.npz``; :class:`~synth.errors.RigError` for a bad ``rig.yaml``.
+        ``truth.npz``; :class:`~capture.errors.RigError` for a bad ``rig.yaml``.
     """
     root = Path(path)
     source = repr(str(root))

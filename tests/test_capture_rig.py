@@ -8,8 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from synth.errors import RigError
-from synth.rig import StereoRig, load_rig, save_rig
+from capture import RigError, StereoRig, load_rig, save_rig
 
 
 def test_default_rig_matches_the_paper_setup():

@@ -1,5 +1,8 @@
 """Tracking-by-fitting: label the next frame's dots from the predicted hand.
 
+Part of the method (the paper's next step, method.md §6), so it lives beside the tracker:
+plain arrays in and out, no knowledge of how the dots were detected.
+
 The paper identifies every frame from scratch and fails where few neighbours are seen
 (fingertips, self-occlusion, method.md §6). Once the hand is tracked, the Kalman
 prediction says where every glove dot should be: a detected 3D dot takes the label of the
@@ -20,10 +23,14 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from handmodel import SKIN_LINKS, DotGloveError, Glove, HandModel
-from identify import Dots3D, Labels, hue_distance_deg
 
 _K_NEAREST = 4  # candidates per detection: dots are ≥ 5.3 mm apart, gates ≤ 10 mm
 _NO_EDGE = 1e6
+
+
+def _hue_gap_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Circular hue distance [deg] in [0, 180] (fitting knows hues, not the identify package)."""
+    return np.abs((np.asarray(a, float) - np.asarray(b, float) + 180.0) % 360.0 - 180.0)
 
 
 @dataclass(frozen=True)
@@ -153,7 +160,8 @@ def facing_cameras(pred: PredictedDots, centres_cam_m: np.ndarray) -> np.ndarray
 
 
 def label_by_prediction(
-    dots: Dots3D,
+    xyz_cam_m: np.ndarray,
+    dot_hue_deg: np.ndarray,
     pred: PredictedDots,
     hue_deg: np.ndarray,
     candidates: np.ndarray,
@@ -163,8 +171,10 @@ def label_by_prediction(
 
     Parameters
     ----------
-    dots : Dots3D
-        Detections.
+    xyz_cam_m : (N, 3) float
+        Detected 3D dots, left-camera frame [m].
+    dot_hue_deg : (N,) float
+        Their hues [deg].
     pred : PredictedDots
     hue_deg : (M,) glove dot hues [deg]
     candidates : (M,) bool, the predicted dots that may be seen (facing the cameras)
@@ -177,7 +187,9 @@ def label_by_prediction(
     distance_m : (N,) float64
         Distance to the assigned predicted dot [m] (inf when unassigned).
     """
-    n = len(dots)
+    xyz_cam_m = np.asarray(xyz_cam_m, dtype=float).reshape(-1, 3)
+    dot_hue_deg = np.asarray(dot_hue_deg, dtype=float).reshape(-1)
+    n = len(xyz_cam_m)
     index = np.full(n, -1, dtype=np.int64)
     dist = np.full(n, np.inf)
     cand = np.flatnonzero(candidates)
@@ -186,7 +198,7 @@ def label_by_prediction(
     gate = np.clip(params.gate_m + params.gate_sigmas * pred.sigma_m[cand], 0.0, params.max_gate_m)
     k = min(_K_NEAREST, cand.size)
     d, kk = cKDTree(pred.xyz_cam_m[cand]).query(
-        dots.xyz_cam_m, k=k, distance_upper_bound=float(gate.max())
+        xyz_cam_m, k=k, distance_upper_bound=float(gate.max())
     )
     d, kk = d.reshape(n, k), kk.reshape(n, k)
     found = kk < cand.size
@@ -194,7 +206,7 @@ def label_by_prediction(
     ok = (
         found
         & (d <= gate[kk])
-        & (hue_distance_deg(hue_deg[cand[kk]], dots.hue_deg[:, None]) <= params.hue_gate_deg)
+        & (_hue_gap_deg(hue_deg[cand[kk]], dot_hue_deg[:, None]) <= params.hue_gate_deg)
     )
     rows, slot = np.nonzero(ok)
     if rows.size == 0:
@@ -218,7 +230,7 @@ def label_by_prediction(
         keep = C[a, b] < _NO_EDGE
         index[ur[a[keep]]] = cand[uc[b[keep]]]
     got = index >= 0
-    dist[got] = np.linalg.norm(pred.xyz_cam_m[index[got]] - dots.xyz_cam_m[got], axis=1)
+    dist[got] = np.linalg.norm(pred.xyz_cam_m[index[got]] - xyz_cam_m[got], axis=1)
     return index, dist
 
 
@@ -246,44 +258,45 @@ class MergedLabels:
 
 def merge_labels(
     track_index: np.ndarray,
-    scratch: Labels,
+    scratch_id: np.ndarray,
+    scratch_confidence: np.ndarray,
     glove_ids: np.ndarray,
     params: TrackingParams,
     scratch_distance_m: np.ndarray | None = None,
 ) -> MergedLabels:
     """Tracking labels first; from-scratch labels for what tracking leaves unlabelled.
 
+    ``scratch_id`` (N,) is the from-scratch (eq. (2) + WTA) glove id of each detection
+    (-1 none) and ``scratch_confidence`` (N,) its confidence in [0, 1].
     ``scratch_distance_m`` (N,) is the distance from each detection to the predicted
     position of the dot its from-scratch label names (inf when unlabelled); labels beyond
     ``params.scratch_gate_m`` are not taken while the track holds.
     """
+    scratch_id = np.asarray(scratch_id, dtype=np.int64)
+    confidence = np.asarray(scratch_confidence, dtype=float)
     track_id = np.where(track_index >= 0, glove_ids[np.maximum(track_index, 0)], -1)
-    both = (track_id >= 0) & (scratch.model_id >= 0) & (scratch.confidence >= params.confident)
+    both = (track_id >= 0) & (scratch_id >= 0) & (confidence >= params.confident)
     votes = int(np.count_nonzero(both))
-    disagree = int(np.count_nonzero(both & (scratch.model_id != track_id)))
+    disagree = int(np.count_nonzero(both & (scratch_id != track_id)))
     tracked = int(np.count_nonzero(track_id >= 0))
     lost = (votes >= params.min_votes and disagree > params.lost_disagreement * votes) or (
         track_id.size >= params.min_votes and tracked < params.min_tracked_share * track_id.size
     )
     if lost:
-        source = np.where(scratch.model_id >= 0, 2, 0).astype(np.int8)
-        return MergedLabels(scratch.model_id.copy(), track_id, source, votes, disagree, True)
+        source = np.where(scratch_id >= 0, 2, 0).astype(np.int8)
+        return MergedLabels(scratch_id.copy(), track_id, source, votes, disagree, True)
     merged = track_id.copy()
     source = np.where(track_id >= 0, 1, 0).astype(np.int8)
-    free = (
-        (track_id < 0)
-        & (scratch.model_id >= 0)
-        & (scratch.confidence >= params.scratch_min_confidence)
-    )
-    free &= ~np.isin(scratch.model_id, track_id[track_id >= 0])
+    free = (track_id < 0) & (scratch_id >= 0) & (confidence >= params.scratch_min_confidence)
+    free &= ~np.isin(scratch_id, track_id[track_id >= 0])
     if scratch_distance_m is not None:
         free &= scratch_distance_m <= params.scratch_gate_m
     # Two detections must not share a label: keep the more confident from-scratch one.
     idx = np.flatnonzero(free)
-    order = idx[np.argsort(-scratch.confidence[idx], kind="stable")]
-    _, first = np.unique(scratch.model_id[order], return_index=True)
+    order = idx[np.argsort(-confidence[idx], kind="stable")]
+    _, first = np.unique(scratch_id[order], return_index=True)
     take = order[first]
-    merged[take] = scratch.model_id[take]
+    merged[take] = scratch_id[take]
     source[take] = 2
     return MergedLabels(merged, track_id, source, votes, disagree, False)
 

@@ -1,4 +1,4 @@
-"""Synthetic stereo frames of a dotted patch, for tests and benchmarks (not a renderer).
+"""Synthetic stereo frames of a dotted patch, for the tests (not a renderer).
 
 A small, dependency-free stand-in for the project's renderer: a curved patch of
 coloured dots seen by an ideal stereo rig, drawn as anti-aliased discs on a white
@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from ._hue import PAPER_HUES_DEG
+from identify import PAPER_HUES_DEG
 
 __all__ = ["SimpleRig", "dot_patch", "project", "render_pair", "render_view", "rigid_motion"]
 

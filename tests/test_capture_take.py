@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 import synth
-from synth.errors import RigError, TakeError
-from synth.take import read_take, write_take
+from capture import RigError, TakeError, read_take, save_rig, write_take
 
 
 @pytest.fixture(scope="module")
@@ -87,6 +86,6 @@ def test_errors(take, tmp_path):
         take.frame(10)
     nothing = tmp_path / "nothing"
     nothing.mkdir()
-    synth.save_rig(take.rig, nothing / "rig.yaml")
+    save_rig(take.rig, nothing / "rig.yaml")
     with pytest.raises(TakeError, match="no frames"):
         read_take(nothing)

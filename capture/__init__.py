@@ -1,0 +1,61 @@
+"""What real cameras produce: the stereo rig, the take format, devices and calibration.
+
+Depends on nothing else of the project (OpenCV and NumPy only): ``synth`` renders *into*
+these formats and the application reads from them, so a user's real recordings never
+need the renderer.
+
+Modules: :mod:`capture.rig` (the calibrated pair and its YAML), :mod:`capture.take` (the
+recording format and its ground truth), :mod:`capture.devices` (live cameras),
+:mod:`capture.boards` and :mod:`capture.calibrate` (stereo calibration from chessboards),
+:mod:`capture.rigcheck` (a take's epipolar health check).
+"""
+
+from capture.boards import BoardSpec, StereoImages, detect_board, iter_pairs
+from capture.calibrate import Calibration, CalibrationOptions, calibrate_stereo, write_report
+from capture.devices import StereoCamera
+from capture.errors import CalibrationError, CameraError, CaptureError, RigError, TakeError
+from capture.rig import StereoRig, load_rig, save_rig
+from capture.rigcheck import RigCheck, check_rig, epipolar_matches
+from capture.take import (
+    LAYOUTS,
+    ROOT_COORDS,
+    Take,
+    TakeWriter,
+    Truth,
+    load_truth,
+    read_take,
+    save_truth,
+    write_take,
+)
+
+__all__ = [
+    "LAYOUTS",
+    "ROOT_COORDS",
+    "BoardSpec",
+    "Calibration",
+    "CalibrationError",
+    "CalibrationOptions",
+    "CameraError",
+    "CaptureError",
+    "RigCheck",
+    "RigError",
+    "StereoCamera",
+    "StereoImages",
+    "StereoRig",
+    "Take",
+    "TakeError",
+    "TakeWriter",
+    "Truth",
+    "calibrate_stereo",
+    "check_rig",
+    "detect_board",
+    "epipolar_matches",
+    "iter_pairs",
+    "load_rig",
+    "load_truth",
+    "read_take",
+    "save_rig",
+    "save_truth",
+    "write_report",
+    "write_take",
+]

@@ -1,0 +1,226 @@
+"""Is this rig still right for these cameras? The epipolar error of a take's own dots.
+
+``dotglove rig check TAKE`` measures how far the take's detected dots lie from their
+epipolar lines under the take's rig: a rig that no longer fits the cameras shows up as a
+median error of several pixels, which breaks the stereo matching (its band is 1.5 px).
+The dots come from a function the caller gives (the application uses the paper's
+extraction), so this module knows cameras, not gloves.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from capture.errors import CalibrationError
+from capture.rig import StereoRig
+
+log = logging.getLogger(__name__)
+
+#: ``rig check`` verdicts by median epipolar error [px]; identify's band is 1.5 px.
+GOOD_MEDIAN_PX = 0.5
+MARGINAL_MEDIAN_PX = 1.0
+MIN_CHECK_MATCHES = 20
+
+#: A dot detector for :func:`check_rig`: BGR image -> (uv_px (N, 2), hue_deg (N,)).
+DotDetector = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+@dataclass(frozen=True)
+class RigCheck:
+    """Epipolar consistency of a take's detected dots with its rig.
+
+    Attributes
+    ----------
+    n_frames : int
+        Frames examined.
+    n_dots_left, n_dots_right : int
+        Dots detected over those frames in each camera.
+    n_matches : int
+        Unambiguous left/right dot pairs (same hue, plausible depth, nearest to the
+        epipolar line by a clear margin).
+    median_px, p90_px : float
+        Median and 90th percentile of their distance from the epipolar line [px]
+        (NaN without matches).
+    verdict : str
+        ``"good"``, ``"marginal"``, ``"bad"`` or ``"inconclusive"`` (too few matches).
+
+    Notes
+    -----
+    Only errors across the epipolar lines show: a rotation about the baseline-normal axis
+    (yaw, for a horizontal pair) or a wrong baseline length moves dots along their lines
+    and changes depths, not this figure. With a badly wrong rig some matches are wrong
+    pairs that happen to lie near the line, so the median is then a lower bound and
+    ``n_matches`` drops.
+    """
+
+    n_frames: int
+    n_dots_left: int
+    n_dots_right: int
+    n_matches: int
+    median_px: float
+    p90_px: float
+    verdict: str
+
+    @property
+    def ok(self) -> bool:
+        """Whether the rig is fit for dot matching (good or marginal)."""
+        return self.verdict in ("good", "marginal")
+
+    def summary(self) -> str:
+        """The verdict line and the figures behind it."""
+        head = {
+            "good": "rig OK: the dots lie on their epipolar lines",
+            "marginal": "rig MARGINAL: matching works but a recalibration would help",
+            "bad": "rig BAD: the dots miss their epipolar lines; recalibrate "
+            "(dotglove calibrate) or check that this rig.yaml belongs to these cameras",
+            "inconclusive": f"rig check INCONCLUSIVE: fewer than {MIN_CHECK_MATCHES} dot "
+            "matches (is the glove in view of both cameras?)",
+        }[self.verdict]
+        return (
+            f"{head}\nepipolar error: median {self.median_px:.3f} px, 90th percentile "
+            f"{self.p90_px:.3f} px over {self.n_matches} matched dots in {self.n_frames} "
+            f"frames ({self.n_dots_left} left, {self.n_dots_right} right dots); good below "
+            f"{GOOD_MEDIAN_PX} px, bad above {MARGINAL_MEDIAN_PX} px"
+        )
+
+
+def _triangulate(xl: np.ndarray, xr: np.ndarray, R: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Linear triangulation (OpenCV) of normalised points, (N, 3) in the left frame [m]."""
+    P1 = np.hstack([np.eye(3), np.zeros((3, 1))])
+    P2 = np.hstack([R, T.reshape(3, 1)])
+    X = cv2.triangulatePoints(P1, P2, xl.T.astype(np.float64), xr.T.astype(np.float64))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (X[:3] / X[3]).T
+
+
+def epipolar_matches(
+    uv_left_px: np.ndarray,
+    hue_left_deg: np.ndarray,
+    uv_right_px: np.ndarray,
+    hue_right_deg: np.ndarray,
+    rig: StereoRig,
+    *,
+    band_px: float = 25.0,
+    hue_gate_deg: float = 15.0,
+    depth_m: tuple[float, float] = (0.1, 3.0),
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unambiguous nearest epipolar matches of dots, and their epipolar error.
+
+    A right dot is a candidate of a left dot when their circular hue difference is below
+    ``hue_gate_deg``, it lies within ``band_px`` of the left dot's epipolar line and the
+    pair triangulates within ``depth_m`` in front of both cameras. A left dot keeps its
+    nearest candidate when the second nearest is at least twice as far plus 1 px, and the
+    right dot is claimed by no other left dot. The band is wide on purpose: a bad rig
+    must still yield matches, whose error then shows.
+
+    Parameters
+    ----------
+    uv_left_px, uv_right_px : (N, 2), (M, 2) float
+        Detected (distorted) dot centroids [px].
+    hue_left_deg, hue_right_deg : (N,), (M,) float
+        Their hues [deg].
+    rig : StereoRig
+    band_px, hue_gate_deg : float
+        Candidate gates [px], [deg].
+    depth_m : (float, float)
+        Plausible depth range [m].
+
+    Returns
+    -------
+    il, ir : (K,) int64
+        Indices of the matched left and right dots.
+    err_px : (K,) float64
+        Distance of the right dot from the left dot's epipolar line [px], on undistorted
+        coordinates scaled by the right camera's focal length.
+    """
+    empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+    uvl = np.asarray(uv_left_px, np.float64).reshape(-1, 2)
+    uvr = np.asarray(uv_right_px, np.float64).reshape(-1, 2)
+    if len(uvl) == 0 or len(uvr) == 0:
+        return empty
+    xl = cv2.undistortPoints(uvl.reshape(-1, 1, 2), rig.K_left, rig.dist_left).reshape(-1, 2)
+    xr = cv2.undistortPoints(uvr.reshape(-1, 1, 2), rig.K_right, rig.dist_right).reshape(-1, 2)
+    t = rig.T
+    E = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]]) @ rig.R
+    lines = np.column_stack([xl, np.ones(len(xl))]) @ E.T
+    lines /= np.hypot(lines[:, 0], lines[:, 1])[:, None]
+    f_right = 0.5 * (rig.K_right[0, 0] + rig.K_right[1, 1])
+    epi = np.abs(lines[:, :2] @ xr.T + lines[:, 2:3]) * f_right  # (N, M) [px]
+    dh = np.abs(
+        (np.asarray(hue_left_deg)[:, None] - np.asarray(hue_right_deg)[None, :] + 180.0) % 360.0
+        - 180.0
+    )
+    il, ir = np.nonzero((epi <= band_px) & (dh < hue_gate_deg))
+    if il.size == 0:
+        return empty
+    X = _triangulate(xl[il], xr[ir], rig.R, rig.T)
+    z_right = X @ rig.R[2] + rig.T[2]
+    ok = (X[:, 2] >= depth_m[0]) & (X[:, 2] <= depth_m[1]) & (z_right > 0)
+    cand = np.full(epi.shape, np.inf)
+    cand[il[ok], ir[ok]] = epi[il[ok], ir[ok]]
+    if cand.shape[1] >= 2:
+        two = np.partition(cand, 1, axis=1)[:, :2]
+    else:
+        two = np.column_stack([cand[:, 0], np.full(len(cand), np.inf)])
+    best = np.argmin(cand, axis=1)
+    keep = np.isfinite(two[:, 0]) & (two[:, 1] >= 2.0 * two[:, 0] + 1.0)
+    il = np.nonzero(keep)[0]
+    ir = best[keep]
+    claimed = np.bincount(ir, minlength=len(uvr))
+    unique = claimed[ir] == 1
+    il, ir = il[unique], ir[unique]
+    return il.astype(np.int64), ir.astype(np.int64), epi[il, ir]
+
+
+def _verdict(n: int, median_px: float) -> str:
+    if n < MIN_CHECK_MATCHES:
+        return "inconclusive"
+    if median_px <= GOOD_MEDIAN_PX:
+        return "good"
+    return "marginal" if median_px <= MARGINAL_MEDIAN_PX else "bad"
+
+
+def check_rig(
+    take: Any, detect: DotDetector, rig: StereoRig | None = None, max_frames: int = 10
+) -> RigCheck:
+    """Epipolar error of a take's own detected dots under its rig.
+
+    Parameters
+    ----------
+    take : capture.take.Take
+        Anything with ``n_frames``, ``frame(i) -> (left_bgr, right_bgr)`` and ``rig``.
+    detect : DotDetector
+        Dot centroids [px] and hues [deg] of one image.
+    rig : StereoRig, optional
+        The rig to check (default: the take's own).
+    max_frames : int
+        Frames examined, spread evenly over the take.
+
+    Returns
+    -------
+    RigCheck
+    """
+    if not (isinstance(max_frames, int) and max_frames >= 1):
+        raise CalibrationError(f"--frames must be a positive integer, got {max_frames!r}")
+    rig = take.rig if rig is None else rig
+    n = take.n_frames
+    frames = sorted(set(np.rint(np.linspace(0, n - 1, min(max_frames, n))).astype(int).tolist()))
+    errors, n_left, n_right = [], 0, 0
+    for i in frames:
+        left_img, right_img = take.frame(i)
+        (uvl, hl), (uvr, hr) = detect(left_img), detect(right_img)
+        n_left, n_right = n_left + len(uvl), n_right + len(uvr)
+        _, _, err = epipolar_matches(uvl, hl, uvr, hr, rig)
+        errors.append(err)
+        log.debug("frame %d: %d/%d dots, %d matches", i, len(uvl), len(uvr), len(err))
+    err = np.concatenate(errors) if errors else np.zeros(0)
+    med = float(np.median(err)) if err.size else math.nan
+    p90 = float(np.percentile(err, 90)) if err.size else math.nan
+    return RigCheck(len(frames), n_left, n_right, int(err.size), med, p90, _verdict(err.size, med))
