@@ -161,9 +161,11 @@ def run(motions: tuple[str, ...], n_frames: int, seed: int) -> dict[str, Any]:
             qs = motion_q(motion, n_frames, seed=seed, hand=hand, rig=rig)
             for f, q in enumerate(qs):
                 fr = renderer.render(q, frame_index=f, ids=True)
-                dots, graph, labels, t = idf.identify_stereo_pair(
-                    fr.left_bgr, fr.right_bgr, rig, model, chosen
-                )
+                found = idf.identify_stereo_pair(fr.left_bgr, fr.right_bgr, rig, model, chosen)
+                dots = found.dots
+                graph = found.graph
+                labels = found.labels
+                t = found.ms
                 for k in idf.STAGES:
                     ms[k].append(t[k])
                 left, right = idf.extract_dots(fr.left_bgr), idf.extract_dots(fr.right_bgr)
@@ -202,9 +204,12 @@ def run(motions: tuple[str, ...], n_frames: int, seed: int) -> dict[str, Any]:
                 c = counts.setdefault("paper_extraction_detection", [0, 0, 0])
                 for i in range(3):
                     c[i] += pc["detection"][i]
-                pdots, pgraph, plab, _ = idf.identify_stereo_pair(
+                found = idf.identify_stereo_pair(
                     fr.left_bgr, fr.right_bgr, rig, model, chosen, extract_params=paper_extract
                 )
+                pdots = found.dots
+                pgraph = found.graph
+                plab = found.labels
                 ptl = _dot_at(fr.ids_left, pdots.uv_left_px)
                 ptr = _dot_at(fr.ids_right, pdots.uv_right_px)
                 pidx = np.where((ptl == ptr) & (ptl >= 0), ptl, -1)

@@ -268,7 +268,7 @@ class Pipeline:
         """
         t0 = time.perf_counter()
         try:
-            dots, _graph, labels, ms = identify_stereo_pair(
+            found = identify_stereo_pair(
                 left_bgr,
                 right_bgr,
                 self.rig,
@@ -279,6 +279,7 @@ class Pipeline:
             )
         except IdentifyError as exc:
             return self.skip(frame=frame, time_s=time_s, status="error", message=str(exc))
+        dots, labels, ms = found.dots, found.labels, found.ms
         t1 = time.perf_counter()
         dt = self._dt(time_s)
         merged = self._merge(dots, labels, dt)

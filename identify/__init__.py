@@ -14,7 +14,7 @@ from ._hue import PAPER_HUES_DEG, hue_distance_deg
 from .extract import Dots2D, ExtractParams, extract_dots
 from .graph import DataGraph, ModelGraph, build_data_graph, enroll_model_graph
 from .identification import IdentifyParams, Labels, identify
-from .pipeline import STAGES, identify_stereo_pair
+from .pipeline import STAGES, StereoIdentification, identify_stereo_pair
 from .stereo import Dots3D, StereoParams, match_stereo, triangulate
 
 __all__ = [
@@ -29,6 +29,7 @@ __all__ = [
     "Labels",
     "ModelGraph",
     "StereoCameras",
+    "StereoIdentification",
     "StereoParams",
     "build_data_graph",
     "enroll_model_graph",

@@ -3,20 +3,47 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from ._cameras import StereoCameras, check_cameras
 from ._errors import IdentifyError
-from .extract import ExtractParams, _check_image, extract_dots
+from .extract import Dots2D, ExtractParams, _check_image, extract_dots
 from .graph import DataGraph, ModelGraph, build_data_graph
 from .identification import IdentifyParams, Labels, identify
 from .stereo import Dots3D, StereoParams, match_stereo
 
-__all__ = ["STAGES", "identify_stereo_pair"]
+__all__ = ["STAGES", "StereoIdentification", "identify_stereo_pair"]
 
 #: Keys of the timings dict of :func:`identify_stereo_pair` (all in ms).
 STAGES: tuple[str, ...] = ("extract", "stereo", "graph", "identify", "total")
+
+
+@dataclass(frozen=True, eq=False)
+class StereoIdentification:
+    """Everything the identification of one stereo pair found, stage by stage.
+
+    Attributes
+    ----------
+    left, right : Dots2D
+        The dots extracted in each image (§2), before stereo matching.
+    dots : Dots3D
+        The matched and triangulated dots (§3), left-camera frame [m].
+    graph : DataGraph
+        Their neighbour graph (§3).
+    labels : Labels
+        Their model ids (§5), one per triangulated dot.
+    ms : dict
+        Wall time [ms] per stage, keys :data:`STAGES`.
+    """
+
+    left: Dots2D
+    right: Dots2D
+    dots: Dots3D
+    graph: DataGraph
+    labels: Labels
+    ms: dict[str, float]
 
 
 def identify_stereo_pair(
@@ -28,7 +55,7 @@ def identify_stereo_pair(
     *,
     extract_params: ExtractParams | None = None,
     stereo_params: StereoParams | None = None,
-) -> tuple[Dots3D, DataGraph, Labels, dict[str, float]]:
+) -> StereoIdentification:
     """Extract, match, triangulate, link and identify the dots of one stereo pair.
 
     Parameters
@@ -43,11 +70,7 @@ def identify_stereo_pair(
 
     Returns
     -------
-    dots : Dots3D
-    graph : DataGraph
-    labels : Labels
-    timings : dict
-        Wall time [ms] per stage, keys :data:`STAGES`.
+    StereoIdentification
     """
     p = IdentifyParams() if params is None else params
     t0 = time.perf_counter()
@@ -75,4 +98,4 @@ def identify_stereo_pair(
         "identify": (t4 - t3) * ms,
         "total": (t4 - t0) * ms,
     }
-    return dots, graph, labels, timings
+    return StereoIdentification(left, right, dots, graph, labels, timings)

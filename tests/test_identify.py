@@ -398,9 +398,10 @@ def rendered():
 def test_identify_stereo_pair_end_to_end(rendered):
     rig, xyz, hue, pose, left, right, uv_l = rendered
     model = idf.ModelGraph.from_arrays(np.arange(len(xyz)), xyz, hue, np.zeros(len(xyz)))
-    dots, _, labels, ms = idf.identify_stereo_pair(
-        left, right, rig, model, idf.IdentifyParams.recommended()
-    )
+    found = idf.identify_stereo_pair(left, right, rig, model, idf.IdentifyParams.recommended())
+    dots = found.dots
+    labels = found.labels
+    ms = found.ms
     assert set(ms) == set(idf.STAGES)
     assert len(dots) > 0.85 * len(xyz)
     truth = np.linalg.norm(dots.uv_left_px[:, None] - uv_l[None], axis=2).argmin(1)
@@ -416,9 +417,9 @@ def test_enrollment_then_identification(rendered):
     assert np.all(model.component[model.edges[:, 0]] == model.component[model.edges[:, 1]])
     moved = rigid_motion(pose - [0, 0, 0.42], [-0.2, 0.15, -0.5], [0.01, 0.0, 0.45])
     l2, r2, _, _ = render_pair(moved, hue, rig)
-    dots, _, labels, _ = idf.identify_stereo_pair(
-        l2, r2, rig, model, idf.IdentifyParams.recommended()
-    )
+    found = idf.identify_stereo_pair(l2, r2, rig, model, idf.IdentifyParams.recommended())
+    dots = found.dots
+    labels = found.labels
     # both components hold the same dots: a label is right if its enrolled position
     # maps (rigidly) to the detection; check via the enrolled dots' 3-D distances
     got = labels.model_id >= 0
@@ -441,7 +442,10 @@ def test_whole_stage_bad_inputs(rendered):
     with pytest.raises(idf.IdentifyError, match="image_size"):
         idf.identify_stereo_pair(left, right, replace(rig, image_size=(320, 240)), model)
     black = np.zeros_like(left)
-    dots, graph, labels, _ = idf.identify_stereo_pair(black, black, rig, model)
+    found = idf.identify_stereo_pair(black, black, rig, model)
+    dots = found.dots
+    graph = found.graph
+    labels = found.labels
     assert dots.xyz_cam_m.shape == (0, 3) and graph.edges.shape == (0, 2)
     assert labels.model_id.shape == (0,)
 
@@ -454,5 +458,7 @@ def test_identical_left_and_right_images_do_not_crash(rendered):
         base, K_right=base.K_left, dist_left=np.zeros(5), dist_right=np.zeros(5), R=np.eye(3)
     )
     model = idf.ModelGraph.from_arrays(np.arange(3), np.eye(3) * 0.01, [0.0, 30.0, 90.0], [0, 0, 0])
-    dots, _, labels, _ = idf.identify_stereo_pair(left, left.copy(), rig, model)
+    found = idf.identify_stereo_pair(left, left.copy(), rig, model)
+    dots = found.dots
+    labels = found.labels
     assert np.all(np.isfinite(dots.xyz_cam_m)) and len(labels) == len(dots)
