@@ -130,6 +130,8 @@ def run(motions: tuple[str, ...], n_frames: int, seed: int) -> dict[str, Any]:
     d_th = 0.020
     hand, glove, rig = load_hand(), load_glove(), StereoRig.default()
     models = {g: model_graph_from_glove(glove, g, d_th) for g in ("side", "digit")}
+    # §4 as the paper enrolls: the edges between fingers that the glove mask would delete
+    models["side_pruned"] = model_graph_from_glove(glove, "side", d_th, prune_gaps_m=0.001)
     model = models["side"]
     chosen = idf.IdentifyParams.recommended()
     variants = {

@@ -78,17 +78,25 @@ class LabelCounts:
         self,
         labels: np.ndarray,
         true_ids: np.ndarray,
-        subset: np.ndarray | None = None,
+        scope: np.ndarray | None = None,
         n_visible: int = 0,
     ) -> None:
-        """Count one frame: ``labels`` and ``true_ids`` per detection (-1 none), and
-        ``n_visible`` dots of the truth seen by both cameras (in ``subset``'s scope)."""
+        """Count one frame.
+
+        ``labels`` and ``true_ids`` per detection (-1 none); ``scope`` (ids) restricts the
+        score to some dots, e.g. the fingertips: a label counts for precision when it
+        *names* a dot in scope (so a wrong label that names a fingertip is counted), and
+        for recall when the detection's true dot is in scope. ``n_visible`` is the number
+        of dots in scope that both cameras see.
+        """
         labels, true_ids = np.asarray(labels), np.asarray(true_ids)
-        if subset is not None:
-            labels, true_ids = labels[subset], true_ids[subset]
-        self.labelled += int(np.sum(labels >= 0))
-        self.correct += int(np.sum((labels >= 0) & (labels == true_ids)))
-        self.matched += int(np.sum(true_ids >= 0))
+        named, true = labels >= 0, true_ids >= 0
+        if scope is not None:
+            named &= np.isin(labels, scope)
+            true &= np.isin(true_ids, scope)
+        self.labelled += int(np.sum(named))
+        self.correct += int(np.sum(named & (labels == true_ids)))
+        self.matched += int(np.sum(true))
         self.visible += int(n_visible)
 
     def merge(self, other: LabelCounts) -> None:
@@ -126,7 +134,7 @@ def identification_scores(
         total.add(labels, true_ids, n_visible=int(np.count_nonzero(truth.visible)))
         if fingertip_ids is not None:
             seen_tips = np.count_nonzero(truth.visible & np.isin(truth.dot_ids, fingertip_ids))
-            tips.add(labels, true_ids, np.isin(true_ids, fingertip_ids), n_visible=seen_tips)
+            tips.add(labels, true_ids, fingertip_ids, n_visible=seen_tips)
     out: dict[str, object] = total.scores()
     if fingertip_ids is not None:
         out["fingertips"] = tips.scores()

@@ -71,6 +71,13 @@ class PoseRecord:
         RMS distance of the inlier dots to their model points [mm].
     message : str
         Why a frame is not ``ok``, for a person.
+    digits : dict or None
+        Per digit (``thumb`` … ``little``): ``status`` (``tracked``, ``uncertain`` or
+        ``lost``, :data:`fitting.digits.DIGIT_STATUSES`), ``tip_sigma_mm`` (posterior σ
+        of the fingertip [mm], null without a pose), ``dots`` and ``outliers`` (the
+        digit's labelled dots the fit kept and rejected) and ``rms_mm`` (the RMS distance
+        of the kept ones [mm]). None in files written before
+        per-digit confidence existed.
     """
 
     frame: int
@@ -81,6 +88,7 @@ class PoseRecord:
     outliers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     rms_mm: float | None = None
     message: str = ""
+    digits: dict[str, dict[str, Any]] | None = None
 
     def to_json(self) -> dict[str, Any]:
         wrist = None
@@ -95,6 +103,7 @@ class PoseRecord:
             "dots": [[int(d[0]), *_r(d[1:])] for d in self.dots],
             "outliers": [int(i) for i in self.outliers],
             "rms_mm": None if self.rms_mm is None else round(float(self.rms_mm), 4),
+            "digits": self.digits,
             "message": self.message,
         }
 
@@ -111,6 +120,7 @@ class PoseRecord:
             outliers=np.asarray(doc.get("outliers", []), dtype=np.int64),
             rms_mm=doc.get("rms_mm"),
             message=str(doc.get("message", "")),
+            digits=doc.get("digits"),
         )
 
 

@@ -33,7 +33,7 @@ from dotglove.formats import (
     read_poses,
 )
 from dotglove.pipeline import STAGES, Pipeline, PipelineOptions
-from handmodel import TIP_FRAMES, Glove, HandModel, load_glove, load_hand
+from handmodel import Glove, HandModel, load_glove, load_hand
 
 log = logging.getLogger(__name__)
 
@@ -212,15 +212,6 @@ def write_exports(
     }
 
 
-def fingertip_dot_ids(glove: Glove, hand: HandModel, within_m: float = 0.012) -> np.ndarray:
-    """Glove ids of the dots on distal phalanges within ``within_m`` of the tip."""
-    T = hand.placements(hand.rest_q(), TIP_FRAMES)
-    tips = np.array([t.translation for t in T.values()])
-    d = np.linalg.norm(glove.p_rest_m[:, None, :] - tips[None], axis=2).min(axis=1)
-    distal = np.char.endswith(glove.link_names.astype(str), "_distal")
-    return glove.ids[distal & (d <= within_m)]
-
-
 def evaluate_records(
     records: list[PoseRecord], truth: Truth, hand: HandModel, glove: Glove
 ) -> dict[str, Any]:
@@ -235,7 +226,7 @@ def evaluate_records(
     # Labels can be scored only when the result's glove is the one the truth was made with
     # (an enrolled glove has ids of its own).
     if glove.seed >= 0 and np.array_equal(glove.ids, truth.dot_ids):
-        tips = fingertip_dot_ids(glove, hand)
+        tips = glove.fingertip_ids()
         out["identification"] = identification_scores(records, truths, tips)
     return out
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from dotglove.formats import PoseRecord
 from fitting import FitOptions, FitResult
+from fitting.digits import LINK_DIGIT, DigitOptions, DigitReport, digit_reports
 from fitting.tracker import HandTracker, TrackerOptions
 from fitting.tracking import (
     MergedLabels,
@@ -24,7 +25,15 @@ from fitting.tracking import (
     merge_labels,
     predict_dots,
 )
-from handmodel import DIGITS, DotGloveError, Glove, HandModel, load_glove, load_hand
+from handmodel import (
+    DIGITS,
+    DotGloveError,
+    Glove,
+    HandModel,
+    HandSurface,
+    load_glove,
+    load_hand,
+)
 from identify import STAGES as IDENTIFY_STAGES
 from identify import (
     Dots3D,
@@ -82,6 +91,8 @@ class PipelineOptions:
         How the model graph is split into components without edges between them:
         ``"side"`` is the paper's (palm side, back side); ``"digit"`` also cuts edges
         between digits and the palm, whose distances change with pose.
+    digits : DigitOptions
+        Thresholds of the per-digit statuses (``FrameResult.digits``).
     """
 
     identify: IdentifyParams = field(default_factory=IdentifyParams.recommended)
@@ -93,6 +104,7 @@ class PipelineOptions:
     tracking: TrackingParams | None = field(default_factory=TrackingParams)
     label_residual_max_m: float = 0.0020
     model_grouping: str = "side"
+    digits: DigitOptions = field(default_factory=DigitOptions)
 
     def __post_init__(self) -> None:
         if not 0.0 < self.label_residual_max_m <= 0.05:
@@ -142,6 +154,13 @@ class FrameResult:
     ms : dict
         Time per stage [ms]: extract, stereo, graph, identify, fit, total.
     message : str
+    digits : dict
+        ``{digit name: DigitReport}`` (:mod:`fitting.digits`): per digit a status
+        (``tracked``, ``uncertain``, ``lost``), the fingertip's posterior σ [mm] and the
+        digit's dots kept and rejected. An ``ok`` frame can have uncertain digits.
+    uv_left_px, uv_right_px : (N_l, 2), (N_r, 2) float
+        Every dot extracted in each image [px] (before stereo matching), for scoring the
+        detection stage.
     """
 
     frame: int
@@ -157,6 +176,9 @@ class FrameResult:
     fit: FitResult | None
     ms: dict[str, float]
     message: str = ""
+    digits: dict[str, DigitReport] = field(default_factory=dict)
+    uv_left_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    uv_right_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     @property
     def q(self) -> np.ndarray | None:
@@ -184,16 +206,27 @@ class FrameResult:
             outliers=self.fit_id[self.outlier],
             rms_mm=rms,
             message=self.message,
+            digits={name: r.to_json() for name, r in self.digits.items()} or None,
         )
 
 
 def model_graph_from_glove(
-    glove: Glove, grouping: str = "side", d_th_m: float = 0.020
+    glove: Glove,
+    grouping: str = "side",
+    d_th_m: float = 0.020,
+    prune_gaps_m: float | None = None,
 ) -> ModelGraph:
     """The paper's model graph from the glove's rest pose (method.md §4).
 
     ``grouping="side"`` keeps the palm side and the back side as two components;
     ``"digit"`` splits each side further into palm and the five digits.
+
+    ``prune_gaps_m``: delete the edges whose straight segment leaves the hand (grown by
+    this margin [m]) — the edges between fingers that the glove mask of the paper's
+    enrollment views removes (§3-§4). Off by default: measured by
+    ``benchmarks/identify_bench.py`` (``model_grouping.side_pruned``), the pruned graph
+    labels fewer dots, and less precisely, than the full one, because a data graph keeps
+    the edges between touching fingers whose distances the full model graph still has.
     """
     component = glove.side.copy()
     if grouping == "digit":
@@ -201,7 +234,14 @@ def model_graph_from_glove(
             [0 if n == "palm" else 1 + DIGITS.index(n.split("_")[0]) for n in glove.link_names]
         )
         component = component * 6 + digit
-    return ModelGraph.from_arrays(glove.ids, glove.p_rest_m, glove.hue_deg, component, d_th_m)
+    graph = ModelGraph.from_arrays(glove.ids, glove.p_rest_m, glove.hue_deg, component, d_th_m)
+    if prune_gaps_m is None:
+        return graph
+    P = glove.p_rest_m
+    surface = HandSurface(glove.dims)
+    return graph.with_edges(
+        surface.segments_inside(P[graph.edges[:, 0]], P[graph.edges[:, 1]], prune_gaps_m)
+    )
 
 
 class Pipeline:
@@ -238,11 +278,14 @@ class Pipeline:
         self.model = model_graph_from_glove(
             self.glove, self.options.model_grouping, self.options.identify.d_th_m
         )
-        self.tracker = HandTracker(self.hand, self.glove, self.options.fit, self.options.tracker)
+        self.tracker = HandTracker(
+            self.hand, self.glove, self.options.fit, self.options.tracker, self.options.digits
+        )
         self.fitter = self.tracker.fitter
         self._last_time: float | None = None
         self._index_of_id = np.full(int(self.glove.ids.max()) + 1, -1, dtype=np.int64)
         self._index_of_id[self.glove.ids] = np.arange(len(self.glove))
+        self._digit_of_dot = LINK_DIGIT[self.glove.link]
         # Camera centres in the left-camera frame: the left origin and −Rᵀ T.
         R, T = np.asarray(rig.R, dtype=float), np.asarray(rig.T, dtype=float).reshape(3)
         self._camera_centres = np.stack([np.zeros(3), -R.T @ T])
@@ -300,6 +343,7 @@ class Pipeline:
             fit = self.tracker.step(model_id[labelled], dots.xyz_cam_m[labelled], dt)
         else:
             fit = self.fitter.fit(model_id[labelled], dots.xyz_cam_m[labelled])
+        digits = digit_reports(self.hand, self.glove, fit, self.options.digits)
         t3 = time.perf_counter()
         ms = {**ms, "tracking": (t2 - t1) * 1e3, "fit": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
         status, message = self._status(fit)
@@ -323,6 +367,9 @@ class Pipeline:
             fit=fit,
             ms=ms,
             message=message,
+            digits=digits,
+            uv_left_px=found.left.uv_px,
+            uv_right_px=found.right.uv_px,
         )
 
     def _merge(self, dots: Dots3D, labels: Labels, dt: float) -> MergedLabels:
@@ -343,7 +390,15 @@ class Pipeline:
         named = np.where(ok, self._index_of_id[np.maximum(labels.model_id, 0)], -1)
         gap = np.full(len(dots), np.inf)
         gap[ok] = np.linalg.norm(dots_pred.xyz_cam_m[named[ok]] - dots.xyz_cam_m[ok], axis=1)
-        return merge_labels(index, labels.model_id, labels.confidence, self.glove.ids, params, gap)
+        return merge_labels(
+            index,
+            labels.model_id,
+            labels.confidence,
+            self.glove.ids,
+            params,
+            gap,
+            groups=self._digit_of_dot,
+        )
 
     def skip(
         self, *, frame: int, time_s: float, status: str = "unreadable", message: str = ""
@@ -367,6 +422,7 @@ class Pipeline:
             fit=fit,
             ms={},
             message=message,
+            digits=digit_reports(self.hand, self.glove, fit, self.options.digits),
         )
 
     @staticmethod

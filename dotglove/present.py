@@ -41,6 +41,7 @@ def view_of_result(
         correct=_correct(result.model_id, xyz, truth),
         outlier=result.outlier,
         q_truth=q_truth,
+        digit_status={d: r.status for d, r in result.digits.items()} or None,
     )
 
 
@@ -76,6 +77,9 @@ def views_of_records(
                 correct=_correct(ids, xyz, truth),
                 outlier=np.isin(ids, rec.outliers),
                 q_truth=None if q_truth is None else q_truth[f],
+                digit_status={d: v["status"] for d, v in rec.digits.items()}
+                if rec.digits
+                else None,
             )
         )
     return views
@@ -104,6 +108,9 @@ def overlay(
     camera = CameraView(np.asarray(rig.K_left), np.asarray(rig.dist_left), np.zeros(3), np.zeros(3))
     q = result.q
     text = f"frame {result.frame}  {result.status}  {int(np.sum(result.model_id >= 0))} labels"
+    unsure = [d for d, r in result.digits.items() if r.status != "tracked"]
+    if result.q is not None and unsure:
+        text += "  uncertain: " + ",".join(unsure)
     # Every label would cover the hand in text: write one in sixteen.
     sparse = np.where(np.arange(len(result.model_id)) % 16 == 0, result.model_id, -1)
     return draw_overlay(
@@ -116,6 +123,7 @@ def overlay(
         camera=camera if q is not None else None,
         status=text,
         dot_radius_px=3,
+        digit_status={d: r.status for d, r in result.digits.items()},
     )
 
 

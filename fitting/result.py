@@ -57,7 +57,12 @@ class FitResult:
         Wall time of the fit [s].
     information : (26, 26) float
         Gauss–Newton information ``JᵀWJ`` of the data term alone at ``q`` [1/m², 1/rad²]
-        (zeros when there was no fit); its inverse is the fit's covariance.
+        (zeros when there was no fit).
+    covariance : (26, 26) float or None
+        Posterior covariance of the tangent error at ``q`` [m², rad²]: the inverse of the
+        data information plus the prior's (the Kalman prediction's, or the weak pull
+        toward the start without one). What a joint's or a fingertip's confidence is read
+        from (:mod:`fitting.digits`). None when unknown.
     """
 
     q: np.ndarray
@@ -73,6 +78,7 @@ class FitResult:
     converged: bool = False
     time_s: float = 0.0
     information: np.ndarray = field(default_factory=lambda: np.zeros((_NV, _NV)))
+    covariance: np.ndarray | None = None
 
     @property
     def ok(self) -> bool:

@@ -181,6 +181,7 @@ class _Solution:
     iterations: int
     converged: bool
     information: np.ndarray
+    covariance: np.ndarray
 
 
 def _weights(e2: np.ndarray, scale: float, loss: str) -> np.ndarray:
@@ -347,6 +348,7 @@ class HandFitter:
             converged=sol.converged if sol is not None else False,
             time_s=time.perf_counter() - t0 if t0 is not None else 0.0,
             information=sol.information if sol is not None else np.zeros((_NV, _NV)),
+            covariance=sol.covariance if sol is not None else None,
         )
 
     # -------------------------------------------------------------------------------- fit
@@ -546,11 +548,14 @@ class HandFitter:
                 converged = True
                 break
             scale = max(opt.robust_scale_m, 0.5 * scale)
+        info = 0.5 * (H_data + H_data.T)
+        posterior = info + Lam + w_couple * (Cv.T @ Cv)
         return _Solution(
             q=q,
             e2=e2,
             cost=objective(e2, q, opt.robust_scale_m),
             iterations=iterations,
             converged=converged,
-            information=0.5 * (H_data + H_data.T),
+            information=info,
+            covariance=np.linalg.inv(0.5 * (posterior + posterior.T)),
         )

@@ -40,16 +40,17 @@ stays at the upper edge of that optimum.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
 from filterpy.kalman import KalmanFilter
 
+from fitting.digits import DIGIT_JOINTS, DigitOptions, refit_suspect_digits, release_prior
 from fitting.errors import FitError
 from fitting.result import FitResult
 from fitting.solve import FitOptions, HandFitter, KalmanPrior
-from handmodel import Glove, HandModel
+from handmodel import DIGITS, Glove, HandModel
 
 _NV = 26
 
@@ -74,6 +75,9 @@ class TrackerOptions:
         without dots gets a measurement variance of 1/ε instead of infinity.
     max_predicted_frames : int
         Consecutive frames without a usable fit before the track is dropped.
+    released_position_variance_rad2 : float
+        Variance given to a digit's joints when a re-fit moves them away from the
+        prediction, so that the filter takes the new pose [rad²].
     """
 
     accel_wrist_m: float = 0.2
@@ -82,9 +86,17 @@ class TrackerOptions:
     initial_velocity_std: tuple[float, float, float] = (0.3, 3.0, 5.0)
     information_floor: float = 1e-2
     max_predicted_frames: int = 10
+    released_position_variance_rad2: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("accel_wrist_m", "accel_wrist_rad", "accel_joint_rad", "information_floor"):
+        positive = (
+            "accel_wrist_m",
+            "accel_wrist_rad",
+            "accel_joint_rad",
+            "information_floor",
+            "released_position_variance_rad2",
+        )
+        for name in positive:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise FitError(f"TrackerOptions.{name} must be a positive number, got {v!r}")
@@ -121,6 +133,9 @@ class HandTracker:
         As for :class:`HandFitter`.
     fit_options : FitOptions, optional
     options : TrackerOptions, optional
+    digit_options : DigitOptions, optional
+        When digits disagree with their dots, and whether to re-fit them
+        (:func:`fitting.digits.refit_suspect_digits`).
     """
 
     def __init__(
@@ -129,10 +144,12 @@ class HandTracker:
         glove: Glove,
         fit_options: FitOptions | None = None,
         options: TrackerOptions | None = None,
+        digit_options: DigitOptions | None = None,
     ) -> None:
         self.fitter = HandFitter(hand, glove, fit_options)
         self.hand = hand
         self.options = options or TrackerOptions()
+        self.digit_options = digit_options or DigitOptions()
         self._qc = self.options.spectral_density()
         self.reset()
 
@@ -223,6 +240,9 @@ class HandTracker:
         fitter = self.fitter
         if self._q_ref is None:
             result = fitter.fit(model_ids, xyz_cam_m)
+            result, _ = refit_suspect_digits(
+                fitter, model_ids, xyz_cam_m, result, None, self.digit_options
+            )
             if result.ok:
                 self._start(result)
             return result
@@ -239,19 +259,38 @@ class HandTracker:
                 self._start(fresh)
                 return fresh
         if result.ok:
+            result, moved = refit_suspect_digits(
+                fitter, model_ids, xyz_cam_m, result, prior, self.digit_options
+            )
+            if moved:
+                # The prediction held those digits in the wrong place: forget it there.
+                prior = release_prior(prior, self.hand, moved)
+                self._release(moved)
             self._update(result, prior)
             return result
         self._missed += 1
         if self._missed > self.options.max_predicted_frames:
             self.reset()
             return result
-        return fitter.evaluate(
+        predicted = fitter.evaluate(
             model_ids,
             xyz_cam_m,
             q_pred,
             status="predicted",
             message=f"no usable fit this frame ({result.status}: {result.message})",
         )
+        return replace(predicted, covariance=0.5 * (P_pos + P_pos.T))
+
+    def _release(self, digits: list[int]) -> None:
+        """Drop what the filter knows of these digits' joints (after a re-fit moved them)."""
+        v = np.array([self.hand.q_index(j) - 1 for k in digits for j in DIGIT_JOINTS[DIGITS[k]]])
+        P = self._kf.P
+        for block in (v, v + _NV):
+            P[block, :] = 0.0
+            P[:, block] = 0.0
+        P[v, v] = self.options.released_position_variance_rad2
+        P[v + _NV, v + _NV] = self.options.velocity_variance()[v]
+        self._kf.x[v + _NV] = 0.0
 
     def _update(self, result: FitResult, prior: KalmanPrior) -> None:
         model = self.hand.model

@@ -62,6 +62,12 @@ class TrackingParams:
         The track is also lost when the prediction explains less than this share of the
         detections (a jump, a wrong track; needs ``min_votes`` detections).
     min_votes : int
+    recover_min_votes : int
+        A group of dots (a digit) that the prediction explains with at most
+        ``recover_max_tracked`` detections takes the confident from-scratch labels that
+        name it even beyond ``scratch_gate_m``, when there are at least this many: a
+        finger the track lost can only come back through its own dots.
+    recover_max_tracked : int
     """
 
     gate_m: float = 0.0025
@@ -74,6 +80,8 @@ class TrackingParams:
     lost_disagreement: float = 0.5
     min_tracked_share: float = 0.5
     min_votes: int = 15
+    recover_min_votes: int = 4
+    recover_max_tracked: int = 2
 
     def __post_init__(self) -> None:
         ranges = {
@@ -87,6 +95,8 @@ class TrackingParams:
             "lost_disagreement": (0.0, 1.0),
             "min_tracked_share": (0.0, 1.0),
             "min_votes": (1, 10_000),
+            "recover_min_votes": (1, 10_000),
+            "recover_max_tracked": (0, 10_000),
         }
         for name, (lo, hi) in ranges.items():
             v = getattr(self, name)
@@ -263,6 +273,7 @@ def merge_labels(
     glove_ids: np.ndarray,
     params: TrackingParams,
     scratch_distance_m: np.ndarray | None = None,
+    groups: np.ndarray | None = None,
 ) -> MergedLabels:
     """Tracking labels first; from-scratch labels for what tracking leaves unlabelled.
 
@@ -270,7 +281,9 @@ def merge_labels(
     (-1 none) and ``scratch_confidence`` (N,) its confidence in [0, 1].
     ``scratch_distance_m`` (N,) is the distance from each detection to the predicted
     position of the dot its from-scratch label names (inf when unlabelled); labels beyond
-    ``params.scratch_gate_m`` are not taken while the track holds.
+    ``params.scratch_gate_m`` are not taken while the track holds, except for a group of
+    ``groups`` (M,) (e.g. the digit of each glove dot, aligned with ``glove_ids``; -1 for
+    none) that the prediction barely explains (``params.recover_*``).
     """
     scratch_id = np.asarray(scratch_id, dtype=np.int64)
     confidence = np.asarray(scratch_confidence, dtype=float)
@@ -290,7 +303,12 @@ def merge_labels(
     free = (track_id < 0) & (scratch_id >= 0) & (confidence >= params.scratch_min_confidence)
     free &= ~np.isin(scratch_id, track_id[track_id >= 0])
     if scratch_distance_m is not None:
-        free &= scratch_distance_m <= params.scratch_gate_m
+        near = scratch_distance_m <= params.scratch_gate_m
+        if groups is not None:
+            near |= _unsupported_group(
+                track_index, scratch_id, confidence, glove_ids, groups, params
+            )
+        free &= near
     # Two detections must not share a label: keep the more confident from-scratch one.
     idx = np.flatnonzero(free)
     order = idx[np.argsort(-confidence[idx], kind="stable")]
@@ -299,6 +317,31 @@ def merge_labels(
     merged[take] = scratch_id[take]
     source[take] = 2
     return MergedLabels(merged, track_id, source, votes, disagree, False)
+
+
+def _unsupported_group(
+    track_index: np.ndarray,
+    scratch_id: np.ndarray,
+    confidence: np.ndarray,
+    glove_ids: np.ndarray,
+    groups: np.ndarray,
+    params: TrackingParams,
+) -> np.ndarray:
+    """(N,) confident from-scratch labels naming a group the prediction barely explains."""
+    order = np.argsort(glove_ids, kind="stable")
+    pos = np.clip(np.searchsorted(glove_ids[order], scratch_id), 0, len(order) - 1)
+    named = np.where(scratch_id >= 0, groups[order[pos]], -1)
+    tracked = groups[track_index[track_index >= 0]]
+    votes = (scratch_id >= 0) & (confidence >= params.confident) & (named >= 0)
+    out = np.zeros(len(scratch_id), dtype=bool)
+    for g in np.unique(named[votes]):
+        mine = votes & (named == g)
+        if (
+            np.count_nonzero(tracked == g) <= params.recover_max_tracked
+            and np.count_nonzero(mine) >= params.recover_min_votes
+        ):
+            out |= mine
+    return out
 
 
 __all__ = [

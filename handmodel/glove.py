@@ -110,6 +110,18 @@ class Glove:
         """(M,) link name of each dot."""
         return np.asarray(SKIN_LINKS)[self.link]
 
+    @property
+    def on_fingertip(self) -> np.ndarray:
+        """(M,) whether each dot is a fingertip dot: on a distal phalanx (thumb included).
+
+        The project's one definition of "fingertip dots", used by every score.
+        """
+        return np.char.endswith(self.link_names.astype(str), "_distal")
+
+    def fingertip_ids(self) -> np.ndarray:
+        """Ids of the fingertip dots (:attr:`on_fingertip`)."""
+        return self.ids[self.on_fingertip]
+
 
 def _poisson_disc(
     points: np.ndarray, n: int, rng: np.random.Generator, r0: float

@@ -371,6 +371,27 @@ class HandSurface:
                 inside |= tube.inside(P, margin)
         return inside
 
+    def contains(self, p_wrist_m: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
+        """(n,) whether rest-pose points lie inside the hand, grown by ``margin_m`` [m]."""
+        p = np.asarray(p_wrist_m, dtype=float).reshape(-1, 3)
+        inside = self.palm.inside(p, -margin_m)
+        for tube in self.tubes.values():
+            inside |= tube.inside(p, -margin_m)
+        return inside
+
+    def segments_inside(
+        self, p0_m: np.ndarray, p1_m: np.ndarray, margin_m: float = 0.001, samples: int = 9
+    ) -> np.ndarray:
+        """(n,) whether each rest-pose segment p0→p1 stays inside the hand grown by
+        ``margin_m`` [m] (sampled at ``samples`` inner points): a segment between dots on
+        two fingers that crosses the air between them does not."""
+        p0 = np.asarray(p0_m, dtype=float).reshape(-1, 3)
+        p1 = np.asarray(p1_m, dtype=float).reshape(-1, 3)
+        inside = np.ones(len(p0), dtype=bool)
+        for t in np.linspace(0.0, 1.0, samples + 2)[1:-1]:
+            inside &= self.contains((1.0 - t) * p0 + t * p1, margin_m)
+        return inside
+
     def surface_error(self, p_wrist_m: np.ndarray) -> np.ndarray:
         """Distance [m] of rest-pose points from the skin (the nearest part covering them)."""
         p = np.asarray(p_wrist_m, dtype=float)

@@ -275,6 +275,24 @@ class ModelGraph:
             edges, d = edges[same], d[same]
         return cls._from_edges(ids, xyz_m, hue, comp, edges, d, d_th_m)
 
+    def with_edges(self, keep: np.ndarray) -> ModelGraph:
+        """The same nodes with only the edges where ``keep`` (E,) bool is True (e.g. the
+        edges an enrollment's glove mask would keep, §3-§4)."""
+        keep = np.asarray(keep, dtype=bool).reshape(-1)
+        if keep.shape != (len(self.edges),):
+            raise IdentifyError(
+                f"with_edges needs one bool per edge ({len(self.edges)}); received {keep.shape}"
+            )
+        return ModelGraph._from_edges(
+            self.ids,
+            self.xyz_m,
+            self.hue_deg,
+            self.component,
+            self.edges[keep],
+            self.d_m[keep],
+            self.d_th_m,
+        )
+
     @classmethod
     def _from_edges(cls, ids, xyz_m, hue, comp, edges, d, d_th_m) -> ModelGraph:
         indptr, indices, nbr_d = edges_to_csr(edges, d, ids.size)

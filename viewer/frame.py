@@ -11,9 +11,12 @@ from typing import Any
 
 import numpy as np
 
+from handmodel import DIGITS
 from handmodel.errors import DotGloveError
 
 NQ = 27  # the hand's configuration size: wrist pose (7) + 20 joint angles
+#: Per-digit statuses the viewer colours (those of :mod:`fitting.digits`).
+DIGIT_STATUSES = ("tracked", "uncertain", "lost")
 
 
 class ViewerError(DotGloveError, ValueError):
@@ -33,6 +36,13 @@ def _array(name: str, value: Any, shape: tuple[int | None, ...], dtype: type) ->
     a = a.copy()
     a.setflags(write=False)
     return a
+
+
+#: RGB in [0, 1] of a digit by status; tracked digits keep the hand's own colour.
+DIGIT_COLOURS_RGB: dict[str, tuple[float, float, float]] = {
+    "uncertain": (1.0, 0.55, 0.0),
+    "lost": (0.85, 0.1, 0.1),
+}
 
 
 def _q(name: str, value: Any) -> np.ndarray:
@@ -65,6 +75,9 @@ class FrameView:
         Whether the fit rejected the dot as an outlier.
     q_truth : (27,) array or None
         Ground-truth configuration, drawn as a translucent ghost.
+    digit_status : dict or None
+        ``{digit: "tracked" | "uncertain" | "lost"}``; uncertain and lost digits are
+        drawn in warning colours (:data:`DIGIT_COLOURS_RGB`).
     """
 
     q: np.ndarray
@@ -75,6 +88,7 @@ class FrameView:
     correct: np.ndarray | None = None
     outlier: np.ndarray | None = None
     q_truth: np.ndarray | None = None
+    digit_status: dict[str, str] | None = None
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -97,6 +111,14 @@ class FrameView:
                 s(self, name, _array(name, value, (n,), bool))
         if self.q_truth is not None:
             s(self, "q_truth", _q("q_truth", self.q_truth))
+        if self.digit_status is not None:
+            status = dict(self.digit_status)
+            bad = {k: v for k, v in status.items() if k not in DIGITS or v not in DIGIT_STATUSES}
+            if bad:
+                raise ViewerError(
+                    f"digit_status maps digits {DIGITS} to one of {DIGIT_STATUSES}; got {bad}"
+                )
+            s(self, "digit_status", status)
 
     @property
     def n_dots(self) -> int:

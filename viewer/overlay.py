@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from handmodel import DIGITS, FINGERS, HandModel
-from viewer.frame import ViewerError
+from viewer.frame import DIGIT_COLOURS_RGB, ViewerError
 from viewer.scene import hue_rgb
 
 
@@ -121,6 +121,7 @@ def draw_overlay(
     status: str | None = None,
     dot_radius_px: int = 4,
     font_scale: float = 0.3,
+    digit_status: dict[str, str] | None = None,
 ) -> np.ndarray:
     """A copy of a camera image with dots, labels, the projected skeleton and a status line.
 
@@ -138,6 +139,9 @@ def draw_overlay(
         Together: draw the skeleton of ``hand`` at ``q`` as seen by ``camera``.
     status : str, optional
         One line of text in the top left corner.
+    digit_status : dict, optional
+        ``{digit: status}``: the bones of ``uncertain`` and ``lost`` digits are drawn in
+        :data:`~viewer.frame.DIGIT_COLOURS_RGB` instead of the skeleton's yellow.
     """
     img = np.asarray(image_bgr)
     if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
@@ -152,11 +156,15 @@ def draw_overlay(
         xyz = np.array([pts[n] for n in names])
         uv = dict(zip(names, camera.project(xyz), strict=True))
         front = dict(zip(names, camera.depth(xyz) > 1e-3, strict=True))
+        digit_status = digit_status or {}
         for a, b in BONES:
             if front[a] and front[b]:
+                digit = b.split("_")[0] if a.split("_")[0] == b.split("_")[0] else None
+                rgb = DIGIT_COLOURS_RGB.get(digit_status.get(digit or "", "tracked"))
+                core = _bgr(np.asarray(rgb)) if rgb is not None else (0, 230, 255)
                 # Dark edge, bright core: visible on the white glove and the black room.
                 cv2.line(out, _pt(uv[a]), _pt(uv[b]), (20, 20, 20), 4, cv2.LINE_AA)
-                cv2.line(out, _pt(uv[a]), _pt(uv[b]), (0, 230, 255), 2, cv2.LINE_AA)
+                cv2.line(out, _pt(uv[a]), _pt(uv[b]), core, 2, cv2.LINE_AA)
         for n in names:
             if front[n]:
                 cv2.circle(out, _pt(uv[n]), 3, (0, 200, 255), -1, cv2.LINE_AA)

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike
 
 from handmodel import HandModel
 from viewer._meshcat import geometry as mg
-from viewer.frame import FrameView, StereoRig, ViewerError
+from viewer.frame import DIGIT_COLOURS_RGB, FrameView, StereoRig, ViewerError
 
 COLOR_MODES = ("hue", "correct", "outlier")
 
@@ -171,6 +171,8 @@ class HandScene:
         self.ghost_opacity = float(ghost_opacity)
         self._geom_data = hand.visual.createData()
         self._data = hand.model.createData()
+        self.hand_rgb_f = tuple(((hand_rgb >> sh) & 0xFF) / 255.0 for sh in (16, 8, 0))
+        self._coloured = False  # whether the last frame shown coloured any digit
 
     # -- geometry -------------------------------------------------------------------------
 
@@ -274,9 +276,24 @@ class HandScene:
             out["links"] = _lines(seg, line_rgb) if len(seg) else _points(seg, seg, 1e-6)
         return out
 
+    def digit_colours(self, frame: FrameView) -> list[tuple[str, list[float]]]:
+        """``(geometry name, RGBA)`` of every visual geometry, coloured by its digit's
+        status in ``frame.digit_status`` (the hand's colour when tracked or unknown)."""
+        status = frame.digit_status or {}
+        out = []
+        for name in self.geometry_names:
+            rgb = DIGIT_COLOURS_RGB.get(status.get(name.split("_")[0], "tracked"), self.hand_rgb_f)
+            out.append((name, [*map(float, rgb), 1.0]))
+        return out
+
     def show(self, vis: Any, frame: FrameView) -> None:
-        """Draw one frame: pose the hand (and the ghost), replace dots, model dots, lines."""
+        """Draw one frame: pose and colour the hand (and the ghost), replace dots, model
+        dots, lines."""
         self.pose(vis, frame.q, HAND)
+        if frame.digit_status is not None or self._coloured:
+            for name, rgba in self.digit_colours(frame):
+                vis[f"{HAND}/{name}"].set_property("color", rgba)
+            self._coloured = frame.digit_status is not None
         objects = self.dot_objects(frame)
         for key, path in (("dots", DOTS), ("model", MODEL), ("links", LINKS)):
             if key in objects:

@@ -63,7 +63,7 @@ class _Injector:
         self.row_of = {int(i): k for k, i in enumerate(self.ids)}
         link = np.asarray(glove.link)
         names = np.asarray(SKIN_LINKS)[link]
-        self.distal = np.char.endswith(names.astype(str), "_distal")
+        self.distal = glove.on_fingertip
         self.finger = np.char.startswith(names.astype(str), options.finger + "_")
         self.palm_side = np.asarray(glove.side) == 0
         p, side, hue = np.asarray(glove.p_rest_m), np.asarray(glove.side), glove.hue_index

@@ -1,0 +1,356 @@
+"""How well each digit is known: per-digit confidence of a fit.
+
+A frame can be ``ok`` while one finger sits in the wrong place: its dots hidden (the pose
+comes from the prior, which drifts), or fitted into a wrong local minimum. So every digit
+of every fit gets a status a user can act on and a number they can threshold:
+
+* ``tip_sigma_mm``: the posterior standard deviation of the fingertip position, from the
+  fit's posterior covariance of the tangent error (data information plus the Kalman
+  prior's) pushed through the fingertip Jacobian: σ = √trace(J Σ Jᵀ) [mm]. A digit seen
+  well is known to a millimetre; one whose dots are hidden grows uncertain with every
+  unobserved frame, as the Kalman filter's process noise accumulates.
+* the digit's labelled dots: how many the fit kept (inliers) and how many it rejected
+  (outliers), and the RMS distance of the kept ones. Most of a digit's dots rejected, or
+  kept ones several millimetres off, means its pose disagrees with its own dots.
+
+:func:`digit_reports` turns them into a :class:`DigitReport` per digit with a status of
+:data:`DIGIT_STATUSES`.
+
+Fewer wrong fingers: a digit whose dots the fit rejects is most often a digit in the wrong
+local minimum (flexed where it is straight, abducted the wrong way), which a warm-started
+solve never leaves. :func:`refit_suspect_digits` re-fits such a digit from a few
+alternative starts (open, half flexed, curled, the mirrored abduction) with the prior
+released on its joints, and keeps the best by the robust cost.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from fitting.errors import FitError
+from fitting.result import FitResult
+from fitting.solve import HandFitter, KalmanPrior
+from handmodel import DIGITS, SKIN_LINKS, TIP_FRAMES, Glove, HandModel
+
+#: Per-digit statuses.
+DIGIT_STATUSES: dict[str, str] = {
+    "tracked": "the digit is fitted to its own dots and its fingertip is known to within "
+    "DigitOptions.tracked_sigma_mm",
+    "uncertain": "the digit's pose is a guess (hidden dots, a prior that drifted, or dots "
+    "that disagree with the fit): do not act on it",
+    "lost": "no pose for this digit (no pose at all this frame, or its fingertip is "
+    "unknown beyond DigitOptions.lost_sigma_mm)",
+}
+
+#: Reported σ is capped here [mm]: beyond it the number means "unknown".
+SIGMA_CAP_MM = 999.0
+
+#: Digit index (into DIGITS) of each skin link; -1 for the palm.
+LINK_DIGIT: np.ndarray = np.array(
+    [-1 if name == "palm" else DIGITS.index(name.split("_")[0]) for name in SKIN_LINKS]
+)
+
+
+@dataclass(frozen=True)
+class DigitOptions:
+    """Thresholds of the per-digit statuses.
+
+    Attributes
+    ----------
+    tracked_sigma_mm : float
+        A digit is ``tracked`` when its fingertip's posterior σ is at most this [mm]
+        (and its dots agree with the fit). Chosen with ``max_rms_mm`` on the tuning seeds
+        (``benchmarks/seeds.py``) for a flag recall above 90 % at the best precision.
+    lost_sigma_mm : float
+        ... and ``lost`` when σ exceeds this [mm].
+    max_outlier_share : float
+        A digit whose labelled dots are rejected by the fit in more than this share (with
+        at least ``min_outliers`` of them) is ``uncertain`` whatever its σ; the same test
+        makes :func:`refit_suspect_digits` try alternative starts.
+    min_outliers : int
+    max_rms_mm : float
+        ... and ``uncertain`` when the RMS distance of its kept dots exceeds this [mm]
+        (dots fitted by a finger in the wrong place sit several millimetres off; the
+        right pose leaves about 1 mm).
+    refit : bool
+        Re-fit suspect digits from alternative starts (:func:`refit_suspect_digits`).
+    """
+
+    tracked_sigma_mm: float = 10.0
+    lost_sigma_mm: float = 100.0
+    max_outlier_share: float = 0.5
+    min_outliers: int = 3
+    max_rms_mm: float = 4.0
+    refit: bool = True
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.tracked_sigma_mm <= self.lost_sigma_mm):
+            raise FitError(
+                "DigitOptions needs 0 < tracked_sigma_mm <= lost_sigma_mm [mm], got "
+                f"{self.tracked_sigma_mm!r} and {self.lost_sigma_mm!r}"
+            )
+        if not 0.0 < self.max_outlier_share <= 1.0:
+            raise FitError(
+                f"DigitOptions.max_outlier_share must be in (0, 1], got {self.max_outlier_share!r}"
+            )
+        if not (isinstance(self.min_outliers, int) and self.min_outliers >= 1):
+            raise FitError(f"DigitOptions.min_outliers must be >= 1, got {self.min_outliers!r}")
+
+
+@dataclass(frozen=True)
+class DigitReport:
+    """One digit of one frame.
+
+    Attributes
+    ----------
+    status : str
+        One of :data:`DIGIT_STATUSES`.
+    tip_sigma_mm : float
+        Posterior standard deviation of the fingertip position [mm], capped at
+        :data:`SIGMA_CAP_MM`; NaN without a pose.
+    dots : int
+        Labelled dots on the digit's links that the fit kept.
+    outliers : int
+        Labelled dots on the digit's links that the fit rejected.
+    rms_mm : float
+        RMS distance of the kept dots from their model points [mm]; NaN without any.
+    """
+
+    status: str
+    tip_sigma_mm: float
+    dots: int
+    outliers: int
+    rms_mm: float = math.nan
+
+    def to_json(self) -> dict[str, object]:
+        """The ``poses.jsonl`` form (σ rounded to 0.1 mm, null without a pose)."""
+
+        def num(x: float, digits: int) -> float | None:
+            return None if math.isnan(x) else round(x, digits)
+
+        return {
+            "status": self.status,
+            "tip_sigma_mm": num(self.tip_sigma_mm, 1),
+            "dots": self.dots,
+            "outliers": self.outliers,
+            "rms_mm": num(self.rms_mm, 2),
+        }
+
+
+def tip_sigmas_m(hand: HandModel, q: np.ndarray, covariance: np.ndarray) -> np.ndarray:
+    """(5,) posterior σ of each fingertip position [m], DIGITS order.
+
+    Parameters
+    ----------
+    hand : HandModel
+    q : (27,) configuration.
+    covariance : (26, 26) covariance of the tangent error at ``q`` [m², rad²].
+    """
+    cov = np.asarray(covariance, dtype=float)
+    if cov.shape != (hand.nv, hand.nv) or not np.all(np.isfinite(cov)):
+        raise FitError(f"covariance must be a finite ({hand.nv}, {hand.nv}) matrix")
+    model = hand.model
+    data = model.createData()
+    pin.computeJointJacobians(model, data, np.asarray(q, dtype=float))
+    pin.updateFramePlacements(model, data)
+    out = np.empty(len(TIP_FRAMES))
+    for k, frame in enumerate(TIP_FRAMES):
+        # Tangent errors are in the joints' local frames: LOCAL_WORLD_ALIGNED maps them
+        # to the tip's velocity in the camera frame.
+        J = pin.getFrameJacobian(model, data, hand.frame_id(frame), pin.LOCAL_WORLD_ALIGNED)[:3]
+        out[k] = math.sqrt(max(float(np.trace(J @ cov @ J.T)), 0.0))
+    return out
+
+
+def digit_of_dots(glove: Glove, model_ids: np.ndarray) -> np.ndarray:
+    """(N,) digit index (into DIGITS) of each labelled dot, -1 on the palm."""
+    ids = np.asarray(model_ids, dtype=np.int64)
+    order = np.argsort(glove.ids, kind="stable")
+    pos = np.clip(np.searchsorted(glove.ids[order], ids), 0, len(order) - 1)
+    if ids.size and np.any(glove.ids[order][pos] != ids):
+        raise FitError("model_ids contains ids that are not on the glove")
+    return LINK_DIGIT[glove.link[order[pos]]]
+
+
+def digit_reports(
+    hand: HandModel,
+    glove: Glove,
+    result: FitResult | None,
+    options: DigitOptions | None = None,
+) -> dict[str, DigitReport]:
+    """The :class:`DigitReport` of every digit of a fit, DIGITS order.
+
+    Parameters
+    ----------
+    hand, glove : the fitted hand and its glove.
+    result : FitResult or None
+        The frame's fit (or prediction); None or a result without a finite pose gives
+        every digit ``lost``.
+    options : DigitOptions, optional
+
+    Returns
+    -------
+    dict
+        ``{digit name: DigitReport}``.
+    """
+    opt = options or DigitOptions()
+    posed = result is not None and bool(np.all(np.isfinite(result.q)))
+    if not posed:
+        return {d: DigitReport("lost", math.nan, 0, 0) for d in DIGITS}
+    digit = digit_of_dots(glove, result.model_ids)
+    inlier = ~result.outlier
+    cov = result.covariance
+    sigma_mm = (
+        np.minimum(tip_sigmas_m(hand, result.q, cov) * 1e3, SIGMA_CAP_MM)
+        if cov is not None
+        else np.full(len(DIGITS), SIGMA_CAP_MM)
+    )
+    out: dict[str, DigitReport] = {}
+    for k, name in enumerate(DIGITS):
+        mine = digit == k
+        n_in = int(np.count_nonzero(mine & inlier))
+        n_out = int(np.count_nonzero(mine & ~inlier))
+        rms = (
+            float(np.sqrt(np.mean(result.residuals_m[mine & inlier] ** 2))) * 1e3
+            if n_in
+            else math.nan
+        )
+        off = _disagrees(n_in, n_out, opt) or (n_in > 0 and rms > opt.max_rms_mm)
+        s = float(sigma_mm[k])
+        if s > opt.lost_sigma_mm:
+            status = "lost"
+        elif s > opt.tracked_sigma_mm or off or result.status != "ok":
+            status = "uncertain"
+        else:
+            status = "tracked"
+        out[name] = DigitReport(status, s, n_in, n_out, rms)
+    return out
+
+
+#: Joints of each digit, proximal to distal.
+DIGIT_JOINTS: dict[str, tuple[str, ...]] = {
+    "thumb": ("thumb_cmc_abd", "thumb_cmc_flex", "thumb_mcp", "thumb_ip"),
+    **{f: (f"{f}_mcp_abd", f"{f}_mcp_flex", f"{f}_pip", f"{f}_dip") for f in DIGITS[1:]},
+}
+#: Flexion of each alternative start as a share of the joint's range above 0.
+_FLEX_SHARES = {"open": 0.0, "half": 0.45, "curled": 0.85}
+
+
+def _disagrees(n_in: int, n_out: int, opt: DigitOptions) -> bool:
+    return n_out >= opt.min_outliers and n_out > opt.max_outlier_share * (n_in + n_out)
+
+
+def suspect_digits(
+    glove: Glove, result: FitResult, options: DigitOptions | None = None
+) -> list[int]:
+    """Digits (indices into DIGITS) whose labelled dots the fit mostly rejects."""
+    opt = options or DigitOptions()
+    digit = digit_of_dots(glove, result.model_ids)
+    out = []
+    for k in range(len(DIGITS)):
+        mine = digit == k
+        n_out = int(np.count_nonzero(mine & result.outlier))
+        if _disagrees(int(np.count_nonzero(mine)) - n_out, n_out, opt):
+            out.append(k)
+    return out
+
+
+def digit_starts(hand: HandModel, q: np.ndarray, digit: int) -> list[np.ndarray]:
+    """Alternative configurations of one digit, the rest of ``q`` unchanged.
+
+    Open, half flexed and curled (flexion joints at a share of their range above zero,
+    abduction as in ``q``), and ``q`` with the abduction mirrored about the middle of its
+    range (the other solution a few dots on a finger's side often allow).
+    """
+    joints = DIGIT_JOINTS[DIGITS[digit]]
+    lo, hi = hand.lower, hand.upper
+    idx = [hand.q_index(j) for j in joints]
+    starts = []
+    for share in _FLEX_SHARES.values():
+        s = np.array(q, dtype=float)
+        for j, i in zip(joints, idx, strict=True):
+            if j.endswith("_abd"):
+                continue
+            a, b = lo[i - 7], hi[i - 7]
+            s[i] = np.clip(max(a, 0.0) + share * (b - max(a, 0.0)), a, b)
+        starts.append(s)
+    s = np.array(q, dtype=float)
+    i = idx[0]
+    a, b = lo[i - 7], hi[i - 7]
+    s[i] = np.clip(a + b - q[i], a, b) if a >= 0.0 else np.clip(-q[i], a, b)
+    starts.append(s)
+    return starts
+
+
+def release_prior(
+    prior: KalmanPrior | None, hand: HandModel, digits: list[int]
+) -> KalmanPrior | None:
+    """``prior`` with no information on the joints of ``digits`` (they are free to move)."""
+    if prior is None:
+        return None
+    v = [hand.q_index(j) - 1 for k in digits for j in DIGIT_JOINTS[DIGITS[k]]]
+    L = prior.information.copy()
+    L[v, :] = 0.0
+    L[:, v] = 0.0
+    return KalmanPrior(prior.q_mean, L)
+
+
+def refit_suspect_digits(
+    fitter: HandFitter,
+    model_ids: np.ndarray,
+    xyz_cam_m: np.ndarray,
+    result: FitResult,
+    prior: KalmanPrior | None,
+    options: DigitOptions | None = None,
+) -> tuple[FitResult, list[int]]:
+    """Re-fit the digits whose dots the fit rejects from alternative starts.
+
+    Every candidate (the fit itself among them) is solved again with the prior released
+    on the suspect digits' joints, so that a wrong prediction cannot hold a finger in the
+    wrong place, and the lowest robust cost wins.
+
+    Returns
+    -------
+    result : FitResult
+        The best fit (``result`` itself when nothing was suspect or nothing beat it).
+    moved : list of int
+        The digits whose pose the re-fit replaced (their filter state must be released).
+    """
+    opt = options or DigitOptions()
+    if not (opt.refit and result.ok):
+        return result, []
+    suspects = suspect_digits(fitter.glove, result, opt)
+    if not suspects:
+        return result, []
+    free = release_prior(prior, fitter.hand, suspects)
+    best = fitter.fit(model_ids, xyz_cam_m, prior=free, q_init=result.q)
+    moved = False
+    for k in suspects:
+        for start in digit_starts(fitter.hand, best.q, k):
+            cand = fitter.fit(model_ids, xyz_cam_m, prior=free, q_init=start)
+            if cand.ok and cand.cost < best.cost:
+                best, moved = cand, True
+    if not best.ok:
+        return result, []
+    return best, (suspects if moved else [])
+
+
+__all__ = [
+    "DIGIT_JOINTS",
+    "DIGIT_STATUSES",
+    "LINK_DIGIT",
+    "SIGMA_CAP_MM",
+    "DigitOptions",
+    "DigitReport",
+    "digit_of_dots",
+    "digit_reports",
+    "digit_starts",
+    "refit_suspect_digits",
+    "release_prior",
+    "suspect_digits",
+    "tip_sigmas_m",
+]
