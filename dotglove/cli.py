@@ -221,9 +221,14 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from dotglove.offline import evaluate_result, format_summary
 
     truth_path = Path(args.truth)
+    take = None
     if truth_path.is_dir():
+        # A take folder: its images also give the funnel's detection stage.
+        from capture import read_take
+
+        take = read_take(truth_path)
         truth_path = truth_path / "truth.npz"
-    scores = evaluate_result(args.result, load_truth(truth_path))
+    scores = evaluate_result(args.result, load_truth(truth_path), take=take)
     _out(format_summary(scores))
     if args.json:
         Path(args.json).write_text(json.dumps(scores, indent=2) + "\n")

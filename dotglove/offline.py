@@ -21,7 +21,13 @@ import numpy as np
 from tqdm import tqdm
 
 from capture import Take, TakeError, Truth
-from dotglove.evaluate import frame_truth, identification_scores, pose_errors
+from dotglove.evaluate import (
+    count_detected,
+    digit_scores,
+    frame_truth,
+    identification_scores,
+    pose_errors,
+)
 from dotglove.formats import (
     PoseRecord,
     PosesWriter,
@@ -212,34 +218,71 @@ def write_exports(
     }
 
 
+def detected_per_frame(take: Take) -> list[int]:
+    """Per frame, the dots both cameras see that the paper's extraction (§2, default
+    parameters) detects in both images: the funnel's ``detected`` stage."""
+    from identify import extract_dots
+
+    truth = take.truth
+    if truth is None:
+        raise TakeError("counting detected dots needs the take's truth.npz")
+    out = []
+    for f in range(take.n_frames):
+        left, right = take.frame(f)
+        out.append(
+            count_detected(
+                extract_dots(left).uv_px,
+                extract_dots(right).uv_px,
+                truth.uv_left_px[f],
+                truth.uv_right_px[f],
+                truth.visible_left[f] & truth.visible_right[f],
+            )
+        )
+    return out
+
+
 def evaluate_records(
-    records: list[PoseRecord], truth: Truth, hand: HandModel, glove: Glove
+    records: list[PoseRecord],
+    truth: Truth,
+    hand: HandModel,
+    glove: Glove,
+    detected: list[int] | None = None,
 ) -> dict[str, Any]:
-    """Identification precision/recall and pose errors of records against truth."""
+    """Identification scores (both recalls, the funnel), pose errors and the per-digit
+    flags of records against truth; ``detected`` from :func:`detected_per_frame`."""
     if len(records) != truth.n_frames:
         raise ResultFileError(
             f"the result has {len(records)} frames but the truth has {truth.n_frames}"
         )
     truths = [frame_truth(truth, f) for f in range(truth.n_frames)]
     q = poses_arrays(records, hand.nq)["q"]
-    out: dict[str, Any] = {"pose": pose_errors(hand, q, truth.q)}
+    out: dict[str, Any] = {
+        "pose": pose_errors(hand, q, truth.q),
+        "digits": digit_scores(records, hand, truth.q),
+    }
     # Labels can be scored only when the result's glove is the one the truth was made with
     # (an enrolled glove has ids of its own).
     if glove.seed >= 0 and np.array_equal(glove.ids, truth.dot_ids):
         tips = glove.fingertip_ids()
-        out["identification"] = identification_scores(records, truths, tips)
+        out["identification"] = identification_scores(records, truths, tips, detected)
     return out
 
 
 def evaluate_result(
-    result: str | Path, truth: Truth, hand: HandModel | None = None, glove: Glove | None = None
+    result: str | Path,
+    truth: Truth,
+    hand: HandModel | None = None,
+    glove: Glove | None = None,
+    take: Take | None = None,
 ) -> dict[str, Any]:
-    """Scores of a ``poses.jsonl`` (or a folder holding one) against a take's truth."""
+    """Scores of a ``poses.jsonl`` (or a folder holding one) against a take's truth; with
+    the ``take``'s images, the funnel's detection stage too."""
     path = Path(result)
     if path.is_dir():
         path = path / "poses.jsonl"
     _, records = read_poses(path)
-    return evaluate_records(records, truth, hand or load_hand(), glove or load_glove())
+    detected = detected_per_frame(take) if take is not None else None
+    return evaluate_records(records, truth, hand or load_hand(), glove or load_glove(), detected)
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -251,15 +294,25 @@ def format_summary(summary: dict[str, Any]) -> str:
     if summary.get("fps"):
         lines.append(f"speed       {summary['fps']:.1f} fps (pipeline only)")
     ident = summary.get("identification")
-    if ident and ident.get("precision") is not None:
+    if ident and ident.get("precision") is not None and ident.get("recall_visible") is not None:
         lines.append(
             f"labels      precision {ident['precision']:.1%}, recall "
-            f"{ident['recall']:.1%} of {ident['matched']} triangulated dots"
+            f"{ident['recall_visible']:.1%} of {ident['visible']} dots both cameras saw "
+            f"({ident['recall_triangulated']:.1%} of {ident['matched']} triangulated)"
         )
+        fn = ident.get("funnel")
+        if fn:
+            stages = ("visible", "detected", "matched", "labelled", "correct")
+            lines.append(
+                "funnel      "
+                + " → ".join(f"{k} {fn[k]:g}" for k in stages if fn.get(k) is not None)
+                + " (per frame)"
+            )
         tips = ident.get("fingertips") or {}
         if tips.get("precision") is not None:
             lines.append(
-                f"fingertips  precision {tips['precision']:.1%}, recall {tips['recall']:.1%}"
+                f"fingertips  precision {tips['precision']:.1%} (labels naming a fingertip "
+                f"dot), recall {tips['recall_visible']:.1%} of those both cameras saw"
             )
     pose = summary.get("pose")
     if pose and pose["joint_deg"]["median"] is not None:
@@ -274,6 +327,15 @@ def format_summary(summary: dict[str, Any]) -> str:
         lines.append(
             f"wrist       median {pose['wrist_mm']['median']:.2f} mm, "
             f"{pose['wrist_deg']['median']:.2f}°"
+        )
+    dg = summary.get("digits")
+    if dg and dg.get("flagged") is not None and dg.get("tip_mm_p95_tracked") is not None:
+        rec = "–" if dg["flag_recall"] is None else f"{dg['flag_recall']:.0%}"
+        prec = "–" if dg["flag_precision"] is None else f"{dg['flag_precision']:.0%}"
+        lines.append(
+            f"digits      {dg['positives']} wrong by > 10 mm, {dg['flagged']} flagged "
+            f"(recall {rec}, precision {prec}); p95 of tracked digits "
+            f"{dg['tip_mm_p95_tracked']:.1f} mm"
         )
     for name, p in summary.get("outputs", {}).items():
         lines.append(f"{name:<11} {p}")

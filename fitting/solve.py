@@ -549,7 +549,9 @@ class HandFitter:
                 break
             scale = max(opt.robust_scale_m, 0.5 * scale)
         info = 0.5 * (H_data + H_data.T)
-        posterior = info + Lam + w_couple * (Cv.T @ Cv)
+        # The weak pull keeps the posterior invertible where neither dots nor the prior
+        # say anything (a joint without dots whose prior was released).
+        posterior = info + Lam + w_couple * (Cv.T @ Cv) + opt.weak_prior_information * np.eye(_NV)
         return _Solution(
             q=q,
             e2=e2,

@@ -19,6 +19,7 @@ from dotglove.cli import main
 from dotglove.formats import read_poses
 from dotglove.offline import track_take
 from dotglove.pipeline import Pipeline
+from handmodel import DIGITS
 from synth import record
 
 
@@ -48,6 +49,18 @@ def test_synth_track_eval(pinch_take, tmp_path, capsys):
     doc = json.loads(scores.read_text())
     assert doc["identification"]["precision"] == summary["identification"]["precision"]
     assert doc["pose"]["frames"] == 6
+    # Both denominators, and the funnel from what the cameras see to the right labels.
+    ident = doc["identification"]
+    assert ident["recall_visible"] < ident["recall_triangulated"]
+    stages = [ident["funnel"][k] for k in ("visible", "detected", "matched", "labelled")]
+    assert stages == sorted(stages, reverse=True) and stages[-1] >= ident["funnel"]["correct"]
+    assert ident["recall_visible"] == pytest.approx(
+        ident["funnel"]["correct"] / ident["funnel"]["visible"], abs=0.01
+    )
+    assert "funnel      visible" in capsys.readouterr().out
+    # Every frame says how well each digit is known.
+    assert all(set(r.digits) == set(DIGITS) for r in records)
+    assert doc["digits"]["flagged"] is not None
 
 
 def test_unreadable_frame_still_gets_its_line(pinch_take, tmp_path, hand, glove):
