@@ -54,6 +54,7 @@ from scipy.optimize import least_squares  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.seeds import TEST_SEEDS  # noqa: E402
 from fitting import FitOptions, HandFitter, HandTracker  # noqa: E402
 from handmodel import SKIN_LINKS, Glove, HandModel, load_glove, load_hand  # noqa: E402
 
@@ -285,7 +286,13 @@ def run_scipy(hand, glove, takes, options, ours_first):
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=90, help="frames per motion (30 fps)")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--seed",
+        type=int,
+        default=TEST_SEEDS[0],
+        help="seed of the motions and noise (default: the first test seed; the noise levels "
+        "were chosen on tuning seed 0, see benchmarks/seeds.py)",
+    )
     ap.add_argument("--quick", action="store_true", help="20 frames per motion, no scipy")
     args = ap.parse_args(argv)
     n_frames = 20 if args.quick else args.frames

@@ -46,6 +46,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import identify as idf
+from benchmarks.seeds import TEST_SEEDS
 from capture import StereoRig
 from dotglove.pipeline import model_graph_from_glove
 from handmodel import load_glove, load_hand
@@ -307,7 +308,13 @@ def _summary(
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=30, help="frames per motion (30 fps)")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--seed",
+        type=int,
+        default=TEST_SEEDS[0],
+        help="seed of the takes (default: the first test seed; σ_d and the other settings "
+        "were chosen on tuning seed 0, see benchmarks/seeds.py)",
+    )
     ap.add_argument("--motions", nargs="*", default=list(MOTIONS), choices=MOTIONS)
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
