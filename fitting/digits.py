@@ -8,7 +8,10 @@ of every fit gets a status a user can act on and a number they can threshold:
   fit's posterior covariance of the tangent error (data information plus the Kalman
   prior's) pushed through the fingertip Jacobian: σ = √trace(J Σ Jᵀ) [mm]. A digit seen
   well is known to a millimetre; one whose dots are hidden grows uncertain with every
-  unobserved frame, as the Kalman filter's process noise accumulates.
+  unobserved frame, as the Kalman filter's process noise accumulates. The data
+  information enters divided by ``DigitOptions.model_sigma_factor``²: the fit treats
+  each dot as independent 1.5 mm noise, but a glove's stretch and folds near a joint move
+  neighbouring dots together, so the dots pin a digit down less than their count says.
 * the digit's labelled dots: how many the fit kept (inliers) and how many it rejected
   (outliers), and the RMS distance of the kept ones. Most of a digit's dots rejected, or
   kept ones several millimetres off, means its pose disagrees with its own dots.
@@ -63,8 +66,7 @@ class DigitOptions:
     ----------
     tracked_sigma_mm : float
         A digit is ``tracked`` when its fingertip's posterior σ is at most this [mm]
-        (and its dots agree with the fit). Chosen with ``max_rms_mm`` on the tuning seeds
-        (``benchmarks/seeds.py``) for a flag recall above 90 % at the best precision.
+        (and its dots agree with the fit).
     lost_sigma_mm : float
         ... and ``lost`` when σ exceeds this [mm].
     max_outlier_share : float
@@ -76,15 +78,22 @@ class DigitOptions:
         ... and ``uncertain`` when the RMS distance of its kept dots exceeds this [mm]
         (dots fitted by a finger in the wrong place sit several millimetres off; the
         right pose leaves about 1 mm).
+    model_sigma_factor : float
+        The data information's share of the confidence is divided by this squared (see
+        the module notes); with ``tracked_sigma_mm`` and ``max_rms_mm`` chosen on the
+        tuning seeds (``benchmarks/seeds.py``: 11 takes of fist, grasp_sequence, random,
+        wrist_rotation and pinch) for a flag recall above 90 % at the best precision
+        (0.90 and 0.55 there).
     refit : bool
         Re-fit suspect digits from alternative starts (:func:`refit_suspect_digits`).
     """
 
-    tracked_sigma_mm: float = 10.0
+    tracked_sigma_mm: float = 6.0
     lost_sigma_mm: float = 100.0
     max_outlier_share: float = 0.5
     min_outliers: int = 3
     max_rms_mm: float = 4.0
+    model_sigma_factor: float = 3.0
     refit: bool = True
 
     def __post_init__(self) -> None:
@@ -96,6 +105,10 @@ class DigitOptions:
         if not 0.0 < self.max_outlier_share <= 1.0:
             raise FitError(
                 f"DigitOptions.max_outlier_share must be in (0, 1], got {self.max_outlier_share!r}"
+            )
+        if not (isinstance(self.model_sigma_factor, int | float) and self.model_sigma_factor >= 1):
+            raise FitError(
+                f"DigitOptions.model_sigma_factor must be >= 1, got {self.model_sigma_factor!r}"
             )
         if not (isinstance(self.min_outliers, int) and self.min_outliers >= 1):
             raise FitError(f"DigitOptions.min_outliers must be >= 1, got {self.min_outliers!r}")
@@ -166,6 +179,15 @@ def tip_sigmas_m(hand: HandModel, q: np.ndarray, covariance: np.ndarray) -> np.n
     return out
 
 
+def confidence_covariance(result: FitResult, model_sigma_factor: float) -> np.ndarray | None:
+    """The tangent covariance confidences are read from [m², rad²]: the posterior with the
+    data information divided by ``model_sigma_factor``² (the posterior itself at 1)."""
+    if result.prior_information is None:
+        return result.covariance
+    info = result.information / model_sigma_factor**2 + result.prior_information
+    return np.linalg.inv(0.5 * (info + info.T))
+
+
 def digit_of_dots(glove: Glove, model_ids: np.ndarray) -> np.ndarray:
     """(N,) digit index (into DIGITS) of each labelled dot, -1 on the palm."""
     ids = np.asarray(model_ids, dtype=np.int64)
@@ -203,7 +225,7 @@ def digit_reports(
         return {d: DigitReport("lost", math.nan, 0, 0) for d in DIGITS}
     digit = digit_of_dots(glove, result.model_ids)
     inlier = ~result.outlier
-    cov = result.covariance
+    cov = confidence_covariance(result, opt.model_sigma_factor)
     sigma_mm = (
         np.minimum(tip_sigmas_m(hand, result.q, cov) * 1e3, SIGMA_CAP_MM)
         if cov is not None
@@ -346,6 +368,7 @@ __all__ = [
     "SIGMA_CAP_MM",
     "DigitOptions",
     "DigitReport",
+    "confidence_covariance",
     "digit_of_dots",
     "digit_reports",
     "digit_starts",

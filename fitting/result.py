@@ -63,6 +63,10 @@ class FitResult:
         data information plus the prior's (the Kalman prediction's, or the weak pull
         toward the start without one). What a joint's or a fingertip's confidence is read
         from (:mod:`fitting.digits`). None when unknown.
+    prior_information : (26, 26) float or None
+        What the prior contributed to that posterior [1/m², 1/rad²] (the Kalman
+        prediction's information, the weak pull, a coupling prior), so that
+        ``inv(information + prior_information)`` is ``covariance``. None when unknown.
     """
 
     q: np.ndarray
@@ -79,6 +83,7 @@ class FitResult:
     time_s: float = 0.0
     information: np.ndarray = field(default_factory=lambda: np.zeros((_NV, _NV)))
     covariance: np.ndarray | None = None
+    prior_information: np.ndarray | None = None
 
     @property
     def ok(self) -> bool:

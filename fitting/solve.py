@@ -182,6 +182,7 @@ class _Solution:
     converged: bool
     information: np.ndarray
     covariance: np.ndarray
+    prior_information: np.ndarray
 
 
 def _weights(e2: np.ndarray, scale: float, loss: str) -> np.ndarray:
@@ -349,6 +350,7 @@ class HandFitter:
             time_s=time.perf_counter() - t0 if t0 is not None else 0.0,
             information=sol.information if sol is not None else np.zeros((_NV, _NV)),
             covariance=sol.covariance if sol is not None else None,
+            prior_information=sol.prior_information if sol is not None else None,
         )
 
     # -------------------------------------------------------------------------------- fit
@@ -551,7 +553,8 @@ class HandFitter:
         info = 0.5 * (H_data + H_data.T)
         # The weak pull keeps the posterior invertible where neither dots nor the prior
         # say anything (a joint without dots whose prior was released).
-        posterior = info + Lam + w_couple * (Cv.T @ Cv) + opt.weak_prior_information * np.eye(_NV)
+        from_prior = Lam + w_couple * (Cv.T @ Cv) + opt.weak_prior_information * np.eye(_NV)
+        posterior = info + from_prior
         return _Solution(
             q=q,
             e2=e2,
@@ -560,4 +563,5 @@ class HandFitter:
             converged=converged,
             information=info,
             covariance=np.linalg.inv(0.5 * (posterior + posterior.T)),
+            prior_information=0.5 * (from_prior + from_prior.T),
         )

@@ -279,7 +279,11 @@ class HandTracker:
             status="predicted",
             message=f"no usable fit this frame ({result.status}: {result.message})",
         )
-        return replace(predicted, covariance=0.5 * (P_pos + P_pos.T))
+        return replace(
+            predicted,
+            covariance=0.5 * (P_pos + P_pos.T),
+            prior_information=prior.information,
+        )
 
     def _release(self, digits: list[int]) -> None:
         """Drop what the filter knows of these digits' joints (after a re-fit moved them)."""

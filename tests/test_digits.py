@@ -76,7 +76,7 @@ def test_every_digit_seen_is_tracked(hand, glove, fitter):
     reports = digit_reports(hand, glove, fitter.fit(ids, xyz))
     assert list(reports) == list(DIGITS)
     for r in reports.values():
-        assert r.status == "tracked" and r.tip_sigma_mm < 2.0 and r.dots > 20
+        assert r.status == "tracked" and r.tip_sigma_mm < 5.0 and r.dots > 20
         assert r.outliers == 0 and r.rms_mm < 1.5
 
 
