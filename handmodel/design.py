@@ -1,0 +1,377 @@
+"""Designed dot colours: hues chosen so that every dot's neighbourhood is distinctive.
+
+Why: identification (method.md §5) tells a dot from the other dots of its hue only by its
+neighbours. A random assignment leaves many pairs of same-hue dots whose neighbourhoods
+look alike: 94 % of the committed glove's dots see all 11 hues within d_th = 20 mm, so
+eq. (1) ties (it scores only which hues are present), and eq. (2) is beaten where a
+rival happens to have neighbours of the seen hues at the seen distances. Hues are ours
+to choose, so :func:`design_hues` chooses them, in the spirit of coded patterns (De
+Bruijn sequences, M-arrays: every window unique): it minimises the expected number of
+same-hue rivals that score at least as well as the true model node, under eq. (1) and
+eq. (2), for partial views of each dot's neighbourhood with triangulation noise.
+
+The objective (:class:`DesignOptions` holds its settings). For model dot i and a *view*
+V (a subset of the dots within d_th of i, those facing a random camera direction, each
+kept with probability ``keep``), eq. (2) gives in the log domain
+
+    log p_i'i = Σ_{k ∈ V} max(floor, max_{k' ∈ N(i'), hue k' = hue k}
+                                     −(d_i'k' − d_ik)² / (2 σ_d²))
+
+for every rival i' of i's hue (eq. (1): without the distance term). The true node i
+scores −c per seen neighbour of its own side (c = σ_n² / σ_d², the expected distance
+error term of two noisy dots) and as any rival on the others. A rival's terms use the
+noise-widened σ² = σ_d² + 2 σ_n². Each (i, V, i') adds ``sigmoid((log p_i'i − log p_ii)
+/ temperature)`` (one half on a tie): the sum over rivals bounds the chance that the
+true node loses. Eq. (1) and eq. (2) terms are weighted and added; a move (one dot to
+another hue) is scored exactly by re-summing the pairs it touches.
+
+Constraints: no two dots closer than ``adjacent_m`` share a hue (the first ring of
+neighbours, about 1.5 dot spacings); hue counts stay within ``balance`` of each other.
+
+:func:`score_glove` measures the result independently of the surrogate: it draws noisy
+views, scores the true node and every same-hue rival exactly by eq. (1) and eq. (2) and
+reports the share of views the true node wins and the median margin.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from handmodel._design_kernels import init_pairs, objective, score_views, sweep, tables
+from handmodel.errors import DotGloveError
+from handmodel.glove import HUES_DEG, Glove, generate_glove
+from handmodel.hand import HandDimensions
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class DesignOptions:
+    """Settings of the hue design (:func:`design_hues`); lengths [m].
+
+    Attributes
+    ----------
+    sweeps : int
+        Passes over all dots (each dot tries every other hue once per pass).
+    d_th_m : float
+        Neighbour threshold of the identification (method.md §6: 20 mm).
+    adjacent_m : float
+        Dots closer than this never share a hue (first ring: ~1.5 spacings).
+    sigma_d_m : float
+        σ_d of eq. (2): the identification's recommended 0.5 mm.
+    sigma_noise_m : float
+        Error of a triangulated dot position (the renders': ~0.5 mm).
+    log_floor : float
+        Floor of a neighbour term: −(30°)² / (2 σ_c²) = −8 for σ_c = 7.5° (method.md §6).
+    views : int
+        Views drawn per dot.
+    keep : float
+        Probability that a facing neighbour is seen (detected in both cameras).
+    facing_min : float
+        Cosine above which a neighbour faces the view direction.
+    weight_eq1, weight_eq2 : float
+        Weights of the eq. (1) and eq. (2) terms of the objective.
+    temperature : float
+        Log-score scale of the sigmoid that counts a rival as winning.
+    balance : int
+        Largest allowed difference between the counts of two hues.
+    """
+
+    sweeps: int = 6
+    d_th_m: float = 0.020
+    adjacent_m: float = 0.010
+    sigma_d_m: float = 0.0005
+    sigma_noise_m: float = 0.0005
+    log_floor: float = -8.0
+    views: int = 6
+    keep: float = 0.7
+    facing_min: float = 0.2
+    weight_eq1: float = 0.3
+    weight_eq2: float = 1.0
+    temperature: float = 2.0
+    balance: int = 6
+
+    def __post_init__(self) -> None:
+        for name in ("d_th_m", "sigma_d_m", "sigma_noise_m", "temperature"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise DotGloveError(f"DesignOptions.{name} must be > 0, got {v!r}")
+        if not 0 <= self.adjacent_m < self.d_th_m:
+            raise DotGloveError(
+                f"DesignOptions.adjacent_m must be in [0, d_th_m), got {self.adjacent_m!r}"
+            )
+        for name in ("sweeps", "views", "balance"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= (0 if name == "sweeps" else 1)):
+                raise DotGloveError(f"DesignOptions.{name} must be a positive integer, got {v!r}")
+        if not 0 < self.keep <= 1:
+            raise DotGloveError(f"DesignOptions.keep must be in (0, 1], got {self.keep!r}")
+        if not self.log_floor < 0:
+            raise DotGloveError(f"DesignOptions.log_floor must be < 0, got {self.log_floor!r}")
+        if self.weight_eq1 < 0 or self.weight_eq2 < 0:
+            raise DotGloveError("DesignOptions weights must be >= 0")
+
+
+# --------------------------------------------------------------------------- geometry
+
+
+@dataclass(frozen=True)
+class _Neighbourhoods:
+    """CSR lists of each dot's neighbours within d_th (all of them: what a camera may see).
+
+    ``model`` marks the neighbours of the dot's own side (its model graph neighbours,
+    method.md §4); ``view`` (nnz, views) which entries each view sees.
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    d_m: np.ndarray
+    model: np.ndarray
+    view: np.ndarray
+    adj_indptr: np.ndarray
+    adj_indices: np.ndarray
+
+
+def _neighbourhoods(glove: Glove, opt: DesignOptions, rng: np.random.Generator) -> _Neighbourhoods:
+    p, n = glove.p_rest_m, glove.n_rest
+    m = len(glove)
+    tree = cKDTree(p)
+    pairs = tree.query_pairs(opt.d_th_m, output_type="ndarray").astype(np.int64)
+    both = np.concatenate([pairs, pairs[:, ::-1]]) if len(pairs) else np.zeros((0, 2), np.int64)
+    both = both[np.lexsort((both[:, 1], both[:, 0]))]
+    indptr = np.searchsorted(both[:, 0], np.arange(m + 1)).astype(np.int64)
+    idx = both[:, 1].copy()
+    d = np.linalg.norm(p[both[:, 0]] - p[idx], axis=1)
+    model = glove.side[both[:, 0]] == glove.side[idx]
+    # Views: a direction about the dot's normal; neighbours facing it, each seen at random.
+    v = n[:, None, :] + 0.8 * rng.standard_normal((m, opt.views, 3))
+    v /= np.linalg.norm(v, axis=2, keepdims=True)
+    facing = np.einsum("qd,qvd->qv", n[idx], v[both[:, 0]]) > opt.facing_min
+    view = facing & (rng.random(facing.shape) < opt.keep)
+    adj = d < opt.adjacent_m
+    a_rows = both[adj]
+    adj_indptr = np.searchsorted(a_rows[:, 0], np.arange(m + 1)).astype(np.int64)
+    return _Neighbourhoods(indptr, idx, d, model, view, adj_indptr, a_rows[:, 1].copy())
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+# --------------------------------------------------------------------------- driver
+
+#: Largest glove :func:`design_hues` takes: the pair sums need ~36 bytes per dot².
+MAX_DESIGN_DOTS = 2000
+
+
+class _State:
+    """Hues, member lists, neighbour tables and pair sums of one design run."""
+
+    def __init__(self, hue: np.ndarray, nbh: _Neighbourhoods, opt: DesignOptions) -> None:
+        n_hues = len(HUES_DEG)
+        hue = hue.astype(np.int64).copy()
+        m = hue.size
+        self.nb = (nbh.indptr, nbh.indices, nbh.d_m, nbh.model, nbh.view)
+        tab, tid, cnt = tables(hue, nbh.indptr, nbh.indices, nbh.d_m, nbh.model, n_hues)
+        members = np.full((n_hues, m), -1, dtype=np.int64)
+        n_members = np.zeros(n_hues, dtype=np.int64)
+        pos = np.zeros(m, dtype=np.int64)
+        for i, h in enumerate(hue):
+            members[h, n_members[h]] = i
+            pos[i] = n_members[h]
+            n_members[h] += 1
+        v = opt.views
+        self.st = (
+            hue,
+            members,
+            n_members,
+            tab,
+            tid,
+            cnt,
+            np.zeros((m, v)),
+            np.zeros((m, v)),
+            np.zeros((m, m, v), dtype=np.int16),
+            np.zeros((m, m, v), dtype=np.float32),
+            np.full(m, -1.0),
+            pos,
+        )
+        s2 = opt.sigma_d_m**2 + 2.0 * opt.sigma_noise_m**2
+        self.par = np.array(
+            [
+                1.0 / (2.0 * s2),
+                opt.log_floor,
+                opt.sigma_noise_m**2 / opt.sigma_d_m**2,
+                opt.weight_eq1,
+                opt.weight_eq2,
+                opt.temperature,
+            ]
+        )
+        self.objective = float(init_pairs(self.st, self.nb, self.par))
+
+    @property
+    def hue(self) -> np.ndarray:
+        return self.st[0]
+
+
+def _repair(hue: np.ndarray, nbh: _Neighbourhoods, rng: np.random.Generator) -> np.ndarray:
+    """Give every dot that shares a hue with an adjacent dot a hue none of them has."""
+    hue = hue.copy()
+    n_hues = len(HUES_DEG)
+    counts = np.bincount(hue, minlength=n_hues)
+    for k in rng.permutation(hue.size):
+        adj = nbh.adj_indices[nbh.adj_indptr[k] : nbh.adj_indptr[k + 1]]
+        if not np.any(hue[adj] == hue[k]):
+            continue
+        free = np.setdiff1d(np.arange(n_hues), hue[adj])
+        if free.size == 0:
+            raise DotGloveError(
+                f"dot {k} has neighbours of every hue within the adjacency radius: "
+                "lower adjacent_m or spread the dots"
+            )
+        counts[hue[k]] -= 1
+        hue[k] = int(free[np.argmin(counts[free])])
+        counts[hue[k]] += 1
+    return hue
+
+
+@dataclass(frozen=True)
+class DesignReport:
+    """What :func:`design_hues` did.
+
+    Attributes
+    ----------
+    objective_start, objective_end : float
+        The objective per view (see the module docstring; lower is better) before and
+        after.
+    moved : tuple of int
+        Dots that changed hue in each sweep.
+    """
+
+    objective_start: float
+    objective_end: float
+    moved: tuple[int, ...]
+
+
+def design_hues(
+    glove: Glove, options: DesignOptions | None = None, seed: int = 0
+) -> tuple[np.ndarray, DesignReport]:
+    """Choose the hue of every dot of ``glove`` (positions kept) by the objective above.
+
+    Parameters
+    ----------
+    glove : Glove
+        Positions, normals and sides of the dots; its hues are the starting point.
+    options : DesignOptions, optional
+    seed : int
+        Seed of the views and of the order in which dots are visited.
+
+    Returns
+    -------
+    hue_index : (M,) int64
+        Index into :data:`~handmodel.glove.HUES_DEG` per dot.
+    report : DesignReport
+    """
+    opt = options or DesignOptions()
+    if len(glove) > MAX_DESIGN_DOTS:
+        raise DotGloveError(
+            f"design_hues takes at most {MAX_DESIGN_DOTS} dots, got a glove of {len(glove)}"
+        )
+    rng = np.random.default_rng(seed)
+    nbh = _neighbourhoods(glove, opt, rng)
+    state = _State(_repair(glove.hue_index, nbh, rng), nbh, opt)
+    start = state.objective
+    moved: list[int] = []
+    for k in range(opt.sweeps):
+        order = rng.permutation(len(glove)).astype(np.int64)
+        n, gain = sweep(
+            order, state.st, state.nb, state.par, nbh.adj_indptr, nbh.adj_indices, opt.balance
+        )
+        moved.append(int(n))
+        state.objective += gain
+        log.info("design sweep %d: %d dots changed hue, objective %.4f", k, n, state.objective)
+        if n == 0:
+            break
+    end = float(objective(state.st, state.par))
+    per_view = len(glove) * opt.views
+    return state.hue.copy(), DesignReport(start / per_view, end / per_view, tuple(moved))
+
+
+def design_glove(
+    dims: HandDimensions | None = None,
+    n_dots: int = 1000,
+    dot_radius_m: float = 0.0025,
+    seed: int = 0,
+    options: DesignOptions | None = None,
+) -> tuple[Glove, DesignReport]:
+    """A glove with designed hues: :func:`~handmodel.glove.generate_glove`'s dots, recoloured.
+
+    The positions are those ``generate_glove(dims, n_dots, dot_radius_m, seed)`` places
+    (Poisson-disc, evenly spaced, every link covered); :func:`design_hues` then chooses
+    the hues. Same arguments, same glove.
+    """
+    glove = generate_glove(dims, n_dots=n_dots, dot_radius_m=dot_radius_m, seed=seed)
+    hue, report = design_hues(glove, options, seed=seed)
+    return replace(glove, hue_index=hue), report
+
+
+def adjacent_same_hue(glove: Glove, adjacent_m: float = DesignOptions.adjacent_m) -> int:
+    """Number of pairs of dots closer than ``adjacent_m`` [m] that share a hue."""
+    pairs = cKDTree(glove.p_rest_m).query_pairs(adjacent_m, output_type="ndarray")
+    return int(np.sum(glove.hue_index[pairs[:, 0]] == glove.hue_index[pairs[:, 1]]))
+
+
+def score_glove(
+    glove: Glove, options: DesignOptions | None = None, seed: int = 0
+) -> dict[str, Any]:
+    """How distinctive the glove's neighbourhoods are under eq. (1) and eq. (2).
+
+    Draws ``options.views`` views per dot as the design does (but from ``seed``'s own
+    stream, so a design is not scored on the views it was fitted to), adds distance
+    noise of two dots' triangulation errors (σ = √2 ``sigma_noise_m``) and scores the
+    true node and every same-hue rival exactly by eq. (1) and eq. (2) (method.md §5, in
+    the log domain with the floor). Hue noise is left out: the hues are 30° apart and
+    the renders' jitter at most 10°.
+
+    Returns
+    -------
+    dict
+        For ``"eq1"`` and ``"eq2"``: ``win_rate`` (share of views in which the true node
+        beats every rival; a tie with n rivals counts 1/(n+1)) and ``margin_median`` (true
+        minus best rival log-score); also ``adjacent_same_hue`` (pairs closer than
+        ``adjacent_m`` sharing a hue), ``distinct_hues_within_d_th`` (median number of
+        other hues among a dot's neighbours) and ``views``.
+    """
+    opt = options or DesignOptions()
+    rng = np.random.default_rng([seed, 1])
+    nbh = _neighbourhoods(glove, opt, rng)
+    hue = glove.hue_index.astype(np.int64)
+    tab, _, cnt = tables(hue, nbh.indptr, nbh.indices, nbh.d_m, nbh.model, len(HUES_DEG))
+    members = np.full((len(HUES_DEG), len(glove)), -1, dtype=np.int64)
+    n_members = np.bincount(hue, minlength=len(HUES_DEG)).astype(np.int64)
+    for h in range(len(HUES_DEG)):
+        idx = np.flatnonzero(hue == h)
+        members[h, : idx.size] = idx
+    noise = rng.normal(0.0, math.sqrt(2.0) * opt.sigma_noise_m, nbh.view.shape)
+    nb = (nbh.indptr, nbh.indices, nbh.d_m, nbh.model, nbh.view)
+    res = score_views(
+        hue, tab, cnt, members, n_members, nb, noise, 1.0 / (2 * opt.sigma_d_m**2), opt.log_floor
+    )
+    distinct = [
+        len(set(hue[nbh.indices[nbh.indptr[i] : nbh.indptr[i + 1]]].tolist()) - {hue[i]})
+        for i in range(len(glove))
+    ]
+    out: dict[str, Any] = {}
+    for e, name in enumerate(("eq1", "eq2")):
+        out[name] = {
+            "win_rate": round(float(res[2 + e].mean()), 4),
+            "margin_median": round(float(np.median(res[e])), 2),
+        }
+    out["adjacent_same_hue"] = adjacent_same_hue(glove, opt.adjacent_m)
+    out["distinct_hues_within_d_th"] = float(np.median(distinct)) if distinct else 0.0
+    out["views"] = int(res[0].size)
+    return out
