@@ -423,10 +423,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--color-mode", choices=("hue", "correct", "outlier"), default="hue")
     p.add_argument("--stride", type=int, default=1, help="keep every K-th frame")
 
-    from dotglove import study
+    from dotglove import pattern, study
 
     _register_calibration(sub)
     study.register(sub)
+    pattern.register(sub)
 
     p = _add(sub, "eval", _cmd_eval, "score a result (poses.jsonl) against a take's truth")
     p.add_argument("result", help="poses.jsonl or the folder holding it")
