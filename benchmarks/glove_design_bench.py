@@ -76,9 +76,9 @@ def run_glove(glove: Glove, args: argparse.Namespace) -> dict:
                 true_ids = true_dot_of_detections(res.dots.xyz_cam_m, truth)
                 counts["eq2_wta"].add(res.scratch_id, true_ids, n_visible=n_vis)
                 counts["merged"].add(res.model_id, true_ids, n_visible=n_vis)
-                dots, _, lab1, _ = identify_stereo_pair(left, right, take.rig, model, eq1)
-                true1 = true_dot_of_detections(dots.xyz_cam_m, truth)
-                counts["eq1_wta"].add(lab1.model_id, true1, n_visible=n_vis)
+                one = identify_stereo_pair(left, right, take.rig, model, eq1)
+                true1 = true_dot_of_detections(one.dots.xyz_cam_m, truth)
+                counts["eq1_wta"].add(one.labels.model_id, true1, n_visible=n_vis)
             for k in range(0, take.n_frames - args.window + 1, args.reset_every):
                 pipeline.reset()
                 took = args.window + 1

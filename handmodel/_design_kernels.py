@@ -152,11 +152,11 @@ def _partial_pair(i, r, hue, tab, tid, cnt, nb, par, k, h0, h, dk, u_old, s_old,
 @numba.njit(cache=True, nogil=True, inline="always")
 def _f(u1, s2, t1, t2, par):
     """Objective of one pair: sigmoid-counted views in which the rival wins."""
-    floor, w1, w2, temp = par[1], par[3], par[4], par[5]
+    floor, w1, w2, temp, margin = par[1], par[3], par[4], par[5], par[6]
     out = 0.0
     for v in range(t1.size):
-        out += w1 * _sigmoid((floor * u1[v] - t1[v]) / temp)
-        out += w2 * _sigmoid((s2[v] - t2[v]) / temp)
+        out += w1 * _sigmoid((floor * u1[v] - t1[v] + margin) / temp)
+        out += w2 * _sigmoid((s2[v] - t2[v] + margin) / temp)
     return out
 
 

@@ -20,9 +20,9 @@ kept with probability ``keep``), eq. (2) gives in the log domain
 for every rival i' of i's hue (eq. (1): without the distance term). The true node i
 scores −c per seen neighbour of its own side (c = σ_n² / σ_d², the expected distance
 error term of two noisy dots) and as any rival on the others. A rival's terms use the
-noise-widened σ² = σ_d² + 2 σ_n². Each (i, V, i') adds ``sigmoid((log p_i'i − log p_ii)
-/ temperature)`` (one half on a tie): the sum over rivals bounds the chance that the
-true node loses. Eq. (1) and eq. (2) terms are weighted and added; a move (one dot to
+noise-widened σ² = σ_d² + 2 σ_n². Each (i, V, i') adds ``sigmoid((log p_i'i − log p_ii
++ margin) / temperature)`` (one half on a tie at no margin): the sum over rivals bounds
+the chance that the true node loses. Eq. (1) and eq. (2) terms are weighted and added; a move (one dot to
 another hue) is scored exactly by re-summing the pairs it touches.
 
 Constraints: no two dots closer than ``adjacent_m`` share a hue (the first ring of
@@ -79,6 +79,10 @@ class DesignOptions:
         Weights of the eq. (1) and eq. (2) terms of the objective.
     temperature : float
         Log-score scale of the sigmoid that counts a rival as winning.
+    margin : float
+        Log-score the true node is taken to lose to seen neighbours it cannot explain
+        (dots of another finger or side, stretched skin, a wrong hue): a rival counts as
+        winning from this far below the true node's score.
     balance : int
         Largest allowed difference between the counts of two hues.
     """
@@ -95,6 +99,7 @@ class DesignOptions:
     weight_eq1: float = 0.3
     weight_eq2: float = 1.0
     temperature: float = 2.0
+    margin: float = 0.0
     balance: int = 6
 
     def __post_init__(self) -> None:
@@ -209,6 +214,7 @@ class _State:
                 opt.weight_eq1,
                 opt.weight_eq2,
                 opt.temperature,
+                opt.margin,
             ]
         )
         self.objective = float(init_pairs(self.st, self.nb, self.par))
