@@ -22,8 +22,8 @@ scores −c per seen neighbour of its own side (c = σ_n² / σ_d², the expecte
 error term of two noisy dots) and as any rival on the others. A rival's terms use the
 noise-widened σ² = σ_d² + 2 σ_n². Each (i, V, i') adds ``sigmoid((log p_i'i − log p_ii
 + margin) / temperature)`` (one half on a tie at no margin): the sum over rivals bounds
-the chance that the true node loses. Eq. (1) and eq. (2) terms are weighted and added; a move (one dot to
-another hue) is scored exactly by re-summing the pairs it touches.
+the chance that the true node loses. Eq. (1) and eq. (2) terms are weighted and added;
+a move (one dot to another hue) is scored exactly by re-summing the pairs it touches.
 
 Constraints: no two dots closer than ``adjacent_m`` share a hue (the first ring of
 neighbours, about 1.5 dot spacings); hue counts stay within ``balance`` of each other.
