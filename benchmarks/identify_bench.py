@@ -48,7 +48,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import identify as idf
 from benchmarks.seeds import TEST_SEEDS
 from capture import StereoRig
-from dotglove.pipeline import model_graph_from_glove
+from dotglove.pipeline import MODEL_GROUPINGS, PipelineOptions, model_graph_from_glove
 from handmodel import load_glove, load_hand
 from synth.motions import motion_q
 from synth.render import Renderer, RenderOptions
@@ -130,10 +130,10 @@ def run(motions: tuple[str, ...], n_frames: int, seed: int) -> dict[str, Any]:
     cv2.setNumThreads(1)
     d_th = 0.020
     hand, glove, rig = load_hand(), load_glove(), StereoRig.default()
-    models = {g: model_graph_from_glove(glove, g, d_th) for g in ("side", "digit")}
+    models = {g: model_graph_from_glove(glove, g, d_th) for g in MODEL_GROUPINGS}
     # §4 as the paper enrolls: the edges between fingers that the glove mask would delete
     models["side_pruned"] = model_graph_from_glove(glove, "side", d_th, prune_gaps_m=0.001)
-    model = models["side"]
+    model = models[PipelineOptions().model_grouping]
     chosen = idf.IdentifyParams.recommended()
     variants = {
         "eq1_wta": idf.IdentifyParams(score="eq1"),

@@ -52,6 +52,9 @@ log = logging.getLogger(__name__)
 #: Keys of ``FrameResult.ms``: time per stage [ms] — identify's stages, then the method's.
 STAGES: tuple[str, ...] = (*IDENTIFY_STAGES[:-1], "tracking", "fit", "total")
 
+#: How the model graph is split into components (:func:`model_graph_from_glove`).
+MODEL_GROUPINGS: tuple[str, ...] = ("side", "digit", "whole")
+
 #: Frame statuses of a result (and of ``poses.jsonl``).
 STATUSES: dict[str, str] = {
     "ok": "the hand was fitted to this frame's labelled dots",
@@ -87,10 +90,16 @@ class PipelineOptions:
         triangulation error, skin that stretches): 2 mm keeps 98.3 % of the right labels
         and withdraws 78 % of the wrong ones, most of them two merged dots detected as one
         (2.5 mm: 99.5 % and 69 %).
-    model_grouping : {"side", "digit"}
-        How the model graph is split into components without edges between them:
-        ``"side"`` is the paper's (palm side, back side); ``"digit"`` also cuts edges
-        between digits and the palm, whose distances change with pose.
+    model_grouping : {"whole", "side", "digit"}
+        How the model graph is split into components without edges between them.
+        ``"side"`` is the paper's (§4: palm side and back side, because its enrollment
+        sees the two sides in two views it cannot register); ``"digit"`` also cuts edges
+        between digits and the palm, whose distances change with pose; ``"whole"`` (the
+        default, a deviation from §4) is one graph, since a glove file holds the whole
+        rest pose in one frame: the dots along the rim of the hand keep their neighbours
+        on the other side. Measured on the tuning seeds (5 motions × 2 seeds × 30 frames):
+        from-scratch eq. (2) precision 86.4 % → 90.8 %, recall over visible dots 63.9 %
+        → 67.2 %, fingertip p95 13.9 → 2.8 mm.
     digits : DigitOptions
         Thresholds of the per-digit statuses (``FrameResult.digits``).
     """
@@ -103,7 +112,7 @@ class PipelineOptions:
     use_kalman: bool = True
     tracking: TrackingParams | None = field(default_factory=TrackingParams)
     label_residual_max_m: float = 0.0020
-    model_grouping: str = "side"
+    model_grouping: str = "whole"
     digits: DigitOptions = field(default_factory=DigitOptions)
 
     def __post_init__(self) -> None:
@@ -116,9 +125,9 @@ class PipelineOptions:
                 "use_kalman=False needs tracking=None: tracking-by-fitting labels the dots "
                 "from the Kalman prediction"
             )
-        if self.model_grouping not in ("side", "digit"):
+        if self.model_grouping not in MODEL_GROUPINGS:
             raise DotGloveError(
-                f"model_grouping must be 'side' or 'digit', got {self.model_grouping!r}"
+                f"model_grouping must be one of {MODEL_GROUPINGS}, got {self.model_grouping!r}"
             )
 
 
@@ -212,14 +221,16 @@ class FrameResult:
 
 def model_graph_from_glove(
     glove: Glove,
-    grouping: str = "side",
+    grouping: str = "whole",
     d_th_m: float = 0.020,
     prune_gaps_m: float | None = None,
 ) -> ModelGraph:
     """The paper's model graph from the glove's rest pose (method.md §4).
 
-    ``grouping="side"`` keeps the palm side and the back side as two components;
-    ``"digit"`` splits each side further into palm and the five digits.
+    ``grouping="side"`` keeps the palm side and the back side as two components (the
+    paper's two enrollment views); ``"digit"`` splits each side further into palm and the
+    five digits; ``"whole"`` is one graph of the whole rest-pose glove (edges across the
+    rim of the hand between palm and back side kept).
 
     ``prune_gaps_m``: delete the edges whose straight segment leaves the hand (grown by
     this margin [m]) — the edges between fingers that the glove mask of the paper's
@@ -228,7 +239,9 @@ def model_graph_from_glove(
     labels fewer dots, and less precisely, than the full one, because a data graph keeps
     the edges between touching fingers whose distances the full model graph still has.
     """
-    component = glove.side.copy()
+    if grouping not in MODEL_GROUPINGS:
+        raise DotGloveError(f"grouping must be one of {MODEL_GROUPINGS}, got {grouping!r}")
+    component = glove.side.copy() if grouping != "whole" else np.zeros(len(glove), np.int64)
     if grouping == "digit":
         digit = np.array(
             [0 if n == "palm" else 1 + DIGITS.index(n.split("_")[0]) for n in glove.link_names]
