@@ -2,11 +2,13 @@
 
 Renders *into* :mod:`capture`'s formats (the rig, the take and its truth live there).
 Modules: :mod:`synth.skin` (linear blend skinning of dots and skin), :mod:`synth.motions`
-(named motions), :mod:`synth.render` (offscreen OpenGL renderer), :mod:`synth.chessboard`
+(named motions), :mod:`synth.render` (offscreen OpenGL renderer), :mod:`synth.camera`
+(what a real camera does to the rendered colours), :mod:`synth.chessboard`
 (calibration boards) and :mod:`synth.recording` (motion -> take: :func:`record`,
 :func:`record_to`).
 """
 
+from synth.camera import CAMERA_PRESETS, CameraModel, CameraStream, camera_preset
 from synth.errors import RenderError
 from synth.motions import MOTIONS, POSES, motion_q
 from synth.recording import record, record_to
@@ -14,12 +16,16 @@ from synth.render import RenderedFrame, Renderer, RenderOptions
 from synth.skin import skin_dots, skin_mesh_vertices, skin_transforms
 
 __all__ = [
+    "CAMERA_PRESETS",
     "MOTIONS",
     "POSES",
+    "CameraModel",
+    "CameraStream",
     "RenderError",
     "RenderOptions",
     "RenderedFrame",
     "Renderer",
+    "camera_preset",
     "motion_q",
     "record",
     "record_to",

@@ -75,16 +75,22 @@ def _frames(
 
 
 def _meta(s: _Setup, motion: str, seed: int) -> dict[str, Any]:
-    return {
+    meta: dict[str, Any] = {
         "source": "synth",
         "motion": motion,
         "seed": int(seed),
         "hand": {"length_m": s.hand.dims.length_m, "breadth_m": s.hand.dims.breadth_m},
         "glove": {"dots": len(s.glove), "seed": s.glove.seed, "dot_radius_m": s.glove.dot_radius_m},
         "options": {
-            k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(s.options).items()
+            k: (list(v) if isinstance(v, tuple) else v)
+            for k, v in vars(s.options).items()
+            if k != "camera"
         },
     }
+    # Only when set, so that takes rendered without a camera model keep their bytes.
+    if s.options.camera is not None and not s.options.camera.is_identity:
+        meta["camera"] = s.options.camera.to_json()
+    return meta
 
 
 def _joint_names(hand: HandModel) -> tuple[str, ...]:

@@ -35,6 +35,7 @@ from scipy.spatial import cKDTree
 
 from capture.rig import StereoRig
 from handmodel import Glove, HandModel, HandSurface
+from synth.camera import CameraModel
 from synth.errors import RenderError
 from synth.skin import _check_sizes, blend, skin_transforms
 
@@ -93,6 +94,10 @@ class RenderOptions:
         renderer itself draws the hand it is given.
     seed : int
         Seed of every random choice (background, per-dot hue, noise).
+    camera : CameraModel or None
+        A real camera's processing after rendering (:mod:`synth.camera`: white balance,
+        tone curve, Bayer, chroma subsampling, JPEG / H.264, ...); None (default) or an
+        all-off model leaves the rendered image as it is.
     """
 
     background: str = "black"
@@ -112,6 +117,7 @@ class RenderOptions:
     hand_length_m: float | None = None
     hand_breadth_m: float | None = None
     seed: int = 0
+    camera: CameraModel | None = None
 
     def __post_init__(self) -> None:
         if self.background not in _BACKGROUNDS:
@@ -144,6 +150,10 @@ class RenderOptions:
             raise RenderError(f"dot_radius_m must be in [0.0005, 0.004] m or None, got {r!r}")
         if len(self.light_offset_m) != 3:
             raise RenderError(f"light_offset_m must be 3 numbers, got {self.light_offset_m!r}")
+        if self.camera is not None and not isinstance(self.camera, CameraModel):
+            raise RenderError(
+                f"camera must be a synth.camera.CameraModel or None, got {type(self.camera)}"
+            )
 
 
 @dataclass(frozen=True, eq=False)
@@ -369,6 +379,12 @@ class Renderer:
         self._dot_hue = glove.hue_deg + rng.uniform(-0.5, 0.5, len(glove)) * opt.hue_jitter_deg
         self._backgrounds = _backgrounds(rig, opt, rng)
         self._noise_bank = _noise_bank(rig, rng) if opt.noise_sigma_dn or opt.shot_noise else None
+        cam_model = opt.camera
+        self._streams = (
+            {name: cam_model.stream(k) for k, name in enumerate(("left", "right"))}
+            if cam_model is not None and not cam_model.is_identity
+            else None
+        )
         try:
             import moderngl
 
@@ -437,6 +453,8 @@ class Renderer:
 
     def close(self) -> None:
         """Release the OpenGL context."""
+        for stream in (getattr(self, "_streams", None) or {}).values():
+            stream.close()
         if getattr(self, "ctx", None) is not None:
             self.ctx.release()
             self.ctx = None
@@ -467,6 +485,8 @@ class Renderer:
             the motion over the ``shutter_fraction`` of the interval that ends at ``q``.
         frame_index : int
             Seeds this frame's sensor noise (with ``options.seed``): same index, same noise.
+            With ``options.camera`` it also seeds the camera's noise and drift; a camera
+            with H.264 needs the frames rendered in take order.
         ids : bool
             Also return per-pixel dot index images (for tests and evaluation).
         """
@@ -499,6 +519,8 @@ class Renderer:
                 acc = np.clip(acc / len(transforms), 0, 255).astype(np.uint8)
             visible = self._visible(cam, xyz, nrm, z_buf)
             image = self._finish(cam, acc, z_buf, rng)
+            if self._streams is not None:
+                image = self._streams[name].process(image, frame_index)
             id_out = None
             if ids:
                 id_out = ids_img
