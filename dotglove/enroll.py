@@ -24,7 +24,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from handmodel import HUES_DEG, SKIN_LINKS, DotGloveError, Glove, HandModel, HandSurface
-from identify import ModelGraph, StereoCameras, enroll_model_graph, hue_distance_deg
+from identify import (
+    ExtractParams,
+    ModelGraph,
+    StereoCameras,
+    enroll_model_graph,
+    hue_distance_deg,
+)
 
 log = logging.getLogger(__name__)
 
@@ -181,6 +187,15 @@ def enroll(
     cams: StereoCameras,
     hand: HandModel,
 ) -> tuple[Glove, list[Registration]]:
-    """A glove from a palm-side and a back-side stereo pair of the flat hand."""
-    model = enroll_model_graph([palm_pair, back_pair], cams)
+    """A glove from a palm-side and a back-side stereo pair of the flat hand.
+
+    Enrollment extracts with the paper's edge detector (white-balanced): the flat hand's
+    registration to the skin slides in the plane of the hand and is held only by the
+    dots at its outline, and the luma detector's different outline dots moved it by
+    3.4 mm on the rendered flat hands (1.9 mm with the edge detector), enough to give
+    a third of the dots their neighbour's hue. Enroll under steady light, uncompressed.
+    """
+    model = enroll_model_graph(
+        [palm_pair, back_pair], cams, extract_params=ExtractParams(detector="edges")
+    )
     return glove_from_model_graph(model, hand)

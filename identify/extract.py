@@ -3,18 +3,26 @@
 Scales: OpenCV's 8-bit HSV has H in 0..179 (degrees / 2), S and V in 0..255. The paper's
 thresholds s_th = 30 and v_th = 200 (method.md §6) are on 0..255 and are used unchanged
 on OpenCV's S and V; hues are converted to degrees (H * 2) on output.
+
+Two detectors: ``"edges"`` is the paper's (Canny on S or V, closed regions), with the
+small-dot recovery below; ``"luma"`` (the default) finds dots as saturated regions that
+are darker in luma than the glove around them, at full resolution, and pools each dot's
+hue from its interior — the deviation that keeps dots and hues through chroma
+subsampling, compression and colour casts (:mod:`identify.colour` says why). Both run
+on the image after the white balance from the glove (``ExtractParams.white_balance``).
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
 from ._errors import IdentifyError
 from ._kernels import dot_regions
+from .colour import luma_dot_regions, white_balance_gains
 
 __all__ = ["Dots2D", "ExtractParams", "extract_dots"]
 
@@ -24,6 +32,7 @@ _KERNEL3 = np.ones((3, 3), dtype=np.uint8)
 _COS_H = np.cos(np.arange(256) * (np.pi / 90.0))
 _SIN_H = np.sin(np.arange(256) * (np.pi / 90.0))
 _NO_DOTS = np.zeros(0, dtype=np.int32)
+_DETECTORS = ("luma", "edges")
 
 
 @dataclass(frozen=True)
@@ -59,6 +68,30 @@ class ExtractParams:
         s > s_th ("keep those with s > s_th", §2).
     glove_close_iterations : int
         Dilations followed by as many erosions of the thresholded glove region R_D u R_G.
+    detector : {"luma", "edges"}
+        ``"edges"``: the paper's Canny regions (with ``recover_small_dots``);
+        ``"luma"``: not in the paper, a dot is a 4-connected region of pixels with
+        s > s_th, v > v_min_dot, inside the glove region, and luma darker than the glove
+        surround by ``dark_rel`` (see :mod:`identify.colour`): chroma may be
+        subsampled or compressed, luma is at full resolution in every camera format.
+    dark_rel : float
+        ``"luma"``: a dot pixel's luma is below ``(1 - dark_rel)`` times its
+        surround (luma blurred by ``surround_sigma_px``): a centre-surround (DoG)
+        test, which also cuts the bright gap between two nearly touching dots (they are
+        >= 5.3 mm apart, i.e. often < 1 px of glove between them at 40 cm).
+    surround_sigma_px : float
+        ``"luma"``: Gaussian radius of the surround [px], about half a dot's radius.
+    interior_frac : float
+        ``"luma"``: a dot's hue is pooled over its pixels at least this fraction as dark
+        as its darkest (the interior, away from the rim mixed with the glove).
+    cut_area_frac : float
+        ``"luma"``: dots smaller than this fraction of the image's median dot area at
+        the edge of the glove region are dropped (cut by the silhouette, see
+        :func:`_not_cut_by_silhouette`); 0 keeps them.
+    white_balance : bool
+        Not in the paper: scale B, G, R by gains that make the glove's white neutral and
+        lift an under-exposed glove to the level v_th was set for
+        (:func:`identify.colour.white_balance_gains`), before anything else.
     """
 
     s_th: int = 30
@@ -72,6 +105,12 @@ class ExtractParams:
     max_area_px: int = 400
     min_saturated_fraction: float = 0.5
     glove_close_iterations: int = 2
+    detector: str = "luma"
+    dark_rel: float = 0.03
+    surround_sigma_px: float = 2.0
+    interior_frac: float = 0.5
+    cut_area_frac: float = 0.5
+    white_balance: bool = True
 
     def __post_init__(self) -> None:
         for name in ("s_th", "v_th", "v_min_dot"):
@@ -95,6 +134,20 @@ class ExtractParams:
             )
         if self.close_iterations < 0 or self.glove_close_iterations < 0:
             raise IdentifyError("ExtractParams iteration counts must be >= 0")
+        if self.detector not in _DETECTORS:
+            raise IdentifyError(
+                f"ExtractParams.detector must be one of {_DETECTORS}; received {self.detector!r}"
+            )
+        if not 0.0 < self.dark_rel < 1.0 or not 0.0 <= self.interior_frac <= 1.0:
+            raise IdentifyError(
+                "ExtractParams needs 0 < dark_rel < 1 and 0 <= interior_frac <= 1; received "
+                f"{self.dark_rel!r}, {self.interior_frac!r}"
+            )
+        if not 0.3 <= self.surround_sigma_px <= 20.0:
+            raise IdentifyError(
+                "ExtractParams.surround_sigma_px must be in [0.3, 20]; received "
+                f"{self.surround_sigma_px!r}"
+            )
         if not 0.0 < self.min_saturated_fraction <= 1.0:
             raise IdentifyError(
                 "ExtractParams.min_saturated_fraction must be in (0, 1]; received "
@@ -117,12 +170,15 @@ class Dots2D:
         Number of saturated pixels of the dot [px].
     glove_mask : (H, W) bool
         Glove region R_D u R_G of the image.
+    wb_gains_bgr : (3,) float64
+        Gains applied to B, G, R before extraction (ones without white balance).
     """
 
     uv_px: np.ndarray
     hue_deg: np.ndarray
     area_px: np.ndarray
     glove_mask: np.ndarray
+    wb_gains_bgr: np.ndarray = field(default_factory=lambda: np.ones(3))
 
     def __post_init__(self) -> None:
         n = len(self.hue_deg)
@@ -250,15 +306,105 @@ def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> 
     """
     p = ExtractParams() if params is None else params
     img = _check_image(image_bgr)
+    gains = np.ones(3)
+    if p.white_balance:
+        gains = white_balance_gains(img)
+        if np.any(np.abs(gains - 1.0) > 0.01):
+            img = cv2.multiply(img, (*gains, 0.0))  # rounds and saturates to 0..255
     mask, box, hsv = _glove_region(img, p)
     if box is None:
-        return _empty_dots(mask)
+        return _empty_dots(mask, gains)
     x0, y0 = box[0], box[1]
     h, s, v = cv2.split(hsv)
+    m_roi = mask.view(np.uint8)[y0 : y0 + s.shape[0], x0 : x0 + s.shape[1]]
+    if p.detector == "luma":
+        u, vv, hue, cnt = _luma_regions(
+            img[y0 : y0 + s.shape[0], x0 : x0 + s.shape[1]], hsv, h, s, m_roi, p
+        )
+    else:
+        u, vv, hue, cnt = _edge_regions(h, s, v, m_roi, p)
+    if u.size == 0:
+        _log.debug("extract_dots: no dot regions")
+        return _empty_dots(mask, gains)
+    return Dots2D(
+        uv_px=np.column_stack([u + x0, vv + y0]),
+        hue_deg=hue,
+        area_px=cnt,
+        glove_mask=mask,
+        wb_gains_bgr=gains,
+    )
+
+
+def _luma_regions(
+    box_bgr: np.ndarray,
+    hsv: np.ndarray,
+    h: np.ndarray,
+    s: np.ndarray,
+    m_roi: np.ndarray,
+    p: ExtractParams,
+) -> tuple[np.ndarray, ...]:
+    """Dots of the ``"luma"`` detector inside the glove's box (see ExtractParams)."""
+    y = cv2.cvtColor(box_bgr, cv2.COLOR_BGR2GRAY)
+    surround = cv2.GaussianBlur(y, (0, 0), p.surround_sigma_px)
+    dark = cv2.subtract(surround, y)
+    dot = cv2.compare(dark, cv2.multiply(surround, p.dark_rel), cv2.CMP_GT)
+    dot &= cv2.inRange(hsv, (0, p.s_th + 1, p.v_min_dot + 1), (255, 255, 255))
+    dot &= m_roi * np.uint8(255)
+    n_lab, labels = cv2.connectedComponents(dot, connectivity=4, ltype=cv2.CV_32S)
+    u, vv, hue, cnt = luma_dot_regions(
+        labels,
+        n_lab,
+        s,
+        hsv[..., 2],
+        h,
+        dark,
+        p.s_th,
+        p.v_min_dot,
+        p.min_area_px,
+        p.max_area_px,
+        p.interior_frac,
+        p.close_iterations + 1,
+        _COS_H,
+        _SIN_H,
+    )
+    keep = _not_cut_by_silhouette(u, vv, cnt, m_roi, p.cut_area_frac)
+    return u[keep], vv[keep], hue[keep], cnt[keep]
+
+
+def _not_cut_by_silhouette(
+    u: np.ndarray, v: np.ndarray, area: np.ndarray, mask: np.ndarray, frac: float
+) -> np.ndarray:
+    """Mask of the dots that are not small dots at the edge of the glove region.
+
+    Not in the paper: a dot cut by the hand's silhouette (its centre hidden behind it)
+    is still found by the luma test, but its centroid is that of its visible sliver. On
+    the project's renders such dots had a median area of 14 px against 48 px for whole
+    dots and triangulated 1.3 mm off (0.5 mm for whole dots). A dot smaller than
+    ``frac`` of the image's median dot area with non-glove pixels within 3 px of its
+    centroid is dropped.
+    """
+    keep = np.ones(u.size, dtype=bool)
+    if u.size < 5 or frac <= 0.0:
+        return keep
+    small = np.flatnonzero(area < frac * np.median(area))
+    if small.size == 0:
+        return keep
+    hh, ww = mask.shape
+    off = np.arange(-3, 4)
+    x = np.clip(np.rint(u[small]).astype(np.int64)[:, None] + off, 0, ww - 1)
+    y = np.clip(np.rint(v[small]).astype(np.int64)[:, None] + off, 0, hh - 1)
+    window = mask[y[:, :, None], x[:, None, :]]  # (n, 7, 7)
+    keep[small[window.min(axis=(1, 2)) == 0]] = False
+    return keep
+
+
+def _edge_regions(
+    h: np.ndarray, s: np.ndarray, v: np.ndarray, m_roi: np.ndarray, p: ExtractParams
+) -> tuple[np.ndarray, ...]:
+    """Dots of the paper's ``"edges"`` detector inside the glove's box."""
     # Saturation is noise on the dark background (S = (max - min) / max of a few DN), and
     # Canny on it marked ~60 % of all S edges there: keep S only inside the glove region,
     # which is where R_D / R_G borders are. Same dots, half the Canny and labelling work.
-    m_roi = mask.view(np.uint8)[y0 : y0 + s.shape[0], x0 : x0 + s.shape[1]]
     edges_s = cv2.Canny(np.multiply(s, m_roi), p.canny_low, p.canny_high)
     edges_v = cv2.Canny(v, p.canny_low, p.canny_high)
     edges = cv2.bitwise_or(edges_s, edges_v)
@@ -274,15 +420,7 @@ def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> 
             u, vv, hue, cnt = (
                 np.concatenate([a, b]) for a, b in zip((u, vv, hue, cnt), extra[:4], strict=True)
             )
-    if u.size == 0:
-        _log.debug("extract_dots: no dot regions")
-        return _empty_dots(mask)
-    return Dots2D(
-        uv_px=np.column_stack([u + x0, vv + y0]),
-        hue_deg=hue,
-        area_px=cnt,
-        glove_mask=mask,
-    )
+    return u, vv, hue, cnt
 
 
 def _regions(
@@ -315,10 +453,11 @@ def _regions(
     )
 
 
-def _empty_dots(mask: np.ndarray) -> Dots2D:
+def _empty_dots(mask: np.ndarray, gains: np.ndarray) -> Dots2D:
     return Dots2D(
         uv_px=np.zeros((0, 2)),
         hue_deg=np.zeros(0),
         area_px=np.zeros(0),
         glove_mask=mask,
+        wb_gains_bgr=gains,
     )

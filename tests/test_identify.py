@@ -142,13 +142,15 @@ def test_extract_recovers_small_dots_that_the_closing_fills():
     for u, v, h in pts:
         cv2.circle(img, (u * 16, v * 16), round(2.0 * 16), _bgr(h), -1, cv2.LINE_AA, 4)
     img = cv2.GaussianBlur(img, (0, 0), 0.6)
-    paper = idf.extract_dots(img, idf.ExtractParams(recover_small_dots=False))
-    dots = idf.extract_dots(img)
-    assert len(paper) == 0 and len(dots) == len(pts)
-    d = np.linalg.norm(dots.uv_px[:, None] - np.array(pts)[None, :, :2], axis=2)
-    assert np.unique(d.argmin(1)).size == len(pts) and d.min(1).max() < 0.3
-    hue_err = idf.hue_distance_deg(dots.hue_deg, np.array(pts)[d.argmin(1), 2])
-    assert hue_err.max() < 5.0
+    edges = idf.ExtractParams(detector="edges")
+    paper = idf.extract_dots(img, idf.ExtractParams(detector="edges", recover_small_dots=False))
+    assert len(paper) == 0
+    for dots in (idf.extract_dots(img, edges), idf.extract_dots(img)):  # and the luma detector
+        assert len(dots) == len(pts)
+        d = np.linalg.norm(dots.uv_px[:, None] - np.array(pts)[None, :, :2], axis=2)
+        assert np.unique(d.argmin(1)).size == len(pts) and d.min(1).max() < 0.3
+        hue_err = idf.hue_distance_deg(dots.hue_deg, np.array(pts)[d.argmin(1), 2])
+        assert hue_err.max() < 5.0
 
 
 def test_extract_glove_box_shortcut_equals_whole_image_closing():
