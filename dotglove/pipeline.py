@@ -38,6 +38,7 @@ from identify import STAGES as IDENTIFY_STAGES
 from identify import (
     Dots3D,
     ExtractParams,
+    HueClasses,
     IdentifyError,
     IdentifyParams,
     Labels,
@@ -102,6 +103,12 @@ class PipelineOptions:
         → 67.2 %, fingertip p95 13.9 → 2.8 mm.
     digits : DigitOptions
         Thresholds of the per-digit statuses (``FrameResult.digits``).
+    learn_hues : bool
+        Learn the hue classes from the take (:class:`identify.HueClasses`): after every
+        ``ok`` frame the measured hues of its kept labels update their printed hue's
+        centre, and the next frames' hues are mapped back onto the printed scale. Not in
+        the paper (its hues are the printed ones): a camera's colour matrix, white
+        balance and the ink shift hues by up to a class spacing's third.
     """
 
     identify: IdentifyParams = field(default_factory=IdentifyParams.recommended)
@@ -114,6 +121,7 @@ class PipelineOptions:
     label_residual_max_m: float = 0.0020
     model_grouping: str = "whole"
     digits: DigitOptions = field(default_factory=DigitOptions)
+    learn_hues: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 < self.label_residual_max_m <= 0.05:
@@ -302,11 +310,13 @@ class Pipeline:
         # Camera centres in the left-camera frame: the left origin and −Rᵀ T.
         R, T = np.asarray(rig.R, dtype=float), np.asarray(rig.T, dtype=float).reshape(3)
         self._camera_centres = np.stack([np.zeros(3), -R.T @ T])
+        self.hues = HueClasses(tuple(np.unique(self.glove.hue_deg)))
 
     def reset(self) -> None:
         """Forget the track (the next frame is fitted from scratch)."""
         self.tracker.reset()
         self._last_time = None
+        self.hues.reset()
 
     def _dt(self, time_s: float) -> float:
         last = self._last_time
@@ -332,6 +342,7 @@ class Pipeline:
                 self.options.identify,
                 extract_params=self.options.extract,
                 stereo_params=self.options.stereo,
+                hue_classes=self.hues if self.options.learn_hues else None,
             )
         except IdentifyError as exc:
             return self.skip(frame=frame, time_s=time_s, status="error", message=str(exc))
@@ -366,6 +377,10 @@ class Pipeline:
             # displaced detection (or a wrong label) than a glove that stretched that much.
             far = fit.outlier | (fit.residuals_m > self.options.label_residual_max_m)
             outlier[np.flatnonzero(labelled)[far]] = True
+            if self.options.learn_hues:
+                kept = labelled & ~outlier
+                glove_hue = self.glove.hue_deg[self._index_of_id[model_id[kept]]]
+                self.hues.update(self.hues.to_measured(dots.hue_deg[kept]), glove_hue)
         return FrameResult(
             frame=frame,
             time_s=time_s,

@@ -11,6 +11,7 @@ Pipeline: :func:`extract_dots` per image (§2) -> :func:`match_stereo` (§3) ->
 from ._cameras import StereoCameras
 from ._errors import IdentifyError
 from ._hue import PAPER_HUES_DEG, hue_distance_deg
+from .colour import HueClasses, white_balance_gains
 from .extract import Dots2D, ExtractParams, extract_dots
 from .graph import DataGraph, ModelGraph, build_data_graph, enroll_model_graph
 from .identification import IdentifyParams, Labels, identify
@@ -24,6 +25,7 @@ __all__ = [
     "Dots2D",
     "Dots3D",
     "ExtractParams",
+    "HueClasses",
     "IdentifyError",
     "IdentifyParams",
     "Labels",
@@ -39,4 +41,5 @@ __all__ = [
     "identify_stereo_pair",
     "match_stereo",
     "triangulate",
+    "white_balance_gains",
 ]

@@ -345,18 +345,32 @@ class HueClasses:
         np.add.at(self._sum2, k[ok], off[ok] ** 2)
         np.add.at(self._w, k[ok], 1.0)
 
+    def _knots(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(measured, printed) knots of the piecewise-linear map, None for the identity."""
+        p = np.asarray(self.printed_deg)
+        c = self.centres_deg
+        if np.allclose(_offset(c, p), 0.0):
+            return None
+        order = np.argsort(c)
+        cs = c[order]
+        ps = cs + _offset(p[order], cs)  # printed hues unwrapped next to their centres
+        return (
+            np.concatenate([cs - 360.0, cs, cs + 360.0]),
+            np.concatenate([ps - 360.0, ps, ps + 360.0]),
+        )
+
+    def to_measured(self, printed_deg: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`to_printed`."""
+        h = np.asarray(printed_deg, dtype=np.float64)
+        knots = self._knots()
+        if knots is None or h.size == 0:
+            return h % 360.0
+        return np.interp(h % 360.0, knots[1], knots[0]) % 360.0
+
     def to_printed(self, measured_deg: np.ndarray) -> np.ndarray:
         """Measured hues [deg] mapped onto the printed scale (identity before learning)."""
         h = np.asarray(measured_deg, dtype=np.float64)
-        p = np.asarray(self.printed_deg)
-        c = self.centres_deg
-        if np.allclose(_offset(c, p), 0.0) or h.size == 0:
+        knots = self._knots()
+        if knots is None or h.size == 0:
             return h % 360.0
-        order = np.argsort(c)
-        cs = c[order]
-        ps = p[order]
-        # unwrap the printed hues so that they increase with the centres
-        ps_un = cs + _offset(ps, cs)
-        xc = np.concatenate([cs - 360.0, cs, cs + 360.0])
-        xp = np.concatenate([ps_un - 360.0, ps_un, ps_un + 360.0])
-        return np.interp(h % 360.0, xc, xp) % 360.0
+        return np.interp(h % 360.0, knots[0], knots[1]) % 360.0

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ._cameras import StereoCameras, check_cameras
 from ._errors import IdentifyError
+from .colour import HueClasses
 from .extract import Dots2D, ExtractParams, _check_image, extract_dots
 from .graph import DataGraph, ModelGraph, build_data_graph
 from .identification import IdentifyParams, Labels, identify
@@ -55,6 +56,7 @@ def identify_stereo_pair(
     *,
     extract_params: ExtractParams | None = None,
     stereo_params: StereoParams | None = None,
+    hue_classes: HueClasses | None = None,
 ) -> StereoIdentification:
     """Extract, match, triangulate, link and identify the dots of one stereo pair.
 
@@ -67,6 +69,10 @@ def identify_stereo_pair(
     params : IdentifyParams, optional
         Its ``d_th_m`` is also the data graph's neighbour threshold.
     extract_params, stereo_params : optional
+    hue_classes : HueClasses, optional
+        Hue classes learned from the take: the dots' measured hues are mapped onto the
+        printed scale (:meth:`HueClasses.to_printed`) before stereo matching, so every
+        hue below (the returned dots' too) is on the printed scale.
 
     Returns
     -------
@@ -83,6 +89,9 @@ def identify_stereo_pair(
     cam.check_image_shape(left_bgr.shape, "the stereo pair")
     left = extract_dots(left_bgr, extract_params)
     right = extract_dots(right_bgr, extract_params)
+    if hue_classes is not None:
+        left = replace(left, hue_deg=hue_classes.to_printed(left.hue_deg))
+        right = replace(right, hue_deg=hue_classes.to_printed(right.hue_deg))
     t1 = time.perf_counter()
     dots = match_stereo(left, right, cam, stereo_params)
     t2 = time.perf_counter()

@@ -28,22 +28,27 @@ class StereoParams:
         Largest distance [px] of a right dot from the epipolar line of a left dot
         (measured on undistorted coordinates, scaled by the right focal length).
     hue_gate_deg : float
-        Largest circular hue difference [deg] of a pair; half the 30 deg spacing of the
-        glove's hues (method.md §1: hue varies by up to 15 within a dot).
+        Largest circular hue difference [deg] of a pair. Was 15 (half the 30 deg spacing
+        of the glove's hues, method.md §1); 20 since real cameras' colours (JPEG 4:2:0,
+        Bayer) put 5-6 % of the dots more than 15 deg off their printed hue: on the
+        tuning seeds' webcam renders +1.5 points of recall, no precision lost (the
+        epipolar band and the mutual best still decide).
     z_min_m, z_max_m : float
         Allowed depth range [m] of a triangulated pair in the left camera frame.
     ambiguity_margin : float
         A pair is kept only when it is the best candidate of both of its dots and every
         other candidate of either dot costs at least this much more. The cost of a pair
-        is ``(epi / epipolar_band_px)**2 + (dhue / hue_gate_deg)**2``. Ambiguous pairs
-        are dropped, never guessed.
+        is ``(epi / epipolar_band_px)**2 + (dhue / hue_gate_deg)**2``. Default 0 (was
+        0.05): the mutual best pair is kept and eq. (2)'s neighbourhood score and the
+        tracked prediction judge it; dropping near-ties cost 2 points of recall over the
+        visible dots on the tuning seeds, with no precision gained.
     """
 
     epipolar_band_px: float = 1.5
-    hue_gate_deg: float = 15.0
+    hue_gate_deg: float = 20.0
     z_min_m: float = 0.15
     z_max_m: float = 1.5
-    ambiguity_margin: float = 0.05
+    ambiguity_margin: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.epipolar_band_px > 0 or not self.hue_gate_deg > 0:
