@@ -54,7 +54,30 @@ def _render_options(args: argparse.Namespace) -> Any:
         kw["background"] = args.background
     if args.noise is not None:
         kw["noise_sigma_dn"] = args.noise
+    camera = _camera_model(args)
+    if camera is not None:
+        kw["camera"] = camera
     return RenderOptions(**kw)
+
+
+def _camera_model(args: argparse.Namespace) -> Any:
+    """The synth camera of ``--camera PRESET`` and its overrides (None without one)."""
+    from synth import CameraModel, camera_preset
+
+    over: dict[str, Any] = {"seed": args.seed}
+    if args.camera_quality is not None:
+        over["quality"] = args.camera_quality
+    if args.camera_codec is not None:
+        over["codec"] = args.camera_codec
+    if args.camera_chroma is not None:
+        over["chroma"] = args.camera_chroma
+    if args.camera_wb is not None:
+        over["wb_gains_rgb"] = tuple(args.camera_wb)
+    if args.camera is None:
+        if len(over) == 1:
+            return None
+        return CameraModel(**over)
+    return camera_preset(args.camera, **over)
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
@@ -361,6 +384,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--layout", choices=("png", "video", "sbs"), default="png")
     p.add_argument("--background", choices=("black", "grey", "clutter"), default=None)
     p.add_argument("--noise", type=float, default=None, help="sensor noise std [grey levels]")
+    p.add_argument(
+        "--camera",
+        choices=("webcam", "machine-vision", "phone"),
+        default=None,
+        help="pass the render through a real camera's processing (synth.camera presets)",
+    )
+    p.add_argument(
+        "--camera-quality",
+        type=int,
+        default=None,
+        metavar="Q",
+        help="JPEG quality 1..100 (H.264: CRF = (100 - Q) * 0.51)",
+    )
+    p.add_argument("--camera-codec", choices=("none", "jpeg", "h264"), default=None)
+    p.add_argument("--camera-chroma", choices=("444", "422", "420"), default=None)
+    p.add_argument(
+        "--camera-wb",
+        type=float,
+        nargs=3,
+        default=None,
+        metavar=("R", "G", "B"),
+        help="white-balance gains on linear R G B (the camera's error, e.g. 0.9 1 1.08)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
     p = _add(sub, "track", _cmd_track, "track a take (or a live stereo camera)")
