@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from capture.rig import StereoRig
 from identify import ExtractParams, HueClasses, extract_dots, hue_distance_deg, white_balance_gains
 from synth import CAMERA_PRESETS, CameraModel, Renderer, RenderOptions, camera_preset, record_to
 from synth.errors import RenderError
 from synth.motions import motion_q
-from synth.rig import StereoRig
 
 
 @pytest.fixture(scope="module")
