@@ -18,7 +18,7 @@ that are a visible dot / dots visible in both cameras), ``precision`` and
 ``{"cases": {...}, "presets": {...}, ...}``.
 
 ``--baseline`` runs the settings before this change (the paper's edge detector, no white
-balance, no learned hues, stereo hue gate 15 deg and ambiguity margin 0.05): main's
+balance, no learned hues, stereo by mutual best with margin 0.05 within 15 deg): main's
 pipeline, for the before/after comparison.
 
 Usage: ``taskset -c 0 python3 benchmarks/realism_bench.py [--frames 40]
@@ -69,6 +69,12 @@ def _cases() -> dict[str, CameraModel | None]:
         cases[f"noise_{s:g}dn"] = CameraModel(noise_sigma_dn=s)
     for e in (0.6, 0.8, 1.25, 1.5):
         cases[f"exposure_x{e:g}"] = CameraModel(exposure=e)
+    # the issue's "webcam-like" images (gamma, cast, read noise, JPEG 75): the webcam
+    # preset less its Bayer mosaic, sharpening, vignetting, cross-talk and drift
+    cases["issue_webcam_like"] = CameraModel(
+        gamma=1.1, wb_gains_rgb=(0.90, 1.0, 1.08), noise_sigma_dn=2.0, codec="jpeg",
+        quality=75, chroma="420",
+    )  # fmt: skip
     return cases
 
 
@@ -142,7 +148,7 @@ def main() -> None:
     if args.baseline:
         options = PipelineOptions(
             extract=ExtractParams(detector="edges", white_balance=False),
-            stereo=StereoParams(hue_gate_deg=15.0, ambiguity_margin=0.05),
+            stereo=StereoParams(hue_gate_deg=15.0, ambiguity_margin=0.05, assignment="mutual"),
             learn_hues=False,
         )
     cases = _cases()

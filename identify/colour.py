@@ -111,6 +111,7 @@ def luma_dot_regions(
     v: np.ndarray,
     h: np.ndarray,
     dark: np.ndarray,
+    depth: np.ndarray,
     s_th: int,
     v_min_dot: int,
     min_area: int,
@@ -126,11 +127,14 @@ def luma_dot_regions(
     of ``min_area..max_area`` pixels is a dot. Saturated pixels outside every region
     (``s > s_th``, ``v > v_min_dot``: the dot's rim, which the luma test trims) then join
     the dot among their 8 neighbours (the highest dot number on ties), ``grow_rounds``
-    times. The centroid is weighted by ``s - s_th`` over the grown dot (sub-pixel; on the
-    project's renders 0.21 px median error against 0.34 px when weighted by darkness
-    over the region alone); the hue is the circular mean of OpenCV hue ``h`` with the
-    same weights over the region's *interior*: its pixels whose luma darkness ``dark``
-    is at least ``interior_frac`` of the region's darkest.
+    times. The centroid is weighted by ``depth + 1`` over the grown dot, ``depth`` being
+    how much darker in luma a pixel is than the brightest glove around it (sub-pixel;
+    on the project's renders, median error 0.21 px uncompressed and 0.24 px at JPEG 60,
+    against 0.21 and 0.31 px weighted by ``s - s_th``, whose chroma JPEG quantises, and
+    0.34 px weighted by the centre-surround ``dark``, which neighbouring dots bias); the
+    hue is the circular mean of OpenCV hue ``h`` weighted by ``s - s_th`` over the
+    region's *interior*: its pixels whose ``dark`` is at least ``interior_frac`` of the
+    region's darkest.
 
     Returns
     -------
@@ -182,15 +186,16 @@ def luma_dot_regions(
             if k == 0:
                 continue
             k -= 1
-            w = float(s[y, x]) - s_th
+            w = float(depth[y, x]) + 1.0
             wsum[k] += w
             su[k] += w * x
             sv[k] += w * y
             cnt[k] += 1.0
             if dark[y, x] >= interior_frac * dmax[lab]:
+                ws = float(s[y, x]) - s_th
                 hp = h[y, x]
-                sc[k] += w * cos_h[hp]
-                ss[k] += w * sin_h[hp]
+                sc[k] += ws * cos_h[hp]
+                ss[k] += ws * sin_h[hp]
     best = np.empty(pending, np.int32)
     for _ in range(grow_rounds):
         if pending == 0:
@@ -208,7 +213,7 @@ def luma_dot_regions(
                 dot[q] = k
                 y = q // pw - 1
                 x = q - (y + 1) * pw - 1
-                w = float(s[y, x]) - s_th
+                w = float(depth[y, x]) + 1.0
                 wsum[k - 1] += w
                 su[k - 1] += w * x
                 sv[k - 1] += w * y

@@ -28,6 +28,7 @@ __all__ = ["Dots2D", "ExtractParams", "extract_dots"]
 
 _log = logging.getLogger(__name__)
 _KERNEL3 = np.ones((3, 3), dtype=np.uint8)
+_KERNEL9 = np.ones((9, 9), dtype=np.uint8)
 # cos / sin of OpenCV's 8-bit hue (degrees / 2), indexed by hue 0..255
 _COS_H = np.cos(np.arange(256) * (np.pi / 90.0))
 _SIN_H = np.sin(np.arange(256) * (np.pi / 90.0))
@@ -319,7 +320,7 @@ def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> 
     m_roi = mask.view(np.uint8)[y0 : y0 + s.shape[0], x0 : x0 + s.shape[1]]
     if p.detector == "luma":
         u, vv, hue, cnt = _luma_regions(
-            img[y0 : y0 + s.shape[0], x0 : x0 + s.shape[1]], hsv, h, s, m_roi, p
+            img[y0 : y0 + s.shape[0], x0 : x0 + s.shape[1]], hsv, h, s, v, m_roi, p
         )
     else:
         u, vv, hue, cnt = _edge_regions(h, s, v, m_roi, p)
@@ -340,6 +341,7 @@ def _luma_regions(
     hsv: np.ndarray,
     h: np.ndarray,
     s: np.ndarray,
+    v: np.ndarray,
     m_roi: np.ndarray,
     p: ExtractParams,
 ) -> tuple[np.ndarray, ...]:
@@ -351,13 +353,15 @@ def _luma_regions(
     dot &= cv2.inRange(hsv, (0, p.s_th + 1, p.v_min_dot + 1), (255, 255, 255))
     dot &= m_roi * np.uint8(255)
     n_lab, labels = cv2.connectedComponents(dot, connectivity=4, ltype=cv2.CV_32S)
+    depth = cv2.subtract(cv2.dilate(y, _KERNEL9), y)  # below the local glove white
     u, vv, hue, cnt = luma_dot_regions(
         labels,
         n_lab,
         s,
-        hsv[..., 2],
+        v,
         h,
         dark,
+        depth,
         p.s_th,
         p.v_min_dot,
         p.min_area_px,

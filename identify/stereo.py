@@ -10,7 +10,7 @@ import numpy as np
 
 from ._cameras import StereoCameras, check_cameras
 from ._errors import IdentifyError
-from ._kernels import mutual_best, stereo_candidates, triangulate_dlt
+from ._kernels import mutual_best, stereo_candidates, triangulate_dlt, winner_takes_all
 from .extract import Dots2D
 
 __all__ = ["Dots3D", "StereoParams", "match_stereo", "triangulate", "undistort_normalised"]
@@ -29,10 +29,11 @@ class StereoParams:
         (measured on undistorted coordinates, scaled by the right focal length).
     hue_gate_deg : float
         Largest circular hue difference [deg] of a pair. Was 15 (half the 30 deg spacing
-        of the glove's hues, method.md §1); 20 since real cameras' colours (JPEG 4:2:0,
-        Bayer) put 5-6 % of the dots more than 15 deg off their printed hue: on the
-        tuning seeds' webcam renders +1.5 points of recall, no precision lost (the
-        epipolar band and the mutual best still decide).
+        of the glove's hues, method.md §1); 30 since real cameras' colours (JPEG 4:2:0,
+        Bayer) put 5-9 % of the left/right hue differences above 20 deg. With the greedy
+        assignment, on the tuning seeds: +2.5 points of recall over the visible dots at
+        JPEG 60, +1.3 uncompressed, precision unchanged (99.3 %): the epipolar band and
+        the cost decide, and eq. (2) and the tracked prediction judge the hue later.
     z_min_m, z_max_m : float
         Allowed depth range [m] of a triangulated pair in the left camera frame.
     ambiguity_margin : float
@@ -42,13 +43,20 @@ class StereoParams:
         0.05): the mutual best pair is kept and eq. (2)'s neighbourhood score and the
         tracked prediction judge it; dropping near-ties cost 2 points of recall over the
         visible dots on the tuning seeds, with no precision gained.
+    assignment : {"greedy", "mutual"}
+        ``"greedy"`` (default): take pairs cheapest first, each dot once; it resolves
+        the chains of preferences along an epipolar line that the mutual best leaves
+        unpaired (with noisy hues, 60 % of the lost true pairs had neither dot paired).
+        ``"mutual"`` (before): keep the pairs that are the best of both their dots, by
+        ``ambiguity_margin``.
     """
 
     epipolar_band_px: float = 1.5
-    hue_gate_deg: float = 20.0
+    hue_gate_deg: float = 30.0
     z_min_m: float = 0.15
     z_max_m: float = 1.5
     ambiguity_margin: float = 0.0
+    assignment: str = "greedy"
 
     def __post_init__(self) -> None:
         if not self.epipolar_band_px > 0 or not self.hue_gate_deg > 0:
@@ -60,6 +68,11 @@ class StereoParams:
             raise IdentifyError(
                 "StereoParams needs 0 < z_min_m < z_max_m; received "
                 f"{self.z_min_m!r}, {self.z_max_m!r}"
+            )
+        if self.assignment not in ("mutual", "greedy"):
+            raise IdentifyError(
+                "StereoParams.assignment must be 'mutual' or 'greedy'; received "
+                f"{self.assignment!r}"
             )
         if self.ambiguity_margin < 0:
             raise IdentifyError(
@@ -234,7 +247,13 @@ def match_stereo(
     cost = (epi / p.epipolar_band_px) ** 2 + (dh / p.hue_gate_deg) ** 2
 
     # candidates come sorted by il, so the kept pairs are sorted by index_left
-    keep = mutual_best(il, ir, cost, len(left), len(right), p.ambiguity_margin)
+    if p.assignment == "greedy":
+        # cheapest pair first, each dot used once (ties: by il, then ir: stable sort)
+        chosen = winner_takes_all(np.argsort(cost, kind="stable"), ir, il, len(right), len(left))
+        keep = np.zeros(il.size, dtype=bool)
+        keep[chosen[chosen >= 0]] = True
+    else:
+        keep = mutual_best(il, ir, cost, len(left), len(right), p.ambiguity_margin)
     il, ir, X = il[keep], ir[keep], X[keep]
     ang = np.deg2rad(np.stack([left.hue_deg[il], right.hue_deg[ir]]))
     hue = np.rad2deg(np.arctan2(np.sin(ang).sum(0), np.cos(ang).sum(0))) % 360.0
