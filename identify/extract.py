@@ -274,19 +274,31 @@ def _glove_region(
 def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> Dots2D:
     """Detect the coloured dots of the glove in one BGR image (method.md §2).
 
-    Steps, as in the paper: HSV; Canny edges on S (dot / glove borders) OR Canny edges
-    on V (glove / background borders); close the edges by dilation then erosion; label
-    the 4-connected regions enclosed by edges; keep the small regions whose pixels have
-    s > s_th as dots. Each dot's node is its centroid with its mean colour: the centroid
-    is weighted by ``s - s_th`` over the dot's saturated pixels, its own region grown by
-    the edge ring (so it is sub-pixel), and the hue is the circular mean. Small dots
-    that the closing filled are recovered from the map closed on V only (see
-    ``ExtractParams.recover_small_dots``); they follow the paper's dots in the output.
+    First (not in the paper, ``ExtractParams.white_balance``) the image is scaled by the
+    white-balance gains the glove's own white gives (:func:`colour.white_balance_gains`).
+    Then, as in the paper, HSV and the glove region R_D u R_G (a threshold on S and V
+    plus closing). The dots:
+
+    - ``detector="luma"`` (default, not in the paper): a dot is a 4-connected region of
+      pixels that are saturated (s > s_th, v > v_min_dot), inside the glove region and
+      darker in luma than their surround (:mod:`identify.colour`); its centroid is
+      weighted by how much darker than the local glove white each pixel is, over the
+      region grown by its saturated rim; its hue is pooled from its interior; small
+      dots cut by the silhouette are dropped.
+    - ``detector="edges"`` (the paper's): Canny edges on S (dot / glove borders) OR
+      Canny edges on V (glove / background borders); close the edges by dilation then
+      erosion; label the 4-connected regions enclosed by edges; keep the small regions
+      whose pixels have s > s_th as dots. Each dot's node is its centroid with its mean
+      colour: the centroid is weighted by ``s - s_th`` over the dot's saturated pixels,
+      its own region grown by the edge ring (so it is sub-pixel), and the hue is the
+      circular mean. Small dots that the closing filled are recovered from the map
+      closed on V only (see ``ExtractParams.recover_small_dots``); they follow the
+      paper's dots in the output.
 
     Speed (same result as running every step on the whole image): the HSV image is
     converted once; everything after the glove mask runs only inside the glove's padded
-    bounding box (no dot can lie outside it); the region statistics, the growth over the
-    edge ring and the weighted means are one compiled pass (:func:`_kernels.dot_regions`).
+    bounding box (no dot can lie outside it); the region statistics and weighted means
+    are one compiled pass (:func:`colour.luma_dot_regions`, :func:`_kernels.dot_regions`).
 
     Parameters
     ----------
