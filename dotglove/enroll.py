@@ -28,6 +28,7 @@ from identify import (
     ExtractParams,
     ModelGraph,
     StereoCameras,
+    StereoParams,
     enroll_model_graph,
     hue_distance_deg,
 )
@@ -193,9 +194,14 @@ def enroll(
     registration to the skin slides in the plane of the hand and is held only by the
     dots at its outline, and the luma detector's different outline dots moved it by
     3.4 mm on the rendered flat hands (1.9 mm with the edge detector), enough to give
-    a third of the dots their neighbour's hue. Enroll under steady light, uncompressed.
+    a third of the dots their neighbour's hue. For the same reason the stereo matching
+    is the one before real cameras' colours (mutual best by a margin, 15 deg hue gate).
+    Enroll under steady light, uncompressed.
     """
     model = enroll_model_graph(
-        [palm_pair, back_pair], cams, extract_params=ExtractParams(detector="edges")
+        [palm_pair, back_pair],
+        cams,
+        extract_params=ExtractParams(detector="edges"),
+        stereo_params=StereoParams(hue_gate_deg=15.0, ambiguity_margin=0.05, assignment="mutual"),
     )
     return glove_from_model_graph(model, hand)
