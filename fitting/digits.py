@@ -82,18 +82,19 @@ class DigitOptions:
         The data information's share of the confidence is divided by this squared (see
         the module notes); with ``tracked_sigma_mm`` and ``max_rms_mm`` chosen on the
         tuning seeds (``benchmarks/seeds.py``: 11 takes of fist, grasp_sequence, random,
-        wrist_rotation and pinch) for a flag recall above 90 % with a precision above
-        50 % (0.935 and 0.51 there, a digit-frame more than 10 mm off being a positive).
+        wrist_rotation and pinch; a digit-frame more than 10 mm off being a positive)
+        for the best precision at a flag recall above 90 %: recall 0.91, precision 0.38
+        there. Most of the false flags are digits 5–10 mm off: imprecise, if not wrong.
     refit : bool
         Re-fit suspect digits from alternative starts (:func:`refit_suspect_digits`).
     """
 
-    tracked_sigma_mm: float = 5.0
+    tracked_sigma_mm: float = 6.0
     lost_sigma_mm: float = 100.0
     max_outlier_share: float = 0.5
     min_outliers: int = 3
-    max_rms_mm: float = 4.0
-    model_sigma_factor: float = 2.0
+    max_rms_mm: float = 5.0
+    model_sigma_factor: float = 4.0
     refit: bool = True
 
     def __post_init__(self) -> None:
