@@ -48,6 +48,7 @@ def _cmd_model(args: argparse.Namespace) -> int:
 
 def _render_options(args: argparse.Namespace) -> Any:
     from synth import RenderOptions
+    from synth.render import SKIN_TONES
 
     kw: dict[str, Any] = {"seed": args.seed}
     if args.background:
@@ -57,6 +58,11 @@ def _render_options(args: argparse.Namespace) -> Any:
     camera = _camera_model(args)
     if camera is not None:
         kw["camera"] = camera
+    if args.skin_tone is not None and not args.bare_hand:
+        raise DotGloveError("--skin-tone needs --bare-hand (the glove is white)")
+    if args.bare_hand:
+        kw["bare_hand"] = True
+        kw["skin_rgb"] = SKIN_TONES[args.skin_tone or "medium"]
     return RenderOptions(**kw)
 
 
@@ -406,6 +412,17 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar=("R", "G", "B"),
         help="white-balance gains on linear R G B (the camera's error, e.g. 0.9 1 1.08)",
+    )
+    p.add_argument(
+        "--bare-hand",
+        action="store_true",
+        help="the same hand without the glove: skin, no dots (for markerless trackers)",
+    )
+    p.add_argument(
+        "--skin-tone",
+        choices=("light", "medium", "dark"),
+        default=None,
+        help="with --bare-hand: the skin's colour (default medium)",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 

@@ -21,6 +21,8 @@ from synth.render import RenderedFrame, Renderer, RenderOptions
 
 log = logging.getLogger(__name__)
 
+_BARE_HAND_KNOBS = ("bare_hand", "skin_rgb")
+
 
 @dataclass(frozen=True, eq=False)
 class _Setup:
@@ -84,7 +86,8 @@ def _meta(s: _Setup, motion: str, seed: int) -> dict[str, Any]:
         "options": {
             k: (list(v) if isinstance(v, tuple) else v)
             for k, v in vars(s.options).items()
-            if k != "camera"
+            # A gloved take does not list the bare-hand knobs: its take.json keeps its bytes.
+            if k != "camera" and (s.options.bare_hand or k not in _BARE_HAND_KNOBS)
         },
     }
     # Only when set, so that takes rendered without a camera model keep their bytes.

@@ -48,6 +48,15 @@ _SLOTS = 4  # dots a grid cell can list
 _FACING_MIN = 0.1  # cos of the steepest view angle at which a dot still counts as seen
 _DEPTH_TOL_M = 0.003  # a dot is occluded if the surface seen is this much nearer
 
+#: sRGB albedo of bare skin for ``RenderOptions(bare_hand=True)``: three tones from light
+#: to dark (diffuse skin colours, sRGB 0..1), named for ``dotglove synth --skin-tone``.
+SKIN_TONES: dict[str, tuple[float, float, float]] = {
+    "light": (0.87, 0.70, 0.60),
+    "medium": (0.76, 0.55, 0.42),
+    "dark": (0.45, 0.31, 0.23),
+}
+_SKIN_MOTTLE = 0.06  # relative albedo variation of bare skin, centimetre scale
+
 
 @dataclass(frozen=True)
 class RenderOptions:
@@ -92,6 +101,15 @@ class RenderOptions:
     hand_length_m, hand_breadth_m : float or None
         Hand size for :func:`synth.record` (None: the glove's / the default hand). The
         renderer itself draws the hand it is given.
+    bare_hand : bool
+        Draw the bare hand instead of the glove: skin of colour ``skin_rgb``, no dots,
+        for markerless trackers (``benchmarks/peer_bench.py``). Same surface, pose,
+        lighting, background and noise, so silhouette and truth (dot positions and
+        visibility, which then say where the glove's dots *would* be) are those of the
+        gloved render; the per-pixel dot ids are all -1.
+    skin_rgb : (float, float, float)
+        sRGB albedo of the bare skin, 0..1 (default :data:`SKIN_TONES` ``"medium"``);
+        used only with ``bare_hand``.
     seed : int
         Seed of every random choice (background, per-dot hue, noise).
     camera : CameraModel or None
@@ -116,6 +134,8 @@ class RenderOptions:
     dot_radius_m: float | None = None
     hand_length_m: float | None = None
     hand_breadth_m: float | None = None
+    bare_hand: bool = False
+    skin_rgb: tuple[float, float, float] = SKIN_TONES["medium"]
     seed: int = 0
     camera: CameraModel | None = None
 
@@ -154,6 +174,11 @@ class RenderOptions:
             raise RenderError(
                 f"camera must be a synth.camera.CameraModel or None, got {type(self.camera)}"
             )
+        if not isinstance(self.bare_hand, bool):
+            raise RenderError(f"bare_hand must be True or False, got {self.bare_hand!r}")
+        rgb = self.skin_rgb
+        if not (len(rgb) == 3 and all(isinstance(c, int | float) and 0.0 <= c <= 1.0 for c in rgb)):
+            raise RenderError(f"skin_rgb must be 3 numbers in [0, 1] (sRGB), got {rgb!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -225,6 +250,10 @@ uniform float dot_sat;
 uniform float dot_val;
 uniform float jitter_deg;     // within-dot amplitude (half the total)
 uniform float seed;
+#ifdef BARE_HAND
+uniform vec3 skin_rgb;        // sRGB albedo of the bare skin
+uniform float skin_mottle;    // relative albedo variation over the skin
+#endif
 in vec3 v_rest;
 in vec3 v_nrest;
 in vec3 v_pos;
@@ -250,6 +279,12 @@ vec3 hsv2rgb(float h, float s, float v) {
     return v - v * s * clamp(min(k, 4.0 - k), 0.0, 1.0);
 }
 void main() {
+#ifdef BARE_HAND
+    // No glove: skin albedo with a faint centimetre-scale mottle, no dots (id stays 0).
+    float id = 0.0;
+    float mottle = 1.0 + skin_mottle * (2.0 * value_noise(v_rest * 150.0) - 1.0);
+    vec3 albedo = pow(clamp(skin_rgb * mottle, 0.0, 1.0), vec3(2.2));
+#else
     vec3 nrest = normalize(v_nrest);
     ivec3 cell = ivec3(floor((v_rest - grid_origin) / grid_cell));
     vec4 cand = texelFetch(grid, cell, 0);
@@ -273,6 +308,7 @@ void main() {
     } else {
         albedo = vec3(pow(glove_albedo, 2.2));
     }
+#endif
     vec3 n = normalize(v_normal);  // only outside faces survive culling: n points out
     vec3 to_light = light_pos - v_pos;
     float d2 = dot(to_light, to_light);
@@ -283,6 +319,18 @@ void main() {
     out_id = id;
 }
 """
+
+
+def _fragment_source(bare_hand: bool) -> str:
+    """The fragment shader, with ``BARE_HAND`` defined for a bare-hand render.
+
+    A preprocessor switch rather than a uniform, so the glove's shader is unchanged
+    and its renders keep their bytes.
+    """
+    if not bare_hand:
+        return _FRAGMENT
+    version, rest = _FRAGMENT.lstrip("\n").split("\n", 1)
+    return f"{version}\n#define BARE_HAND\n{rest}"
 
 
 def _projection(K: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -404,7 +452,9 @@ class Renderer:
         import moderngl
 
         ctx, mesh, glove, opt = self.ctx, self.mesh, self.glove, self.options
-        self.prog = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
+        self.prog = ctx.program(
+            vertex_shader=_VERTEX, fragment_shader=_fragment_source(opt.bare_hand)
+        )
         order = np.argsort(-mesh.weights, axis=1)[:, :4]
         w = np.take_along_axis(mesh.weights, order, axis=1)
         w /= w.sum(axis=1, keepdims=True)
@@ -426,17 +476,25 @@ class Renderer:
         self.dot_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
         self.grid_tex.use(0)
         self.dot_tex.use(1)
-        p = self.prog
-        p["grid"].value, p["dots"].value = 0, 1
-        p["grid_origin"].value = tuple(origin)
-        p["grid_cell"].value = _GRID_CELL_M
-        p["radius"].value = self.radius_m
-        p["ambient"].value = opt.ambient
-        p["exposure"].value = opt.exposure
-        p["glove_albedo"].value = opt.glove_albedo
-        p["dot_sat"].value, p["dot_val"].value = opt.dot_saturation, opt.dot_value
-        p["jitter_deg"].value = 0.5 * opt.hue_jitter_deg
-        p["seed"].value = float(opt.seed % 1000)
+        uniforms = {
+            "grid": 0,
+            "dots": 1,
+            "grid_origin": tuple(origin),
+            "grid_cell": _GRID_CELL_M,
+            "radius": self.radius_m,
+            "ambient": opt.ambient,
+            "exposure": opt.exposure,
+            "glove_albedo": opt.glove_albedo,
+            "dot_sat": opt.dot_saturation,
+            "dot_val": opt.dot_value,
+            "jitter_deg": 0.5 * opt.hue_jitter_deg,
+            "seed": float(opt.seed % 1000),
+            "skin_rgb": tuple(float(c) for c in opt.skin_rgb),
+            "skin_mottle": _SKIN_MOTTLE,
+        }
+        for name, value in uniforms.items():
+            if name in self.prog:  # the compiler drops what a shader variant does not use
+                self.prog[name].value = value
         light = 0.5 * self.rig.centre_m("right") + np.asarray(opt.light_offset_m, dtype=float)
         self._light_world = light
         self.fbos = {}
