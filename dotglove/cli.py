@@ -157,6 +157,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
             hand=hand,
             glove=load_glove(args.glove),
             on_frame=on_frame,
+            keypoints21=args.keypoints21,
         )
     doc = summary.to_json()
     _out(format_summary(doc))
@@ -449,6 +450,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-tracking",
         action="store_true",
         help="identify every frame from scratch (no tracking-by-fitting)",
+    )
+    p.add_argument(
+        "--keypoints21",
+        action="store_true",
+        help="also write each pose as MediaPipe/OpenPose's 21 hand keypoints (keypoints21_m)",
     )
     p.add_argument("--live", action="store_true", help="track a live stereo camera")
     p.add_argument(

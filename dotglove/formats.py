@@ -18,6 +18,11 @@
     finished frame; a torn last line (a kill during a write) is ignored by
     :func:`read_poses`. Timings are
     not in this file (they go to ``summary.json``), so the same input gives the same bytes.
+
+    Tracked with ``--keypoints21`` (:mod:`dotglove.keypoints`), the header also has
+    ``"keypoints21": {"names": [21 names], "frames": [21 hand-model frames], ...}`` and
+    every frame ``"keypoints21_m": [[x, y, z] × 21] | null``: the fitted hand as MediaPipe's
+    / OpenPose's 21 hand keypoints, metres in the left-camera frame, null without a pose.
 """
 
 from __future__ import annotations
@@ -78,6 +83,8 @@ class PoseRecord:
         digit's labelled dots the fit kept and rejected) and ``rms_mm`` (the RMS distance
         of the kept ones [mm]). None in files written before
         per-digit confidence existed.
+    keypoints21_m : (21, 3) float64 or None
+        The pose as 21 keypoints [m] (:mod:`dotglove.keypoints`), when exported.
     """
 
     frame: int
@@ -89,6 +96,7 @@ class PoseRecord:
     rms_mm: float | None = None
     message: str = ""
     digits: dict[str, dict[str, Any]] | None = None
+    keypoints21_m: np.ndarray | None = None
 
     def to_json(self) -> dict[str, Any]:
         wrist = None
@@ -105,12 +113,14 @@ class PoseRecord:
             "rms_mm": None if self.rms_mm is None else round(float(self.rms_mm), 4),
             "digits": self.digits,
             "message": self.message,
+            **({} if self.keypoints21_m is None else {"keypoints21_m": _rows(self.keypoints21_m)}),
         }
 
     @classmethod
     def from_json(cls, doc: dict[str, Any]) -> PoseRecord:
         dots = np.asarray(doc.get("dots") or np.zeros((0, 4)), dtype=float).reshape(-1, 4)
         q = doc.get("q")
+        kp = doc.get("keypoints21_m")
         return cls(
             frame=int(doc["frame"]),
             time_s=float(doc["time_s"]),
@@ -121,11 +131,16 @@ class PoseRecord:
             rms_mm=doc.get("rms_mm"),
             message=str(doc.get("message", "")),
             digits=doc.get("digits"),
+            keypoints21_m=None if kp is None else np.asarray(kp, dtype=float).reshape(21, 3),
         )
 
 
 def _r(a: Iterable[float], digits: int = 7) -> list[float]:
     return [round(float(x), digits) for x in a]
+
+
+def _rows(a: np.ndarray) -> list[list[float]]:
+    return [_r(row) for row in np.asarray(a, dtype=float)]
 
 
 class PosesWriter:
@@ -138,11 +153,17 @@ class PosesWriter:
     def __init__(self, path: str | Path, header: dict[str, Any], resume: bool = False) -> None:
         self.path = Path(path)
         self.next_frame = 0
+        self._keypoints21 = bool(header.get("keypoints21"))
         existing: list[PoseRecord] = []
         if resume and self.path.is_file():
             old_header, existing = read_poses(self.path)
             if old_header.get("joint_names") != header.get("joint_names"):
                 raise ResultFileError(f"cannot resume {self.path}: it was written for other joints")
+            if old_header.get("keypoints21") != header.get("keypoints21"):
+                raise ResultFileError(
+                    f"cannot resume {self.path}: it was written "
+                    f"{'with' if old_header.get('keypoints21') else 'without'} keypoints21"
+                )
             self.next_frame = existing[-1].frame + 1 if existing else 0
             # Rewrite without a torn last line, so appending continues cleanly.
             self._rewrite(old_header, existing)
@@ -165,8 +186,14 @@ class PosesWriter:
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(json.dumps(header) + "\n")
             for rec in records:
-                fh.write(json.dumps(rec.to_json()) + "\n")
+                fh.write(json.dumps(self._doc(rec)) + "\n")
         os.replace(tmp, self.path)
+
+    def _doc(self, record: PoseRecord) -> dict[str, Any]:
+        doc = record.to_json()
+        if self._keypoints21:  # every frame has the key, null without a pose
+            doc.setdefault("keypoints21_m", None)
+        return doc
 
     def _line(self, doc: dict[str, Any]) -> None:
         self._fh.write(json.dumps(doc, allow_nan=False) + "\n")
@@ -178,7 +205,7 @@ class PosesWriter:
             raise ResultFileError(
                 f"frame {record.frame} written out of order; expected frame {self.next_frame}"
             )
-        self._line(record.to_json())
+        self._line(self._doc(record))
         self.next_frame += 1
 
     def close(self) -> None:
@@ -252,9 +279,16 @@ def labelled_dot_tracks(records: Sequence[PoseRecord], ids: np.ndarray) -> np.nd
 def export_npz(
     path: str | Path, header: dict[str, Any], records: Sequence[PoseRecord], ids: np.ndarray
 ) -> Path:
-    """Arrays of a tracked take: q, status, time, RMS, and labelled dots (F, M, 3)."""
+    """Arrays of a tracked take: q, status, time, RMS, labelled dots (F, M, 3), and the
+    21 keypoints ``keypoints21_m`` (F, 21, 3) [m] (NaN without a pose) when tracked so."""
     nq = 7 + len(header["joint_names"])
     arrays = poses_arrays(records, nq)
+    if header.get("keypoints21"):
+        kp = np.full((len(records), 21, 3), np.nan)
+        for i, rec in enumerate(records):
+            if rec.keypoints21_m is not None:
+                kp[i] = rec.keypoints21_m
+        arrays["keypoints21_m"] = kp
     np.savez_compressed(
         path,
         joint_names=np.array(header["joint_names"]),

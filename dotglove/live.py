@@ -18,6 +18,7 @@ from pathlib import Path
 
 from capture import StereoCamera, load_rig
 from dotglove.formats import PosesWriter
+from dotglove.keypoints import with_keypoints21
 from dotglove.offline import poses_header, stop_on_signals
 from dotglove.pipeline import Pipeline, PipelineOptions
 from dotglove.present import view_of_result
@@ -38,7 +39,10 @@ def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
     camera = StereoCamera(list(args.camera))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    header = poses_header(hand, glove, fps=0.0, n_frames=-1, source=f"live {args.camera}")
+    kp21 = bool(getattr(args, "keypoints21", False))
+    header = poses_header(
+        hand, glove, fps=0.0, n_frames=-1, source=f"live {args.camera}", keypoints21=kp21
+    )
     frames, t_start, t_report, busy = 0, time.perf_counter(), time.perf_counter(), 0.0
     with ExitStack() as stack:
         stack.callback(camera.close)
@@ -57,7 +61,7 @@ def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
             t0 = time.perf_counter()
             res = pipeline.process(pair[0], pair[1], frame=frames, time_s=t0 - t_start)
             busy += time.perf_counter() - t0
-            writer.write(res.record())
+            writer.write(with_keypoints21(res.record(), hand) if kp21 else res.record())
             if viewer is not None and (view := view_of_result(res)) is not None:
                 viewer.show(view)
             frames += 1

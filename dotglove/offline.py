@@ -38,6 +38,7 @@ from dotglove.formats import (
     poses_arrays,
     read_poses,
 )
+from dotglove.keypoints import keypoints21_header, with_keypoints21
 from dotglove.pipeline import STAGES, Pipeline, PipelineOptions
 from handmodel import Glove, HandModel, load_glove, load_hand
 
@@ -95,9 +96,15 @@ def stop_on_signals() -> Iterator[dict[str, bool]]:
 
 
 def poses_header(
-    hand: HandModel, glove: Glove, *, fps: float, n_frames: int, source: str
+    hand: HandModel,
+    glove: Glove,
+    *,
+    fps: float,
+    n_frames: int,
+    source: str,
+    keypoints21: bool = False,
 ) -> dict[str, Any]:
-    """The ``poses.jsonl`` header of a recording."""
+    """The ``poses.jsonl`` header of a recording (``keypoints21``: frames carry them)."""
     return {
         "joint_names": list(hand.joint_names),
         "fps": fps,
@@ -105,6 +112,7 @@ def poses_header(
         "take": source,
         "hand": {"length_m": hand.dims.length_m, "breadth_m": hand.dims.breadth_m},
         "glove_dots": len(glove),
+        **({"keypoints21": keypoints21_header()} if keypoints21 else {}),
     }
 
 
@@ -119,6 +127,7 @@ def track_take(
     progress: bool = True,
     exports: bool = True,
     on_frame: Any = None,
+    keypoints21: bool = False,
 ) -> TrackSummary:
     """Track every frame of ``take`` into ``out_dir``.
 
@@ -141,6 +150,9 @@ def track_take(
     on_frame : callable, optional
         Called with ``(FrameResult, left_bgr, right_bgr)`` after each processed frame (for
         overlays or a live viewer); ``left_bgr`` is None for an unreadable frame.
+    keypoints21 : bool
+        Also write each pose as MediaPipe's / OpenPose's 21 hand keypoints
+        (``keypoints21_m`` in ``poses.jsonl`` and ``poses.npz``; :mod:`dotglove.keypoints`).
     """
     hand = hand or load_hand()
     glove = glove or load_glove()
@@ -153,7 +165,14 @@ def track_take(
     summary = TrackSummary(frames=take.n_frames)
     times: dict[str, list[float]] = {s: [] for s in STAGES}
     poses_path = out / "poses.jsonl"
-    header = poses_header(hand, glove, fps=take.fps, n_frames=take.n_frames, source=take.source)
+    header = poses_header(
+        hand,
+        glove,
+        fps=take.fps,
+        n_frames=take.n_frames,
+        source=take.source,
+        keypoints21=keypoints21,
+    )
     with PosesWriter(poses_path, header, resume=resume) as writer:
         start = writer.next_frame
         summary.resumed_from = start
@@ -178,7 +197,8 @@ def track_take(
                     for s in STAGES:
                         if s in result.ms:
                             times[s].append(result.ms[s])
-                writer.write(result.record())
+                record = result.record()
+                writer.write(with_keypoints21(record, hand) if keypoints21 else record)
                 summary.statuses[result.status] = summary.statuses.get(result.status, 0) + 1
                 if on_frame is not None:
                     on_frame(result, left, right)
