@@ -25,6 +25,9 @@ frames at the true pose (median, p95 over frames with a hand × 5 tips); 2D tip 
 the share of frames with a hand; median time per stereo frame [ms] on one core (the
 pipeline's ``process``; MediaPipe's ``Hands.process`` on both images, in its worker).
 
+``mediapipe_stereo.frames_with_hand_on_glove``: the share of frames in which MediaPipe
+finds a hand in the left image of the *gloved* take (why it gets the bare hand).
+
 A landmark is not our frame (:mod:`dotglove.keypoints`): ``mediapipe_stereo.tip_bias_mm``
 is the median offset of MediaPipe's triangulated tip from our tip frame in that frame's
 axes (``x`` flexion axis, ``y`` distal along the bone, ``z`` palmar) per digit, and
@@ -322,6 +325,7 @@ def rows(a: Acc, bias_tuning: np.ndarray | None) -> dict:
         mp["tip_mm_median_bias_removed"] = score(
             a["mp_stereo"] - shift, truth, None, a["truth_uv"], None
         )["tip_mm_median"]
+    mp["frames_with_hand_on_glove"] = round(float(a["mp_on_glove_hand"].mean()), 4)
     ratio = None
     if mp["tip_mm_median"] is not None and dg["tip_mm_median"]:
         ratio = round(mp["tip_mm_median"] / dg["tip_mm_median"], 1)
@@ -360,6 +364,8 @@ def run_pair(motion, seed, frames, hand, glove, worker, with_dotglove=True) -> d
         gloved = record(motion, frames, seed=seed, options=RenderOptions(seed=seed))
         if not np.array_equal(gloved.truth.q, q_true):
             raise SystemExit(f"peer_bench: {motion} seed {seed}: the two takes' poses differ")
+        on_glove = run_mediapipe(gloved, worker)["uv_left"]
+        out["mp_on_glove_hand"] = np.all(np.isfinite(on_glove), axis=(1, 2))
         kp, ms = run_dotglove(gloved, hand, glove)
         tips_est = kp[:, list(TIP_KEYPOINTS)].reshape(-1, 3)
         uv = np.full((len(tips_est), 2), np.nan)
