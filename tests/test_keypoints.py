@@ -147,6 +147,9 @@ def test_poses_writer_keypoints_lines(tmp_path, hand):
     assert records[0].keypoints21_m is None and records[1].keypoints21_m.shape == (21, 3)
     with pytest.raises(ResultFileError, match="keypoints21"):
         PosesWriter(path, {"joint_names": list(hand.joint_names)}, resume=True)
+    with PosesWriter(path, header, resume=True) as w:  # a resume rewrites what it keeps
+        assert w.next_frame == 2
+    assert [json.loads(line) for line in path.read_text().splitlines()] == lines
 
 
 def test_track_keypoints21(tmp_path, hand):
