@@ -179,3 +179,11 @@ def test_track_calibrate_and_live_run_without_the_renderer(tmp_path):
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "rig.yaml").exists()
+
+
+def test_every_package_is_installed():
+    import tomllib
+
+    doc = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    include = doc["tool"]["setuptools"]["packages"]["find"]["include"]
+    assert {p.rstrip("*") for p in include} >= set(PACKAGES)
