@@ -24,6 +24,9 @@ from capture.errors import RigError
 DEFAULT_SIZE = (640, 480)
 DEFAULT_HFOV_DEG = 60.0
 DEFAULT_BASELINE_M = 0.060
+#: Shortest baseline a rig may have [m]: below it depth is noise (and 0 is a unit slip).
+MIN_BASELINE_M = 0.001
+MAX_IMAGE_SIDE_PX = 100_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,10 +86,18 @@ class StereoRig:
                 raise RigError(f"{name} must have a last row (0, 0, 1), got {K[2].tolist()}")
         if not np.allclose(self.R @ self.R.T, np.eye(3), atol=1e-6) or np.linalg.det(self.R) < 0:
             raise RigError(f"R must be a rotation matrix, got {self.R.tolist()}")
-        size = tuple(self.image_size)
-        if len(size) != 2 or not all(isinstance(v, int | np.integer) and v > 0 for v in size):
+        if np.linalg.norm(self.T) < MIN_BASELINE_M:
             raise RigError(
-                f"image_size must be two positive integers (width, height), got {self.image_size!r}"
+                f"T is {self.T.tolist()} m: a baseline under {MIN_BASELINE_M * 1e3:g} mm cannot "
+                "triangulate (is T in metres? a calibration of two views of one camera?)"
+            )
+        size = tuple(self.image_size)
+        if len(size) != 2 or not all(
+            isinstance(v, int | np.integer) and 0 < v <= MAX_IMAGE_SIDE_PX for v in size
+        ):
+            raise RigError(
+                f"image_size must be two integers (width, height) in [1, {MAX_IMAGE_SIDE_PX}], "
+                f"got {self.image_size!r}"
             )
         object.__setattr__(self, "image_size", (int(size[0]), int(size[1])))
 
@@ -231,8 +242,10 @@ def load_rig(path: str | Path) -> StereoRig:
             raise RigError(f"{source}: {key} has {values[key].size} values, expected {n}")
     w, h = values["image_width"], values["image_height"]
     for key, v in (("image_width", w), ("image_height", h)):
-        if v != int(v) or v <= 0:
-            raise RigError(f"{source}: {key} must be a positive integer, got {v}")
+        if not (math.isfinite(v) and v == int(v) and 0 < v <= MAX_IMAGE_SIDE_PX):
+            raise RigError(
+                f"{source}: {key} must be an integer in [1, {MAX_IMAGE_SIDE_PX}], got {v}"
+            )
     try:
         return StereoRig(
             K_left=values["K1"].reshape(3, 3),
@@ -244,7 +257,7 @@ def load_rig(path: str | Path) -> StereoRig:
             image_size=(int(w), int(h)),
         )
     except RigError as exc:
-        key = {"K_left": "K1", "K_right": "K2", "R": "R"}
+        key = {"K_left": "K1", "K_right": "K2", "dist_left": "D1", "dist_right": "D2", "R": "R"}
         msg = str(exc)
         for field, k in key.items():
             if msg.startswith(field):

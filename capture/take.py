@@ -26,6 +26,9 @@ from __future__ import annotations
 
 import json
 import logging
+import math
+import zipfile
+import zlib
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -136,7 +139,7 @@ def load_truth(path: str | Path) -> Truth:
     try:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
         raise TakeError(f"truth file {str(path)!r} is not readable: {exc}") from exc
     keys = (
         "joint_names",
@@ -151,8 +154,14 @@ def load_truth(path: str | Path) -> Truth:
     missing = [k for k in keys if k not in data]
     if missing:
         raise TakeError(f"truth file {str(path)!r} lacks {missing}")
-    data["joint_names"] = tuple(data["joint_names"].tolist())
-    return Truth(**{k: data[k] for k in keys})
+    try:
+        data["joint_names"] = tuple(str(n) for n in np.atleast_1d(data["joint_names"]).tolist())
+    except TypeError as exc:
+        raise TakeError(f"truth file {str(path)!r}: joint_names is not a list of names") from exc
+    try:
+        return Truth(**{k: data[k] for k in keys})
+    except TakeError as exc:
+        raise TakeError(f"truth file {str(path)!r}: {exc}") from exc
 
 
 class _Source:
@@ -242,18 +251,68 @@ class Take:
         truth: Truth | None = None,
         meta: dict[str, Any] | None = None,
         source: str = "memory",
+        truth_path: Path | None = None,
     ) -> None:
         if len(left) != len(right):
             raise TakeError(f"take {source}: {len(left)} left frames but {len(right)} right frames")
         if len(left) == 0:
             raise TakeError(f"take {source} has no frames")
-        if truth is not None and truth.n_frames != len(left):
-            raise TakeError(f"take {source}: truth has {truth.n_frames} frames, images {len(left)}")
+        if not (isinstance(fps, int | float) and math.isfinite(fps) and 0 < fps <= 10_000):
+            raise TakeError(
+                f"take {source}: fps must be a frame rate in (0, 10000] Hz, got {fps!r}"
+            )
         self.rig, self._left, self._right = rig, left, right
         self.fps = float(fps)
-        self.truth = truth
         self.meta = dict(meta or {})
         self.source = source
+        self._truth: Truth | None = None
+        self._truth_path = truth_path
+        if truth is not None:
+            self._check_truth(truth)
+            self._truth = truth
+        self._check_image_size()
+
+    def _check_image_size(self) -> None:
+        """The rig's image size against the first readable frame: an error, not a status."""
+        w, h = self.rig.image_size
+        for name, src in (("left", self._left), ("right", self._right)):
+            try:
+                img = src.read(0)
+            except TakeError:
+                continue  # that frame will be marked unreadable
+            if getattr(img, "ndim", 0) < 2 or img.shape[:2] != (h, w):
+                got = f"{img.shape[1]}x{img.shape[0]}" if getattr(img, "ndim", 0) >= 2 else "?"
+                raise TakeError(
+                    f"take {self.source}: the rig is for {w}x{h} px images but the {name} "
+                    f"frames are {got} px; is rig.yaml the calibration of these cameras?"
+                )
+
+    def _check_truth(self, truth: Truth) -> None:
+        if truth.n_frames != self.n_frames:
+            raise TakeError(
+                f"take {self.source}: truth has {truth.n_frames} frames, images {self.n_frames}"
+            )
+
+    @property
+    def has_truth(self) -> bool:
+        """Whether the take comes with ground truth (not yet read: see :attr:`truth`)."""
+        return self._truth is not None or self._truth_path is not None
+
+    @property
+    def truth(self) -> Truth | None:
+        """The ground truth, read on first use (None without one).
+
+        Raises
+        ------
+        TakeError
+            If ``truth.npz`` is unreadable or does not fit the take. Tracking never reads
+            it, so a bad truth file stops only scoring.
+        """
+        if self._truth is None and self._truth_path is not None:
+            truth = load_truth(self._truth_path)
+            self._check_truth(truth)
+            self._truth = truth
+        return self._truth
 
     @classmethod
     def from_arrays(
@@ -303,6 +362,48 @@ class Take:
             yield self.frame(i)
 
 
+def _take_fps(meta: dict[str, Any], left: _Source, source: str) -> float:
+    """The frame rate: take.json's, else the video's, else 30 Hz (with a warning)."""
+    if "fps" in meta:
+        fps = meta["fps"]
+        if not (
+            isinstance(fps, int | float)
+            and not isinstance(fps, bool)
+            and math.isfinite(fps)
+            and 0 < fps <= 10_000
+        ):
+            raise TakeError(
+                f"take {source}: take.json fps must be a frame rate in (0, 10000] Hz, got {fps!r}"
+            )
+        return float(fps)
+    fps = float(getattr(left, "fps", 0.0) or 0.0)
+    if math.isfinite(fps) and 0 < fps <= 10_000:
+        return fps
+    log.warning("take %s: no frame rate in take.json or the video; assuming 30 Hz", source)
+    return 30.0
+
+
+def _check_meta(take: Take, meta: dict[str, Any], source: str) -> None:
+    """take.json's fields against the frames found (an error names the field)."""
+    version = meta.get("version", TAKE_VERSION)
+    if not (isinstance(version, int) and 1 <= version <= TAKE_VERSION):
+        raise TakeError(
+            f"take {source}: take.json version {version!r}; this dotglove reads version "
+            f"{TAKE_VERSION}"
+        )
+    layout = meta.get("layout")
+    if layout is not None and layout not in LAYOUTS:
+        raise TakeError(
+            f"take {source}: take.json layout must be one of {', '.join(LAYOUTS)}, got {layout!r}"
+        )
+    n = meta.get("n_frames")
+    if n is not None and (not isinstance(n, int) or isinstance(n, bool) or n != take.n_frames):
+        raise TakeError(
+            f"take {source}: take.json says n_frames {n!r} but the take has {take.n_frames} "
+            "frames (an incomplete copy?)"
+        )
+
+
 def read_take(path: str | Path) -> Take:
     """Open a take folder (any layout); frames are read lazily.
 
@@ -345,9 +446,11 @@ def read_take(path: str | Path) -> Take:
             f"take {source} has no frames (expected left/ and right/ PNG folders, "
             "left.mp4 and right.mp4, or stereo.mp4)"
         )
-    fps = meta.get("fps") or getattr(left, "fps", 0.0) or 30.0
-    truth = load_truth(root / "truth.npz") if (root / "truth.npz").is_file() else None
-    return Take(rig, left, right, float(fps), truth, meta, source)
+    fps = _take_fps(meta, left, source)
+    truth_path = root / "truth.npz" if (root / "truth.npz").is_file() else None
+    take = Take(rig, left, right, fps, None, meta, source, truth_path)
+    _check_meta(take, meta, source)
+    return take
 
 
 class TakeWriter:

@@ -1,7 +1,17 @@
-"""The ``dotglove`` command line.
+"""The ``dotglove`` command line, and its one error policy.
 
-Every user error ends as one line ``dotglove: error: …`` and exit status 2; an interrupted
-run exits with 130 after leaving its results valid.
+* A failure of the user's input or environment — a missing or malformed file, a value out
+  of range, a full disk, a permission, an output folder in use — is one line
+  ``dotglove: error: …`` on stderr and exit status 2 (``-v`` or ``DOTGLOVE_DEBUG=1`` adds
+  the traceback).
+* Any other exception is a bug: ``dotglove: internal error: …``, a request to report it,
+  the traceback, and exit status 70.
+* SIGINT or SIGTERM at any stage — start-up, tracking, exports — exits with 130 after
+  leaving the results valid (tracking stops after the frame in hand; an export being
+  written is discarded, never left half-written).
+
+Nothing heavy is imported at module level, so that an interrupt during start-up is
+handled like any other.
 """
 
 from __future__ import annotations
@@ -9,19 +19,59 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
+import os
+import signal
 import sys
+import traceback
 from collections.abc import Callable
 from contextlib import ExitStack
 from pathlib import Path
-from typing import Any
-
-from handmodel.errors import DotGloveError
+from typing import Any, NoReturn
 
 log = logging.getLogger("dotglove")
 
 Command = Callable[[argparse.Namespace], int]
 EXIT_USER_ERROR = 2
+EXIT_BUG = 70
 EXIT_INTERRUPTED = 130
+ISSUES = "the dotglove issue tracker"
+
+
+def _user_error(message: str) -> Exception:
+    from handmodel.errors import DotGloveError  # late: see the module docstring
+
+    return DotGloveError(message)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the project's one-line error (no usage block)."""
+
+    def error(self, message: str) -> NoReturn:
+        sys.stderr.write(f"dotglove: error: {message} (see {self.prog} --help)\n")
+        sys.exit(EXIT_USER_ERROR)
+
+
+def _number(kind: type, low: float | None, low_open: bool, what: str) -> Callable[[str], Any]:
+    def parse(text: str) -> Any:
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+        if isinstance(v, float) and not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+        if low is not None and (v <= low if low_open else v < low):
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+        return v
+
+    return parse
+
+
+positive_int = _number(int, 0, True, "a positive integer")
+count_int = _number(int, 0, False, "an integer >= 0")
+positive_float = _number(float, 0.0, True, "a positive number")
+nonneg_float = _number(float, 0.0, False, "a number >= 0")
+seed_int = _number(int, 0, False, "a seed (an integer >= 0)")
 
 
 def _out(doc: Any) -> None:
@@ -119,24 +169,31 @@ def _pipeline_options(args: argparse.Namespace) -> Any:
 def _cmd_track(args: argparse.Namespace) -> int:
     from capture import read_take
     from dotglove.offline import format_summary, track_take
+    from dotglove.outputs import OutputLock, atomic_path
 
     if args.live:
         from dotglove.live import run_live
 
         return run_live(args, _pipeline_options(args))
     if args.take is None:
-        raise DotGloveError("track needs a TAKE folder (or --live --camera ...)")
+        raise _user_error("track needs a TAKE folder (or --live --camera ...)")
+    if args.resume and args.overwrite:
+        raise _user_error("--resume and --overwrite contradict each other; choose one")
     from handmodel import load_glove, load_hand
 
     take = read_take(args.take)
+    glove = load_glove(args.glove)
     hand = load_hand()
+    options = _pipeline_options(args)
+    out = Path(args.out)
     with ExitStack() as stack:
+        stack.enter_context(OutputLock(out))  # before anything is written there
         on_frame = None
         if args.overlay:
             from dotglove.present import OverlayWriter
 
             writer = stack.enter_context(
-                OverlayWriter(args.out, hand, take.rig, args.overlay, take.fps)
+                OverlayWriter(out, hand, take.rig, args.overlay, take.fps, keep=args.resume)
             )
 
             def on_frame(result: Any, left: Any, _right: Any) -> None:
@@ -144,17 +201,21 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
         summary = track_take(
             take,
-            args.out,
-            options=_pipeline_options(args),
+            out,
+            options=options,
             resume=args.resume,
+            overwrite=args.overwrite,
             progress=not args.quiet,
             hand=hand,
-            glove=load_glove(args.glove),
+            glove=glove,
             on_frame=on_frame,
+            lock=False,
+            up=args.up,
         )
-    doc = summary.to_json()
+        doc = summary.to_json()
+        with atomic_path(out / "summary.json") as tmp:
+            tmp.write_text(json.dumps(doc, indent=2) + "\n")
     _out(format_summary(doc))
-    (Path(args.out) / "summary.json").write_text(json.dumps(doc, indent=2) + "\n")
     return EXIT_INTERRUPTED if summary.interrupted else 0
 
 
@@ -171,9 +232,11 @@ def _cmd_view(args: argparse.Namespace) -> int:
     from capture import load_rig, read_take
     from dotglove.evaluate import frame_truth
     from dotglove.formats import read_poses
+    from dotglove.outputs import check_output_file
     from dotglove.present import views_of_records, write_html
     from handmodel import load_glove, load_hand
 
+    check_output_file(args.html, "--html")
     result = Path(args.result)
     poses = result / "poses.jsonl" if result.is_dir() else result
     header, records = read_poses(poses)
@@ -182,17 +245,18 @@ def _cmd_view(args: argparse.Namespace) -> int:
     if args.take:
         take = read_take(args.take)
         rig = take.rig
-        if take.truth is not None:
+        if take.has_truth and args.color_mode == "correct":
             t = take.truth
-            truths = [frame_truth(t, f) for f in range(t.n_frames)]
-            q_truth = t.q
+            if t is not None:
+                truths = [frame_truth(t, f) for f in range(t.n_frames)]
+                q_truth = t.q
     elif args.rig:
         rig = load_rig(args.rig)
     if args.color_mode == "correct" and truths is None:
-        raise DotGloveError("--color-mode correct needs --take with a truth.npz")
+        raise _user_error("--color-mode correct needs --take with a truth.npz")
     views = views_of_records(records, glove, truths, q_truth, stride=args.stride)
     if not views:
-        raise DotGloveError(f"{poses} has no frame with a pose to show")
+        raise _user_error(f"{poses} has no frame with a pose to show")
     fps = float(header.get("fps") or 30.0) / args.stride
     path = write_html(args.html, hand, glove, views, rig, fps, color_mode=args.color_mode)
     _out(f"wrote {path} ({len(views)} frames); open it in a browser")
@@ -213,23 +277,27 @@ def _stereo_pair(paths: list[str], frame: int) -> tuple[Any, Any, Any]:
         imgs = [cv2.imread(p, cv2.IMREAD_COLOR) for p in paths]
         for p, img in zip(paths, imgs, strict=True):
             if img is None:
-                raise DotGloveError(f"cannot read image {p!r}")
+                raise _user_error(f"cannot read image {p!r}")
         return imgs[0], imgs[1], None
-    raise DotGloveError(f"a stereo pair is a take folder or two images, got {paths}")
+    raise _user_error(f"a stereo pair is a take folder or two images, got {paths}")
 
 
 def _cmd_enroll(args: argparse.Namespace) -> int:
     from capture import load_rig
     from dotglove.enroll import enroll
+    from dotglove.outputs import atomic_path, check_output_file
     from handmodel import glove_stats, load_hand, save_glove
 
+    check_output_file(args.out, "--out")
     pl, pr, rig_p = _stereo_pair(args.palm, args.frame)
     bl, br, rig_b = _stereo_pair(args.back, args.frame)
     rig = load_rig(args.rig) if args.rig else (rig_p or rig_b)
     if rig is None:
-        raise DotGloveError("enroll from image files needs --rig rig.yaml")
+        raise _user_error("enroll from image files needs --rig rig.yaml")
     glove, regs = enroll((pl, pr), (bl, br), rig, load_hand())
-    path = save_glove(glove, args.out)
+    with atomic_path(args.out) as tmp:
+        save_glove(glove, tmp)
+    path = Path(args.out)
     stats = glove_stats(glove)
     _out(
         f"enrolled {len(glove)} dots ({stats['palmar_dorsal'][0]} palm side, "
@@ -242,7 +310,10 @@ def _cmd_enroll(args: argparse.Namespace) -> int:
 def _cmd_eval(args: argparse.Namespace) -> int:
     from capture import load_truth
     from dotglove.offline import evaluate_result, format_summary
+    from dotglove.outputs import atomic_path, check_output_file
 
+    if args.json:
+        check_output_file(args.json, "--json")
     truth_path = Path(args.truth)
     take = None
     if truth_path.is_dir():
@@ -251,10 +322,13 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
         take = read_take(truth_path)
         truth_path = truth_path / "truth.npz"
+    if not truth_path.is_file():
+        raise _user_error(f"truth file {str(truth_path)!r} does not exist")
     scores = evaluate_result(args.result, load_truth(truth_path), take=take)
     _out(format_summary(scores))
     if args.json:
-        Path(args.json).write_text(json.dumps(scores, indent=2) + "\n")
+        with atomic_path(args.json) as tmp:
+            tmp.write_text(json.dumps(scores, indent=2) + "\n")
     else:
         _out(json.dumps(scores))
     return 0
@@ -278,11 +352,15 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         fix_k3=args.fix_k3,
         refine=args.refine,
     )
+    from dotglove.outputs import atomic_path, check_output_file
+
+    out = check_output_file(args.out, "--out")
+    if args.report and Path(args.report).is_file():
+        raise _user_error(f"--report {args.report!r} is a file; give a folder")
     calib = calibrate_stereo(iter_pairs(args.pairs, args.stride), board, options)
-    out = Path(args.out)
-    if out.parent and not out.parent.exists():
-        out.parent.mkdir(parents=True)
-    save_rig(calib.rig, out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out) as tmp:
+        save_rig(calib.rig, tmp)
     lines = [calib.report.summary(), f"wrote rig {out}"]
     if args.report:
         written = write_report(calib, board, args.report)
@@ -306,7 +384,11 @@ def _cmd_rig_check(args: argparse.Namespace) -> int:
 
     result = check_rig(read_take(args.take), _dots_of_image, max_frames=args.frames)
     if args.json:
-        sys.stdout.write(json.dumps(asdict(result)) + "\n")
+        doc = {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in asdict(result).items()
+        }
+        sys.stdout.write(json.dumps(doc, allow_nan=False) + "\n")
     else:
         sys.stdout.write(result.summary() + "\n")
     return 0 if result.ok else 1
@@ -324,12 +406,14 @@ def _register_calibration(sub: Any) -> None:
         "stereo.mp4), a side-by-side video, or two quoted globs: 'left/*.png' 'right/*.png'",
     )
     p.add_argument("--board", required=True, help="inner corners COLSxROWS, e.g. 9x6")
-    p.add_argument("--square-mm", type=float, required=True, help="side of a square [mm]")
+    p.add_argument("--square-mm", type=positive_float, required=True, help="side of a square [mm]")
     p.add_argument("--out", required=True, help="rig YAML to write")
-    p.add_argument("--min-pairs", type=int, default=10, help="fewest usable pairs (10)")
-    p.add_argument("--max-rms", type=float, default=1.0, help="largest RMS error [px] (1.0)")
+    p.add_argument("--min-pairs", type=positive_int, default=10, help="fewest usable pairs (10)")
+    p.add_argument(
+        "--max-rms", type=positive_float, default=1.0, help="largest RMS error [px] (1.0)"
+    )
     p.add_argument("--force", action="store_true", help="write even above --max-rms")
-    p.add_argument("--stride", type=int, default=1, help="use every K-th video frame (1)")
+    p.add_argument("--stride", type=positive_int, default=1, help="use every K-th video frame (1)")
     p.add_argument("--report", metavar="DIR", help="write report.json and PNG pictures here")
     p.add_argument("--fix-k3", action="store_true", help="hold the k3 distortion at zero")
     p.add_argument("--refine", action="store_true", help="refine intrinsics in the stereo step")
@@ -344,7 +428,7 @@ def _register_calibration(sub: Any) -> None:
     )
     c = rig_sub.add_parser("check", help=text, description=text)
     c.add_argument("take", metavar="TAKE", help="take folder")
-    c.add_argument("--frames", type=int, default=10, help="frames to examine (10)")
+    c.add_argument("--frames", type=positive_int, default=10, help="frames to examine (10)")
     c.add_argument("--json", action="store_true", help="print the result as JSON")
     c.set_defaults(func=_cmd_rig_check)
 
@@ -356,7 +440,7 @@ def _add(sub: Any, name: str, func: Command, help_text: str) -> argparse.Argumen
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="dotglove",
         description="Full 3D hand pose from a stereo pair and a glove of coloured dots.",
     )
@@ -371,19 +455,19 @@ def build_parser() -> argparse.ArgumentParser:
         sub, "demo", _cmd_demo, "render a short take, track it and show the result (the main job)"
     )
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_int, default=0)
     p.add_argument("--live", action="store_true", help="also show it in the live viewer")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
     p = _add(sub, "synth", _cmd_synth, "render a stereo take of the gloved hand with truth")
     p.add_argument("--motion", required=True, help="motion name (see synth.MOTIONS)")
-    p.add_argument("--frames", type=int, default=60, help="number of frames (default 60)")
+    p.add_argument("--frames", type=positive_int, default=60, help="number of frames (60)")
     p.add_argument("--out", required=True, help="take folder to write (new or empty)")
-    p.add_argument("--seed", type=int, default=0, help="seed of motion and image noise")
-    p.add_argument("--fps", type=float, default=30.0)
+    p.add_argument("--seed", type=seed_int, default=0, help="seed of motion and image noise")
+    p.add_argument("--fps", type=positive_float, default=30.0)
     p.add_argument("--layout", choices=("png", "video", "sbs"), default="png")
     p.add_argument("--background", choices=("black", "grey", "clutter"), default=None)
-    p.add_argument("--noise", type=float, default=None, help="sensor noise std [grey levels]")
+    p.add_argument("--noise", type=nonneg_float, default=None, help="sensor noise std [DN]")
     p.add_argument(
         "--camera",
         choices=("webcam", "machine-vision", "phone"),
@@ -392,7 +476,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--camera-quality",
-        type=int,
+        type=positive_int,
         default=None,
         metavar="Q",
         help="JPEG quality 1..100 (H.264: CRF = (100 - Q) * 0.51)",
@@ -401,7 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--camera-chroma", choices=("444", "422", "420"), default=None)
     p.add_argument(
         "--camera-wb",
-        type=float,
+        type=positive_float,
         nargs=3,
         default=None,
         metavar=("R", "G", "B"),
@@ -412,7 +496,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = _add(sub, "track", _cmd_track, "track a take (or a live stereo camera)")
     p.add_argument("take", nargs="?", help="take folder (PNG sequences, videos or SBS video)")
     p.add_argument("--out", default="out/track", help="output folder (default out/track)")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted run")
+    p.add_argument(
+        "--resume", action="store_true", help="continue an interrupted run of the same take"
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier result in --out")
+    p.add_argument(
+        "--up",
+        choices=("camera", "y"),
+        default="camera",
+        help="world frame of the C3D and BVH exports: the left camera's (y down, default) "
+        "or y up (x right, z toward the viewer)",
+    )
     p.add_argument("--glove", default=None, help="glove file (default: models/glove.json)")
     p.add_argument(
         "--overlay",
@@ -423,7 +517,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-kalman", action="store_true", help="fit every frame on its own")
     p.add_argument(
         "--dip-pip-prior",
-        type=float,
+        type=positive_float,
         default=None,
         metavar="DEG",
         help="soft DIP = 2/3 PIP coupling with this spread [deg] (off by default)",
@@ -458,7 +552,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--back", nargs="+", required=True, help="back-side pair, likewise")
     p.add_argument("--rig", default=None, help="rig YAML (default: the take's)")
-    p.add_argument("--frame", type=int, default=0, help="frame of a take to use (0)")
+    p.add_argument("--frame", type=count_int, default=0, help="frame of a take to use (0)")
     p.add_argument("--out", required=True, help="glove file to write (JSON)")
 
     p = _add(sub, "view", _cmd_view, "write a tracked result as a self-contained HTML replay")
@@ -467,7 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--take", default=None, help="the take (for the rig, truth ghost, colours)")
     p.add_argument("--rig", default=None, help="rig YAML, to draw the cameras (without --take)")
     p.add_argument("--color-mode", choices=("hue", "correct", "outlier"), default="hue")
-    p.add_argument("--stride", type=int, default=1, help="keep every K-th frame")
+    p.add_argument("--stride", type=positive_int, default=1, help="keep every K-th frame")
 
     from dotglove import pattern, study
 
@@ -482,27 +576,67 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.DEBUG if args.verbose else logging.WARNING,
-        format="%(levelname)s %(name)s: %(message)s",
-    )
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 0
-    from capture import CaptureError
-    from identify import IdentifyError
+def _user_error_types() -> tuple[type[BaseException], ...]:
+    """Exceptions that are the user's input or environment, not a bug."""
+    types: list[type[BaseException]] = [OSError, MemoryError]
+    for module, name in (
+        ("handmodel.errors", "DotGloveError"),
+        ("capture.errors", "CaptureError"),
+        ("identify._errors", "IdentifyError"),
+    ):
+        mod = sys.modules.get(module)  # imported already if one of its errors was raised
+        if mod is not None:
+            types.append(getattr(mod, name))
+    return tuple(types)
 
+
+def _describe(exc: BaseException) -> str:
+    if isinstance(exc, MemoryError):
+        return "out of memory"
+    if isinstance(exc, OSError) and exc.strerror:
+        where = f": {str(exc.filename)!r}" if exc.filename else ""
+        return f"{exc.strerror}{where}"
+    return str(exc) or type(exc).__name__
+
+
+def _raise_interrupt(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one command; returns the exit status (see the module docstring)."""
+    old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    debug = os.environ.get("DOTGLOVE_DEBUG", "").strip() not in ("", "0")
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        debug = debug or args.verbose
+        logging.basicConfig(
+            level=logging.DEBUG if args.verbose else logging.WARNING,
+            format="%(levelname)s %(name)s: %(message)s",
+        )
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return 0
         return int(args.func(args))
-    except (DotGloveError, IdentifyError, CaptureError) as exc:
-        sys.stderr.write(f"dotglove: error: {exc}\n")
-        return EXIT_USER_ERROR
     except KeyboardInterrupt:
         sys.stderr.write("dotglove: interrupted\n")
         return EXIT_INTERRUPTED
+    except Exception as exc:
+        if isinstance(exc, _user_error_types()):
+            sys.stderr.write(f"dotglove: error: {_describe(exc)}\n")
+            if debug:
+                traceback.print_exc(file=sys.stderr)
+            return EXIT_USER_ERROR
+        sys.stderr.write(
+            f"dotglove: internal error: {type(exc).__name__}: {exc}\n"
+            f"This is a bug in dotglove; please report it ({ISSUES}) with the command you ran "
+            "and this traceback:\n"
+        )
+        traceback.print_exc(file=sys.stderr)
+        return EXIT_BUG
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":

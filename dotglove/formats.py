@@ -1,4 +1,4 @@
-"""Result files: ``poses.jsonl`` (written as it goes), NPZ, C3D and BVH exports.
+"""The result file ``poses.jsonl``: written as it goes, read back as a stream.
 
 ``poses.jsonl``
     Line 1 is a header object (``"format": "dotglove-poses"``, ``version``, ``joint_names``,
@@ -22,21 +22,17 @@
 
 from __future__ import annotations
 
-import itertools
 import json
 import logging
 import os
-import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, BinaryIO, TextIO
 
 import numpy as np
-import pinocchio as pin
-from scipy.spatial.transform import Rotation
 
-from handmodel import DotGloveError, HandModel
+from handmodel import DotGloveError
 
 log = logging.getLogger(__name__)
 
@@ -108,17 +104,28 @@ class PoseRecord:
         }
 
     @classmethod
-    def from_json(cls, doc: dict[str, Any]) -> PoseRecord:
+    def from_json(cls, doc: dict[str, Any], nq: int | None = None) -> PoseRecord:
+        """A record from its JSON object; ``ValueError`` names what is wrong."""
+        if not isinstance(doc, dict):
+            raise ValueError(f"a frame is a JSON object, got {type(doc).__name__}")
+        frame = doc["frame"]
+        if not (isinstance(frame, int) and frame >= 0):
+            raise ValueError(f"frame must be a non-negative integer, got {frame!r}")
         dots = np.asarray(doc.get("dots") or np.zeros((0, 4)), dtype=float).reshape(-1, 4)
         q = doc.get("q")
+        if q is not None:
+            q = np.asarray(q, dtype=float)
+            if q.ndim != 1 or (nq is not None and q.size != nq) or not np.all(np.isfinite(q)):
+                raise ValueError(f"q must be {nq or 'N'} finite numbers or null")
+        rms = doc.get("rms_mm")
         return cls(
-            frame=int(doc["frame"]),
+            frame=frame,
             time_s=float(doc["time_s"]),
             status=str(doc["status"]),
-            q=None if q is None else np.asarray(q, dtype=float),
+            q=q,
             dots=dots,
-            outliers=np.asarray(doc.get("outliers", []), dtype=np.int64),
-            rms_mm=doc.get("rms_mm"),
+            outliers=np.asarray(doc.get("outliers", []), dtype=np.int64).reshape(-1),
+            rms_mm=None if rms is None else float(rms),
             message=str(doc.get("message", "")),
             digits=doc.get("digits"),
         )
@@ -131,22 +138,43 @@ def _r(a: Iterable[float], digits: int = 7) -> list[float]:
 class PosesWriter:
     """Append frames to ``poses.jsonl``, one flushed line each.
 
-    Use as a context manager. With ``resume=True`` an existing file is kept (its header
-    must match) and :attr:`next_frame` says where to continue.
+    Use as a context manager. With ``resume=True`` an existing file is continued: its
+    header must describe the same run (``header["run"]``, the run fingerprint: take,
+    options, glove, hand, software), it may not hold more frames than the take, and a torn
+    last line is cut off; the finished lines are never rewritten. :attr:`next_frame` says
+    where to continue.
     """
 
     def __init__(self, path: str | Path, header: dict[str, Any], resume: bool = False) -> None:
         self.path = Path(path)
         self.next_frame = 0
-        existing: list[PoseRecord] = []
+        if self.path.is_dir():
+            raise ResultFileError(f"{str(self.path)!r} is a folder, not a poses file")
         if resume and self.path.is_file():
-            old_header, existing = read_poses(self.path)
-            if old_header.get("joint_names") != header.get("joint_names"):
-                raise ResultFileError(f"cannot resume {self.path}: it was written for other joints")
-            self.next_frame = existing[-1].frame + 1 if existing else 0
-            # Rewrite without a torn last line, so appending continues cleanly.
-            self._rewrite(old_header, existing)
+            scan = scan_poses(self.path)
+            _check_same_run(self.path, scan.header, header)
+            n_take = header.get("n_frames")
+            if isinstance(n_take, int) and n_take >= 0 and scan.n_frames > n_take:
+                raise ResultFileError(
+                    f"cannot resume {str(self.path)!r}: it holds {scan.n_frames} frames but "
+                    f"the take has {n_take}"
+                )
+            self.next_frame = scan.n_frames
+            if scan.torn_bytes:
+                log.warning(
+                    "%s: cutting off a torn last line (%d bytes) before resuming",
+                    self.path,
+                    scan.torn_bytes,
+                )
+                try:
+                    os.truncate(self.path, scan.end_offset)
+                except OSError as exc:
+                    raise ResultFileError(
+                        f"cannot resume {str(self.path)!r}: {exc.strerror}"
+                    ) from exc
             self._fh: TextIO = self._open("a")
+            if scan.missing_newline:
+                self._fh.write("\n")
         else:
             self._fh = self._open("w")
             self._line(
@@ -160,17 +188,12 @@ class PosesWriter:
         except OSError as exc:
             raise ResultFileError(f"cannot write {str(self.path)!r}: {exc.strerror}") from exc
 
-    def _rewrite(self, header: dict[str, Any], records: Sequence[PoseRecord]) -> None:
-        tmp = self.path.with_suffix(".jsonl.tmp")
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(json.dumps(header) + "\n")
-            for rec in records:
-                fh.write(json.dumps(rec.to_json()) + "\n")
-        os.replace(tmp, self.path)
-
     def _line(self, doc: dict[str, Any]) -> None:
-        self._fh.write(json.dumps(doc, allow_nan=False) + "\n")
-        self._fh.flush()
+        try:
+            self._fh.write(json.dumps(doc, allow_nan=False) + "\n")
+            self._fh.flush()
+        except OSError as exc:
+            raise ResultFileError(f"cannot write {str(self.path)!r}: {exc.strerror}") from exc
 
     def write(self, record: PoseRecord) -> None:
         """Append one frame; frames must come in order without gaps."""
@@ -182,7 +205,10 @@ class PosesWriter:
         self.next_frame += 1
 
     def close(self) -> None:
-        self._fh.close()
+        try:
+            self._fh.close()
+        except OSError as exc:
+            raise ResultFileError(f"cannot write {str(self.path)!r}: {exc.strerror}") from exc
 
     def __enter__(self) -> PosesWriter:
         return self
@@ -191,35 +217,177 @@ class PosesWriter:
         self.close()
 
 
+def _check_same_run(path: Path, old: dict[str, Any], new: dict[str, Any]) -> None:
+    """Refuse to append to a file another run wrote (its run fingerprint differs)."""
+    where = f"cannot resume {str(path)!r}"
+    if old.get("joint_names") != new.get("joint_names"):
+        raise ResultFileError(f"{where}: it was written for other joints")
+    if "run" not in new:
+        return
+    if not isinstance(old.get("run"), dict):
+        raise ResultFileError(
+            f"{where}: it has no run fingerprint (an older dotglove wrote it), so it cannot "
+            "be told apart from another run; track into another --out or pass --overwrite"
+        )
+    differ = sorted(k for k in new["run"] if old["run"].get(k) != new["run"][k])
+    if differ:
+        was, now = old["run"], new["run"]
+        detail = "; ".join(f"{k}: {was.get(k)!r} then, {now[k]!r} now" for k in differ)
+        raise ResultFileError(
+            f"{where}: it was tracked with another {', '.join(differ)} ({detail}); track "
+            "into another --out or pass --overwrite to start over"
+        )
+
+
+@dataclass(frozen=True)
+class PosesScan:
+    """What :func:`scan_poses` found: the header, the frame count and where they end.
+
+    Attributes
+    ----------
+    header : dict
+    n_frames : int
+        Finished frames (complete, valid lines).
+    end_offset : int
+        Byte offset just after the last finished line.
+    torn_bytes : int
+        Bytes after it (a torn last line), 0 when the file ends cleanly.
+    missing_newline : bool
+        The last finished line lacks its newline (the write was cut right before it).
+    """
+
+    header: dict[str, Any]
+    n_frames: int
+    end_offset: int
+    torn_bytes: int
+    missing_newline: bool = False
+
+
+class _PosesReader:
+    """Line-by-line reader of ``poses.jsonl``: validates as it streams, never holds it all."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.name = repr(str(self.path))
+        if self.path.is_dir():
+            raise ResultFileError(f"{self.name} is a folder, not a poses.jsonl file")
+        if not self.path.is_file():
+            raise ResultFileError(f"{self.name} does not exist")
+        try:
+            self._fh: BinaryIO = open(self.path, "rb")  # closed in close()
+        except OSError as exc:
+            raise ResultFileError(f"cannot read {self.name}: {exc.strerror}") from exc
+        first = self._fh.readline()
+        if not first.strip():
+            self.close()
+            raise ResultFileError(f"{self.name} is empty")
+        try:
+            header = json.loads(first.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            self.close()
+            raise ResultFileError(
+                f"{self.name} is not a {POSES_FORMAT} file: its first line is not JSON"
+            ) from exc
+        if (
+            not isinstance(header, dict)
+            or header.get("format") != POSES_FORMAT
+            or header.get("version") != POSES_VERSION
+        ):
+            self.close()
+            raise ResultFileError(
+                f"{self.name} is not a {POSES_FORMAT} file of version {POSES_VERSION}"
+            )
+        names = header.get("joint_names")
+        if not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
+            self.close()
+            raise ResultFileError(f"{self.name}: the header's joint_names is not a list of names")
+        self.header: dict[str, Any] = header
+        self.nq = 7 + len(names)
+        self.end_offset = len(first)
+        self.torn_bytes = 0
+        self.n_frames = 0
+        self.missing_newline = not first.endswith(b"\n")
+
+    def records(self, parse: bool = True) -> Iterator[PoseRecord | None]:
+        """Each finished frame in order (None for each when ``parse`` is False)."""
+        fh, lineno = self._fh, 1
+        line = fh.readline()
+        while line:
+            lineno += 1
+            nxt = fh.readline()
+            try:
+                doc = json.loads(line.decode("utf-8"))
+                rec = PoseRecord.from_json(doc, self.nq)
+            except (
+                UnicodeDecodeError,
+                json.JSONDecodeError,
+                KeyError,
+                TypeError,
+                ValueError,
+            ) as exc:
+                if not nxt:  # the last line: torn by a kill during the write
+                    log.warning("%s: ignoring a torn last line (%s)", self.path, exc)
+                    self.torn_bytes = len(line)
+                    return
+                raise ResultFileError(f"{self.name}: line {lineno} is malformed: {exc}") from exc
+            if rec.frame != self.n_frames:
+                what = "starts at" if self.n_frames == 0 else f"after frame {self.n_frames - 1} has"
+                raise ResultFileError(
+                    f"{self.name}: line {lineno} {what} frame {rec.frame}; frames must run "
+                    "0, 1, 2, … without gaps"
+                )
+            self.n_frames += 1
+            self.end_offset += len(line)
+            # Only the newline lost (a kill right before it): the frame itself is whole.
+            self.missing_newline = not line.endswith(b"\n")
+            yield rec if parse else None
+            line = nxt
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def scan_poses(path: str | Path) -> PosesScan:
+    """Validate ``poses.jsonl`` line by line without keeping it: header, count, end."""
+    reader = _PosesReader(path)
+    try:
+        for _ in reader.records(parse=True):
+            pass
+    finally:
+        reader.close()
+    return PosesScan(
+        reader.header,
+        reader.n_frames,
+        reader.end_offset,
+        reader.torn_bytes,
+        reader.missing_newline,
+    )
+
+
+def iter_poses(path: str | Path) -> tuple[dict[str, Any], Iterator[PoseRecord]]:
+    """``(header, records)`` with the records read lazily, one line at a time.
+
+    Memory stays flat for any length. Raises :class:`ResultFileError` for a file that is
+    not a poses file, a malformed line (the line is named) or frames out of order; a torn
+    last line is dropped with a warning.
+    """
+    reader = _PosesReader(path)
+
+    def gen() -> Iterator[PoseRecord]:
+        try:
+            for rec in reader.records():
+                if rec is not None:
+                    yield rec
+        finally:
+            reader.close()
+
+    return reader.header, gen()
+
+
 def read_poses(path: str | Path) -> tuple[dict[str, Any], list[PoseRecord]]:
     """Read ``poses.jsonl``: (header, records). A torn last line is dropped with a warning."""
-    path = Path(path)
-    if not path.is_file():
-        raise ResultFileError(f"{str(path)!r} does not exist")
-    lines = path.read_text(encoding="utf-8").splitlines()
-    if not lines:
-        raise ResultFileError(f"{str(path)!r} is empty")
-    try:
-        header = json.loads(lines[0])
-    except json.JSONDecodeError as exc:
-        raise ResultFileError(f"{str(path)!r}: the header line is not JSON") from exc
-    if header.get("format") != POSES_FORMAT or header.get("version") != POSES_VERSION:
-        raise ResultFileError(
-            f"{str(path)!r} is not a {POSES_FORMAT} file of version {POSES_VERSION}"
-        )
-    records = []
-    for k, line in enumerate(lines[1:], start=2):
-        try:
-            records.append(PoseRecord.from_json(json.loads(line)))
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-            if k == len(lines):
-                log.warning("%s: ignoring a torn last line (%s)", path, exc)
-                break
-            raise ResultFileError(f"{str(path)!r}: line {k} is malformed: {exc}") from exc
-    for a, b in itertools.pairwise(records):
-        if b.frame != a.frame + 1:
-            raise ResultFileError(f"{str(path)!r}: frame {b.frame} follows frame {a.frame}")
-    return header, records
+    header, records = iter_poses(path)
+    return header, list(records)
 
 
 def poses_arrays(records: Sequence[PoseRecord], nq: int) -> dict[str, np.ndarray]:
@@ -237,234 +405,25 @@ def poses_arrays(records: Sequence[PoseRecord], nq: int) -> dict[str, np.ndarray
     }
 
 
-def labelled_dot_tracks(records: Sequence[PoseRecord], ids: np.ndarray) -> np.ndarray:
-    """(F, M, 3) positions [m] of each glove dot per frame, NaN where not labelled."""
-    index = {int(i): k for k, i in enumerate(ids)}
-    out = np.full((len(records), len(ids), 3), np.nan)
-    for f, rec in enumerate(records):
-        for d in rec.dots:
-            k = index.get(int(d[0]))
-            if k is not None:
-                out[f, k] = d[1:]
+def dot_index(ids: np.ndarray) -> dict[int, int]:
+    return {int(i): k for k, i in enumerate(np.asarray(ids))}
+
+
+def labelled_dots(rec: PoseRecord, index: dict[int, int], m: int) -> np.ndarray:
+    """(M, 3) position [m] of each glove dot in one frame, NaN where not labelled."""
+    out = np.full((m, 3), np.nan)
+    for d in rec.dots:
+        k = index.get(int(d[0]))
+        if k is not None:
+            out[k] = d[1:]
     return out
 
 
-def export_npz(
-    path: str | Path, header: dict[str, Any], records: Sequence[PoseRecord], ids: np.ndarray
-) -> Path:
-    """Arrays of a tracked take: q, status, time, RMS, and labelled dots (F, M, 3)."""
-    nq = 7 + len(header["joint_names"])
-    arrays = poses_arrays(records, nq)
-    np.savez_compressed(
-        path,
-        joint_names=np.array(header["joint_names"]),
-        dot_ids=np.asarray(ids),
-        dots_xyz_cam_m=labelled_dot_tracks(records, ids),
-        **arrays,
-    )
-    return Path(path)
-
-
-def export_c3d(
-    path: str | Path, records: Sequence[PoseRecord], ids: np.ndarray, fps: float
-) -> Path:
-    """Labelled dots as C3D markers (``D0000`` … by glove id, mm, NaN when unseen)."""
-    import ezc3d
-
-    tracks = labelled_dot_tracks(records, ids) * 1000.0
-    c3d = ezc3d.c3d()
-    c3d["parameters"]["POINT"]["RATE"]["value"] = [float(fps)]
-    c3d["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]
-    c3d["parameters"]["POINT"]["LABELS"]["value"] = tuple(f"D{int(i):04d}" for i in ids)
-    pts = np.ones((4, len(ids), len(records)))
-    pts[:3] = np.transpose(tracks, (2, 1, 0))
-    pts[:, np.isnan(pts[:3]).any(axis=0)] = np.nan
-    c3d["data"]["points"] = pts
-    c3d.write(str(path))
-    return Path(path)
-
-
-# -- BVH ---------------------------------------------------------------------------------
-_EULER = "ZXY"  # BVH channel order Zrotation Xrotation Yrotation (intrinsic)
-
-
-def export_bvh(path: str | Path, hand: HandModel, q: np.ndarray, fps: float) -> Path:
-    """The skeleton animation as BVH (mm, degrees, ZXY Euler channels).
-
-    One BVH joint per Pinocchio joint, with the joint's fixed placement folded into its
-    rotation channels; fingertips are End Sites. Frames without a pose (NaN rows) repeat
-    the last pose (BVH has no gaps), or the rest pose before the first.
-    """
-    model = hand.model
-    q = np.atleast_2d(np.asarray(q, dtype=float))
-    children: dict[int, list[int]] = {j: [] for j in range(model.njoints)}
-    for j in range(2, model.njoints):
-        children[model.parents[j]].append(j)
-    tips = {
-        model.frames[hand.frame_id(t)].parentJoint: t
-        for t in ("thumb_tip", "index_tip", "middle_tip", "ring_tip", "little_tip")
-    }
-    lines = ["HIERARCHY"]
-
-    def emit(j: int, depth: int) -> None:
-        pad = "  " * depth
-        off = model.jointPlacements[j].translation * 1000.0
-        head = "ROOT" if j == 1 else "JOINT"
-        lines.append(f"{pad}{head} {model.names[j]}")
-        lines.append(f"{pad}{{")
-        lines.append(f"{pad}  OFFSET {off[0]:.6f} {off[1]:.6f} {off[2]:.6f}")
-        if j == 1:
-            lines.append(
-                f"{pad}  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"
-            )
-        else:
-            lines.append(f"{pad}  CHANNELS 3 Zrotation Xrotation Yrotation")
-        for c in children[j]:
-            emit(c, depth + 1)
-        if j in tips:
-            t = model.frames[hand.frame_id(tips[j])].placement.translation * 1000.0
-            lines.append(f"{pad}  End Site")
-            lines.append(f"{pad}  {{")
-            lines.append(f"{pad}    OFFSET {t[0]:.6f} {t[1]:.6f} {t[2]:.6f}")
-            lines.append(f"{pad}  }}")
-        lines.append(f"{pad}}}")
-
-    emit(1, 0)
-    lines += ["MOTION", f"Frames: {len(q)}", f"Frame Time: {1.0 / fps:.6f}"]
-    data = model.createData()
-    last = hand.rest_q()
-    for row in q:
-        if np.all(np.isfinite(row)):
-            last = row
-        pin.forwardKinematics(model, data, last)
-        values: list[float] = []
-        for j in _bvh_order(children):
-            M = data.liMi[j]
-            if j == 1:
-                values += list(M.translation * 1000.0)
-            with warnings.catch_warnings():
-                # At ±90° the ZXY split is not unique; scipy's choice still reproduces R.
-                warnings.filterwarnings("ignore", "Gimbal lock detected", UserWarning)
-                euler = Rotation.from_matrix(M.rotation).as_euler(_EULER, degrees=True)
-            values += list(euler)
-        lines.append(" ".join(f"{v:.6f}" for v in values))
-    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return Path(path)
-
-
-def _bvh_order(children: dict[int, list[int]]) -> list[int]:
-    order: list[int] = []
-
-    def walk(j: int) -> None:
-        order.append(j)
-        for c in children[j]:
-            walk(c)
-
-    walk(1)
-    return order
-
-
-@dataclass(frozen=True)
-class Bvh:
-    """A parsed BVH file: joint names, parents, offsets [file units], channels, motion."""
-
-    names: tuple[str, ...]
-    parents: tuple[int, ...]
-    offsets: np.ndarray
-    channels: tuple[tuple[str, ...], ...]
-    end_sites: dict[int, np.ndarray]
-    frame_time_s: float
-    motion: np.ndarray
-
-    def world_positions(self, frame: int) -> np.ndarray:
-        """(J, 3) joint positions of one frame, in file units."""
-        R_w: list[np.ndarray] = []
-        p_w: list[np.ndarray] = []
-        col = 0
-        row = self.motion[frame]
-        for j, chans in enumerate(self.channels):
-            vals = row[col : col + len(chans)]
-            col += len(chans)
-            t = self.offsets[j].copy()
-            rot = [(c[0], v) for c, v in zip(chans, vals, strict=True) if c.endswith("rotation")]
-            for c, v in zip(chans, vals, strict=True):
-                if c.endswith("position"):
-                    t["XYZ".index(c[0])] += v
-            R = Rotation.from_euler(
-                "".join(a for a, _ in rot), [v for _, v in rot], degrees=True
-            ).as_matrix()
-            if self.parents[j] < 0:
-                R_w.append(R)
-                p_w.append(t)
-            else:
-                pr, pp = R_w[self.parents[j]], p_w[self.parents[j]]
-                R_w.append(pr @ R)
-                p_w.append(pp + pr @ t)
-        return np.array(p_w)
-
-
-def read_bvh(path: str | Path) -> Bvh:
-    """Parse a BVH file (enough of the format for the files :func:`export_bvh` writes)."""
-    tokens = Path(path).read_text(encoding="utf-8").split()
-    names: list[str] = []
-    parents: list[int] = []
-    offsets: list[list[float]] = []
-    channels: list[tuple[str, ...]] = []
-    ends: dict[int, np.ndarray] = {}
-    stack: list[int] = []
-    i = 0
-    in_end = False
-    try:
-        while tokens[i] != "MOTION":
-            tok = tokens[i]
-            if tok in ("ROOT", "JOINT"):
-                names.append(tokens[i + 1])
-                parents.append(stack[-1] if stack else -1)
-                i += 2
-            elif tok == "End":
-                in_end = True
-                i += 2
-            elif tok == "{":
-                if not in_end:
-                    stack.append(len(names) - 1)
-                i += 1
-            elif tok == "}":
-                if in_end:
-                    in_end = False
-                else:
-                    stack.pop()
-                i += 1
-            elif tok == "OFFSET":
-                off = [float(x) for x in tokens[i + 1 : i + 4]]
-                if in_end:
-                    ends[len(names) - 1] = np.array(off)
-                else:
-                    offsets.append(off)
-                i += 4
-            elif tok == "CHANNELS":
-                n = int(tokens[i + 1])
-                channels.append(tuple(tokens[i + 2 : i + 2 + n]))
-                i += 2 + n
-            else:
-                i += 1
-        n_frames = int(tokens[i + 2])
-        frame_time = float(tokens[i + 5])
-        values = np.array([float(x) for x in tokens[i + 6 :]])
-    except (IndexError, ValueError) as exc:
-        raise ResultFileError(f"{str(path)!r} is not a BVH file this reader understands") from exc
-    width = sum(len(c) for c in channels)
-    if values.size != n_frames * width:
-        raise ResultFileError(
-            f"{str(path)!r}: motion has {values.size} values, expected {n_frames} × {width}"
-        )
-    return Bvh(
-        tuple(names),
-        tuple(parents),
-        np.array(offsets),
-        tuple(channels),
-        ends,
-        frame_time,
-        values.reshape(n_frames, width),
+def labelled_dot_tracks(records: Sequence[PoseRecord], ids: np.ndarray) -> np.ndarray:
+    """(F, M, 3) positions [m] of each glove dot per frame, NaN where not labelled."""
+    index = dot_index(ids)
+    return np.stack([labelled_dots(r, index, len(ids)) for r in records]).reshape(
+        len(records), len(ids), 3
     )
 
 
@@ -477,16 +436,16 @@ def angle_between_quats_deg(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
 __all__ = [
     "POSES_FORMAT",
     "POSES_VERSION",
-    "Bvh",
     "PoseRecord",
+    "PosesScan",
     "PosesWriter",
     "ResultFileError",
     "angle_between_quats_deg",
-    "export_bvh",
-    "export_c3d",
-    "export_npz",
+    "dot_index",
+    "iter_poses",
     "labelled_dot_tracks",
+    "labelled_dots",
     "poses_arrays",
-    "read_bvh",
     "read_poses",
+    "scan_poses",
 ]

@@ -1,18 +1,23 @@
 """Offline tracking of a take: every frame through the pipeline, results on disk as they come.
 
-``track_take`` writes ``poses.jsonl`` one flushed line per input frame (an unreadable frame
-gets its own line with status ``unreadable``), stops cleanly on SIGINT/SIGTERM after the
-frame in hand, can resume an interrupted run, and at the end writes the exports (NPZ, C3D,
-BVH). ``evaluate_result`` scores a result against a take's truth.
+``track_take`` holds the output folder's lock (:class:`dotglove.outputs.OutputLock`: one
+writer at a time), writes ``poses.jsonl`` one flushed line per input frame (an unreadable
+frame gets its own line with status ``unreadable``), stops cleanly on SIGINT/SIGTERM after
+the frame in hand, can resume an interrupted run of the same take, options, glove, hand
+and software (the run fingerprint in the header), and at the end streams the exports
+(NPZ, C3D, BVH) from the finished file, each written whole or not at all.
+``evaluate_result`` scores a result against a take's truth.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import math
 import signal
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +25,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+import dotglove
 from capture import Take, TakeError, Truth
 from dotglove.evaluate import (
     count_detected,
@@ -28,16 +34,9 @@ from dotglove.evaluate import (
     identification_scores,
     pose_errors,
 )
-from dotglove.formats import (
-    PoseRecord,
-    PosesWriter,
-    ResultFileError,
-    export_bvh,
-    export_c3d,
-    export_npz,
-    poses_arrays,
-    read_poses,
-)
+from dotglove.exports import BvhStream, C3dStream, NpzStream
+from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, iter_poses, poses_arrays
+from dotglove.outputs import OutputLock, atomic_path, digest
 from dotglove.pipeline import STAGES, Pipeline, PipelineOptions
 from handmodel import Glove, HandModel, load_glove, load_hand
 
@@ -94,11 +93,77 @@ def stop_on_signals() -> Iterator[dict[str, bool]]:
             signal.signal(s, h)
 
 
-def poses_header(
-    hand: HandModel, glove: Glove, *, fps: float, n_frames: int, source: str
-) -> dict[str, Any]:
-    """The ``poses.jsonl`` header of a recording."""
+class _Median:
+    """Median of a stream of positive numbers in flat memory (log bins of 0.5 %)."""
+
+    _STEP = math.log(1.005)
+
+    def __init__(self) -> None:
+        self.bins: dict[int, int] = {}
+        self.n = 0
+
+    def add(self, x: float) -> None:
+        k = round(math.log(max(x, 1e-6)) / self._STEP)
+        self.bins[k] = self.bins.get(k, 0) + 1
+        self.n += 1
+
+    def value(self) -> float:
+        seen = 0
+        for k in sorted(self.bins):
+            seen += self.bins[k]
+            if 2 * seen >= self.n:
+                return math.exp(k * self._STEP)
+        return math.nan
+
+
+def take_identity(take: Take) -> str:
+    """Digest of what makes a take this take: rig, metadata, length, rate, first frame."""
+    rig = take.rig
+    parts: list[Any] = [
+        take.n_frames,
+        take.fps,
+        {k: v for k, v in take.meta.items() if k != "source_path"},
+    ]
+    for a in (rig.K_left, rig.dist_left, rig.K_right, rig.dist_right, rig.R, rig.T):
+        parts.append(np.asarray(a, dtype=np.float64).tobytes())
+    try:
+        left, right = take.frame(0)
+        parts += [left.tobytes(), right.tobytes()]
+    except TakeError:
+        parts.append("frame 0 unreadable")
+    return digest(*parts)
+
+
+def run_fingerprint(
+    take: Take, options: PipelineOptions, hand: HandModel, glove: Glove
+) -> dict[str, str]:
+    """What ``--resume`` must find unchanged: take, options, glove, hand and software."""
+    g = glove
     return {
+        "take": take_identity(take),
+        "options": digest(dataclasses.asdict(options)),
+        "glove": digest(
+            *(a.tobytes() for a in (g.ids, g.hue_index, g.link, g.side, g.p_link_m, g.n_link)),
+            g.weights.tobytes(),
+        ),
+        "hand": digest(
+            hand.dims.length_m, hand.dims.breadth_m, list(hand.joint_names), hand.lower.tobytes()
+        ),
+        "software": f"dotglove {dotglove.__version__}",
+    }
+
+
+def poses_header(
+    hand: HandModel,
+    glove: Glove,
+    *,
+    fps: float,
+    n_frames: int,
+    source: str,
+    run: dict[str, str] | None = None,
+) -> dict[str, Any]:
+    """The ``poses.jsonl`` header of a recording (``run``: :func:`run_fingerprint`)."""
+    doc: dict[str, Any] = {
         "joint_names": list(hand.joint_names),
         "fps": fps,
         "n_frames": n_frames,
@@ -106,6 +171,9 @@ def poses_header(
         "hand": {"length_m": hand.dims.length_m, "breadth_m": hand.dims.breadth_m},
         "glove_dots": len(glove),
     }
+    if run is not None:
+        doc["run"] = run
+    return doc
 
 
 def track_take(
@@ -116,9 +184,12 @@ def track_take(
     hand: HandModel | None = None,
     glove: Glove | None = None,
     resume: bool = False,
+    overwrite: bool = True,
     progress: bool = True,
     exports: bool = True,
     on_frame: Any = None,
+    lock: bool = True,
+    up: str = "camera",
 ) -> TrackSummary:
     """Track every frame of ``take`` into ``out_dir``.
 
@@ -132,8 +203,12 @@ def track_take(
     hand, glove : optional
         Default: the committed ones.
     resume : bool
-        Continue an interrupted ``poses.jsonl`` instead of starting over; the track is
-        re-initialised at the first new frame.
+        Continue an interrupted ``poses.jsonl`` of the same run (take, options, glove,
+        hand and software: else :class:`ResultFileError`) instead of starting over; the
+        track is re-initialised at the first new frame. Finished lines are never
+        rewritten: resuming a complete file leaves its bytes as they are.
+    overwrite : bool
+        Without ``resume``, replace an existing ``poses.jsonl``; False refuses instead.
     progress : bool
         Show a tqdm progress bar on stderr.
     exports : bool
@@ -141,19 +216,61 @@ def track_take(
     on_frame : callable, optional
         Called with ``(FrameResult, left_bgr, right_bgr)`` after each processed frame (for
         overlays or a live viewer); ``left_bgr`` is None for an unreadable frame.
+    lock : bool
+        Hold the output folder's lock (False when the caller already holds it).
+    up : {"camera", "y"}
+        World frame of the C3D and BVH exports (:data:`dotglove.exports.UP_FRAMES`).
     """
     hand = hand or load_hand()
     glove = glove or load_glove()
+    options = options or PipelineOptions()
     out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ResultFileError(f"cannot create output folder {str(out)!r}: {exc.strerror}") from exc
+    with ExitStack() as stack:
+        if lock:
+            stack.enter_context(OutputLock(out))
+        else:
+            try:
+                out.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise ResultFileError(
+                    f"cannot create output folder {str(out)!r}: {exc.strerror}"
+                ) from exc
+        summary = _track_locked(
+            take, out, options, hand, glove, resume, overwrite, progress, exports, on_frame, up
+        )
+    return summary
+
+
+def _track_locked(
+    take: Take,
+    out: Path,
+    options: PipelineOptions,
+    hand: HandModel,
+    glove: Glove,
+    resume: bool,
+    overwrite: bool,
+    progress: bool,
+    exports: bool,
+    on_frame: Any,
+    up: str,
+) -> TrackSummary:
+    poses_path = out / "poses.jsonl"
+    if poses_path.exists() and not resume and not overwrite:
+        raise ResultFileError(
+            f"{str(out)!r} already holds a poses.jsonl; pass --resume to continue that run "
+            "or --overwrite to start over"
+        )
     pipeline = Pipeline(take.rig, hand=hand, glove=glove, options=options, fps=take.fps)
     summary = TrackSummary(frames=take.n_frames)
-    times: dict[str, list[float]] = {s: [] for s in STAGES}
-    poses_path = out / "poses.jsonl"
-    header = poses_header(hand, glove, fps=take.fps, n_frames=take.n_frames, source=take.source)
+    times = {s: _Median() for s in STAGES}
+    header = poses_header(
+        hand,
+        glove,
+        fps=take.fps,
+        n_frames=take.n_frames,
+        source=take.source,
+        run=run_fingerprint(take, options, hand, glove),
+    )
     with PosesWriter(poses_path, header, resume=resume) as writer:
         start = writer.next_frame
         summary.resumed_from = start
@@ -177,9 +294,8 @@ def track_take(
                     summary.processed += 1
                     for s in STAGES:
                         if s in result.ms:
-                            times[s].append(result.ms[s])
+                            times[s].add(result.ms[s])
                 writer.write(result.record())
-                summary.statuses[result.status] = summary.statuses.get(result.status, 0) + 1
                 if on_frame is not None:
                     on_frame(result, left, right)
                 bar.update(1)
@@ -187,18 +303,77 @@ def track_take(
                     summary.interrupted = i + 1 < take.n_frames
                     break
         bar.close()
-    summary.ms_per_stage = {s: round(float(np.median(v)), 3) for s, v in times.items() if v}
+    summary.ms_per_stage = {s: round(m.value(), 3) for s, m in times.items() if m.n}
     summary.outputs["poses"] = str(poses_path)
-    if summary.interrupted or not (exports or take.truth is not None):
+    if summary.interrupted:
+        summary.statuses = _status_counts(poses_path)
         return summary
-    # Read the finished file back once: it is the record of the run (a resumed run's
-    # earlier frames included).
-    header, records = read_poses(poses_path)
-    if exports:
-        summary.outputs.update(write_exports(out, hand, glove, take.fps, header, records))
-    if take.truth is not None:
-        summary.scores = evaluate_records(records, take.truth, hand, glove)
+    # The finished file is the record of the run (a resumed run's earlier frames
+    # included): the exports and the scores stream from it.
+    outputs, summary.statuses = finish_exports(
+        out, hand, glove, take.fps, poses_path, take.n_frames, exports, up
+    )
+    summary.outputs.update(outputs)
+    if take.has_truth:
+        try:
+            truth = take.truth
+        except TakeError as exc:
+            log.warning("not scoring: %s", exc)
+        else:
+            if truth is not None:
+                _, records = iter_poses(poses_path)
+                summary.scores = evaluate_records(list(records), truth, hand, glove)
     return summary
+
+
+def _status_counts(poses_path: Path) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    _, records = iter_poses(poses_path)
+    for rec in records:
+        counts[rec.status] = counts.get(rec.status, 0) + 1
+    return counts
+
+
+def finish_exports(
+    out: Path,
+    hand: HandModel,
+    glove: Glove,
+    fps: float,
+    poses_path: Path,
+    n_frames: int,
+    exports: bool = True,
+    up: str = "camera",
+) -> tuple[dict[str, str], dict[str, int]]:
+    """NPZ, C3D and BVH of a finished ``poses.jsonl``, streamed in one pass.
+
+    Each is written under a temporary name and renamed when complete. Returns the written
+    paths and the status counts of the whole file.
+    """
+    counts: dict[str, int] = {}
+    header, records = iter_poses(poses_path)
+    if not exports:
+        for rec in records:
+            counts[rec.status] = counts.get(rec.status, 0) + 1
+        return {}, counts
+    n = int(n_frames)
+    paths = {"npz": out / "poses.npz", "c3d": out / "dots.c3d", "bvh": out / "hand.bvh"}
+    with ExitStack() as stack:
+        tmp = {k: stack.enter_context(atomic_path(p)) for k, p in paths.items()}
+        npz_fh = stack.enter_context(open(tmp["npz"], "wb"))
+        c3d_fh = stack.enter_context(open(tmp["c3d"], "wb"))
+        bvh_fh = stack.enter_context(open(tmp["bvh"], "w", encoding="utf-8"))
+        npz = NpzStream(npz_fh, header, glove.ids, n)
+        c3d = C3dStream(c3d_fh, glove.ids, fps, n, up)
+        bvh = BvhStream(bvh_fh, hand, fps, n, up)
+        for rec in records:
+            counts[rec.status] = counts.get(rec.status, 0) + 1
+            npz.add(rec)
+            c3d.add(rec)
+            bvh.add(rec.q)
+        npz.close()
+        c3d.close()
+        bvh.close()
+    return {k: str(p) for k, p in paths.items()}, counts
 
 
 def write_exports(
@@ -209,7 +384,9 @@ def write_exports(
     header: dict[str, Any],
     records: list[PoseRecord],
 ) -> dict[str, str]:
-    """NPZ, C3D and BVH of a finished ``poses.jsonl`` (its header and records)."""
+    """NPZ, C3D and BVH of records held in memory (see :func:`finish_exports`)."""
+    from dotglove.exports import export_bvh, export_c3d, export_npz
+
     q = poses_arrays(records, hand.nq)["q"]
     return {
         "npz": str(export_npz(out / "poses.npz", header, records, glove.ids)),
@@ -280,7 +457,8 @@ def evaluate_result(
     path = Path(result)
     if path.is_dir():
         path = path / "poses.jsonl"
-    _, records = read_poses(path)
+    _, stream = iter_poses(path)
+    records = list(stream)
     detected = detected_per_frame(take) if take is not None else None
     return evaluate_records(records, truth, hand or load_hand(), glove or load_glove(), detected)
 
@@ -342,4 +520,13 @@ def format_summary(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["TrackSummary", "evaluate_result", "format_summary", "track_take", "write_exports"]
+__all__ = [
+    "TrackSummary",
+    "evaluate_result",
+    "finish_exports",
+    "format_summary",
+    "poses_header",
+    "run_fingerprint",
+    "track_take",
+    "write_exports",
+]

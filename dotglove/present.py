@@ -6,6 +6,8 @@ Glue between the application's results (:class:`~dotglove.pipeline.FrameResult`,
 
 from __future__ import annotations
 
+import logging
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -18,6 +20,8 @@ from dotglove.pipeline import FrameResult
 from handmodel import Glove, HandModel
 from identify import StereoCameras
 from viewer import CameraView, FrameView, ViewerError, draw_overlay, export_html
+
+log = logging.getLogger(__name__)
 
 
 def _correct(labels: np.ndarray, xyz: np.ndarray, truth: FrameTruth | None) -> np.ndarray | None:
@@ -127,11 +131,46 @@ def overlay(
     )
 
 
+#: Overlay video codecs, best first: H.264, then VP9 (both play in browsers), then MPEG-4
+#: Part 2 (which browsers do not play), as OpenCV's FFmpeg offers them. OpenCV's wheels
+#: ship FFmpeg without an H.264 encoder; VP9 is there, at about 35 ms a 640×480 frame.
+VIDEO_CODECS = ("avc1", "vp09", "mp4v")
+_codec_cache: dict[tuple[int, int], str] = {}
+
+
+def video_codec(size: tuple[int, int], fps: float = 30.0) -> str:
+    """The first of :data:`VIDEO_CODECS` that OpenCV can encode here (probed once)."""
+    if size in _codec_cache:
+        return _codec_cache[size]
+    import tempfile
+
+    level = cv2.getLogLevel()
+    cv2.setLogLevel(0)  # silent: probing a missing encoder logs errors
+    try:
+        with tempfile.TemporaryDirectory(prefix="dotglove-codec-") as tmp:
+            for codec in VIDEO_CODECS:
+                w = cv2.VideoWriter(
+                    str(Path(tmp) / "probe.mp4"), cv2.VideoWriter_fourcc(*codec), fps, size
+                )
+                ok = w.isOpened()
+                w.release()
+                if ok:
+                    _codec_cache[size] = codec
+                    return codec
+    finally:
+        cv2.setLogLevel(level)
+    raise ViewerError("OpenCV can encode none of the video codecs " + ", ".join(VIDEO_CODECS))
+
+
 class OverlayWriter:
     """Stream overlay frames to ``overlay.mp4`` or to ``overlay/NNNNNN.png`` as they come.
 
     Use as a context manager; :meth:`add` takes each result with its left image (frames
-    without an image, like unreadable ones, are skipped).
+    without an image, like unreadable ones, are skipped). The video is H.264 or VP9 where
+    OpenCV can encode them (:func:`video_codec`), else MPEG-4; it is written under a
+    temporary name and renamed when closed. With ``keep`` (a resumed run) the frames of an
+    existing ``overlay.mp4`` are copied first, so the overlay keeps the frames from before
+    the resume (re-encoded); PNG overlays of earlier frames simply stay.
     """
 
     def __init__(
@@ -141,15 +180,46 @@ class OverlayWriter:
         rig: StereoCameras,
         kind: str = "video",
         fps: float = 30.0,
+        keep: bool = False,
     ) -> None:
         if kind not in ("video", "png"):
             raise ViewerError(f"overlay kind must be 'video' or 'png', got {kind!r}")
         self.hand, self.rig, self.kind, self.fps = hand, rig, kind, float(fps)
         out = Path(out_dir)
         self.path = out / ("overlay.mp4" if kind == "video" else "overlay")
+        self._tmp = out / f".overlay.{os.getpid()}.partial.mp4"
         (self.path if kind == "png" else out).mkdir(parents=True, exist_ok=True)
         self._video: cv2.VideoWriter | None = None
+        self.keep = keep
         self.count = 0
+        self.kept = 0
+        self.codec = ""
+
+    def _open_video(self, w: int, h: int) -> cv2.VideoWriter:
+        self.codec = video_codec((w, h), self.fps)
+        video = cv2.VideoWriter(
+            str(self._tmp), cv2.VideoWriter_fourcc(*self.codec), self.fps, (w, h)
+        )
+        if not video.isOpened():
+            raise ViewerError(f"OpenCV cannot write the video {str(self.path)!r}")
+        if self.keep and self.path.is_file():
+            cap = cv2.VideoCapture(str(self.path))
+            while cap.isOpened():
+                ok, img = cap.read()
+                if not ok or img is None:
+                    break
+                if img.shape[:2] == (h, w):
+                    video.write(img)
+                    self.kept += 1
+            cap.release()
+            log.info("overlay: kept %d frames from before the resume", self.kept)
+            if self.kept == 0:
+                log.warning(
+                    "overlay: %s from before the resume is unreadable; the overlay starts "
+                    "at the resumed frame",
+                    self.path,
+                )
+        return video
 
     def add(self, result: FrameResult, left_bgr: np.ndarray | None) -> np.ndarray | None:
         """Draw and write one frame; returns the overlay image (None without an image)."""
@@ -157,15 +227,12 @@ class OverlayWriter:
             return None
         img = overlay(left_bgr, result, self.hand, self.rig)
         if self.kind == "png":
-            cv2.imwrite(str(self.path / f"{result.frame:06d}.png"), img)
+            if not cv2.imwrite(str(self.path / f"{result.frame:06d}.png"), img):
+                raise ViewerError(f"cannot write {str(self.path / f'{result.frame:06d}.png')!r}")
         else:
             if self._video is None:
                 h, w = img.shape[:2]
-                self._video = cv2.VideoWriter(
-                    str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h)
-                )
-                if not self._video.isOpened():
-                    raise ViewerError(f"OpenCV cannot write the video {str(self.path)!r}")
+                self._video = self._open_video(w, h)
             self._video.write(img)
         self.count += 1
         return img
@@ -174,6 +241,7 @@ class OverlayWriter:
         if self._video is not None:
             self._video.release()
             self._video = None
+            os.replace(self._tmp, self.path)
 
     def __enter__(self) -> OverlayWriter:
         return self

@@ -9,16 +9,8 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from dotglove.formats import (
-    PoseRecord,
-    PosesWriter,
-    ResultFileError,
-    export_bvh,
-    export_c3d,
-    export_npz,
-    read_bvh,
-    read_poses,
-)
+from dotglove.exports import export_bvh, export_c3d, export_npz, read_bvh
+from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, read_poses
 
 
 def random_q(hand, rng):
