@@ -1,12 +1,19 @@
-"""Long-run benchmark: track ≥ 3000 rendered frames and watch memory.
+"""Long-run benchmark: peak memory of tracking *and* exports, 3 000 against 30 000 frames.
 
-Renders a long random smooth motion with ``synth`` frame by frame (streamed, never held in
-memory), tracks every frame with the full pipeline, writes ``poses.jsonl`` as the CLI does,
-and samples the process's resident memory at frame 100 and at the end. Pinned to one core.
-Last line: one JSON object with ``frames``, ``rss_mb_at_100``, ``rss_mb_at_end``, ``fps``
-(pipeline only) and the status counts.
+A take of 30 000 rendered frames would take hours to render, so the benchmark renders a
+short clip once (``--cycle`` frames of the ``random`` motion, seed from ``TEST_SEEDS``,
+written as a PNG take) and plays it back and forth (ping-pong: 0 … K−1, K−2 … 1, 0 …),
+so the motion stays continuous, for as many frames as asked. Each length runs in a fresh
+child process pinned to one core, through ``dotglove.offline.track_take`` exactly as
+``dotglove track`` runs it: every frame through the pipeline into ``poses.jsonl``, then
+the NPZ, C3D and BVH exports streamed from that file. The child reports its peak
+resident memory (``VmHWM``, which covers tracking and exports), its resident memory at
+frame 100 and at the end of tracking, the frame rate (pipeline only) and statuses.
 
-Usage: ``python benchmarks/longrun_bench.py [--frames 3000] [--out DIR]``
+Last line: one JSON object with ``rss_mb_peak_3000``, ``rss_mb_peak_30000`` (peak RSS
+[MB] of the whole run, tracking and exports), their ratio, and per length the details.
+
+Usage: ``python benchmarks/longrun_bench.py [--frames 3000 30000] [--cycle 300]``
 """
 
 from __future__ import annotations
@@ -14,80 +21,123 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
+import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from capture import StereoRig
-from dotglove.formats import PosesWriter, read_poses
-from dotglove.offline import poses_header
-from dotglove.pipeline import Pipeline
-from handmodel import load_glove, load_hand
-from synth import Renderer, RenderOptions, motion_q
+from benchmarks.seeds import TEST_SEEDS
 
 
-def rss_mb() -> float:
-    """Current resident set size [MB] (from /proc, falling back to the peak)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+def _status_mb(key: str) -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(key + ":"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+class PingPong(Sequence):
+    """``n`` frames read lazily from ``files``, played back and forth."""
+
+    def __init__(self, files: list[Path], n: int) -> None:
+        self.files, self.n = files, n
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i):  # type: ignore[override]
+        import cv2
+
+        k = len(self.files)
+        j = i % (2 * k - 2)
+        img = cv2.imread(str(self.files[j if j < k else 2 * k - 2 - j]), cv2.IMREAD_COLOR)
+        return img
+
+
+def child(n: int, take_dir: Path, out: Path) -> dict:
+    from capture import Take, load_rig
+    from dotglove.offline import track_take
+
+    rig = load_rig(take_dir / "rig.yaml")
+    left = sorted((take_dir / "left").glob("*.png"))
+    right = sorted((take_dir / "right").glob("*.png"))
+    take = Take.from_arrays(rig, PingPong(left, n), PingPong(right, n), 30.0)
+    rss: dict[str, float] = {}
+
+    def on_frame(result, _left, _right) -> None:
+        if result.frame + 1 in (100, n):
+            rss[f"at_{result.frame + 1}"] = _status_mb("VmRSS")
+
+    t0 = time.perf_counter()
+    summary = track_take(take, out, progress=False, on_frame=on_frame)
+    wall = time.perf_counter() - t0
+    sizes = {p.name: round(p.stat().st_size / 2**20, 1) for p in out.iterdir() if p.is_file()}
+    return {
+        "frames": n,
+        "rss_mb_peak": round(_status_mb("VmHWM"), 1),
+        "rss_mb_at_100": round(rss.get("at_100", float("nan")), 1),
+        "rss_mb_end_of_tracking": round(rss.get(f"at_{n}", float("nan")), 1),
+        "rss_mb_after_exports": round(_status_mb("VmRSS"), 1),
+        "fps": round(summary.fps, 1),
+        "wall_s": round(wall, 1),
+        "statuses": summary.statuses,
+        "files_mb": sizes,
+    }
+
+
+def render_cycle(folder: Path, k: int, seed: int) -> None:
+    from capture import write_take
+    from synth import record
+
+    take = record("random", k, seed=seed)
+    write_take(folder, take.iter_frames(), take.rig, take.fps)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--frames", type=int, default=3000)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default=None, help="folder for poses.jsonl (default: a temp dir)")
+    ap.add_argument("--frames", type=int, nargs="+", default=[3000, 30000])
+    ap.add_argument("--cycle", type=int, default=300, help="rendered frames played back")
+    ap.add_argument("--seed", type=int, default=TEST_SEEDS[0])
+    ap.add_argument("--work", default=None, help="scratch folder (default: a temp dir)")
+    ap.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--take", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--out", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity") and len(os.sched_getaffinity(0)) > 1:
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, unless taskset chose
-    hand, glove, rig = load_hand(), load_glove(), StereoRig.default()
-    q_all = motion_q("random", args.frames, seed=args.seed, hand=hand, rig=rig)
-    renderer = Renderer(hand, glove, rig, RenderOptions(seed=args.seed))
-    pipeline = Pipeline(rig, hand=hand, glove=glove)
-    out = Path(args.out or tempfile.mkdtemp(prefix="dotglove-longrun-"))
-    header = poses_header(hand, glove, fps=30.0, n_frames=args.frames, source="synth random")
-    statuses: dict[str, int] = {}
-    wall = 0.0
-    rss_100 = None
-    with PosesWriter(out / "poses.jsonl", header) as writer:
-        for i, q in enumerate(q_all):
-            frame = renderer.render(q, frame_index=i)
-            t0 = time.perf_counter()
-            res = pipeline.process(frame.left_bgr, frame.right_bgr, frame=i, time_s=i / 30.0)
-            wall += time.perf_counter() - t0
-            writer.write(res.record())
-            statuses[res.status] = statuses.get(res.status, 0) + 1
-            if i + 1 == 100:
-                rss_100 = rss_mb()
-            if (i + 1) % 500 == 0:
-                print(
-                    f"frame {i + 1}: rss {rss_mb():.0f} MB, {(i + 1) / wall:.1f} fps",
-                    file=sys.stderr,
-                )
-    renderer.close()
-    rss_end = rss_mb()  # before reading the result back, which holds it all in memory
-    _, records = read_poses(out / "poses.jsonl")
-    print(
-        json.dumps(
-            {
-                "frames": len(records),
-                "rss_mb_at_100": round(rss_100 or float("nan"), 1),
-                "rss_mb_at_end": round(rss_end, 1),
-                "fps": round(args.frames / wall, 1),
-                "statuses": statuses,
-                "poses_jsonl_mb": round((out / "poses.jsonl").stat().st_size / 2**20, 1),
-            }
+    if args.child is not None:
+        print(json.dumps(child(args.child, Path(args.take), Path(args.out))))
+        return
+    work = Path(args.work or tempfile.mkdtemp(prefix="dotglove-longrun-"))
+    take_dir = work / "cycle"
+    if not (take_dir / "rig.yaml").is_file():
+        render_cycle(take_dir, args.cycle, args.seed)
+    runs = {}
+    for n in args.frames:
+        out = work / f"out_{n}"
+        argv = ["--child", str(n), "--take", str(take_dir), "--out", str(out)]
+        done = subprocess.run(
+            [sys.executable, __file__, *argv],
+            capture_output=True,
+            text=True,
+            check=False,
         )
-    )
+        if done.returncode != 0:
+            sys.stderr.write(done.stderr)
+            raise SystemExit(f"the {n}-frame run failed with exit status {done.returncode}")
+        runs[n] = json.loads(done.stdout.strip().splitlines()[-1])
+        print(json.dumps(runs[n]), file=sys.stderr)
+    doc = {f"rss_mb_peak_{n}": r["rss_mb_peak"] for n, r in runs.items()}
+    peaks = [r["rss_mb_peak"] for r in runs.values()]
+    doc["peak_ratio"] = round(max(peaks) / min(peaks), 3)
+    doc["cycle_frames"] = args.cycle
+    doc["seed"] = args.seed
+    doc["runs"] = {str(n): r for n, r in runs.items()}
+    print(json.dumps(doc))
 
 
 if __name__ == "__main__":
