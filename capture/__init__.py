@@ -10,7 +10,14 @@ recording format and its ground truth), :mod:`capture.devices` (live cameras),
 :mod:`capture.rigcheck` (a take's epipolar health check).
 """
 
-from capture.boards import BoardSpec, StereoImages, detect_board, iter_pairs
+from capture.boards import (
+    BoardSpec,
+    StereoImages,
+    detect_board,
+    detect_pair,
+    iter_pairs,
+    orient_like,
+)
 from capture.calibrate import Calibration, CalibrationOptions, calibrate_stereo, write_report
 from capture.devices import StereoCamera
 from capture.errors import CalibrationError, CameraError, CaptureError, RigError, TakeError
@@ -49,10 +56,12 @@ __all__ = [
     "calibrate_stereo",
     "check_rig",
     "detect_board",
+    "detect_pair",
     "epipolar_matches",
     "iter_pairs",
     "load_rig",
     "load_truth",
+    "orient_like",
     "read_take",
     "save_rig",
     "save_truth",

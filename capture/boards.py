@@ -96,9 +96,10 @@ def detect_board(image_bgr: np.ndarray, board: BoardSpec) -> np.ndarray | None:
 
     Uses ``cv2.findChessboardCorners`` and ``cv2.cornerSubPix`` (on rendered boards
     ``findChessboardCornersSB`` was less accurate, about 0.1 px against 0.05 px, and
-    slower). The corners are ordered so that the
-    first is the upper-left one in the image, which keeps the order of a left and a right
-    view of the same board the same.
+    slower). Of the two orders 180° apart that a board's corners can come in, the one
+    whose first corner is nearer the image's top-left is returned: a convention for one
+    image only, ambiguous when both ends are about as near. For a stereo pair use
+    :func:`detect_pair`, which makes both views agree by construction.
 
     Parameters
     ----------
@@ -120,9 +121,56 @@ def detect_board(image_bgr: np.ndarray, board: BoardSpec) -> np.ndarray | None:
     half = int(np.clip(spacing / 3.0, 2, 11))
     corners = cv2.cornerSubPix(grey, corners, (half, half), (-1, -1), _SUBPIX_CRITERIA)
     c = corners.reshape(-1, 2).astype(np.float32)
-    if (c[-1] - c[0]).sum() < 0:
-        c = c[::-1].copy()
+    if np.linalg.norm(c[-1]) < np.linalg.norm(c[0]):  # a convention: first near top-left
+        c = np.ascontiguousarray(c[::-1])
     return c
+
+
+def orient_like(reference_px: np.ndarray, corners_px: np.ndarray) -> np.ndarray:
+    """``corners_px`` in the corner order of ``reference_px`` (the same board, another view).
+
+    OpenCV returns a board's corners in one of two orders, 180° apart (a board with
+    different row and column counts has no other symmetry). Two views of a stereo rig see
+    the board turned nearly alike, so the right order is the one whose corners, centred,
+    lie close to the reference's; the other is their point reflection, about twice the
+    board's spread away. This holds for any turn of the board in the image (a sign test
+    on one image's corners flips unstably when the board's diagonal is near the image's
+    anti-diagonal) as long as the cameras are rolled less than 90° against each other.
+
+    Parameters
+    ----------
+    reference_px, corners_px : (N, 2) float
+        Corners of the same board in two images [px].
+
+    Returns
+    -------
+    (N, 2) float32
+        ``corners_px`` or its reverse.
+    """
+    a = np.asarray(reference_px, dtype=np.float64)
+    b = np.asarray(corners_px, dtype=np.float64)
+    if a.shape != b.shape:
+        raise CalibrationError(f"corner lists differ in shape: {a.shape} and {b.shape}")
+    a, b_c = a - a.mean(axis=0), b - b.mean(axis=0)
+    same = np.linalg.norm(b_c - a, axis=1).sum()
+    flipped = np.linalg.norm(b_c[::-1] - a, axis=1).sum()
+    out = corners_px if same <= flipped else corners_px[::-1]
+    return np.ascontiguousarray(out, dtype=np.float32)
+
+
+def detect_pair(
+    left_bgr: np.ndarray, right_bgr: np.ndarray, board: BoardSpec
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Corners of the board in both images of a pair, in the same order by construction.
+
+    The left corners come as :func:`detect_board` orders them (each camera's own
+    calibration does not care which); the right ones follow the left's order
+    (:func:`orient_like`). Either is None where the board is not found.
+    """
+    cl, cr = detect_board(left_bgr, board), detect_board(right_bgr, board)
+    if cl is not None and cr is not None:
+        cr = orient_like(cl, cr)
+    return cl, cr
 
 
 # --------------------------------------------------------------------------- pairs

@@ -21,7 +21,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from capture.boards import BoardSpec, StereoImages, detect_board
+from capture.boards import BoardSpec, StereoImages, detect_pair
 from capture.errors import CalibrationError
 from capture.rig import StereoRig
 
@@ -185,6 +185,12 @@ class Calibration:
         The pair of lowest error.
     corners_left_px, corners_right_px : (cols*rows, 2) float32
         Detected corners of ``preview`` [px].
+    worst : StereoImages
+        The pair of largest error, drawn in the report too.
+    worst_left_px, worst_right_px : (cols*rows, 2) float32
+        Its corners [px].
+    preview_error, worst_error : ViewError
+        The two pairs' errors after stereo calibration.
     """
 
     rig: StereoRig
@@ -192,6 +198,11 @@ class Calibration:
     preview: StereoImages
     corners_left_px: np.ndarray
     corners_right_px: np.ndarray
+    worst: StereoImages
+    worst_left_px: np.ndarray
+    worst_right_px: np.ndarray
+    preview_error: ViewError
+    worst_error: ViewError
 
 
 def _list_failed(failed: Sequence[tuple[str, str]], limit: int = 12) -> str:
@@ -208,6 +219,8 @@ class _Detections:
     n_pairs: int = 0
     left: list[np.ndarray] = field(default_factory=list)
     right: list[np.ndarray] = field(default_factory=list)
+    left_names: list[str] = field(default_factory=list)
+    right_names: list[str] = field(default_factory=list)
     both: list[tuple[str, np.ndarray, np.ndarray]] = field(default_factory=list)
     failed: list[tuple[str, str]] = field(default_factory=list)
     images: dict[str, StereoImages] = field(default_factory=dict)
@@ -231,11 +244,13 @@ def _detect_all(pairs: Iterable[StereoImages], board: BoardSpec) -> _Detections:
                 f"{d.size[0]}x{d.size[1]} px; calibrate one resolution at a time"
             )
         d.n_pairs += 1
-        cl, cr = detect_board(pair.left, board), detect_board(pair.right, board)
+        cl, cr = detect_pair(pair.left, pair.right, board)
         if cl is not None:
             d.left.append(cl)
+            d.left_names.append(pair.name)
         if cr is not None:
             d.right.append(cr)
+            d.right_names.append(pair.name)
         if cl is not None and cr is not None:
             d.both.append((pair.name, cl, cr))
             d.images[pair.name] = pair
@@ -319,11 +334,19 @@ def calibrate_stereo(
     flags = cv2.CALIB_FIX_K3 if opt.fix_k3 else 0
 
     intr = {}
-    for cam, corners in (("left", d.left), ("right", d.right)):
-        rms, K, D, _, _ = cv2.calibrateCamera(
+    per_image: dict[str, list[tuple[str, float]]] = {}
+    for cam, corners, image_names in (
+        ("left", d.left, d.left_names),
+        ("right", d.right, d.right_names),
+    ):
+        rms, K, D, _, _, _, _, errs = cv2.calibrateCameraExtended(
             [obj] * len(corners), corners, size, None, None, flags=flags
         )
         intr[cam] = (float(rms), K, D.reshape(-1)[:5])
+        per_image[cam] = sorted(
+            zip(image_names, np.asarray(errs).reshape(-1).tolist(), strict=True),
+            key=lambda t: -t[1],
+        )
         log.info("%s camera: %d views, RMS %.3f px", cam, len(corners), rms)
 
     names = [n for n, _, _ in d.both]
@@ -354,11 +377,7 @@ def calibrate_stereo(
     forced = worst_rms > opt.max_rms_px
     if forced and not opt.force:
         raise CalibrationError(
-            f"RMS reprojection error {worst_rms:.3f} px (left {rms_left:.3f}, right "
-            f"{rms_right:.3f}, stereo {float(rms):.3f}) is above --max-rms "
-            f"{opt.max_rms_px:g} px; worst pairs: "
-            + ", ".join(f"{v.name} ({v.worst_px:.2f} px)" for v in ranked[:5])
-            + "; remove them (blur, motion, unsynchronised frames) or pass --force"
+            _refusal(rms_left, rms_right, float(rms), opt.max_rms_px, per_image, ranked)
         )
     rvec, _ = cv2.Rodrigues(rig.R)
     report = CalibrationReport(
@@ -381,27 +400,85 @@ def calibrate_stereo(
         worst_views=tuple(v.name for v in ranked[:3]),
         forced=forced,
     )
-    best = ranked[-1].name
+    best, worst = ranked[-1].name, ranked[0].name
     _, cl, cr = next(b for b in d.both if b[0] == best)
-    return Calibration(rig, report, d.images[best], cl, cr)
+    _, wl, wr = next(b for b in d.both if b[0] == worst)
+    return Calibration(
+        rig, report, d.images[best], cl, cr, d.images[worst], wl, wr, ranked[-1], ranked[0]
+    )
+
+
+def _refusal(
+    rms_left: float,
+    rms_right: float,
+    rms_stereo: float,
+    max_rms: float,
+    per_image: dict[str, list[tuple[str, float]]],
+    ranked: Sequence[ViewError],
+) -> str:
+    """Why the calibration is refused, naming the cause the errors point to."""
+    head = (
+        f"RMS reprojection error above --max-rms {max_rms:g} px (left {rms_left:.3f}, right "
+        f"{rms_right:.3f}, stereo {rms_stereo:.3f} px)"
+    )
+    bad_cams = [c for c, r in (("left", rms_left), ("right", rms_right)) if r > max_rms]
+    if bad_cams:
+        parts = []
+        for cam in bad_cams:
+            worst = [f"{n} ({e:.2f} px)" for n, e in per_image[cam][:5]]
+            parts.append(f"the {cam} camera alone, worst images: {', '.join(worst)}")
+        return (
+            f"{head}: {'; '.join(parts)}. A single camera's error comes from its own "
+            "images: blur or motion, a board that is not flat, or corners found on the wrong "
+            "pattern (check --board); remove those images or pass --force"
+        )
+    worst = [f"{v.name} ({v.worst_px:.2f} px)" for v in ranked[:5]]
+    errors = np.array([v.worst_px for v in ranked])
+    if float(np.median(errors)) <= max_rms:
+        cause = (
+            "a few pairs disagree with the rest: their left and right images were not taken "
+            "at the same moment (unsynchronised cameras, or files paired by name that do not "
+            "belong together)"
+        )
+    else:
+        cause = (
+            "most pairs disagree: the cameras moved against each other during the recording, "
+            "or the left and right images are not paired right (another order, another "
+            "session, left and right swapped)"
+        )
+    return (
+        f"{head}: each camera calibrates on its own, the pair does not; {cause}; worst "
+        f"pairs: {', '.join(worst)}; remove them or pass --force"
+    )
 
 
 # --------------------------------------------------------------------------- pictures
 
 
 def corners_picture(calib: Calibration, board: BoardSpec) -> np.ndarray:
-    """Side-by-side BGR picture of the preview pair with its detected corners drawn."""
-    out = []
-    for img, c in (
-        (calib.preview.left, calib.corners_left_px),
-        (calib.preview.right, calib.corners_right_px),
+    """The best pair (top) and the worst pair (bottom), left | right, corners drawn.
+
+    OpenCV draws the corners in order, coloured row by row, with a line from each to the
+    next: the same colours at the same corners in both images mean the views agree on
+    the corner order.
+    """
+    rows = []
+    for label, pair, cl, cr, err in (
+        ("best", calib.preview, calib.corners_left_px, calib.corners_right_px, calib.preview_error),
+        ("worst", calib.worst, calib.worst_left_px, calib.worst_right_px, calib.worst_error),
     ):
-        im = img.copy()
-        cv2.drawChessboardCorners(im, board.pattern, c.reshape(-1, 1, 2), True)
-        out.append(im)
-    pic = np.hstack(out)
-    _label(pic, f"detected corners, pair {calib.preview.name}")
-    return pic
+        out = []
+        for img, c in ((pair.left, cl), (pair.right, cr)):
+            im = img.copy()
+            cv2.drawChessboardCorners(im, board.pattern, c.reshape(-1, 1, 2), True)
+            out.append(im)
+        pic = np.hstack(out)
+        _label(
+            pic,
+            f"{label} pair {pair.name}: {err.left_px:.3f} px left, {err.right_px:.3f} px right",
+        )
+        rows.append(pic)
+    return np.vstack(rows)
 
 
 def rectified_picture(

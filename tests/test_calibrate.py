@@ -154,7 +154,7 @@ def test_detect_board_none_on_blank_and_orders_top_left_first(pairs):
     assert detect_board(np.full((480, 640, 3), 110, np.uint8), BOARD) is None
     c = detect_board(pairs[0][0], BOARD)
     assert c.shape == (BOARD.cols * BOARD.rows, 2)
-    assert (c[-1] - c[0]).sum() > 0
+    assert np.linalg.norm(c[0]) <= np.linalg.norm(c[-1])
 
 
 # --------------------------------------------------------------------------- refusals
@@ -191,7 +191,8 @@ def test_refuses_different_image_sizes(pairs):
 def test_refuses_high_rms_unless_forced(pair_folder, tmp_path, capsys):
     out = tmp_path / "rig.yaml"
     argv = ["calibrate", str(pair_folder), "--board", "9x6", "--square-mm", "25"]
-    with pytest.raises(CalibrationError, match=r"above --max-rms 0.01 px; worst pairs: \d{3}"):
+    worst = r"above --max-rms 0.01 px .*left camera alone, worst images: \d{3}"
+    with pytest.raises(CalibrationError, match=worst):
         _cli([*argv, "--out", str(out), "--max-rms", "0.01", "--report", str(tmp_path / "r")])
     assert not out.exists() and not (tmp_path / "r").exists()
     assert _cli([*argv, "--out", str(out), "--max-rms", "0.01", "--force"]) == 0
