@@ -45,6 +45,8 @@ _HUE_REPEL_M = 0.012  # neighbours closer than this should not share a hue
 _RELAX_SPACING_M = 0.0068  # about the hexagonal spacing of 1000 dots on the skin
 _RELAX_ITERATIONS = 15
 MIN_GAP_M = 0.0003  # smallest gap between the edges of two printed dots [m]
+MIN_DOTS, MAX_DOTS = 10, 100_000  # a glove file's dot count
+MAX_DOT_ID = 1_000_000  # ids index arrays: an absurd id would allocate gigabytes
 _ROUND = 9  # decimals kept in metres: files round-trip exactly
 
 
@@ -358,15 +360,26 @@ def load_glove(path: str | Path | None = None) -> Glove:
         raise GloveFileError(
             f"{source} names links {doc.get('links')!r}, expected {list(SKIN_LINKS)}"
         )
-    if [float(h) for h in doc.get("hues_deg", [])] != list(HUES_DEG):
-        raise GloveFileError(
-            f"{source} uses hues {doc.get('hues_deg')!r}, expected {list(HUES_DEG)}"
-        )
+    hues = doc.get("hues_deg")
+    if not (
+        isinstance(hues, list)
+        and all(isinstance(h, int | float) and not isinstance(h, bool) for h in hues)
+        and [float(h) for h in hues] == list(HUES_DEG)
+    ):
+        raise GloveFileError(f"{source} uses hues {hues!r}, expected {list(HUES_DEG)}")
     dots = doc.get("dots")
     if not isinstance(dots, dict) or not isinstance(dots.get("id"), list):
         raise GloveFileError(f"{source} has no dots")
     m = len(dots["id"])
+    if not MIN_DOTS <= m <= MAX_DOTS:
+        raise GloveFileError(f"{source} has {m} dots; a glove has {MIN_DOTS} to {MAX_DOTS}")
+    if not all(isinstance(i, int) and not isinstance(i, bool) for i in dots["id"]):
+        raise GloveFileError(f"{source}: dots.id must be integers")
     ids = _array(dots, "id", (), np.int64, m, source)
+    if ids.min() < 0 or ids.max() > MAX_DOT_ID:
+        raise GloveFileError(
+            f"{source}: dot ids must lie in [0, {MAX_DOT_ID}], got [{ids.min()}, {ids.max()}]"
+        )
     if len(np.unique(ids)) != m:
         raise GloveFileError(f"{source}: dot ids are not unique")
     hue = _array(dots, "hue_index", (), np.int64, m, source)
@@ -383,10 +396,12 @@ def load_glove(path: str | Path | None = None) -> Glove:
     try:
         for i, row in enumerate(raw):
             for k, w in row:
+                if not 0 <= int(k) < len(SKIN_LINKS):
+                    raise IndexError(f"link {k} out of range")
                 W[i, int(k)] = float(w)
     except (TypeError, ValueError, IndexError) as exc:
         raise GloveFileError(f"{source}: dots.weights is malformed: {exc}") from exc
-    if m and np.abs(W.sum(axis=1) - 1.0).max() > 1e-6:
+    if m and not (np.all(np.isfinite(W)) and np.abs(W.sum(axis=1) - 1.0).max() <= 1e-6):
         raise GloveFileError(f"{source}: skinning weights of a dot must sum to 1")
     try:
         hand = doc["hand"]
@@ -394,19 +409,36 @@ def load_glove(path: str | Path | None = None) -> Glove:
         radius = float(doc["dot_radius_m"])
     except (KeyError, TypeError, ValueError) as exc:
         raise GloveFileError(f"{source}: hand size or dot radius missing: {exc}") from exc
+    if not (math.isfinite(radius) and 0.0005 <= radius <= 0.01):
+        raise GloveFileError(f"{source}: dot_radius_m must be in [0.0005, 0.01] m, got {radius}")
+    seed = doc.get("seed", -1)
+    if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= -1):
+        raise GloveFileError(f"{source}: seed must be an integer >= -1 (unknown), got {seed!r}")
+    side = _array(dots, "side", (), np.int64, m, source)
+    if not np.all((side == 0) | (side == 1)):
+        raise GloveFileError(f"{source}: dots.side must be 0 (palm) or 1 (back)")
+    arrays = {
+        k: _array(dots, k, (3,), np.float64, m, source)
+        for k in ("p_link_m", "n_link", "p_rest_m", "n_rest")
+    }
+    for k in ("p_link_m", "p_rest_m"):
+        if np.abs(arrays[k]).max() > 1.0:
+            raise GloveFileError(f"{source}: dots.{k} lies more than 1 m from the wrist")
+    for k in ("n_link", "n_rest"):
+        if np.abs(np.linalg.norm(arrays[k], axis=1) - 1.0).max() > 1e-3:
+            raise GloveFileError(f"{source}: dots.{k} must be unit normals")
+    if np.any(W < 0):
+        raise GloveFileError(f"{source}: skinning weights must not be negative")
     return Glove(
         dims=dims,
         dot_radius_m=radius,
         ids=ids,
         hue_index=hue,
         link=link,
-        side=_array(dots, "side", (), np.int64, m, source),
-        p_link_m=_array(dots, "p_link_m", (3,), np.float64, m, source),
-        n_link=_array(dots, "n_link", (3,), np.float64, m, source),
-        p_rest_m=_array(dots, "p_rest_m", (3,), np.float64, m, source),
-        n_rest=_array(dots, "n_rest", (3,), np.float64, m, source),
+        side=side,
         weights=W,
-        seed=int(doc.get("seed", -1)),
+        seed=seed,
+        **arrays,
     )
 
 
