@@ -10,6 +10,10 @@ tried), and each dot is then attached to the link of the nearest skin point, wit
 point's normal and skinning weights. The result is an ordinary glove file (the format of
 ``models/glove.json``).
 
+Each view must be the side it claims: registered as the other side (its mirror image: the
+thumb on the other side) it must fit clearly worse, else enrollment refuses (swapped
+``--palm`` and ``--back``, or a left hand).
+
 On rendered flat hands the registration lands within a few millimetres (about 1.5–6 mm
 median by side) and attaches 95–97 % of the dots to their true link; the in-plane position
 is what ICP pins least, since only the outline resists sliding along the palm.
@@ -37,6 +41,9 @@ log = logging.getLogger(__name__)
 
 _SKIN_SAMPLES = 20_000
 _ICP_ITERATIONS = 120
+#: A view is refused when registering it as the other side fits this much better. On
+#: rendered flat hands the right side fits with about 1.1 mm RMS, the wrong one 3.2–3.7 mm.
+SIDE_MARGIN = 1.5
 
 
 class EnrollError(DotGloveError):
@@ -141,6 +148,21 @@ def glove_from_model_graph(
         reg = register_side(
             model.xyz_m[sel], samples.p_wrist_m, samples.normal_wrist, palm_side=side == 0
         )
+        # Is this view the side it claims? A flat right hand seen from the other side is
+        # its mirror image (the thumb on the other side of the fingers, the normals away
+        # from the camera), so registering it as the other side must fit clearly worse.
+        other = register_side(
+            model.xyz_m[sel], samples.p_wrist_m, samples.normal_wrist, palm_side=side != 0
+        )
+        if other.rms_m * SIDE_MARGIN < reg.rms_m:
+            what, not_what = ("palm", "back") if side == 0 else ("back", "palm")
+            raise EnrollError(
+                f"the --{what} pair looks like the {not_what} of the hand: its dots fit the "
+                f"{not_what} side's skin with RMS {other.rms_m * 1e3:.1f} mm but the "
+                f"{what} side's with {reg.rms_m * 1e3:.1f} mm (thumb on the wrong side for "
+                f"a right hand's {what}); were --palm and --back swapped, or is this a "
+                "left hand?"
+            )
         log.info("enroll side %d: %d dots, skin RMS %.2f mm", side, sel.sum(), reg.rms_m * 1e3)
         regs.append(reg)
         P_side = model.xyz_m[sel] @ reg.R_wrist_cam.T + reg.t_wrist_cam_m

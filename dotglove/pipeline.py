@@ -50,6 +50,8 @@ from identify import (
 
 log = logging.getLogger(__name__)
 
+_MIN_UNEXPLAINED = 60  # fewer unexplained dots than this never make a frame lost
+
 #: Keys of ``FrameResult.ms``: time per stage [ms] — identify's stages, then the method's.
 STAGES: tuple[str, ...] = (*IDENTIFY_STAGES[:-1], "tracking", "fit", "total")
 
@@ -109,6 +111,13 @@ class PipelineOptions:
         centre, and the next frames' hues are mapped back onto the printed scale. Not in
         the paper (its hues are the printed ones): a camera's colour matrix, white
         balance and the ink shift hues by up to a class spacing's third.
+    min_explained_share : float
+        An ``ok`` fit must label at least this share of the dots the busier image shows,
+        or the frame is ``lost`` (when over 60 dots are unexplained): two gloves' worth
+        of dots, a second hand overlapping the first or a reflection, make fits that look
+        fine on the dots they took. Measured on rendered takes (8 motions × 60 frames,
+        seed 101): one glove, at least 0.54 of the dots labelled; with a second hand
+        overlapping it by 40–200 px, at most 0.42.
     """
 
     identify: IdentifyParams = field(default_factory=IdentifyParams.recommended)
@@ -122,6 +131,7 @@ class PipelineOptions:
     model_grouping: str = "whole"
     digits: DigitOptions = field(default_factory=DigitOptions)
     learn_hues: bool = True
+    min_explained_share: float = 0.47
 
     def __post_init__(self) -> None:
         if not 0.0 < self.label_residual_max_m <= 0.05:
@@ -132,6 +142,10 @@ class PipelineOptions:
             raise DotGloveError(
                 "use_kalman=False needs tracking=None: tracking-by-fitting labels the dots "
                 "from the Kalman prediction"
+            )
+        if not 0.0 <= self.min_explained_share < 1.0:
+            raise DotGloveError(
+                f"min_explained_share must be in [0, 1), got {self.min_explained_share!r}"
             )
         if self.model_grouping not in MODEL_GROUPINGS:
             raise DotGloveError(
@@ -381,6 +395,20 @@ class Pipeline:
                 kept = labelled & ~outlier
                 glove_hue = self.glove.hue_deg[self._index_of_id[model_id[kept]]]
                 self.hues.update(self.hues.to_measured(dots.hue_deg[kept]), glove_hue)
+            n_seen = max(len(found.left), len(found.right))
+            explained = int(np.count_nonzero(labelled & ~outlier))
+            if n_seen - explained > _MIN_UNEXPLAINED and (
+                explained < self.options.min_explained_share * n_seen
+            ):
+                # The fit took the dots it could: the rest say it is not the only glove.
+                status = "lost"
+                message = (
+                    f"the images show {n_seen} dots but the fitted hand explains only "
+                    f"{explained}: more than one glove (or a reflection) in view"
+                )
+                self.tracker.reset()
+                fit = None
+                digits = digit_reports(self.hand, self.glove, None, self.options.digits)
         return FrameResult(
             frame=frame,
             time_s=time_s,
