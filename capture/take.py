@@ -137,7 +137,8 @@ def load_truth(path: str | Path) -> Truth:
     """Read a ``truth.npz``; :class:`TakeError` if it is unreadable or inconsistent."""
     path = Path(path)
     try:
-        with np.load(path, allow_pickle=False) as z:
+        # Our own handle: np.load leaks its own when the zip is torn.
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
         raise TakeError(f"truth file {str(path)!r} is not readable: {exc}") from exc

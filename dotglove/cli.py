@@ -44,12 +44,15 @@ def _user_error(message: str) -> Exception:
     return DotGloveError(message)
 
 
+class _UsageError(Exception):
+    """A command line argparse refused (its message names the argument)."""
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with the project's one-line error (no usage block)."""
 
     def error(self, message: str) -> NoReturn:
-        sys.stderr.write(f"dotglove: error: {message} (see {self.prog} --help)\n")
-        sys.exit(EXIT_USER_ERROR)
+        raise _UsageError(f"{message} (see {self.prog} --help)")
 
 
 def _number(kind: type, low: float | None, low_open: bool, what: str) -> Callable[[str], Any]:
@@ -578,7 +581,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _user_error_types() -> tuple[type[BaseException], ...]:
     """Exceptions that are the user's input or environment, not a bug."""
-    types: list[type[BaseException]] = [OSError, MemoryError]
+    types: list[type[BaseException]] = [OSError, MemoryError, _UsageError]
     for module, name in (
         ("handmodel.errors", "DotGloveError"),
         ("capture.errors", "CaptureError"),

@@ -21,6 +21,7 @@ BVH tools expect. NPZ stays in the camera frame.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import math
 import tempfile
@@ -134,6 +135,7 @@ class NpzStream:
         self.added += 1
 
     def close(self) -> None:
+        """Finish the file (every announced frame must have been added)."""
         try:
             self._dots.close()
             if self.added != self.n:
@@ -145,9 +147,26 @@ class NpzStream:
                         member.write(chunk)
             self.zip.close()
         finally:
-            for f, _ in self._small.values():
-                f.close()
-            self._tmp.cleanup()
+            self._release()
+
+    def _release(self) -> None:
+        for f, _ in self._small.values():
+            f.close()
+        self._tmp.cleanup()
+
+    def abort(self) -> None:
+        """Give up (an error or an interrupt): close everything, write nothing more."""
+        for close in (self._dots.close, self.zip.close):
+            with contextlib.suppress(Exception):
+                close()
+        self._release()
+
+    def __enter__(self) -> NpzStream:
+        return self
+
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is not None:
+            self.abort()
 
 
 def export_npz(
@@ -162,8 +181,7 @@ def export_npz(
     Streams: ``records`` may be any iterable (give ``n_frames`` when it has no length).
     """
     n = _count(records, n_frames)
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        npz = NpzStream(fh, header, ids, n)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh, NpzStream(fh, header, ids, n) as npz:
         for rec in records:
             npz.add(rec)
         npz.close()

@@ -22,6 +22,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -193,6 +194,10 @@ class PosesWriter:
             self._fh.write(json.dumps(doc, allow_nan=False) + "\n")
             self._fh.flush()
         except OSError as exc:
+            # The line may be half on disk (a torn last line, which readers drop); the
+            # file is closed now: closing would only retry the failed write.
+            with contextlib.suppress(OSError):
+                self._fh.close()
             raise ResultFileError(f"cannot write {str(self.path)!r}: {exc.strerror}") from exc
 
     def write(self, record: PoseRecord) -> None:
@@ -205,6 +210,8 @@ class PosesWriter:
         self.next_frame += 1
 
     def close(self) -> None:
+        if self._fh.closed:
+            return
         try:
             self._fh.close()
         except OSError as exc:

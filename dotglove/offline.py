@@ -362,7 +362,7 @@ def finish_exports(
         npz_fh = stack.enter_context(open(tmp["npz"], "wb"))
         c3d_fh = stack.enter_context(open(tmp["c3d"], "wb"))
         bvh_fh = stack.enter_context(open(tmp["bvh"], "w", encoding="utf-8"))
-        npz = NpzStream(npz_fh, header, glove.ids, n)
+        npz = stack.enter_context(NpzStream(npz_fh, header, glove.ids, n))
         c3d = C3dStream(c3d_fh, glove.ids, fps, n, up)
         bvh = BvhStream(bvh_fh, hand, fps, n, up)
         for rec in records:

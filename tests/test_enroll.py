@@ -119,3 +119,20 @@ def test_enroll_needs_a_rig_for_image_files(flat_pairs, tmp_path, capsys):
     assert code == 2
     assert "needs --rig" in capsys.readouterr().err
     assert not (tmp_path / "g.json").exists()
+
+
+def test_swapped_palm_and_back_are_refused(flat_pairs, tmp_path, capsys):
+    """Each view must be the side it claims (a flat hand's back is its palm mirrored)."""
+    folder, *_ = flat_pairs
+    out = tmp_path / "g.json"
+    argv = enroll_argv(folder, out)
+    palm, back = argv.index("--palm"), argv.index("--back")
+    argv[palm + 1 : palm + 3], argv[back + 1 : back + 3] = (
+        argv[back + 1 : back + 3],
+        argv[palm + 1 : palm + 3],
+    )
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert err[0].startswith("dotglove: error: the --palm pair looks like the back")
+    assert not out.exists()
