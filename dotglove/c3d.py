@@ -8,9 +8,12 @@ are read back with ``ezc3d`` in the tests.
 
 Format (C3D, Intel byte order, floating-point data): a 512-byte header block, the
 parameter section (groups ``POINT``, ``ANALOG``, ``TRIAL``), then per frame and marker
-four float32 words ``x y z residual``. A marker that was not seen has its coordinates 0
-and residual −1 (the format's "invalid point"; residual 0 would mean an interpolated,
-modelled point). Up to 65 535 frames the count is in the header; beyond it the header
+four float32 words ``x y z w``. A marker that was not seen has its coordinates 0 and
+``w = −1`` (the format's "invalid point"; a residual of 0 would mean an interpolated,
+modelled point). A seen one has ``w = 256·r + m``, the integer word of the format stored
+as a float, as ezc3d reads it: ``r`` its residual in units of ``|POINT:SCALE|`` (0.01 mm
+here: 1 … 255, i.e. 0.01 … 2.55 mm) and ``m`` the mask of the cameras that saw it
+(both). Up to 65 535 frames the count is in the header; beyond it the header
 says 65 535 and ``TRIAL:ACTUAL_END_FIELD`` (two 16-bit words, low first) holds it, as
 the format describes. More than 255 labels are split over ``LABELS``, ``LABELS2``, …
 """
@@ -28,6 +31,9 @@ from handmodel import DotGloveError
 _BLOCK = 512
 _INTEL = 84
 _MAX_ARRAY = 255
+#: ``POINT:SCALE``: negative for floating-point data; its size is the residuals' unit.
+RESIDUAL_UNIT = 0.01
+_BOTH_CAMERAS = 0b11
 
 
 class C3dError(DotGloveError):
@@ -115,7 +121,7 @@ class C3dWriter:
         records = [
             _group("POINT", 1),
             _int16("USED", 1, [self.n_points]),
-            _float("SCALE", 1, -1.0),  # negative: floating-point data
+            _float("SCALE", 1, -RESIDUAL_UNIT),  # negative: floating-point data
             _float("RATE", 1, float(rate_hz)),
             b"",  # DATA_START, filled in below once the section's size is known
             frames_param,
@@ -150,7 +156,7 @@ class C3dWriter:
             1,  # first frame
             min(n_frames, 0xFFFF),
             0,  # maximum interpolation gap
-            -1.0,
+            -RESIDUAL_UNIT,
             data_start,
             0,
             float(rate_hz),
@@ -158,15 +164,19 @@ class C3dWriter:
         fh.write(bytes(header))
         fh.write(section.ljust(n_blocks * _BLOCK, b"\x00"))
 
-    def write(self, xyz: np.ndarray, residual: np.ndarray | float = 0.0) -> None:
-        """One frame: ``(M, 3)`` coordinates (NaN where not seen) and residuals (>= 0)."""
+    def write(self, xyz: np.ndarray, residual: np.ndarray | float = RESIDUAL_UNIT) -> None:
+        """One frame: ``(M, 3)`` coordinates (NaN where not seen), residuals [``units``].
+
+        Residuals are clipped to the format's range (1 … 255 steps of ``RESIDUAL_UNIT``).
+        """
         if self.written >= self.n_frames:
             raise C3dError(f"more than the announced {self.n_frames} C3D frames")
         p = np.asarray(xyz, dtype=np.float64).reshape(self.n_points, 3)
         out = np.empty((self.n_points, 4), dtype="<f4")
         seen = np.all(np.isfinite(p), axis=1)
         out[:, :3] = np.where(seen[:, None], p, 0.0)
-        out[:, 3] = np.where(seen, np.maximum(residual, 0.0), -1.0)
+        steps = np.clip(np.rint(np.asarray(residual, dtype=float) / RESIDUAL_UNIT), 1, 255)
+        out[:, 3] = np.where(seen, steps * 256.0 + _BOTH_CAMERAS, -1.0)
         self.fh.write(out.tobytes())
         self.written += 1
 

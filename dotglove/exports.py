@@ -192,7 +192,8 @@ class C3dStream:
     """``dots.c3d`` written frame by frame: markers ``D0000`` … by glove id [mm].
 
     A dot not labelled in a frame is the format's invalid point (residual −1); a labelled
-    one carries the frame's inlier RMS [mm] as its residual.
+    one carries the frame's inlier RMS [mm] as its residual (at least 0.01 mm: 0 would
+    mean a modelled point; at most 2.55 mm, the format's range at this unit).
     """
 
     def __init__(
@@ -208,7 +209,7 @@ class C3dStream:
     def add(self, rec: PoseRecord) -> None:
         xyz = labelled_dots(rec, self.index, len(self.ids)) @ self.R.T * 1000.0
         rms = rec.rms_mm if rec.rms_mm is not None and math.isfinite(rec.rms_mm) else 0.0
-        self.writer.write(xyz, max(float(rms), 0.001))
+        self.writer.write(xyz, float(rms))
 
     def close(self) -> None:
         self.writer.close()

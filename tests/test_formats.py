@@ -186,3 +186,26 @@ def test_a_torn_file_at_any_byte_reads_back_its_complete_lines(
     assert [r.frame for r in back] == list(range(finished))
     for a, b in zip(back, recs, strict=False):
         assert a.status == b.status
+
+
+@pytest.mark.parametrize(("n_markers", "n_frames"), [(300, 3), (1, 70_000)])
+def test_streamed_c3d_reads_back_with_ezc3d(tmp_path, n_markers, n_frames):
+    """Over 255 labels (LABELS2) and over 65535 frames (TRIAL:ACTUAL_END_FIELD)."""
+    from dotglove.c3d import C3dWriter
+
+    rng = np.random.default_rng(0)
+    xyz = rng.normal(size=(n_frames, n_markers, 3)) * 100.0
+    xyz[rng.random((n_frames, n_markers)) < 0.3] = np.nan
+    path = tmp_path / "m.c3d"
+    with open(path, "wb") as fh:
+        w = C3dWriter(fh, [f"D{i:04d}" for i in range(n_markers)], 120.0, n_frames)
+        for f in range(n_frames):
+            w.write(xyz[f], 0.7)
+        w.close()
+    c3d = ezc3d.c3d(str(path))
+    back = np.transpose(c3d["data"]["points"][:3], (2, 1, 0))
+    np.testing.assert_allclose(back, xyz.astype(np.float32), atol=1e-3)  # NaN where unseen
+    res = c3d["data"]["meta_points"]["residuals"][0].T
+    assert np.all(res[np.isnan(xyz[..., 0])] == -1.0)
+    np.testing.assert_allclose(res[~np.isnan(xyz[..., 0])], 0.7, atol=1e-6)
+    assert c3d["parameters"]["POINT"]["RATE"]["value"][0] == 120.0

@@ -3,7 +3,11 @@ faults that do not poison later frames, and the same bytes run after run."""
 
 from __future__ import annotations
 
+import json
+import os
 import shutil
+import signal
+import subprocess
 
 import cv2
 import numpy as np
@@ -11,6 +15,7 @@ import pytest
 
 from capture import read_take, write_take
 from dotglove.cli import main
+from dotglove.formats import read_poses
 from dotglove.offline import track_take
 from dotglove.pipeline import STATUSES, Pipeline
 from synth import record
@@ -171,3 +176,116 @@ def test_same_input_same_bytes(tmp_path, take_dir, hand, glove):
     track_take(take, tmp_path / "b", hand=hand, glove=glove, progress=False)
     for name in ("poses.jsonl", "poses.npz", "hand.bvh", "dots.c3d"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+
+
+# ----------------------------------------------------------------- two gloves, exports
+
+
+def _second_hand(a, b):
+    """``b``'s glove pixels pasted over ``a``: a second hand in front of the first."""
+    glove_b = cv2.cvtColor(b, cv2.COLOR_BGR2HSV)[..., 2] > 80
+    glove_b = cv2.morphologyEx(glove_b.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((7, 7))) > 0
+    out = a.copy()
+    out[glove_b] = b[glove_b]
+    return out
+
+
+@pytest.mark.parametrize("shift_px", [40, 100, 200])
+@pytest.mark.parametrize("motion", ["open_palm", "fist"])
+def test_two_gloves_worth_of_dots_are_never_ok(hand, glove, motion, shift_px):
+    take = record(motion, 8, seed=7)
+    pipeline = Pipeline(take.rig, hand=hand, glove=glove)
+    w, h = take.rig.image_size
+    M = np.float32([[1, 0, -shift_px], [0, 1, 0]])
+    statuses = []
+    for i in range(8):
+        left, right = take.frame(i)
+        if 3 <= i < 6:
+            left = _second_hand(left, cv2.warpAffine(left, M, (w, h)))
+            right = _second_hand(right, cv2.warpAffine(right, M, (w, h)))
+        res = pipeline.process(left, right, frame=i, time_s=i / 30)
+        statuses.append(res.status)
+        if 3 <= i < 6 and res.status == "lost":
+            assert "more than one glove" in res.message or res.q is None
+    assert statuses[:3] == ["ok"] * 3
+    assert all(s in ("lost", "predicted", "no_hand") for s in statuses[3:6]), statuses
+    assert statuses[7] == "ok"  # and the hand is found again once alone
+
+
+def test_c3d_missing_points_have_residual_minus_one(tmp_path, take_dir, hand, glove):
+    import ezc3d
+
+    track_take(read_take(take_dir), tmp_path, hand=hand, glove=glove, progress=False)
+    c3d = ezc3d.c3d(str(tmp_path / "dots.c3d"))
+    pts = c3d["data"]["points"]
+    res = c3d["data"]["meta_points"]["residuals"][0]
+    missing = np.isnan(pts[:3]).any(axis=0)
+    assert missing.any() and (~missing).any()
+    assert np.all(res[missing] == -1.0)
+    assert np.all(res[~missing] > 0.0)
+    rms = [r.rms_mm for r in read_poses(tmp_path / "poses.jsonl")[1]]
+    np.testing.assert_allclose(res[~missing].max(), min(max(rms), 2.55), atol=0.006)
+    assert c3d["parameters"]["POINT"]["FRAMES"]["value"][0] == 5
+
+
+def test_bvh_frame_time_is_exact_and_up_y_turns_the_world(tmp_path, take_dir, hand, glove):
+    from dotglove.exports import read_bvh
+
+    take = read_take(take_dir)
+    track_take(take, tmp_path / "cam", hand=hand, glove=glove, progress=False)
+    track_take(take, tmp_path / "up", hand=hand, glove=glove, progress=False, up="y")
+    cam, up = read_bvh(tmp_path / "cam" / "hand.bvh"), read_bvh(tmp_path / "up" / "hand.bvh")
+    assert cam.frame_time_s == 1.0 / take.fps  # to the last bit, not 0.033333
+    for f in range(cam.motion.shape[0]):
+        p_cam, p_up = cam.world_positions(f), up.world_positions(f)
+        np.testing.assert_allclose(p_up, p_cam * [1.0, -1.0, -1.0], atol=1e-3)
+    assert (tmp_path / "cam" / "poses.jsonl").read_bytes() == (
+        tmp_path / "up" / "poses.jsonl"
+    ).read_bytes()
+
+
+def _frames_in(path):
+    cap = cv2.VideoCapture(str(path))
+    n = 0
+    while cap.read()[0]:
+        n += 1
+    cap.release()
+    return n
+
+
+def test_overlay_is_a_browser_codec_and_keeps_frames_before_a_resume(
+    tmp_path, take_dir, monkeypatch, capsys
+):
+    from dotglove.cli import main as cli_main
+
+    real = Pipeline.process
+
+    def interrupt_after_frame_2(self, left, right, *, frame, time_s):
+        out = real(self, left, right, frame=frame, time_s=time_s)
+        if frame == 2:
+            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C: stop after this frame
+        return out
+
+    out = tmp_path / "o"
+    argv = ["track", str(take_dir), "--out", str(out), "--overlay", "video", "-q"]
+    monkeypatch.setattr(Pipeline, "process", interrupt_after_frame_2)
+    assert cli_main(argv) == 130
+    first = (out / "poses.jsonl").read_bytes()
+    assert _frames_in(out / "overlay.mp4") == 3
+    monkeypatch.setattr(Pipeline, "process", real)
+    assert cli_main([*argv, "--resume"]) == 0
+    assert (out / "poses.jsonl").read_bytes().startswith(first)
+    assert _frames_in(out / "overlay.mp4") == 5  # the 3 from before the resume kept
+    capsys.readouterr()
+    if shutil.which("ffprobe"):
+        probe = subprocess.run(
+            [
+                *("ffprobe", "-v", "error", "-select_streams", "v:0", "-show_entries"),
+                *("stream=codec_name,nb_frames", "-of", "json", str(out / "overlay.mp4")),
+            ],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        stream = json.loads(probe.stdout)["streams"][0]
+        assert stream["codec_name"] in ("h264", "vp9"), stream
