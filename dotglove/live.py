@@ -19,6 +19,7 @@ from pathlib import Path
 from capture import StereoCamera, load_rig
 from dotglove.formats import PosesWriter
 from dotglove.offline import poses_header, stop_on_signals
+from dotglove.outputs import OutputLock
 from dotglove.pipeline import Pipeline, PipelineOptions
 from dotglove.present import view_of_result
 from handmodel import DotGloveError, load_glove, load_hand
@@ -35,12 +36,17 @@ def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
     rig = load_rig(args.rig)
     hand, glove = load_hand(), load_glove(args.glove)
     pipeline = Pipeline(rig, hand=hand, glove=glove, options=options)
-    camera = StereoCamera(list(args.camera))
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     header = poses_header(hand, glove, fps=0.0, n_frames=-1, source=f"live {args.camera}")
     frames, t_start, t_report, busy = 0, time.perf_counter(), time.perf_counter(), 0.0
     with ExitStack() as stack:
+        stack.enter_context(OutputLock(out))
+        if (out / "poses.jsonl").exists() and not getattr(args, "overwrite", False):
+            raise DotGloveError(
+                f"{str(out)!r} already holds a poses.jsonl; pass --overwrite to replace it or "
+                "choose another --out"
+            )
+        camera = StereoCamera(list(args.camera))
         stack.callback(camera.close)
         viewer = None
         if getattr(args, "view", False):
@@ -54,6 +60,12 @@ def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
             pair = camera.read()
             if pair is None:
                 break
+            if frames == 0 and pair[0].shape[1::-1] != tuple(rig.image_size):
+                w, h = rig.image_size
+                raise DotGloveError(
+                    f"the camera delivers {pair[0].shape[1]}x{pair[0].shape[0]} px images but "
+                    f"the rig is for {w}x{h} px; is {args.rig} the calibration of this camera?"
+                )
             t0 = time.perf_counter()
             res = pipeline.process(pair[0], pair[1], frame=frames, time_s=t0 - t_start)
             busy += time.perf_counter() - t0
