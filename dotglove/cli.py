@@ -232,7 +232,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from capture import load_rig, read_take
+    from capture import CaptureError, load_rig, read_take
     from dotglove.evaluate import frame_truth
     from dotglove.formats import read_poses
     from dotglove.outputs import check_output_file
@@ -248,8 +248,14 @@ def _cmd_view(args: argparse.Namespace) -> int:
     if args.take:
         take = read_take(args.take)
         rig = take.rig
-        if take.has_truth and args.color_mode == "correct":
-            t = take.truth
+        if take.has_truth:
+            try:
+                t = take.truth
+            except CaptureError as exc:  # the truth only decorates a replay
+                if args.color_mode == "correct":
+                    raise
+                log.warning("showing no truth: %s", exc)
+                t = None
             if t is not None:
                 truths = [frame_truth(t, f) for f in range(t.n_frames)]
                 q_truth = t.q
