@@ -11,7 +11,9 @@ import logging
 import time
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from dotglove.formats import PoseRecord
 from fitting import FitOptions, FitResult
@@ -50,7 +52,8 @@ from identify import (
 
 log = logging.getLogger(__name__)
 
-_MIN_UNEXPLAINED = 60  # fewer unexplained dots than this never make a frame lost
+_MIN_UNEXPLAINED = 40  # fewer unexplained dots than this never make a frame lost
+_FAR_PX = 6.0  # a dot farther than this from every projected glove dot is unexplained
 
 #: Keys of ``FrameResult.ms``: time per stage [ms] — identify's stages, then the method's.
 STAGES: tuple[str, ...] = (*IDENTIFY_STAGES[:-1], "tracking", "fit", "total")
@@ -111,13 +114,14 @@ class PipelineOptions:
         centre, and the next frames' hues are mapped back onto the printed scale. Not in
         the paper (its hues are the printed ones): a camera's colour matrix, white
         balance and the ink shift hues by up to a class spacing's third.
-    min_explained_share : float
-        An ``ok`` fit must label at least this share of the dots the busier image shows,
-        or the frame is ``lost`` (when over 60 dots are unexplained): two gloves' worth
-        of dots, a second hand overlapping the first or a reflection, make fits that look
-        fine on the dots they took. Measured on rendered takes (8 motions × 60 frames,
-        seed 101): one glove, at least 0.54 of the dots labelled; with a second hand
-        overlapping it by 40–200 px, at most 0.42.
+    max_unexplained_share : float
+        An ``ok`` fit must account for the dots the images show: when more than this share
+        of either image's dots (and over 40 of them) lie farther than 6 px from every glove
+        dot of the fitted hand projected into that image, the frame is ``lost`` — two
+        gloves' worth of dots (a second hand overlapping the first, a reflection) make
+        fits that look fine on the dots they took. Measured on rendered takes (5 motions ×
+        8 frames): one glove at most 0.05 (0.09 through mp4 video); a second hand 40 or
+        100 px beside the first, at least 0.23.
     """
 
     identify: IdentifyParams = field(default_factory=IdentifyParams.recommended)
@@ -131,7 +135,7 @@ class PipelineOptions:
     model_grouping: str = "whole"
     digits: DigitOptions = field(default_factory=DigitOptions)
     learn_hues: bool = True
-    min_explained_share: float = 0.47
+    max_unexplained_share: float = 0.15
 
     def __post_init__(self) -> None:
         if not 0.0 < self.label_residual_max_m <= 0.05:
@@ -143,9 +147,9 @@ class PipelineOptions:
                 "use_kalman=False needs tracking=None: tracking-by-fitting labels the dots "
                 "from the Kalman prediction"
             )
-        if not 0.0 <= self.min_explained_share < 1.0:
+        if not 0.0 < self.max_unexplained_share <= 1.0:
             raise DotGloveError(
-                f"min_explained_share must be in [0, 1), got {self.min_explained_share!r}"
+                f"max_unexplained_share must be in (0, 1], got {self.max_unexplained_share!r}"
             )
         if self.model_grouping not in MODEL_GROUPINGS:
             raise DotGloveError(
@@ -391,24 +395,23 @@ class Pipeline:
             # displaced detection (or a wrong label) than a glove that stretched that much.
             far = fit.outlier | (fit.residuals_m > self.options.label_residual_max_m)
             outlier[np.flatnonzero(labelled)[far]] = True
-            if self.options.learn_hues:
-                kept = labelled & ~outlier
-                glove_hue = self.glove.hue_deg[self._index_of_id[model_id[kept]]]
-                self.hues.update(self.hues.to_measured(dots.hue_deg[kept]), glove_hue)
-            n_seen = max(len(found.left), len(found.right))
-            explained = int(np.count_nonzero(labelled & ~outlier))
-            if n_seen - explained > _MIN_UNEXPLAINED and (
-                explained < self.options.min_explained_share * n_seen
+            unexplained, n_seen = self._unexplained_dots(fit.q, found.left.uv_px, found.right.uv_px)
+            if unexplained > _MIN_UNEXPLAINED and (
+                unexplained > self.options.max_unexplained_share * n_seen
             ):
                 # The fit took the dots it could: the rest say it is not the only glove.
                 status = "lost"
                 message = (
-                    f"the images show {n_seen} dots but the fitted hand explains only "
-                    f"{explained}: more than one glove (or a reflection) in view"
+                    f"{unexplained} of the {n_seen} dots in an image lie off the fitted hand: "
+                    "more than one glove (or a reflection) in view"
                 )
                 self.tracker.reset()
                 fit = None
                 digits = digit_reports(self.hand, self.glove, None, self.options.digits)
+            elif self.options.learn_hues:
+                kept = labelled & ~outlier
+                glove_hue = self.glove.hue_deg[self._index_of_id[model_id[kept]]]
+                self.hues.update(self.hues.to_measured(dots.hue_deg[kept]), glove_hue)
         return FrameResult(
             frame=frame,
             time_s=time_s,
@@ -427,6 +430,33 @@ class Pipeline:
             uv_left_px=found.left.uv_px,
             uv_right_px=found.right.uv_px,
         )
+
+    def _unexplained_dots(
+        self, q: np.ndarray, uv_left_px: np.ndarray, uv_right_px: np.ndarray
+    ) -> tuple[int, int]:
+        """(most, of how many): the dots of the busier image farther than 6 px from every
+        glove dot of the hand at ``q`` projected into that image."""
+        xyz = predict_dots(self.hand, self.glove, q, np.zeros((26, 26))).xyz_cam_m
+        worst = (0, 0)
+        R, T = np.asarray(self.rig.R, dtype=float), np.asarray(self.rig.T, dtype=float)
+        for uv, K, dist, rvec, tvec in (
+            (uv_left_px, self.rig.K_left, self.rig.dist_left, np.zeros(3), np.zeros(3)),
+            (uv_right_px, self.rig.K_right, self.rig.dist_right, cv2.Rodrigues(R)[0], T),
+        ):
+            if len(uv) == 0:
+                continue
+            proj, _ = cv2.projectPoints(
+                xyz.reshape(-1, 1, 3),
+                np.asarray(rvec, dtype=float).reshape(3, 1),
+                np.asarray(tvec, dtype=float).reshape(3, 1),
+                np.asarray(K, dtype=float),
+                np.asarray(dist, dtype=float),
+            )
+            d, _ = cKDTree(proj.reshape(-1, 2)).query(uv)
+            far = int(np.count_nonzero(d > _FAR_PX))
+            if far > worst[0]:
+                worst = (far, len(uv))
+        return worst
 
     def _merge(self, dots: Dots3D, labels: Labels, dt: float) -> MergedLabels:
         """Tracking-by-fitting labels merged with the from-scratch ones."""
