@@ -10,8 +10,7 @@
   leaving the results valid (tracking stops after the frame in hand; an export being
   written is discarded, never left half-written).
 
-Nothing heavy is imported at module level, so that an interrupt during start-up is
-handled like any other.
+Nothing heavy is imported at module level: an interrupt during start-up is handled too.
 """
 
 from __future__ import annotations
@@ -35,7 +34,6 @@ Command = Callable[[argparse.Namespace], int]
 EXIT_USER_ERROR = 2
 EXIT_BUG = 70
 EXIT_INTERRUPTED = 130
-ISSUES = "the dotglove issue tracker"
 
 
 def _user_error(message: str) -> Exception:
@@ -55,15 +53,13 @@ class _Parser(argparse.ArgumentParser):
         raise _UsageError(f"{message} (see {self.prog} --help)")
 
 
-def _number(kind: type, low: float | None, low_open: bool, what: str) -> Callable[[str], Any]:
+def _number(kind: type, low: float, low_open: bool, what: str) -> Callable[[str], Any]:
     def parse(text: str) -> Any:
         try:
             v = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
-        if isinstance(v, float) and not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
-        if low is not None and (v <= low if low_open else v < low):
+            v = math.nan
+        if not math.isfinite(v) or (v <= low if low_open else v < low):
             raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
         return v
 
@@ -600,12 +596,9 @@ def _user_error_types() -> tuple[type[BaseException], ...]:
 
 
 def _describe(exc: BaseException) -> str:
-    if isinstance(exc, MemoryError):
-        return "out of memory"
     if isinstance(exc, OSError) and exc.strerror:
-        where = f": {str(exc.filename)!r}" if exc.filename else ""
-        return f"{exc.strerror}{where}"
-    return str(exc) or type(exc).__name__
+        return exc.strerror + (f": {str(exc.filename)!r}" if exc.filename else "")
+    return "out of memory" if isinstance(exc, MemoryError) else (str(exc) or repr(exc))
 
 
 def _raise_interrupt(_signum: int, _frame: object) -> None:
@@ -639,8 +632,8 @@ def main(argv: list[str] | None = None) -> int:
             return EXIT_USER_ERROR
         sys.stderr.write(
             f"dotglove: internal error: {type(exc).__name__}: {exc}\n"
-            f"This is a bug in dotglove; please report it ({ISSUES}) with the command you ran "
-            "and this traceback:\n"
+            "This is a bug in dotglove; please report it (the dotglove issue tracker) with the "
+            "command you ran and this traceback:\n"
         )
         traceback.print_exc(file=sys.stderr)
         return EXIT_BUG
