@@ -542,5 +542,19 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, old_term)
 
 
+def console() -> NoReturn:
+    """The console script: :func:`main`, then exit with its status.
+
+    After an interrupt the process ends at once (``os._exit``, streams flushed): a signal
+    that arrives again while the interpreter shuts down must not end it as killed.
+    """
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    if code == EXIT_INTERRUPTED:
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

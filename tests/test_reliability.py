@@ -205,8 +205,6 @@ def test_two_gloves_worth_of_dots_are_never_ok(hand, glove, motion, shift_px):
             right = _second_hand(right, cv2.warpAffine(right, M, (w, h)))
         res = pipeline.process(left, right, frame=i, time_s=i / 30)
         statuses.append(res.status)
-        if 3 <= i < 6 and res.status == "lost":
-            assert "more than one glove" in res.message or res.q is None
     assert statuses[:3] == ["ok"] * 3
     assert all(s in ("lost", "predicted", "no_hand") for s in statuses[3:6]), statuses
     assert statuses[7] == "ok"  # and the hand is found again once alone

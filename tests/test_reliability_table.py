@@ -301,7 +301,16 @@ def test_debug_adds_the_traceback_to_a_user_error(how, tmp_path, capsys, monkeyp
 
 
 def _wait_for_start(proc, seconds):
-    time.sleep(seconds)
+    """Until the command is importing its heavy libraries (start-up), at most ``seconds``."""
+    maps = Path(f"/proc/{proc.pid}/maps")
+    end = time.monotonic() + seconds
+    while time.monotonic() < end and proc.poll() is None:
+        try:
+            if "casadi" in maps.read_text() or "pinocchio" in maps.read_text():
+                break
+        except OSError:
+            pass
+        time.sleep(0.05)
     assert proc.poll() is None, "the command ended before the signal"
 
 
@@ -322,7 +331,7 @@ def test_a_signal_during_start_up_exits_130_in_one_line(sig, tmp_path, take_dir)
         text=True,
         env={**os.environ, "PYTHONPATH": str(ROOT)},
     )
-    _wait_for_start(proc, 0.8)  # importing Pinocchio, CasADi, numba: seconds
+    _wait_for_start(proc, 30.0)  # importing Pinocchio, CasADi, numba: seconds
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
