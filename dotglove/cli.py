@@ -98,6 +98,7 @@ def _cmd_synth(args: argparse.Namespace) -> int:
         options=_render_options(args),
         layout=args.layout,
         progress=not args.quiet,
+        right_delay_s=args.right_delay_ms * 1e-3,
     )
     _out(f"wrote take {path} ({args.frames} frames of {args.motion!r})")
     return 0
@@ -424,6 +425,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("light", "medium", "dark"),
         default=None,
         help="with --bare-hand: the skin's colour (default medium)",
+    )
+    p.add_argument(
+        "--right-delay-ms",
+        type=float,
+        default=0.0,
+        metavar="MS",
+        help="desynchronised cameras: the right sees the motion MS later (default 0)",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 

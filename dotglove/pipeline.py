@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from dotglove.desync import DelayCompensation, DesyncOptions
 from dotglove.formats import PoseRecord
 from fitting import FitOptions, FitResult
 from fitting.digits import LINK_DIGIT, DigitOptions, DigitReport, digit_reports
@@ -109,6 +110,9 @@ class PipelineOptions:
         centre, and the next frames' hues are mapped back onto the printed scale. Not in
         the paper (its hues are the printed ones): a camera's colour matrix, white
         balance and the ink shift hues by up to a class spacing's third.
+    desync : DesyncOptions
+        Unsynchronised cameras: compensate the right camera's delay, known or estimated
+        from the data (:mod:`dotglove.desync`); off by default.
     """
 
     identify: IdentifyParams = field(default_factory=IdentifyParams.recommended)
@@ -122,6 +126,7 @@ class PipelineOptions:
     model_grouping: str = "whole"
     digits: DigitOptions = field(default_factory=DigitOptions)
     learn_hues: bool = True
+    desync: DesyncOptions = field(default_factory=DesyncOptions)
 
     def __post_init__(self) -> None:
         if not 0.0 < self.label_residual_max_m <= 0.05:
@@ -311,12 +316,22 @@ class Pipeline:
         R, T = np.asarray(rig.R, dtype=float), np.asarray(rig.T, dtype=float).reshape(3)
         self._camera_centres = np.stack([np.zeros(3), -R.T @ T])
         self.hues = HueClasses(tuple(np.unique(self.glove.hue_deg)))
+        self.desync: DelayCompensation | None = None
+        if self.options.desync.active:
+            self.desync = DelayCompensation(rig, self.hand, self.glove, self.options.desync)
+
+    @property
+    def right_delay_s(self) -> float:
+        """The right camera's delay compensated now [s] (0 with ``desync`` off)."""
+        return 0.0 if self.desync is None else self.desync.delay_s
 
     def reset(self) -> None:
         """Forget the track (the next frame is fitted from scratch)."""
         self.tracker.reset()
         self._last_time = None
         self.hues.reset()
+        if self.desync is not None:
+            self.desync.reset()
 
     def _dt(self, time_s: float) -> float:
         last = self._last_time
@@ -333,6 +348,11 @@ class Pipeline:
         ``error`` with the reason, and the track predicts through it.
         """
         t0 = time.perf_counter()
+        shift = None
+        if self.desync is not None and self.options.use_kalman:
+            last = self._last_time
+            dt_next = self.frame_interval_s if last is None else max(time_s - last, 1e-3)
+            shift = self.desync.right_shift(self.tracker, dt_next)
         try:
             found = identify_stereo_pair(
                 left_bgr,
@@ -343,6 +363,7 @@ class Pipeline:
                 extract_params=self.options.extract,
                 stereo_params=self.options.stereo,
                 hue_classes=self.hues if self.options.learn_hues else None,
+                right_shift=shift,
             )
         except IdentifyError as exc:
             return self.skip(frame=frame, time_s=time_s, status="error", message=str(exc))
@@ -363,6 +384,8 @@ class Pipeline:
             else:
                 model_id = merged.track_id
                 labelled = model_id >= 0
+        if self.desync is not None:
+            dots = self._compensate(dots, model_id, labelled, time_s)
         if self.options.use_kalman:
             fit = self.tracker.step(model_id[labelled], dots.xyz_cam_m[labelled], dt)
         else:
@@ -381,6 +404,15 @@ class Pipeline:
                 kept = labelled & ~outlier
                 glove_hue = self.glove.hue_deg[self._index_of_id[model_id[kept]]]
                 self.hues.update(self.hues.to_measured(dots.hue_deg[kept]), glove_hue)
+        if self.desync is not None:
+            kept = labelled & ~outlier
+            self.desync.observe(
+                status == "ok",
+                model_id[kept],
+                dots.uv_left_px[kept],
+                dots.uv_right_px[kept],
+                time_s,
+            )
         return FrameResult(
             frame=frame,
             time_s=time_s,
@@ -399,6 +431,17 @@ class Pipeline:
             uv_left_px=found.left.uv_px,
             uv_right_px=found.right.uv_px,
         )
+
+    def _compensate(
+        self, dots: Dots3D, model_id: np.ndarray, labelled: np.ndarray, time_s: float
+    ) -> Dots3D:
+        """The labelled dots re-triangulated from their right centroids at ``time_s``."""
+        sel = np.flatnonzero(labelled)
+        out = dots.xyz_cam_m.copy()
+        out[sel] = self.desync.refine(
+            model_id[sel], dots.uv_left_px[sel], dots.uv_right_px[sel], out[sel], time_s
+        )
+        return replace(dots, xyz_cam_m=out)
 
     def _merge(self, dots: Dots3D, labels: Labels, dt: float) -> MergedLabels:
         """Tracking-by-fitting labels merged with the from-scratch ones."""

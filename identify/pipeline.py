@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -57,6 +58,7 @@ def identify_stereo_pair(
     extract_params: ExtractParams | None = None,
     stereo_params: StereoParams | None = None,
     hue_classes: HueClasses | None = None,
+    right_shift: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> StereoIdentification:
     """Extract, match, triangulate, link and identify the dots of one stereo pair.
 
@@ -73,6 +75,11 @@ def identify_stereo_pair(
         Hue classes learned from the take: the dots' measured hues are mapped onto the
         printed scale (:meth:`HueClasses.to_printed`) before stereo matching, so every
         hue below (the returned dots' too) is on the printed scale.
+    right_shift : callable, optional
+        Right-image centroids (N, 2) [px] → displacement (N, 2) [px] subtracted from them
+        before matching and triangulation: the image motion of a right camera that
+        exposes later than the left, over its delay. ``Dots3D.uv_right_px`` keeps the
+        detected centroids (the glove mask's frame).
 
     Returns
     -------
@@ -93,7 +100,12 @@ def identify_stereo_pair(
         left = replace(left, hue_deg=hue_classes.to_printed(left.hue_deg))
         right = replace(right, hue_deg=hue_classes.to_printed(right.hue_deg))
     t1 = time.perf_counter()
-    dots = match_stereo(left, right, cam, stereo_params)
+    if right_shift is None:
+        dots = match_stereo(left, right, cam, stereo_params)
+    else:
+        shifted = replace(right, uv_px=right.uv_px - right_shift(right.uv_px))
+        dots = match_stereo(left, shifted, cam, stereo_params)
+        dots = replace(dots, uv_right_px=right.uv_px[dots.index_right])
     t2 = time.perf_counter()
     graph = build_data_graph(dots, p.d_th_m, (left.glove_mask, right.glove_mask))
     t3 = time.perf_counter()

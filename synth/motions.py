@@ -129,6 +129,7 @@ class _Context:
         self.place = _Placement(hand, rig)
         self.lo = hand.lower + 1e-6
         self.hi = hand.upper - 1e-6
+        self.t_end_s = 0.0  # last frame's time [s]: random keyframes are drawn up to it
 
     def angles(self, pose: _Pose) -> np.ndarray:
         a = np.zeros(len(self.hand.joint_names))
@@ -216,7 +217,7 @@ def _random(ctx: _Context, t: np.ndarray) -> tuple:
     n_joints = len(ctx.lo)
     span = ctx.hi - ctx.lo
     times = [0.0]
-    while times[-1] <= t[-1]:
+    while times[-1] <= ctx.t_end_s:
         times.append(times[-1] + float(ctx.rng.uniform(0.5, 1.1)))
     n = len(times)
     keys_a = ctx.lo + span * ctx.rng.uniform(0.05, 0.95, size=(n, n_joints))
@@ -300,15 +301,59 @@ def motion_q(
     TakeError
         For an unknown motion name or a bad frame count or rate.
     """
+    return stereo_motion_q(name, n_frames, fps=fps, seed=seed, hand=hand, rig=rig)[0]
+
+
+def stereo_motion_q(
+    name: str,
+    n_frames: int,
+    *,
+    fps: float = 30.0,
+    seed: int = 0,
+    hand: HandModel | None = None,
+    rig: StereoRig | None = None,
+    right_delay_s: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Configurations seen by the left and the right camera of a desynchronised pair.
+
+    The left camera's frame ``i`` is at ``i / fps``; the right camera exposes
+    ``right_delay_s`` later, so it sees the motion at ``i / fps + right_delay_s``. Both
+    come from one evaluation of the motion (same keyframes), and the left's are exactly
+    :func:`motion_q`'s whatever the delay.
+
+    Parameters
+    ----------
+    name, n_frames, fps, seed, hand, rig
+        As for :func:`motion_q`.
+    right_delay_s : float
+        Delay of the right camera [s], in [-0.5, 0.5] (negative: the right is earlier).
+
+    Returns
+    -------
+    q_left, q_right : (F, 27) float64
+    """
     if name not in _MOTIONS:
         raise TakeError(f"unknown motion {name!r}; motions are: {', '.join(MOTIONS)}")
     if not isinstance(n_frames, int | np.integer) or isinstance(n_frames, bool) or n_frames < 1:
         raise TakeError(f"n_frames must be a positive integer, got {n_frames!r}")
     if not (isinstance(fps, int | float) and 0 < fps <= 1000):
         raise TakeError(f"fps must be a number in (0, 1000], got {fps!r}")
+    if not (isinstance(right_delay_s, int | float) and abs(right_delay_s) <= 0.5):
+        raise TakeError(f"right_delay_s must be a number in [-0.5, 0.5] s, got {right_delay_s!r}")
     hand = hand or _default_hand()
     ctx = _Context(hand, rig or StereoRig.default(), seed)
-    t = np.arange(int(n_frames)) / float(fps)
+    t_left = np.arange(int(n_frames)) / float(fps)
+    # One evaluation at both cameras' times: random keyframes and sway phases are shared,
+    # and drawn for the left's frames only, so the left's motion does not depend on the
+    # delay. (A negative delay before frame 0 is clamped to 0: motions start at t = 0.)
+    t = t_left if right_delay_s == 0 else np.r_[t_left, np.maximum(t_left + right_delay_s, 0.0)]
+    ctx.t_end_s = float(t_left[-1])
+    Q = _evaluate(name, ctx, hand, t)
+    n = len(t_left)
+    return (Q[:n], Q[:n].copy()) if right_delay_s == 0 else (Q[:n], Q[n:])
+
+
+def _evaluate(name: str, ctx: _Context, hand: HandModel, t: np.ndarray) -> np.ndarray:
     angles, R, centre = _MOTIONS[name](ctx, t)
     R = np.broadcast_to(R, (len(t), 3, 3))
     angles = np.clip(angles, ctx.lo, ctx.hi)

@@ -16,7 +16,7 @@ from capture.rig import StereoRig
 from capture.take import ROOT_COORDS, Take, TakeWriter, Truth
 from handmodel import Glove, HandDimensions, HandModel, generate_glove, load_glove, load_hand
 from synth.errors import RenderError
-from synth.motions import motion_q
+from synth.motions import stereo_motion_q
 from synth.render import RenderedFrame, Renderer, RenderOptions
 
 log = logging.getLogger(__name__)
@@ -68,19 +68,27 @@ def _setup(
 
 
 def _frames(
-    s: _Setup, motion: str, n_frames: int, seed: int, fps: float
+    s: _Setup, motion: str, n_frames: int, seed: int, fps: float, right_delay_s: float
 ) -> Iterator[tuple[np.ndarray, RenderedFrame]]:
-    Q = motion_q(motion, n_frames, fps=fps, seed=seed, hand=s.hand, rig=s.rig)
+    Q, Q_right = stereo_motion_q(
+        motion, n_frames, fps=fps, seed=seed, hand=s.hand, rig=s.rig, right_delay_s=right_delay_s
+    )
     with Renderer(s.hand, s.glove, s.rig, s.options) as renderer:
         for i, q in enumerate(Q):
-            yield q, renderer.render(q, q_prev=Q[i - 1] if i else None, frame_index=i)
+            kw: dict[str, Any] = {}
+            if right_delay_s:
+                kw = {"q_right": Q_right[i], "q_right_prev": Q_right[i - 1] if i else None}
+            yield q, renderer.render(q, q_prev=Q[i - 1] if i else None, frame_index=i, **kw)
 
 
-def _meta(s: _Setup, motion: str, seed: int) -> dict[str, Any]:
+def _meta(s: _Setup, motion: str, seed: int, right_delay_s: float = 0.0) -> dict[str, Any]:
+    delay = {"right_delay_ms": float(right_delay_s) * 1e3} if right_delay_s else {}
     meta: dict[str, Any] = {
         "source": "synth",
         "motion": motion,
         "seed": int(seed),
+        # The right camera sees the motion this much later than the left [ms] (truth: left).
+        **delay,
         "hand": {"length_m": s.hand.dims.length_m, "breadth_m": s.hand.dims.breadth_m},
         "glove": {"dots": len(s.glove), "seed": s.glove.seed, "dot_radius_m": s.glove.dot_radius_m},
         "options": {
@@ -110,6 +118,7 @@ def record(
     rig: StereoRig | None = None,
     hand: HandModel | None = None,
     glove: Glove | None = None,
+    right_delay_s: float = 0.0,
 ) -> Take:
     """Render a motion into an in-memory take with ground truth.
 
@@ -128,6 +137,10 @@ def record(
         Default: :meth:`StereoRig.default`.
     hand, glove : optional
         Default: the committed hand and glove (or ones of ``options``' hand size).
+    right_delay_s : float
+        Desynchronised cameras: the right camera sees the motion at ``t + right_delay_s``
+        [s] (:func:`synth.motions.stereo_motion_q`); the truth is the left's, and
+        ``take.meta["right_delay_ms"]`` records the delay.
 
     Returns
     -------
@@ -135,7 +148,7 @@ def record(
         Frames held as arrays (about 1.8 MB per stereo frame at 640x480) and ``truth``.
     """
     s = _setup(options, rig, hand, glove)
-    frames = list(_frames(s, motion, n_frames, seed, fps))
+    frames = list(_frames(s, motion, n_frames, seed, fps, right_delay_s))
     truth = Truth.stack(_joint_names(s.hand), s.glove.ids, frames)
     return Take.from_arrays(
         s.rig,
@@ -143,7 +156,7 @@ def record(
         [f.right_bgr for _, f in frames],
         fps,
         truth,
-        _meta(s, motion, seed),
+        _meta(s, motion, seed, right_delay_s),
     )
 
 
@@ -160,6 +173,7 @@ def record_to(
     glove: Glove | None = None,
     layout: str = "png",
     progress: bool = True,
+    right_delay_s: float = 0.0,
 ) -> Path:
     """Render a motion straight into a take folder, with a progress bar.
 
@@ -168,11 +182,11 @@ def record_to(
     Frames are streamed to disk, so long takes need little memory. Returns the folder.
     """
     s = _setup(options, rig, hand, glove)
-    writer = TakeWriter(path, s.rig, fps, layout, _meta(s, motion, seed))
+    writer = TakeWriter(path, s.rig, fps, layout, _meta(s, motion, seed, right_delay_s))
     kept: list[tuple[np.ndarray, Any]] = []
     bar = tqdm(total=n_frames, desc=f"synth {motion}", unit="frame", disable=not progress)
     try:
-        for q, f in _frames(s, motion, n_frames, seed, fps):
+        for q, f in _frames(s, motion, n_frames, seed, fps, right_delay_s):
             writer.add(f.left_bgr, f.right_bgr)
             # Keep only the truth; drop the images.
             kept.append((q, _TruthOnly(f)))

@@ -194,7 +194,9 @@ class RenderedFrame:
     visible_left, visible_right : (M,) bool
         Dot centre faces the camera and is not occluded (depth test).
     uv_left_px, uv_right_px : (M, 2) float64
-        Dot centres projected with lens distortion [px].
+        Dot centres projected with lens distortion [px]. With desynchronised cameras
+        (``Renderer.render(q_right=...)``) the right camera's visibility and projections
+        are those of the pose it saw; ``xyz_cam_m`` stays the left's.
     ids_left, ids_right : (H, W) int32 or None
         Dot index (into the glove's arrays) seen at each pixel, -1 off the dots; only
         when asked for (``ids=True``).
@@ -531,6 +533,8 @@ class Renderer:
         q_prev: np.ndarray | None = None,
         frame_index: int = 0,
         ids: bool = False,
+        q_right: np.ndarray | None = None,
+        q_right_prev: np.ndarray | None = None,
     ) -> RenderedFrame:
         """Render one stereo frame.
 
@@ -547,21 +551,34 @@ class Renderer:
             with H.264 needs the frames rendered in take order.
         ids : bool
             Also return per-pixel dot index images (for tests and evaluation).
+        q_right, q_right_prev : (27,) array, optional
+            The pose the right camera sees (and one frame before it), when the cameras are
+            not synchronised; default ``q`` and ``q_prev``. The truth's positions stay at
+            ``q``; ``visible_right`` and ``uv_right_px`` are those of the right's pose.
         """
         if self.ctx is None:
             raise RenderError("this renderer was closed")
-        q = self.hand.check_q(q, enforce_limits=False)
         opt = self.options
-        poses = [q]
-        if opt.motion_blur_samples > 1 and q_prev is not None:
-            q_prev = self.hand.check_q(q_prev, enforce_limits=False)
-            s = 1.0 - opt.shutter_fraction * np.linspace(1.0, 0.0, opt.motion_blur_samples)
-            poses = [_interpolate(q_prev, q, float(si)) for si in s]
-        transforms = [skin_transforms(self.hand, p) for p in poses]
+        per_camera = {
+            "left": self._poses(q, q_prev),
+            "right": self._poses(
+                q if q_right is None else q_right, q_prev if q_right is None else q_right_prev
+            ),
+        }
+        transforms = per_camera["left"]
         xyz, nrm = blend(transforms[-1], self.glove.weights, self.glove.p_rest_m, self.glove.n_rest)
+        xyz_seen = {"left": (xyz, nrm)}
+        if q_right is None:
+            per_camera["right"] = transforms
+            xyz_seen["right"] = (xyz, nrm)
+        else:
+            A = per_camera["right"][-1]
+            xyz_seen["right"] = blend(A, self.glove.weights, self.glove.p_rest_m, self.glove.n_rest)
         rng = np.random.default_rng([opt.seed, frame_index])
         out: dict[str, tuple] = {}
         for name, cam in self.cameras.items():
+            transforms = per_camera[name]
+            xyz_cam, nrm_cam = xyz_seen[name]
             acc = None
             # The depth buffer (and so the background mask) always comes from the last pose.
             for A in transforms:
@@ -575,7 +592,7 @@ class Renderer:
                     z_buf, ids_img = depth, id_img
             if len(transforms) > 1:
                 acc = np.clip(acc / len(transforms), 0, 255).astype(np.uint8)
-            visible = self._visible(cam, xyz, nrm, z_buf)
+            visible = self._visible(cam, xyz_cam, nrm_cam, z_buf)
             image = self._finish(cam, acc, z_buf, rng)
             if self._streams is not None:
                 image = self._streams[name].process(image, frame_index)
@@ -585,7 +602,7 @@ class Renderer:
                 if cam.maps is not None:
                     id_out = cv2.remap(ids_img, *cam.maps, cv2.INTER_NEAREST)
                 id_out = id_out.astype(np.int32) - 1
-            out[name] = (image, visible, self.rig.project(xyz, name), id_out)
+            out[name] = (image, visible, self.rig.project(xyz_cam, name), id_out)
         return RenderedFrame(
             left_bgr=out["left"][0],
             right_bgr=out["right"][0],
@@ -597,6 +614,17 @@ class Renderer:
             ids_left=out["left"][3],
             ids_right=out["right"][3],
         )
+
+    def _poses(self, q: np.ndarray, q_prev: np.ndarray | None) -> list[np.ndarray]:
+        """Skin transforms of the poses one exposure integrates (one without motion blur)."""
+        q = self.hand.check_q(q, enforce_limits=False)
+        poses = [q]
+        if self.options.motion_blur_samples > 1 and q_prev is not None:
+            q_prev = self.hand.check_q(q_prev, enforce_limits=False)
+            n = self.options.motion_blur_samples
+            s = 1.0 - self.options.shutter_fraction * np.linspace(1.0, 0.0, n)
+            poses = [_interpolate(q_prev, q, float(si)) for si in s]
+        return [skin_transforms(self.hand, p) for p in poses]
 
     def _draw(
         self, cam: _Camera, transforms: np.ndarray, want_depth: bool, want_ids: bool
