@@ -5,14 +5,14 @@ these formats and the application reads from them, so a user's real recordings n
 need the renderer.
 
 Modules: :mod:`capture.rig` (the calibrated pair and its YAML), :mod:`capture.take` (the
-recording format and its ground truth), :mod:`capture.devices` (live cameras),
-:mod:`capture.boards` and :mod:`capture.calibrate` (stereo calibration from chessboards),
-:mod:`capture.rigcheck` (a take's epipolar health check).
+recording format and its ground truth), :mod:`capture.devices` (live cameras: threaded
+capture with arrival times), :mod:`capture.boards` and :mod:`capture.calibrate` (stereo
+calibration from chessboards), :mod:`capture.rigcheck` (a take's epipolar health check).
 """
 
 from capture.boards import BoardSpec, StereoImages, detect_board, iter_pairs
 from capture.calibrate import Calibration, CalibrationOptions, calibrate_stereo, write_report
-from capture.devices import StereoCamera
+from capture.devices import StereoCamera, StereoCapture, StereoFrame
 from capture.errors import CalibrationError, CameraError, CaptureError, RigError, TakeError
 from capture.rig import StereoRig, load_rig, save_rig
 from capture.rigcheck import RigCheck, check_rig, epipolar_matches
@@ -40,6 +40,8 @@ __all__ = [
     "RigCheck",
     "RigError",
     "StereoCamera",
+    "StereoCapture",
+    "StereoFrame",
     "StereoImages",
     "StereoRig",
     "Take",

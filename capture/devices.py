@@ -100,6 +100,8 @@ class StereoFrame:
         Pairs handed out before this one.
     dropped : int
         Pairs dropped (superseded before the consumer asked) since the previous one.
+    left_index, right_index : int
+        Each image's index in its device's stream.
     """
 
     left: np.ndarray
@@ -110,6 +112,8 @@ class StereoFrame:
     right_device_s: float | None
     seq: int
     dropped: int
+    left_index: int = 0
+    right_index: int = 0
 
     @property
     def arrival_s(self) -> float:
@@ -271,7 +275,16 @@ class StereoCapture:
             left, right = _split(newest[0].image)
             im = newest[0]
             return StereoFrame(
-                left, right, im.arrival_s, im.arrival_s, im.device_s, im.device_s, seq, dropped
+                left,
+                right,
+                im.arrival_s,
+                im.arrival_s,
+                im.device_s,
+                im.device_s,
+                seq,
+                dropped,
+                im.index,
+                im.index,
             )
         lft, rgt = newest
         return StereoFrame(
@@ -283,6 +296,8 @@ class StereoCapture:
             rgt.device_s,
             seq,
             dropped,
+            lft.index,
+            rgt.index,
         )
 
     def close(self) -> None:

@@ -114,6 +114,12 @@ def _pipeline_options(args: argparse.Namespace) -> Any:
         kw["tracking"] = None
     if getattr(args, "no_tracking", False):
         kw["tracking"] = None
+    delay_ms = getattr(args, "right_delay_ms", None)
+    if getattr(args, "estimate_delay", False) or delay_ms:
+        from dotglove.desync import DesyncOptions
+
+        mode = "estimate" if getattr(args, "estimate_delay", False) else "fixed"
+        kw["desync"] = DesyncOptions(mode=mode, right_delay_s=(delay_ms or 0.0) * 1e-3)
     if getattr(args, "dip_pip_prior", None) is not None:
         import math
 
@@ -464,6 +470,19 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also write each pose as MediaPipe/OpenPose's 21 hand keypoints (keypoints21_m)",
     )
+    p.add_argument(
+        "--right-delay-ms",
+        type=float,
+        default=None,
+        metavar="MS",
+        help="unsynchronised cameras: compensate a right camera MS later than the left",
+    )
+    p.add_argument(
+        "--estimate-delay",
+        action="store_true",
+        help="estimate the right camera's delay from the dots and compensate it "
+        "(starting from --right-delay-ms)",
+    )
     p.add_argument("--live", action="store_true", help="track a live stereo camera")
     p.add_argument(
         "--camera",
@@ -473,6 +492,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--rig", default=None, help="with --live: the rig YAML of the camera")
     p.add_argument("--view", action="store_true", help="with --live: open the meshcat viewer")
+    p.add_argument(
+        "--stream",
+        action="append",
+        metavar="URL",
+        help="with --live: send each frame to ws://HOST:PORT (also serves the browser page), "
+        "osc://HOST:PORT or lsl; repeatable",
+    )
+    p.add_argument(
+        "--camera-fps",
+        type=float,
+        default=None,
+        metavar="FPS",
+        help="with --live: release video-file devices at FPS (default their own rate; "
+        "0: in step with the tracker, dropping none)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
     p = _add(
@@ -500,11 +534,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--color-mode", choices=("hue", "correct", "outlier"), default="hue")
     p.add_argument("--stride", type=int, default=1, help="keep every K-th frame")
 
-    from dotglove import pattern, study
+    from dotglove import pattern, replay, study
 
     _register_calibration(sub)
     study.register(sub)
     pattern.register(sub)
+    replay.register(sub)
 
     p = _add(sub, "eval", _cmd_eval, "score a result (poses.jsonl) against a take's truth")
     p.add_argument("result", help="poses.jsonl or the folder holding it")

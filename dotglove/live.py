@@ -1,30 +1,170 @@
-"""``dotglove track --live``: track a real stereo camera as it streams.
+"""``dotglove track --live``: track a real stereo camera as it streams, and stream the hand.
 
 Two devices (``--camera 0 1``) or one side-by-side device (``--camera 0``, left half |
-right half), opened with OpenCV; any path OpenCV can open (a video file) works as a
-device too, which is how this is tested. Writes ``poses.jsonl`` as ``track`` does, logs
-the frame rate every second, and with ``--view`` shows the hand in the meshcat viewer.
+right half), captured by :class:`capture.StereoCapture` (a thread per device, arrival
+times, always the freshest pair, stale pairs dropped and counted); any path OpenCV can
+open (a video file) works as a device too, paced at its own rate (``--camera-fps``),
+which is how this is tested. Each pair is tracked, sent to every ``--stream`` (WebSocket
+with the browser page, OSC, LSL: :mod:`dotglove.stream`), then written to
+``poses.jsonl`` as ``track`` does; ``--view`` shows it in the meshcat viewer.
 Ctrl-C (or SIGTERM) stops after the frame in hand.
+
+Per frame it measures (:class:`LiveStats`): the capture skew between the cameras, the
+age of the pair when processing starts, the processing time, and the latency from the
+pair's arrival to the message's hand-off to the transports; ``live.json`` in the output
+folder keeps their percentiles and the dropped pairs.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 import time
+from collections.abc import Callable
 from contextlib import ExitStack
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-from capture import StereoCamera, load_rig
+import numpy as np
+
+from capture import StereoCapture, StereoFrame, load_rig
 from dotglove.formats import PosesWriter
 from dotglove.keypoints import with_keypoints21
 from dotglove.offline import poses_header, stop_on_signals
-from dotglove.pipeline import Pipeline, PipelineOptions
+from dotglove.pipeline import FrameResult, Pipeline, PipelineOptions
 from dotglove.present import view_of_result
+from dotglove.stream import Streamer, frame_message
+from dotglove.xrhand import XrHandMapper
 from handmodel import DotGloveError, load_glove, load_hand
 
 log = logging.getLogger(__name__)
+
+
+def _percentiles(x: list[float]) -> dict[str, float | None]:
+    if not x:
+        return {"p50": None, "p99": None, "max": None}
+    a = np.asarray(x)
+    return {
+        "p50": round(float(np.percentile(a, 50)), 3),
+        "p99": round(float(np.percentile(a, 99)), 3),
+        "max": round(float(a.max()), 3),
+    }
+
+
+@dataclass
+class LiveStats:
+    """Per-frame timings of the live loop [ms] and the pair counts.
+
+    Attributes
+    ----------
+    skew_ms : list of float
+        Right minus left image arrival.
+    age_ms : list of float
+        Pair arrival to the start of processing.
+    process_ms : list of float
+        The pipeline's time for the pair.
+    latency_ms : list of float
+        Pair arrival to the message handed to the transports (the added latency).
+    frames, dropped : int
+        Pairs tracked; pairs dropped because a newer one was there.
+    """
+
+    skew_ms: list[float] = field(default_factory=list)
+    age_ms: list[float] = field(default_factory=list)
+    process_ms: list[float] = field(default_factory=list)
+    latency_ms: list[float] = field(default_factory=list)
+    frames: int = 0
+    dropped: int = 0
+
+    @property
+    def dropped_share(self) -> float:
+        total = self.frames + self.dropped
+        return self.dropped / total if total else 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "frames": self.frames,
+            "dropped": self.dropped,
+            "dropped_share": round(self.dropped_share, 4),
+            "skew_ms": _percentiles([abs(s) for s in self.skew_ms]),
+            "age_ms": _percentiles(self.age_ms),
+            "process_ms": _percentiles(self.process_ms),
+            "latency_ms": _percentiles(self.latency_ms),
+        }
+
+
+def track_pair(
+    pipeline: Pipeline,
+    mapper: XrHandMapper,
+    streamer: Streamer | None,
+    pair: StereoFrame,
+    *,
+    frame: int,
+    start_s: float,
+    stats: LiveStats,
+) -> tuple[FrameResult, dict[str, Any]]:
+    """Track one captured pair, stream its message and add its timings to ``stats``."""
+    t0 = time.perf_counter()
+    res = pipeline.process(pair.left, pair.right, frame=frame, time_s=pair.left_arrival_s - start_s)
+    t1 = time.perf_counter()
+    q = res.q
+    message = frame_message(
+        frame=frame,
+        # Unix time of the left image's arrival: comparable across processes.
+        capture_time_s=time.time() - (t1 - pair.left_arrival_s),
+        latency_ms=0.0,
+        status=res.status,
+        q=q,
+        joints=None if q is None else mapper.joints(q),
+        digits=getattr(res, "digits", None),
+        skew_ms=pair.skew_s * 1e3,
+        right_delay_ms=pipeline.right_delay_s * 1e3,
+    )
+    if streamer is not None:
+        sent = streamer.send(message, arrival_s=pair.arrival_s, capture_s=pair.left_arrival_s)
+    else:
+        sent = time.perf_counter()
+        message["latency_ms"] = round((sent - pair.arrival_s) * 1e3, 3)
+    stats.frames += 1
+    stats.dropped += pair.dropped
+    stats.skew_ms.append(pair.skew_s * 1e3)
+    stats.age_ms.append((t0 - pair.arrival_s) * 1e3)
+    stats.process_ms.append((t1 - t0) * 1e3)
+    stats.latency_ms.append((sent - pair.arrival_s) * 1e3)
+    return res, message
+
+
+def run_loop(
+    capture: StereoCapture,
+    pipeline: Pipeline,
+    streamer: Streamer | None,
+    *,
+    on_result: Callable[[FrameResult], None] | None = None,
+    stop: Callable[[], bool] | None = None,
+    max_frames: int | None = None,
+    report: Callable[[LiveStats, FrameResult], None] | None = None,
+) -> LiveStats:
+    """Track the freshest pair of ``capture`` until its streams end (or ``stop()``)."""
+    mapper = XrHandMapper(pipeline.hand)
+    stats = LiveStats()
+    t_report = time.perf_counter()
+    while not (stop and stop()) and (max_frames is None or stats.frames < max_frames):
+        pair = capture.latest()
+        if pair is None:
+            break
+        res, _ = track_pair(
+            pipeline, mapper, streamer, pair, frame=stats.frames, start_s=capture.start_s,
+            stats=stats,
+        )  # fmt: skip
+        if on_result is not None:
+            on_result(res)
+        if report is not None and time.perf_counter() - t_report >= 1.0:
+            t_report = time.perf_counter()
+            report(stats, res)
+    return stats
 
 
 def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
@@ -36,16 +176,21 @@ def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
     rig = load_rig(args.rig)
     hand, glove = load_hand(), load_glove(args.glove)
     pipeline = Pipeline(rig, hand=hand, glove=glove, options=options)
-    camera = StereoCamera(list(args.camera))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     kp21 = bool(getattr(args, "keypoints21", False))
     header = poses_header(
         hand, glove, fps=0.0, n_frames=-1, source=f"live {args.camera}", keypoints21=kp21
     )
-    frames, t_start, t_report, busy = 0, time.perf_counter(), time.perf_counter(), 0.0
     with ExitStack() as stack:
-        stack.callback(camera.close)
+        capture = stack.enter_context(StereoCapture(list(args.camera), args.camera_fps))
+        streamer = stack.enter_context(Streamer(list(args.stream or [])))
+        for sink in streamer.sinks:
+            page = getattr(sink, "page_url", None)
+            sys.stdout.write(
+                f"streaming to {sink.url}" + (f" (page: {page})" if page else "") + "\n"
+            )
+        sys.stdout.flush()
         viewer = None
         if getattr(args, "view", False):
             from viewer import LiveViewer
@@ -54,22 +199,33 @@ def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
             sys.stdout.write(f"viewer: {viewer.url}\n")
         writer = stack.enter_context(PosesWriter(out / "poses.jsonl", header))
         flag = stack.enter_context(stop_on_signals())
-        while not flag["stop"]:
-            pair = camera.read()
-            if pair is None:
-                break
-            t0 = time.perf_counter()
-            res = pipeline.process(pair[0], pair[1], frame=frames, time_s=t0 - t_start)
-            busy += time.perf_counter() - t0
+
+        def on_result(res: FrameResult) -> None:
             writer.write(with_keypoints21(res.record(), hand) if kp21 else res.record())
             if viewer is not None and (view := view_of_result(res)) is not None:
                 viewer.show(view)
-            frames += 1
-            if time.perf_counter() - t_report >= 1.0:
-                t_report = time.perf_counter()
-                sys.stderr.write(f"\r{frames} frames, {frames / busy:.1f} fps, {res.status}   ")
-    fps = frames / busy if busy > 0 else 0.0
+
+        def report(stats: LiveStats, res: FrameResult) -> None:
+            lat = stats.latency_ms[-30:]
+            sys.stderr.write(
+                f"\r{stats.frames} frames ({stats.dropped} dropped), latency "
+                f"{np.median(lat):.1f} ms, {res.status}   "
+            )
+
+        stats = run_loop(
+            capture, pipeline, streamer, on_result=on_result, stop=lambda: flag["stop"],
+            report=report,
+        )  # fmt: skip
+    doc = {**stats.to_json(), "right_delay_ms": round(pipeline.right_delay_s * 1e3, 3)}
+    (out / "live.json").write_text(json.dumps(doc, indent=2) + "\n")
+    lat = doc["latency_ms"]
+    p50 = "n/a" if lat["p50"] is None else f"{lat['p50']:.1f}"
+    p99 = "n/a" if lat["p99"] is None else f"{lat['p99']:.1f}"
+    delay = (
+        "" if pipeline.desync is None else f"; right camera delay {doc['right_delay_ms']:.1f} ms"
+    )
     sys.stdout.write(
-        f"\ntracked {frames} frames at {fps:.1f} fps (pipeline); poses in {out / 'poses.jsonl'}\n"
+        f"\ntracked {stats.frames} frames ({stats.dropped} dropped), latency p50 {p50} ms, "
+        f"p99 {p99} ms{delay}; poses in {out / 'poses.jsonl'}\n"
     )
     return 0

@@ -1,0 +1,121 @@
+"""``dotglove replay OUT --stream URL``: stream a recorded ``poses.jsonl`` at its own rate.
+
+So AR developers can build against recordings: every record becomes the same message the
+live loop sends (:func:`dotglove.stream.frame_message`), sent when its ``time_s`` comes
+(scaled by ``--speed``). ``capture_time_s`` is the record's ``time_s``; ``latency_ms`` is
+how late the message left against that schedule. ``--loop`` starts over at the end;
+``--wait-clients N`` holds the first message until N WebSocket clients are connected.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from dotglove.formats import PoseRecord, read_poses
+from dotglove.offline import stop_on_signals
+from dotglove.stream import Streamer, frame_message
+from dotglove.xrhand import XrHandMapper
+from handmodel import DotGloveError, load_hand
+
+log = logging.getLogger(__name__)
+
+
+def replay_messages(records: list[PoseRecord], mapper: XrHandMapper) -> list[dict[str, Any]]:
+    """The stream messages of recorded frames (without latency), in order."""
+    return [
+        frame_message(
+            frame=r.frame,
+            capture_time_s=r.time_s,
+            latency_ms=0.0,
+            status=r.status,
+            q=r.q,
+            joints=None if r.q is None else mapper.joints(r.q),
+            digits=getattr(r, "digits", None),
+        )
+        for r in records
+    ]
+
+
+def replay(
+    records: list[PoseRecord],
+    streamer: Streamer,
+    *,
+    speed: float = 1.0,
+    loop: bool = False,
+    stop: Any = None,
+    mapper: XrHandMapper | None = None,
+) -> int:
+    """Send ``records`` on their own schedule; returns the messages sent."""
+    if not records:
+        return 0
+    mapper = mapper or XrHandMapper(load_hand())
+    messages = replay_messages(records, mapper)
+    times = [r.time_s for r in records]
+    sent = 0
+    while True:
+        start = time.perf_counter()
+        for t, message in zip(times, messages, strict=True):
+            due = start + (t - times[0]) / speed
+            while (wait := due - time.perf_counter()) > 0:
+                if stop and stop():
+                    return sent
+                time.sleep(min(wait, 0.05))
+            if stop and stop():
+                return sent
+            streamer.send(message, arrival_s=due)
+            sent += 1
+        if not loop:
+            return sent
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    if not args.stream:
+        raise DotGloveError("replay needs at least one --stream URL")
+    if not args.speed > 0:
+        raise DotGloveError(f"--speed must be positive, got {args.speed}")
+    result = Path(args.result)
+    path = result / "poses.jsonl" if result.is_dir() else result
+    _, records = read_poses(path)
+    with Streamer(list(args.stream)) as streamer:
+        for sink in streamer.sinks:
+            page = getattr(sink, "page_url", None)
+            sys.stdout.write(
+                f"streaming to {sink.url}" + (f" (page: {page})" if page else "") + "\n"
+            )
+        sys.stdout.flush()
+        deadline = time.perf_counter() + args.wait_timeout
+        while args.wait_clients and time.perf_counter() < deadline:
+            clients = sum(getattr(s, "clients", 0) for s in streamer.sinks)
+            if clients >= args.wait_clients:
+                break
+            time.sleep(0.05)
+        with stop_on_signals() as flag:
+            n = replay(
+                records, streamer, speed=args.speed, loop=args.loop, stop=lambda: flag["stop"]
+            )
+    sys.stdout.write(f"replayed {n} frames of {path}\n")
+    return 0
+
+
+def register(sub: Any) -> None:
+    """Add the ``replay`` subcommand."""
+    text = "stream a recorded poses.jsonl to engines (WebSocket, OSC, LSL) at its own rate"
+    p = sub.add_parser("replay", help=text, description=text)
+    p.add_argument("result", help="poses.jsonl or the folder holding it")
+    p.add_argument(
+        "--stream", action="append", metavar="URL", help="ws://HOST:PORT, osc://HOST:PORT or lsl"
+    )
+    p.add_argument("--speed", type=float, default=1.0, help="playback speed (1 = recorded rate)")
+    p.add_argument("--loop", action="store_true", help="start over at the end (Ctrl-C stops)")
+    p.add_argument(
+        "--wait-clients", type=int, default=0, metavar="N", help="wait for N WebSocket clients"
+    )
+    p.add_argument(
+        "--wait-timeout", type=float, default=30.0, help="longest wait for clients [s] (30)"
+    )
+    p.set_defaults(func=_cmd_replay)

@@ -1,0 +1,355 @@
+"""The hand streamed to engines: one JSON message per frame over WebSocket, OSC and LSL.
+
+Every message is a JSON object (schema: ``dotglove/schema/hand_frame.schema.json``):
+``frame``, ``capture_time_s``, ``latency_ms``, ``status``, ``space``, ``joints`` (the 26
+OpenXR hand joints of :mod:`dotglove.xrhand`, or null without a pose), the raw ``q``,
+``digits`` (per-digit confidence, when the pipeline gives it), ``skew_ms`` and
+``right_delay_ms``.
+
+Transports (``--stream URL``, repeatable):
+
+``ws://HOST:PORT``
+    A WebSocket server (``websockets``); every connected client gets every message as a
+    text frame. The same port serves the browser client over plain HTTP
+    (``http://HOST:PORT/``): a page that draws the joints live. Port 0 picks a free one.
+``osc://HOST:PORT``
+    An OSC bundle (``python-osc``, UDP) per frame to that address: ``/dotglove/frame``
+    (frame, capture_time_s as a double, latency_ms, status), ``/dotglove/joint/NAME``
+    (x, y, z, qx, qy, qz, qw, radius) per joint when there is a pose, ``/dotglove/q``
+    (27 floats) and ``/dotglove/json`` (the whole message as a string).
+``lsl`` (or ``lsl://NAME``)
+    A Lab Streaming Layer outlet (``pylsl``; its wheel ships ``liblsl``): one string
+    channel carrying the JSON, type ``HandPose``, name ``dotglove`` by default, each
+    sample stamped with the capture time on LSL's clock, so recordings of other signals
+    line up with the hand.
+
+Sending never blocks the tracking loop: the WebSocket server runs its own event loop in
+a thread, OSC is one UDP datagram, LSL queues in its own threads.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import http
+import json
+import logging
+import math
+import threading
+import time
+from dataclasses import asdict, is_dataclass
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlsplit
+
+import numpy as np
+
+from dotglove.xrhand import SPACE, XR_JOINTS, HandJoints
+from handmodel import DotGloveError
+
+log = logging.getLogger(__name__)
+
+MESSAGE_FORMAT = "dotglove-hand-frame"
+MESSAGE_VERSION = 1
+#: The JSON Schema every message validates against.
+SCHEMA_PATH = Path(__file__).resolve().parent / "schema" / "hand_frame.schema.json"
+#: The browser client the WebSocket server serves at ``/``.
+PAGE_PATH = Path(__file__).resolve().parent / "web" / "hand.html"
+
+
+class StreamError(DotGloveError):
+    """A stream URL that cannot be parsed or opened, or a transport that is missing."""
+
+
+def _round(x: Any, digits: int = 6) -> Any:
+    return np.round(np.asarray(x, dtype=float), digits).tolist()
+
+
+def _digits_json(digits: Any) -> dict | None:
+    """Per-digit confidence as JSON (dicts or dataclasses per digit), or None."""
+    if not digits:
+        return None
+    out = {}
+    for name, d in dict(digits).items():
+        doc = asdict(d) if is_dataclass(d) else dict(d)
+        out[str(name)] = {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in doc.items()
+        }
+    return out
+
+
+def frame_message(
+    *,
+    frame: int,
+    capture_time_s: float,
+    latency_ms: float,
+    status: str,
+    q: np.ndarray | None,
+    joints: HandJoints | None,
+    digits: Any = None,
+    skew_ms: float | None = None,
+    right_delay_ms: float | None = None,
+) -> dict[str, Any]:
+    """One message (see the module docstring and the schema)."""
+    return {
+        "format": MESSAGE_FORMAT,
+        "version": MESSAGE_VERSION,
+        "frame": int(frame),
+        "capture_time_s": round(float(capture_time_s), 6),
+        "latency_ms": round(max(float(latency_ms), 0.0), 3),
+        "status": status,
+        "space": SPACE,
+        "skew_ms": None if skew_ms is None else round(float(skew_ms), 3),
+        "right_delay_ms": None if right_delay_ms is None else round(float(right_delay_ms), 3),
+        "digits": _digits_json(digits),
+        "joints": None if joints is None else joints.as_json(),
+        "q": None if q is None else _round(q, 8),
+    }
+
+
+class WebSocketSink:
+    """A WebSocket server broadcasting each message; serves the browser page over HTTP."""
+
+    def __init__(self, host: str, port: int) -> None:
+        try:
+            from websockets.asyncio.server import broadcast, serve
+        except ImportError as exc:  # pragma: no cover - the dependency is declared
+            raise StreamError("ws:// streams need the 'websockets' package") from exc
+        self._broadcast = broadcast
+        self._page = PAGE_PATH.read_bytes()
+        self._loop = asyncio.new_event_loop()
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+        self._server: Any = None
+        self._stop: asyncio.Future | None = None
+
+        async def handler(connection: Any) -> None:
+            await connection.wait_closed()
+
+        async def main() -> None:
+            try:
+                self._server = await serve(
+                    handler, host, port, process_request=self._http, compression=None
+                )
+            except OSError as exc:
+                self._error = exc
+                self._ready.set()
+                return
+            self._stop = self._loop.create_future()
+            self._ready.set()
+            await self._stop
+            self._server.close()
+            await self._server.wait_closed()
+
+        self._thread = threading.Thread(
+            target=self._loop.run_until_complete, args=(main(),), name="ws stream", daemon=True
+        )
+        self._thread.start()
+        self._ready.wait(10.0)
+        if self._error is not None or self._server is None:
+            raise StreamError(f"cannot serve ws://{host}:{port}: {self._error}")
+        sock = next(iter(self._server.sockets))
+        self.host, self.port = sock.getsockname()[:2]
+        self.url = f"ws://{self.host}:{self.port}"
+        self.page_url = f"http://{self.host}:{self.port}/"
+
+    def _http(self, connection: Any, request: Any) -> Any:
+        """Plain HTTP GET: the browser page; a WebSocket upgrade goes on to the handler."""
+        if request.headers.get("Upgrade", "").lower() == "websocket":
+            return None
+        if request.path.split("?")[0] not in ("/", "/index.html"):
+            return connection.respond(http.HTTPStatus.NOT_FOUND, "not found\n")
+        from websockets.datastructures import Headers
+        from websockets.http11 import Response
+
+        headers = Headers(
+            [
+                ("Content-Type", "text/html; charset=utf-8"),
+                ("Content-Length", str(len(self._page))),
+                ("Cache-Control", "no-store"),
+                ("Connection", "close"),
+            ]
+        )
+        return Response(http.HTTPStatus.OK.value, "OK", headers, self._page)
+
+    @property
+    def clients(self) -> int:
+        """Connected WebSocket clients."""
+        return 0 if self._server is None else len(self._server.connections)
+
+    def send(self, message: dict[str, Any], text: str) -> None:
+        self._loop.call_soon_threadsafe(self._broadcast, self._server.connections, text)
+
+    def close(self) -> None:
+        if self._stop is not None and not self._loop.is_closed():
+            self._loop.call_soon_threadsafe(self._stop.set_result, None)
+        self._thread.join(timeout=5.0)
+        if not self._thread.is_alive():
+            self._loop.close()
+
+
+class OscSink:
+    """OSC bundles over UDP to ``host:port``."""
+
+    def __init__(self, host: str, port: int) -> None:
+        from pythonosc.udp_client import SimpleUDPClient
+
+        self.client = SimpleUDPClient(host, port)
+        self.url = f"osc://{host}:{port}"
+
+    @staticmethod
+    def bundle(message: dict[str, Any], text: str) -> Any:
+        """The OSC bundle of one message (see the module docstring)."""
+        from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
+        from pythonosc.osc_message_builder import OscMessageBuilder
+
+        bundle = OscBundleBuilder(IMMEDIATELY)
+
+        def add(address: str, args: list[tuple[Any, str]]) -> None:
+            mb = OscMessageBuilder(address=address)
+            for value, kind in args:
+                mb.add_arg(value, kind)
+            bundle.add_content(mb.build())
+
+        add(
+            "/dotglove/frame",
+            [
+                (message["frame"], "i"),
+                (message["capture_time_s"], "d"),
+                (float(message["latency_ms"]), "f"),
+                (message["status"], "s"),
+            ],
+        )
+        for joint in message["joints"] or ():
+            values = [*joint["position"], *joint["orientation"], joint["radius"]]
+            add(f"/dotglove/joint/{joint['name']}", [(float(v), "f") for v in values])
+        if message["q"] is not None:
+            add("/dotglove/q", [(float(v), "f") for v in message["q"]])
+        add("/dotglove/json", [(text, "s")])
+        return bundle.build()
+
+    def send(self, message: dict[str, Any], text: str) -> None:
+        try:
+            self.client.send(self.bundle(message, text))
+        except OSError as exc:  # nobody listening, a full buffer: drop this frame
+            log.debug("osc send failed: %s", exc)
+
+    def close(self) -> None:
+        self.client._sock.close()
+
+
+class LslSink:
+    """A Lab Streaming Layer outlet: one string channel of JSON messages."""
+
+    def __init__(self, name: str = "dotglove", fps: float = 0.0) -> None:
+        try:
+            import pylsl
+        except (ImportError, RuntimeError, OSError) as exc:
+            raise StreamError(f"lsl streams need pylsl with its liblsl: {exc}") from exc
+        self._pylsl = pylsl
+        info = pylsl.StreamInfo(
+            name, "HandPose", 1, float(fps), pylsl.cf_string, f"dotglove-{name}"
+        )
+        desc = info.desc()
+        desc.append_child_value("format", MESSAGE_FORMAT)
+        desc.append_child_value("version", str(MESSAGE_VERSION))
+        desc.append_child_value("space", SPACE)
+        joints = desc.append_child("joints")
+        for n in XR_JOINTS:
+            joints.append_child_value("joint", n)
+        self.outlet = pylsl.StreamOutlet(info)
+        self.name = name
+        self.url = f"lsl://{name}"
+
+    def send(self, message: dict[str, Any], text: str) -> None:
+        age = message.get("_age_s", 0.0)
+        self.outlet.push_sample([text], self._pylsl.local_clock() - age)
+
+    def close(self) -> None:
+        del self.outlet
+
+
+def open_sink(url: str, fps: float = 0.0) -> Any:
+    """The transport of a ``--stream`` URL (module docstring)."""
+    if url == "lsl":
+        return LslSink(fps=fps)
+    parts = urlsplit(url)
+    if parts.scheme == "lsl":
+        return LslSink(parts.netloc or "dotglove", fps=fps)
+    if parts.scheme in ("ws", "osc"):
+        try:
+            host, port = parts.hostname, parts.port
+        except ValueError as exc:
+            raise StreamError(f"bad port in stream URL {url!r}") from exc
+        if not host or port is None:
+            raise StreamError(
+                f"stream URL {url!r} needs HOST:PORT, e.g. {parts.scheme}://127.0.0.1:9000"
+            )
+        if parts.scheme == "ws":
+            return WebSocketSink(host, port)
+        if port == 0:
+            raise StreamError(f"osc:// needs the receiver's port, got {url!r}")
+        return OscSink(host, port)
+    raise StreamError(
+        f"unknown stream URL {url!r}: use ws://HOST:PORT, osc://HOST:PORT or lsl[://NAME]"
+    )
+
+
+class Streamer:
+    """Fan-out of each message to every sink of a list of ``--stream`` URLs.
+
+    Parameters
+    ----------
+    urls : list of str
+    fps : float
+        Nominal rate [Hz] given to LSL (0: irregular).
+    """
+
+    def __init__(self, urls: list[str], fps: float = 0.0) -> None:
+        self.sinks: list[Any] = []
+        try:
+            for url in urls:
+                self.sinks.append(open_sink(url, fps))
+        except BaseException:
+            self.close()
+            raise
+
+    def __enter__(self) -> Streamer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def send(
+        self,
+        message: dict[str, Any],
+        arrival_s: float | None = None,
+        capture_s: float | None = None,
+    ) -> float:
+        """Send one message to every sink; returns when it was handed off [s, perf clock].
+
+        Parameters
+        ----------
+        message : dict
+            From :func:`frame_message`.
+        arrival_s : float, optional
+            When the pair arrived (``time.perf_counter`` clock) [s]: ``latency_ms`` is set
+            to the time since, just before the message is serialised.
+        capture_s : float, optional
+            When the left image arrived (same clock) [s]: LSL stamps the sample with it.
+        """
+        if arrival_s is not None:
+            message["latency_ms"] = round((time.perf_counter() - arrival_s) * 1e3, 3)
+        text = json.dumps(message, separators=(",", ":"))
+        age = 0.0 if capture_s is None else max(time.perf_counter() - capture_s, 0.0)
+        stamped = {**message, "_age_s": age}
+        for sink in self.sinks:
+            sink.send(stamped, text)
+        return time.perf_counter()
+
+    def close(self) -> None:
+        for sink in self.sinks:
+            with contextlib.suppress(OSError, RuntimeError):  # must not mask the real error
+                sink.close()
+        self.sinks = []

@@ -1,0 +1,364 @@
+"""The live path: threaded capture, the OpenXR joints, the stream message and its transports.
+
+Readers we did not write: ``websockets``' client, ``python-osc``'s server, an LSL
+resolver and inlet, ``jsonschema`` against the committed schema.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import socket
+import threading
+import time
+
+import cv2
+import jsonschema
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from capture import CameraError, StereoCapture, read_take, write_take
+from dotglove.cli import main
+from dotglove.formats import PoseRecord, PosesWriter
+from dotglove.live import LiveStats, run_loop
+from dotglove.pipeline import Pipeline
+from dotglove.replay import replay, replay_messages
+from dotglove.stream import (
+    SCHEMA_PATH,
+    OscSink,
+    Streamer,
+    StreamError,
+    frame_message,
+    open_sink,
+)
+from dotglove.xrhand import R_XR_CV, WEBXR_NAMES, XR_JOINTS, XrHandMapper
+from handmodel import DIGITS
+from synth import motion_q
+
+SCHEMA = json.loads(SCHEMA_PATH.read_text())
+VALIDATOR = jsonschema.Draft202012Validator(SCHEMA)
+
+
+@pytest.fixture(scope="module")
+def video_take(tmp_path_factory):
+    """A 6-frame rendered pinch as one video per camera (the devices of the live tests)."""
+    root = tmp_path_factory.mktemp("live")
+    assert (
+        main(["synth", "--motion", "pinch", "--frames", "6", "--out", str(root / "t"), "-q"]) == 0
+    )
+    take = read_take(root / "t")
+    write_take(root / "v", take.iter_frames(), take.rig, take.fps, layout="video")
+    return root / "v"
+
+
+def _videos(folder):
+    return [str(folder / "left.mp4"), str(folder / "right.mp4")]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# -- capture -----------------------------------------------------------------------------------
+
+
+def test_capture_in_step_hands_out_every_pair(video_take):
+    with StereoCapture(_videos(video_take), pace_fps=0) as cap:
+        pairs = []
+        while (pair := cap.latest(timeout_s=10)) is not None:
+            pairs.append(pair)
+    assert len(pairs) == 6 and cap.dropped == 0
+    take = read_take(video_take)
+    for i, p in enumerate(pairs):
+        left, right = take.frame(i)
+        assert p.seq == i and np.array_equal(p.left, left) and np.array_equal(p.right, right)
+        assert p.arrival_s >= max(p.left_arrival_s, p.right_arrival_s) - 1e-12
+
+
+def test_capture_drops_stale_pairs_and_hands_out_the_freshest(tmp_path):
+    n = 40
+    for side in ("left", "right"):
+        w = cv2.VideoWriter(
+            str(tmp_path / f"{side}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30, (64, 48)
+        )
+        for i in range(n):
+            img = np.zeros((48, 64, 3), np.uint8)
+            img[:, :] = (i * 6) % 256  # frame index readable from the pixels
+            w.write(img)
+        w.release()
+    with StereoCapture([str(tmp_path / "left.mp4"), str(tmp_path / "right.mp4")], 200.0) as cap:
+        got = []
+        while (pair := cap.latest(timeout_s=5)) is not None:
+            got.append(pair)
+            time.sleep(0.02)  # a consumer four frame periods slow
+    assert cap.dropped > 0 and len(got) + cap.dropped <= n
+    assert sum(p.dropped for p in got) == cap.dropped
+    assert 0 < cap.dropped_share < 1
+    index = [p.left_index for p in got]
+    assert index == sorted(set(index))  # always newer, never an old one
+    assert np.all(np.diff(index) - 1 == [p.dropped for p in got[1:]])
+    shown = [float(p.left.mean()) / 6 for p in got]  # the images are those frames
+    assert np.allclose(shown, index, atol=0.5)
+    assert all(abs(p.skew_s) < 0.02 for p in got)  # paired by arrival time
+
+
+def test_capture_refuses_bad_devices(tmp_path):
+    with pytest.raises(CameraError):
+        StereoCapture([str(tmp_path / "none.mp4")])
+    with pytest.raises(CameraError):
+        StereoCapture(["a", "b", "c"])
+
+
+# -- joints -------------------------------------------------------------------------------------
+
+
+def test_xr_joints_follow_the_openxr_conventions(hand):
+    mapper = XrHandMapper(hand)
+    q = motion_q("grasp_sequence", 40)[25]
+    j = mapper.joints(q)
+    assert len(XR_JOINTS) == 26 and XR_JOINTS[0] == "palm" and XR_JOINTS[1] == "wrist"
+    assert XR_JOINTS[5] == "thumb_tip" and XR_JOINTS[25] == "little_tip"
+    assert sum(v is not None for v in WEBXR_NAMES.values()) == 25
+    assert len(set(WEBXR_NAMES.values())) == 26  # 25 WebXR names and None for the palm
+    at = {n: i for i, n in enumerate(XR_JOINTS)}
+    # Tips are the model's fingertips, in the OpenXR-convention camera frame.
+    tips = hand.tip_positions(q) @ R_XR_CV.T
+    assert np.allclose(j.position_m[[at[f"{d}_tip"] for d in DIGITS]], tips, atol=1e-9)
+    assert np.allclose(np.linalg.norm(j.orientation_xyzw, axis=1), 1.0)
+    R = Rotation.from_quat(j.orientation_xyzw).as_matrix()
+    assert np.allclose(np.linalg.det(R), 1.0)
+    # +Z of a phalanx joint points back along its bone, toward the wrist.
+    for d in DIGITS:
+        chain = ["metacarpal", "proximal", "distal", "tip"]
+        if d != "thumb":
+            chain.insert(2, "intermediate")
+        for a, b in itertools.pairwise(chain):
+            back = j.position_m[at[f"{d}_{a}"]] - j.position_m[at[f"{d}_{b}"]]
+            z = R[at[f"{d}_{a}"]][:, 2]
+            assert z @ back / np.linalg.norm(back) > 0.99, (d, a)
+    # +Y out of the back of the hand: opposite the palm's normal (wrist z, palmar).
+    palmar = R_XR_CV @ hand.placements(q, ("palm",))["palm"].rotation[:, 2]
+    assert R[at["wrist"]][:, 1] @ palmar < -0.99
+    assert R[at["palm"]][:, 1] @ palmar < -0.95
+    assert np.all(j.radius_m > 0.004) and np.all(j.radius_m < 0.03)
+
+
+# -- messages ----------------------------------------------------------------------------------
+
+
+def _message(hand, q, frame=0, status="ok", **kw):
+    mapper = XrHandMapper(hand)
+    return frame_message(
+        frame=frame,
+        capture_time_s=time.time(),
+        latency_ms=1.5,
+        status=status,
+        q=q,
+        joints=None if q is None else mapper.joints(q),
+        **kw,
+    )
+
+
+def test_messages_validate_against_the_schema(hand):
+    q = motion_q("fist", 10)[5]
+    digits = {d: {"status": "tracked", "tip_sigma_mm": 1.2} for d in DIGITS}
+    for msg in (
+        _message(hand, q),
+        _message(hand, None, status="no_hand"),
+        _message(hand, q, digits=digits, skew_ms=3.0, right_delay_ms=16.7),
+    ):
+        VALIDATOR.validate(json.loads(json.dumps(msg)))
+    bad = json.loads(json.dumps(_message(hand, q)))
+    bad["joints"] = bad["joints"][:25]
+    assert not VALIDATOR.is_valid(bad)
+    swapped = json.loads(json.dumps(_message(hand, q)))
+    swapped["joints"][2], swapped["joints"][3] = swapped["joints"][3], swapped["joints"][2]
+    assert not VALIDATOR.is_valid(swapped)
+    names = [
+        p["properties"]["name"]["const"]
+        for p in SCHEMA["properties"]["joints"]["oneOf"][1]["prefixItems"]
+    ]
+    assert names == list(XR_JOINTS)
+
+
+def test_stream_urls_are_checked():
+    for url in ("http://x:1", "ws://nohost", "osc://127.0.0.1:0", "ws://127.0.0.1:99999"):
+        with pytest.raises(StreamError):
+            open_sink(url)
+
+
+# -- transports --------------------------------------------------------------------------------
+
+
+class _OscReceiver:
+    """python-osc's own UDP server on the loopback, collecting what arrives."""
+
+    def __init__(self) -> None:
+        from pythonosc.dispatcher import Dispatcher
+        from pythonosc.osc_server import ThreadingOSCUDPServer
+
+        self.frames: list[tuple] = []
+        self.joints: dict[int, set[str]] = {}
+        self.json: list[dict] = []
+        d = Dispatcher()
+        d.map("/dotglove/frame", lambda _a, *args: self.frames.append(args))
+        d.map("/dotglove/joint/*", self._joint)
+        d.map("/dotglove/json", lambda _a, text: self.json.append(json.loads(text)))
+        self.server = ThreadingOSCUDPServer(("127.0.0.1", 0), d)
+        self.port = self.server.server_address[1]
+        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
+        self.thread.start()
+
+    def _joint(self, address: str, *values: float) -> None:
+        assert len(values) == 8
+        frame = self.frames[-1][0] if self.frames else -1
+        self.joints.setdefault(frame, set()).add(address.rsplit("/", 1)[1])
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()
+
+
+def test_live_tracking_streams_every_frame_to_websocket_and_osc(video_take):
+    from websockets.sync.client import connect
+
+    take = read_take(video_take)
+    osc = _OscReceiver()
+    received: list[dict] = []
+    try:
+        with Streamer(["ws://127.0.0.1:0", f"osc://127.0.0.1:{osc.port}"]) as streamer:
+            ws = streamer.sinks[0]
+            with connect(ws.url) as client:
+                deadline = time.time() + 10
+                while ws.clients < 1 and time.time() < deadline:
+                    time.sleep(0.02)
+                pipeline = Pipeline(take.rig, fps=take.fps)
+                with StereoCapture(_videos(video_take), pace_fps=0) as cap:
+                    stats = run_loop(cap, pipeline, streamer)
+                while len(received) < stats.frames:
+                    received.append(json.loads(client.recv(timeout=10)))
+        deadline = time.time() + 5
+        while len(osc.json) < 6 and time.time() < deadline:
+            time.sleep(0.02)
+    finally:
+        osc.close()
+    assert isinstance(stats, LiveStats) and stats.frames == 6 and stats.dropped == 0
+    assert [m["frame"] for m in received] == list(range(6))
+    for m in received:
+        VALIDATOR.validate(m)
+        assert [j["name"] for j in m["joints"]] == list(XR_JOINTS)
+        assert m["latency_ms"] > 0
+    assert sum(m["status"] == "ok" for m in received) >= 5  # mp4 is lossy, as in test_app
+    assert len(stats.latency_ms) == 6 and all(x > 0 for x in stats.process_ms)
+    assert [f[0] for f in osc.frames] == list(range(6))
+    assert all(osc.joints[f] == set(XR_JOINTS) for f in range(6))
+    assert [m["frame"] for m in osc.json] == list(range(6))
+    assert osc.json[3]["joints"] == received[3]["joints"]
+
+
+def test_osc_bundle_is_read_by_python_osc(hand):
+    from pythonosc.osc_bundle import OscBundle
+
+    msg = _message(hand, motion_q("pinch", 5)[4], frame=7)
+    bundle = OscBundle(OscSink.bundle(msg, json.dumps(msg)).dgram)
+    addresses = [m.address for m in bundle]
+    assert addresses[0] == "/dotglove/frame" and addresses[-1] == "/dotglove/json"
+    assert len([a for a in addresses if a.startswith("/dotglove/joint/")]) == 26
+    first = next(iter(bundle))
+    assert first.params[0] == 7 and abs(first.params[1] - msg["capture_time_s"]) < 1e-6
+
+
+def test_lsl_outlet_is_found_by_a_resolver(hand, tmp_path_factory):
+    pylsl = pytest.importorskip("pylsl")
+    name = f"dotglove-test-{os.getpid()}"
+    msg = _message(hand, motion_q("pinch", 3)[2], frame=2)
+    with Streamer([f"lsl://{name}"]) as streamer:
+        found = pylsl.resolve_byprop("name", name, timeout=10)
+        assert len(found) == 1 and found[0].type() == "HandPose"
+        assert found[0].channel_format() == pylsl.cf_string
+        inlet = pylsl.StreamInlet(found[0])
+        inlet.open_stream(timeout=10)
+        sample = None
+        for _ in range(50):  # the inlet connects asynchronously: resend until one lands
+            streamer.send(dict(msg))
+            sample, _ts = inlet.pull_sample(timeout=0.2)
+            if sample is not None:
+                break
+        inlet.close_stream()
+    assert sample is not None
+    got = json.loads(sample[0])
+    VALIDATOR.validate(got)
+    assert got["frame"] == 2 and len(got["joints"]) == 26
+
+
+# -- replay ------------------------------------------------------------------------------------
+
+
+def _records(n: int = 8) -> list[PoseRecord]:
+    Q = motion_q("fist", n)
+    return [PoseRecord(frame=i, time_s=i / 30, status="ok", q=Q[i]) for i in range(n)]
+
+
+def test_replay_streams_a_recording_at_its_rate(hand, tmp_path, capsys):
+    from websockets.sync.client import connect
+
+    records = _records(8)
+    with Streamer(["ws://127.0.0.1:0"]) as streamer, connect(streamer.sinks[0].url) as client:
+        while streamer.sinks[0].clients < 1:
+            time.sleep(0.02)
+        t0 = time.perf_counter()
+        n = replay(records, streamer, speed=2.0)
+        elapsed = time.perf_counter() - t0
+        got = [json.loads(client.recv(timeout=5)) for _ in range(n)]
+    assert n == 8 and elapsed >= 7 / 30 / 2 - 0.01  # the last frame is due 117 ms in
+    assert [m["frame"] for m in got] == list(range(8))
+    assert np.allclose([m["capture_time_s"] for m in got], [r.time_s for r in records])
+    for m in got:
+        VALIDATOR.validate(m)
+    mapper = XrHandMapper(hand)
+    assert replay_messages(records, mapper)[5]["joints"] == got[5]["joints"]
+    # The command: a folder with poses.jsonl, one message per record to an OSC receiver.
+    out = tmp_path / "out"
+    with PosesWriter(out / "poses.jsonl", {"joint_names": []}) as w:
+        for r in records:
+            w.write(r)
+    osc = _OscReceiver()
+    try:
+        assert (
+            main(["replay", str(out), "--stream", f"osc://127.0.0.1:{osc.port}", "--speed", "4"])
+            == 0
+        )
+        deadline = time.time() + 5
+        while len(osc.json) < 8 and time.time() < deadline:
+            time.sleep(0.02)
+    finally:
+        osc.close()
+    assert [m["frame"] for m in osc.json] == list(range(8))
+    assert "replayed 8 frames" in capsys.readouterr().out
+    assert main(["replay", str(out)]) == 2
+    assert main(["replay", str(out), "--stream", "bogus://x"]) == 2
+
+
+def test_live_command_streams_and_reports_latency(video_take, tmp_path, capsys):
+    port = _free_port()
+    out = tmp_path / "live"
+    args = [
+        "track",
+        "--live",
+        "--camera",
+        *_videos(video_take),
+        "--rig",
+        str(video_take / "rig.yaml"),
+    ]
+    code = main(
+        [*args, "--out", str(out), "--camera-fps", "0", "--stream", f"ws://127.0.0.1:{port}"]
+    )
+    assert code == 0
+    text = capsys.readouterr().out
+    assert f"streaming to ws://127.0.0.1:{port}" in text and "tracked 6 frames (0 dropped)" in text
+    doc = json.loads((out / "live.json").read_text())
+    assert doc["frames"] == 6 and doc["dropped_share"] == 0.0 and doc["latency_ms"]["p99"] > 0
