@@ -81,16 +81,14 @@ def test_capture_in_step_hands_out_every_pair(video_take):
 
 def test_capture_drops_stale_pairs_and_hands_out_the_freshest(tmp_path):
     n = 40
-    for side in ("left", "right"):
-        w = cv2.VideoWriter(
-            str(tmp_path / f"{side}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30, (64, 48)
-        )
+    for side in ("left", "right"):  # PNG sequences: lossless, so the pixels name the frame
+        (tmp_path / side).mkdir()
         for i in range(n):
-            img = np.zeros((48, 64, 3), np.uint8)
-            img[:, :] = (i * 6) % 256  # frame index readable from the pixels
-            w.write(img)
-        w.release()
-    with StereoCapture([str(tmp_path / "left.mp4"), str(tmp_path / "right.mp4")], 200.0) as cap:
+            cv2.imwrite(
+                str(tmp_path / side / f"{i:03d}.png"), np.full((48, 64, 3), i * 6, np.uint8)
+            )
+    devices = [str(tmp_path / side / "%03d.png") for side in ("left", "right")]
+    with StereoCapture(devices, 200.0) as cap:
         got = []
         while (pair := cap.latest(timeout_s=5)) is not None:
             got.append(pair)
@@ -102,7 +100,7 @@ def test_capture_drops_stale_pairs_and_hands_out_the_freshest(tmp_path):
     assert index == sorted(set(index))  # always newer, never an old one
     assert np.all(np.diff(index) - 1 == [p.dropped for p in got[1:]])
     shown = [float(p.left.mean()) / 6 for p in got]  # the images are those frames
-    assert np.allclose(shown, index, atol=0.5)
+    assert np.array_equal(shown, index)
     assert all(abs(p.skew_s) < 0.02 for p in got)  # paired by arrival time
 
 

@@ -1,0 +1,46 @@
+"""The browser client in a real browser: headless chromium draws a moving hand from a stream.
+
+The page is served by the WebSocket stream's own port; a replay of a moving hand (a fist
+closing and opening, no rendering needed) streams to it; two screenshots taken a moment
+apart must both show the coloured skeleton, and differ.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from dotglove.formats import PoseRecord
+from dotglove.replay import replay
+from dotglove.stream import Streamer
+from synth import motion_q
+from tests.test_viewer_browser import coloured, screenshot
+
+pytestmark = pytest.mark.browser
+
+
+def test_page_draws_a_moving_hand_from_a_stream(tmp_path):
+    Q = motion_q("fist", 300)
+    records = [PoseRecord(frame=i, time_s=i / 30, status="ok", q=Q[i]) for i in range(len(Q))]
+    stop = threading.Event()
+    with Streamer(["ws://127.0.0.1:0"]) as streamer:
+        worker = threading.Thread(
+            target=replay, args=(records, streamer), kwargs={"loop": True, "stop": stop.is_set}
+        )
+        worker.start()
+        try:
+            url = streamer.sinks[0].page_url
+            first = screenshot(url, tmp_path / "first.png", tmp_path)
+            second = screenshot(url, tmp_path / "second.png", tmp_path)
+        finally:
+            stop.set()
+            worker.join(timeout=10)
+    for img in (first, second):
+        drawn = coloured(img)
+        assert drawn.sum() > 2000, "the page drew no hand"
+        ys, xs = np.nonzero(drawn)
+        assert xs.min() > 50 and xs.max() < img.shape[1] - 50  # the hand, not a banner
+    changed = np.any(np.abs(first.astype(int) - second.astype(int)) > 30, axis=2)
+    assert changed.sum() > 500, "the hand did not move between the screenshots"
