@@ -15,7 +15,13 @@ from capture.calibrate import Calibration, CalibrationOptions, calibrate_stereo,
 from capture.devices import StereoCamera, StereoCapture, StereoFrame
 from capture.errors import CalibrationError, CameraError, CaptureError, RigError, TakeError
 from capture.rig import StereoRig, load_rig, save_rig
-from capture.rigcheck import RigCheck, check_rig, epipolar_matches
+from capture.rigcheck import (
+    DelayEstimate,
+    RigCheck,
+    check_rig,
+    epipolar_matches,
+    estimate_right_delay,
+)
 from capture.take import (
     LAYOUTS,
     ROOT_COORDS,
@@ -37,6 +43,7 @@ __all__ = [
     "CalibrationOptions",
     "CameraError",
     "CaptureError",
+    "DelayEstimate",
     "RigCheck",
     "RigError",
     "StereoCamera",
@@ -52,6 +59,7 @@ __all__ = [
     "check_rig",
     "detect_board",
     "epipolar_matches",
+    "estimate_right_delay",
     "iter_pairs",
     "load_rig",
     "load_truth",

@@ -5,6 +5,11 @@ epipolar lines under the take's rig: a rig that no longer fits the cameras shows
 median error of several pixels, which breaks the stereo matching (its band is 1.5 px).
 The dots come from a function the caller gives (the application uses the paper's
 extraction), so this module knows cameras, not gloves.
+
+``rig check --delay`` also estimates how much later the right camera exposes than the
+left (:func:`estimate_right_delay`), from the images alone: a right dot seen ``d`` late
+sits ``d · g`` off its left partner's epipolar line, ``g`` its image speed across the
+line, which the same dot's positions in the frames before and after give.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from capture.errors import CalibrationError
 from capture.rig import StereoRig
@@ -224,3 +230,169 @@ def check_rig(
     med = float(np.median(err)) if err.size else math.nan
     p90 = float(np.percentile(err, 90)) if err.size else math.nan
     return RigCheck(len(frames), n_left, n_right, int(err.size), med, p90, _verdict(err.size, med))
+
+
+@dataclass(frozen=True)
+class DelayEstimate:
+    """How much later the right camera exposes than the left, from a take's images.
+
+    Attributes
+    ----------
+    right_delay_ms : float
+        The estimate [ms] (positive: the right camera is late); NaN without data.
+    n_pairs : int
+        Dot pairs it rests on (unambiguous stereo matches followed through three frames,
+        moving across their epipolar line, not rejected as outliers).
+    residual_px : float
+        RMS of the epipolar residuals the delay leaves unexplained [px].
+    n_triples : int
+        Frame triples examined.
+    """
+
+    right_delay_ms: float
+    n_pairs: int
+    residual_px: float
+    n_triples: int
+
+    def summary(self) -> str:
+        if not math.isfinite(self.right_delay_ms):
+            return (
+                f"right camera delay: no estimate (no dot moved across its epipolar line in "
+                f"{self.n_triples} frame triples)"
+            )
+        return (
+            f"right camera delay: {self.right_delay_ms:+.1f} ms (right after left) from "
+            f"{self.n_pairs} moving dots in {self.n_triples} frame triples; residual "
+            f"{self.residual_px:.2f} px"
+        )
+
+
+def _follow(
+    uv: np.ndarray,
+    hue: np.ndarray,
+    uv_other: np.ndarray,
+    hue_other: np.ndarray,
+    max_px: float,
+    hue_gate_deg: float,
+) -> np.ndarray:
+    """Index of the same dot in another frame (nearest of its hue, unambiguous) or -1."""
+    out = np.full(len(uv), -1, dtype=np.int64)
+    if len(uv) == 0 or len(uv_other) < 2:
+        return out
+    k = min(8, len(uv_other))
+    dist, idx = cKDTree(uv_other).query(uv, k=k)
+    dh = np.abs((hue[:, None] - hue_other[idx] + 180.0) % 360.0 - 180.0)
+    dist = np.where(dh < hue_gate_deg, dist, np.inf)
+    order = np.argsort(dist, axis=1)
+    d0 = np.take_along_axis(dist, order[:, :1], axis=1)[:, 0]
+    d1 = np.take_along_axis(dist, order[:, 1:2], axis=1)[:, 0]
+    ok = (d0 <= max_px) & (d1 >= 2.0 * d0 + 2.0)
+    out[ok] = np.take_along_axis(idx, order[:, :1], axis=1)[ok, 0]
+    return out
+
+
+def estimate_right_delay(
+    take: Any,
+    detect: DotDetector,
+    rig: StereoRig | None = None,
+    max_triples: int = 20,
+    *,
+    max_motion_px: float = 20.0,
+    min_speed_px_s: float = 30.0,
+    outlier_px: float = 2.0,
+) -> DelayEstimate:
+    """Estimate the right camera's delay from a take's images (module docstring).
+
+    For triples of consecutive frames ``k − 1, k, k + 1`` spread over the take: the
+    unambiguous stereo matches of frame ``k`` (:func:`epipolar_matches`, wide band) and
+    their signed epipolar residual ``e``; each matched right dot followed to the frames
+    before and after (nearest dot of its hue within ``max_motion_px``, unambiguous);
+    its image velocity by the central difference, ``g`` its component across the
+    epipolar line; then ``d = Σ e g / Σ g²``, refitted without residuals more than
+    ``outlier_px`` off (wrong matches, wrong follows).
+
+    Parameters
+    ----------
+    take : capture.take.Take
+        With ``fps``, ``n_frames``, ``frame(i)`` and ``rig``.
+    detect : DotDetector
+    rig : StereoRig, optional
+    max_triples : int
+        Frame triples examined, spread evenly over the take.
+    max_motion_px, min_speed_px_s, outlier_px : float
+        Follow radius [px], slowest useful speed across the line [px/s], outlier gate [px].
+
+    Returns
+    -------
+    DelayEstimate
+    """
+    if not (isinstance(max_triples, int) and max_triples >= 1):
+        raise CalibrationError(f"max_triples must be a positive integer, got {max_triples!r}")
+    rig = take.rig if rig is None else rig
+    n, fps = take.n_frames, float(take.fps)
+    if n < 3:
+        return DelayEstimate(math.nan, 0, math.nan, 0)
+    centres = np.unique(np.rint(np.linspace(1, n - 2, min(max_triples, n - 2))).astype(int))
+    t = rig.T
+    E = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]]) @ rig.R
+    f_right = 0.5 * (rig.K_right[0, 0] + rig.K_right[1, 1])
+    cache: dict[int, tuple] = {}
+
+    def dots(i: int) -> tuple:
+        if i not in cache:
+            left_img, right_img = take.frame(i)
+            cache[i] = (*detect(left_img), *detect(right_img))
+        return cache[i]
+
+    # Per triple: the middle frame's dots, and the velocity [px/s] of each right dot that
+    # can be followed to both neighbouring frames (NaN where it cannot).
+    triples = []
+    for k in centres:
+        uvl, hl, uvr, hr = dots(int(k))
+        _, _, uvr_a, hr_a = dots(int(k) - 1)
+        _, _, uvr_b, hr_b = dots(int(k) + 1)
+        ja = _follow(uvr, hr, uvr_a, hr_a, max_motion_px, 15.0)
+        jb = _follow(uvr, hr, uvr_b, hr_b, max_motion_px, 15.0)
+        vel = np.full((len(uvr), 2), np.nan)
+        ok = (ja >= 0) & (jb >= 0)
+        vel[ok] = (uvr_b[jb[ok]] - uvr_a[ja[ok]]) * fps / 2.0  # central difference
+        triples.append((uvl, hl, uvr, hr, vel))
+    d = 0.0
+    for _ in range(4):
+        # Match with the right dots moved back by the current estimate (so that the wide
+        # band's nearest-to-the-line rule does not favour small residuals), then fit the
+        # raw residuals: d = Σ e g / Σ g², refitted without outliers.
+        es, gs = [], []
+        for uvl, hl, uvr, hr, vel in triples:
+            moving = np.isfinite(vel[:, 0])
+            if not moving.any():
+                continue
+            shifted = np.where(moving[:, None], uvr - d * vel, uvr)
+            il, ir, _ = epipolar_matches(uvl, hl, shifted, hr, rig)
+            keep = moving[ir]
+            il, ir = il[keep], ir[keep]
+            if il.size == 0:
+                continue
+            xl = cv2.undistortPoints(
+                uvl[il].reshape(-1, 1, 2).astype(np.float64), rig.K_left, rig.dist_left
+            ).reshape(-1, 2)
+            xr = cv2.undistortPoints(
+                uvr[ir].reshape(-1, 1, 2).astype(np.float64), rig.K_right, rig.dist_right
+            ).reshape(-1, 2)
+            lines = np.column_stack([xl, np.ones(len(xl))]) @ E.T
+            lines /= np.hypot(lines[:, 0], lines[:, 1])[:, None]
+            es.append((np.sum(lines[:, :2] * xr, axis=1) + lines[:, 2]) * f_right)
+            gs.append(np.sum(lines[:, :2] * vel[ir], axis=1))
+        e = np.concatenate(es) if es else np.zeros(0)
+        g = np.concatenate(gs) if gs else np.zeros(0)
+        use = np.abs(g) >= min_speed_px_s
+        for _ in range(3):
+            if not use.any():
+                return DelayEstimate(math.nan, 0, math.nan, len(centres))
+            d = float(e[use] @ g[use] / (g[use] @ g[use]))
+            use = (np.abs(g) >= min_speed_px_s) & (np.abs(e - d * g) <= outlier_px)
+    if not use.any():
+        return DelayEstimate(math.nan, 0, math.nan, len(centres))
+    rms = float(np.sqrt(np.mean((e[use] - d * g[use]) ** 2)))
+    log.debug("delay estimate from %d of %d pairs", int(use.sum()), len(e))
+    return DelayEstimate(d * 1e3, int(use.sum()), rms, len(centres))

@@ -318,11 +318,21 @@ def _cmd_rig_check(args: argparse.Namespace) -> int:
 
     from capture import check_rig, read_take
 
-    result = check_rig(read_take(args.take), _dots_of_image, max_frames=args.frames)
+    take = read_take(args.take)
+    result = check_rig(take, _dots_of_image, max_frames=args.frames)
+    delay = None
+    if args.delay:
+        from capture.rigcheck import estimate_right_delay
+
+        delay = estimate_right_delay(take, _dots_of_image, max_triples=args.frames)
     if args.json:
-        sys.stdout.write(json.dumps(asdict(result)) + "\n")
+        doc = asdict(result)
+        if delay is not None:
+            doc["delay"] = {k: (None if v != v else v) for k, v in asdict(delay).items()}
+        sys.stdout.write(json.dumps(doc) + "\n")
     else:
-        sys.stdout.write(result.summary() + "\n")
+        lines = [result.summary()] + ([delay.summary()] if delay is not None else [])
+        sys.stdout.write("\n".join(lines) + "\n")
     return 0 if result.ok else 1
 
 
@@ -360,6 +370,12 @@ def _register_calibration(sub: Any) -> None:
     c.add_argument("take", metavar="TAKE", help="take folder")
     c.add_argument("--frames", type=int, default=10, help="frames to examine (10)")
     c.add_argument("--json", action="store_true", help="print the result as JSON")
+    c.add_argument(
+        "--delay",
+        action="store_true",
+        help="also estimate how much later the right camera exposes (unsynchronised "
+        "cameras); --frames frame triples",
+    )
     c.set_defaults(func=_cmd_rig_check)
 
 

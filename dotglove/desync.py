@@ -82,6 +82,13 @@ class DesyncOptions:
     min_rate_px_s : float
         Pairs whose image speed across the epipolar line is below this carry no
         information on the delay and are left out [px/s].
+    epipolar_band_px : float
+        The stereo match's epipolar band while compensating (when the pipeline is given
+        no ``StereoParams``) [px]: step 1 moves the right dots by a *predicted* motion,
+        whose error across the lines the paper's 1.5 px would not absorb. Chosen on the
+        tuning seeds (half-frame delay, fist / grasp_sequence / random, 90 frames):
+        fingertip p95 1.5 px → 117, 67, 28, 44, 52, 117 mm; 2.5 px → 42, 56, 14, 22, 49,
+        86 mm; 3.5 px → 11, 18, 12, 11, 45, 61 mm.
     """
 
     mode: str = "off"
@@ -90,6 +97,7 @@ class DesyncOptions:
     memory_frames: float = 300.0
     outlier_px: float = 3.0
     min_rate_px_s: float = 20.0
+    epipolar_band_px: float = 3.5
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -101,7 +109,7 @@ class DesyncOptions:
             raise DotGloveError(
                 f"right_delay_s must be within ±{self.max_delay_s} s, got {self.right_delay_s!r}"
             )
-        for name in ("memory_frames", "outlier_px", "min_rate_px_s"):
+        for name in ("memory_frames", "outlier_px", "min_rate_px_s", "epipolar_band_px"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise DotGloveError(f"DesyncOptions.{name} must be a positive number, got {v!r}")

@@ -317,8 +317,11 @@ class Pipeline:
         self._camera_centres = np.stack([np.zeros(3), -R.T @ T])
         self.hues = HueClasses(tuple(np.unique(self.glove.hue_deg)))
         self.desync: DelayCompensation | None = None
+        self._stereo = self.options.stereo
         if self.options.desync.active:
             self.desync = DelayCompensation(rig, self.hand, self.glove, self.options.desync)
+            if self._stereo is None:
+                self._stereo = StereoParams(epipolar_band_px=self.options.desync.epipolar_band_px)
 
     @property
     def right_delay_s(self) -> float:
@@ -361,7 +364,7 @@ class Pipeline:
                 self.model,
                 self.options.identify,
                 extract_params=self.options.extract,
-                stereo_params=self.options.stereo,
+                stereo_params=self._stereo,
                 hue_classes=self.hues if self.options.learn_hues else None,
                 right_shift=shift,
             )

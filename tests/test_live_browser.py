@@ -40,7 +40,7 @@ def test_page_draws_a_moving_hand_from_a_stream(tmp_path):
     for img in (first, second):
         drawn = coloured(img)
         assert drawn.sum() > 2000, "the page drew no hand"
-        ys, xs = np.nonzero(drawn)
+        _, xs = np.nonzero(drawn)
         assert xs.min() > 50 and xs.max() < img.shape[1] - 50  # the hand, not a banner
     changed = np.any(np.abs(first.astype(int) - second.astype(int)) > 30, axis=2)
     assert changed.sum() > 500, "the hand did not move between the screenshots"
