@@ -17,7 +17,7 @@ exposure gain, sRGB encoding; then the background, lens distortion (render a pin
 image that covers the distorted view, then ``cv2.remap``), defocus blur and sensor
 noise. Images are BGR uint8, as OpenCV reads them.
 
-Why one file (~680 lines): the shaders, the uniforms and buffers the renderer fills for
+Why one file (~700 lines): the shaders, the uniforms and buffers the renderer fills for
 them and the options they read are one contract; split, a change to one side would be a
 change to three files that must agree.
 """

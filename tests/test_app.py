@@ -243,6 +243,8 @@ def test_live_tracking_from_video_devices(pinch_take, tmp_path, capsys):
             str(videos / "rig.yaml"),
             "--out",
             str(out),
+            "--camera-fps",
+            "0",  # in step with the tracker: every frame (paced files drop stale pairs)
         ]
     )
     assert code == 0
