@@ -71,7 +71,8 @@ def _digits_json(digits: Any) -> dict | None:
         return None
     out = {}
     for name, d in dict(digits).items():
-        doc = asdict(d) if is_dataclass(d) else dict(d)
+        # fitting.digits.DigitReport (live), or its JSON form (a recorded poses.jsonl)
+        doc = d.to_json() if hasattr(d, "to_json") else asdict(d) if is_dataclass(d) else dict(d)
         out[str(name)] = {
             k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in doc.items()

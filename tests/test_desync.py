@@ -88,14 +88,17 @@ def test_right_shift_moves_the_right_dots_before_matching(glove):
     from dotglove.pipeline import model_graph_from_glove
 
     model = model_graph_from_glove(glove)
-    plain = identify_stereo_pair(left, right, take.rig, model)[0]
+    found = identify_stereo_pair(left, right, take.rig, model)
+    plain = found.dots
     zero = identify_stereo_pair(
         left, right, take.rig, model, right_shift=lambda uv: np.zeros_like(uv)
-    )[0]
+    ).dots
     assert np.array_equal(plain.xyz_cam_m, zero.xyz_cam_m)
-    moved = identify_stereo_pair(
+    shifted = identify_stereo_pair(
         left, right, take.rig, model, right_shift=lambda uv: np.tile([3.0, 0.0], (len(uv), 1))
-    )[0]
+    )
+    assert np.array_equal(shifted.right.uv_px, found.right.uv_px)  # the detections, as seen
+    moved = shifted.dots
     # Moved back 3 px along the (horizontal) epipolar lines: the same pairs, with more
     # disparity so nearer, and the detected centroids kept.
     assert len(moved) > 0.8 * len(plain)

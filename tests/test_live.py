@@ -163,7 +163,7 @@ def _message(hand, q, frame=0, status="ok", **kw):
 
 def test_messages_validate_against_the_schema(hand):
     q = motion_q("fist", 10)[5]
-    digits = {d: {"status": "tracked", "tip_sigma_mm": 1.2} for d in DIGITS}
+    digits = {d: {"status": "tracked", "tip_sigma_mm": 1.2, "dots": 30} for d in DIGITS}
     for msg in (
         _message(hand, q),
         _message(hand, None, status="no_hand"),
@@ -251,6 +251,8 @@ def test_live_tracking_streams_every_frame_to_websocket_and_osc(video_take):
         assert [j["name"] for j in m["joints"]] == list(XR_JOINTS)
         assert m["latency_ms"] > 0
     assert sum(m["status"] == "ok" for m in received) >= 5  # mp4 is lossy, as in test_app
+    ok = [m for m in received if m["status"] == "ok"]
+    assert all(set(m["digits"]) == set(DIGITS) for m in ok)  # the pipeline's confidence
     assert len(stats.latency_ms) == 6 and all(x > 0 for x in stats.process_ms)
     assert [f[0] for f in osc.frames] == list(range(6))
     assert all(osc.joints[f] == set(XR_JOINTS) for f in range(6))
