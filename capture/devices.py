@@ -12,7 +12,8 @@ once both cameras have delivered since the last pair; older pairs are dropped (a
 counted), never queued, so a slow frame never makes the next one late.
 
 A video file has no clock of its own: its thread releases frame ``k`` at ``k / fps``
-after the start (the file's rate unless ``pace_fps`` says otherwise), as a camera would;
+after the start (the file's rate unless ``pace_fps`` says otherwise), as a camera would,
+and skips a frame it is more than a frame late for (a camera's driver drops it);
 ``pace_fps=0`` instead hands out every frame in step with the consumer (nothing dropped:
 for tests and offline use).
 
@@ -169,6 +170,14 @@ class _Grabber(threading.Thread):
                     wait = due - clock()
                     if wait > 0 and owner._stop.wait(wait):
                         break
+                    if wait < -1.0 / self.pace_fps:
+                        # More than a frame late (a starved thread): skip this frame as a
+                        # camera's driver would, rather than decode a backlog.
+                        if not self.cap.grab():
+                            break
+                        with owner._cond:
+                            self.count += 1
+                        continue
                 if not self.cap.grab():
                     break
                 arrival = clock()
