@@ -272,7 +272,22 @@ def test_osc_bundle_is_read_by_python_osc(hand):
     assert first.params[0] == 7 and abs(first.params[1] - msg["capture_time_s"]) < 1e-6
 
 
-def test_lsl_outlet_is_found_by_a_resolver(hand, tmp_path_factory):
+# liblsl's discovery would otherwise multicast to the site's network: keep it on the
+# loopback (ResolveScope "machine" is 127.0.0.1 only once IPv6 is off). liblsl reads this
+# file at its first use in the process, which is this test.
+LSL_LOOPBACK_CFG = """[ports]
+IPv6 = disable
+[multicast]
+ResolveScope = machine
+[lab]
+KnownPeers = {127.0.0.1}
+"""
+
+
+def test_lsl_outlet_is_found_by_a_resolver(hand, tmp_path_factory, monkeypatch):
+    cfg = tmp_path_factory.mktemp("lsl") / "lsl_api.cfg"
+    cfg.write_text(LSL_LOOPBACK_CFG)
+    monkeypatch.setenv("LSLAPICFG", str(cfg))
     pylsl = pytest.importorskip("pylsl")
     name = f"dotglove-test-{os.getpid()}"
     msg = _message(hand, motion_q("pinch", 3)[2], frame=2)
