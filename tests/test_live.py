@@ -193,11 +193,11 @@ def test_stream_urls_are_checked():
 
 
 class _OscReceiver:
-    """python-osc's own UDP server on the loopback, collecting what arrives."""
+    """python-osc's own UDP server on the loopback, collecting what arrives (in order)."""
 
     def __init__(self) -> None:
         from pythonosc.dispatcher import Dispatcher
-        from pythonosc.osc_server import ThreadingOSCUDPServer
+        from pythonosc.osc_server import BlockingOSCUDPServer
 
         self.frames: list[tuple] = []
         self.joints: dict[int, set[str]] = {}
@@ -206,7 +206,7 @@ class _OscReceiver:
         d.map("/dotglove/frame", lambda _a, *args: self.frames.append(args))
         d.map("/dotglove/joint/*", self._joint)
         d.map("/dotglove/json", lambda _a, text: self.json.append(json.loads(text)))
-        self.server = ThreadingOSCUDPServer(("127.0.0.1", 0), d)
+        self.server = BlockingOSCUDPServer(("127.0.0.1", 0), d)  # one thread: in order
         self.port = self.server.server_address[1]
         self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
         self.thread.start()
