@@ -16,22 +16,26 @@ lines reveals the delay, whatever the depth.
 
 Estimate (:class:`DelayEstimator`)
     Least squares of ``e`` on ``g`` over the labelled dot pairs of every ``ok`` frame,
-    with exponential forgetting, one frame behind: ``u̇_r`` of frame ``k − 1`` is the
-    derivative of the quadratic through the right-image projections of the dot at the
-    fitted poses of frames ``k − 2, k − 1, k`` (a central difference: the fit's velocity
-    is far better centred than the Kalman filter's, which lags under acceleration).
-    Residuals more than 3 px off the current line are wrong pairs and left out.
+    with exponential forgetting, one frame behind: the labels say which right detection
+    is the same dot in frames ``k − 1``, ``k`` and ``k + 1``, and ``u̇_r`` of frame ``k``
+    is the slope of the quadratic through those three right-image observations (at
+    ``t_j + d``), taken at the middle of ``[t_k, t_k + d]`` — a central difference of
+    the measurements themselves, not the Kalman filter's velocity, which lags under
+    acceleration. Residuals more than ``outlier_px`` off the current line are wrong
+    pairs and left out.
 
-Compensation (:class:`DelayCompensation`), "when triangulating and fitting"
+Compensation (:class:`DelayCompensation`), when triangulating and fitting
     1. Before matching, every right-image detection is moved back by the image motion
        over ``d`` of the nearest predicted dot facing the right camera (the Kalman
-       prediction at ``t`` and at ``t + d``), so the stereo match and the triangulation
-       see a synchronised pair.
-    2. After labelling, a first fit (with the Kalman prior, not yet updating the filter)
-       gives the pose at ``t``; the motion over ``d`` of each labelled dot comes from the
-       quadratic through the last two fitted poses and this one, the right centroid is
-       corrected by it, the pair re-triangulated, and the tracker fits and updates on
-       those dots.
+       prediction at ``t`` and at ``t + d``), so the stereo match (with a wider band:
+       the prediction errs) and the first triangulation see a nearly synchronised pair.
+    2. After labelling, before the fit, a dot labelled in the last frames too has its
+       right centroid *at t* from the polynomial through its right observations at
+       ``t_{k−2} + d``, ``t_{k−1} + d`` and ``t_k + d`` (interpolation between
+       measurements when ``0 < d < Δt``, not the prediction's extrapolation) and is
+       re-triangulated; the tracker fits those dots. Measured on a half-frame-late
+       ``random`` take: the labelled dots' 3D error falls from about 1.1 mm after step
+       1 to 0.4 mm, what a synchronised pair gives.
 
 A negative ``d`` (the right camera exposes first) works the same way.
 """
@@ -200,11 +204,6 @@ class _RightCamera:
             d,
         )
         return uv.reshape(-1, 2)
-
-    def normalised_f(self, xyz_cam_m: np.ndarray) -> np.ndarray:
-        """(N, 2) undistorted right-image coordinates scaled by the focal length [px]."""
-        x = np.asarray(xyz_cam_m, dtype=float) @ self.R.T + self.T
-        return self.f * x[:, :2] / x[:, 2:3]
 
     def undistort(self, uv_px: np.ndarray, left: bool) -> np.ndarray:
         """(N, 2) undistorted normalised coordinates of pixels of the left or right image."""
