@@ -152,11 +152,6 @@ class DelayEstimator:
         lim = self.options.max_delay_s
         return float(np.clip(self._seg / self._sgg, -lim, lim))
 
-    @property
-    def information_s2(self) -> float:
-        """``Σ w g²`` [px²/s²]: how much the estimate rests on (its variance is σ_e² / this)."""
-        return self._sgg
-
     def add(self, e_px: np.ndarray, g_px_s: np.ndarray) -> int:
         """Add one frame's residuals ``e`` [px] and image speeds ``g`` [px/s]; pairs used."""
         e = np.asarray(e_px, dtype=float).ravel()
