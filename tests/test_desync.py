@@ -116,7 +116,7 @@ def late_take(tmp_path_factory):
     path = tmp_path_factory.mktemp("desync") / "late"
     code = main(
         [
-            "synth", "--motion", "random", "--frames", "24", "--seed", "1", "--out", str(path),
+            "synth", "--motion", "wrist_rotation", "--frames", "24", "--seed", "1", "--out", str(path),
             "--right-delay-ms", str(DELAY_S * 1e3), "-q",
         ]
     )  # fmt: skip
