@@ -116,8 +116,8 @@ def late_take(tmp_path_factory):
     path = tmp_path_factory.mktemp("desync") / "late"
     code = main(
         [
-            "synth", "--motion", "wrist_rotation", "--frames", "24", "--seed", "1", "--out", str(path),
-            "--right-delay-ms", str(DELAY_S * 1e3), "-q",
+            "synth", "--motion", "wrist_rotation", "--frames", "24", "--seed", "1",
+            "--out", str(path), "--right-delay-ms", str(DELAY_S * 1e3), "-q",
         ]
     )  # fmt: skip
     assert code == 0
