@@ -5,9 +5,9 @@ these formats and the application reads from them, so a user's real recordings n
 need the renderer.
 
 Modules: :mod:`capture.rig` (the calibrated pair and its YAML), :mod:`capture.take` (the
-recording format and its ground truth), :mod:`capture.devices` (live cameras),
-:mod:`capture.boards` and :mod:`capture.calibrate` (stereo calibration from chessboards),
-:mod:`capture.rigcheck` (a take's epipolar health check).
+recording format and its ground truth), :mod:`capture.devices` (live cameras: threaded
+capture with arrival times), :mod:`capture.boards` and :mod:`capture.calibrate` (stereo
+calibration from chessboards), :mod:`capture.rigcheck` (a take's epipolar health check).
 """
 
 from capture.boards import (
@@ -19,10 +19,16 @@ from capture.boards import (
     orient_like,
 )
 from capture.calibrate import Calibration, CalibrationOptions, calibrate_stereo, write_report
-from capture.devices import StereoCamera
+from capture.devices import StereoCamera, StereoCapture, StereoFrame
 from capture.errors import CalibrationError, CameraError, CaptureError, RigError, TakeError
 from capture.rig import StereoRig, load_rig, save_rig
-from capture.rigcheck import RigCheck, check_rig, epipolar_matches
+from capture.rigcheck import (
+    DelayEstimate,
+    RigCheck,
+    check_rig,
+    epipolar_matches,
+    estimate_right_delay,
+)
 from capture.take import (
     LAYOUTS,
     ROOT_COORDS,
@@ -44,9 +50,12 @@ __all__ = [
     "CalibrationOptions",
     "CameraError",
     "CaptureError",
+    "DelayEstimate",
     "RigCheck",
     "RigError",
     "StereoCamera",
+    "StereoCapture",
+    "StereoFrame",
     "StereoImages",
     "StereoRig",
     "Take",
@@ -58,6 +67,7 @@ __all__ = [
     "detect_board",
     "detect_pair",
     "epipolar_matches",
+    "estimate_right_delay",
     "iter_pairs",
     "load_rig",
     "load_truth",

@@ -66,15 +66,27 @@ def _cmd_rig_check(args: argparse.Namespace) -> int:
 
     from capture import check_rig, read_take
 
-    result = check_rig(read_take(args.take), _dots_of_image, max_frames=args.frames)
-    if args.json:
-        doc = {
-            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-            for k, v in asdict(result).items()
+    take = read_take(args.take)
+    result = check_rig(take, _dots_of_image, max_frames=args.frames)
+    delay = None
+    if args.delay:
+        from capture.rigcheck import estimate_right_delay
+
+        delay = estimate_right_delay(take, _dots_of_image, max_triples=args.frames)
+
+    def finite(d: dict[str, Any]) -> dict[str, Any]:
+        return {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()
         }
+
+    if args.json:
+        doc = finite(asdict(result))
+        if delay is not None:
+            doc["delay"] = finite(asdict(delay))
         sys.stdout.write(json.dumps(doc, allow_nan=False) + "\n")
     else:
-        sys.stdout.write(result.summary() + "\n")
+        lines = [result.summary()] + ([delay.summary()] if delay is not None else [])
+        sys.stdout.write("\n".join(lines) + "\n")
     return 0 if result.ok else 1
 
 
@@ -114,6 +126,12 @@ def register(sub: Any) -> None:
     c.add_argument("take", metavar="TAKE", help="take folder")
     c.add_argument("--frames", type=positive_int, default=10, help="frames to examine (10)")
     c.add_argument("--json", action="store_true", help="print the result as JSON")
+    c.add_argument(
+        "--delay",
+        action="store_true",
+        help="also estimate how much later the right camera exposes (unsynchronised "
+        "cameras); --frames frame triples",
+    )
     c.set_defaults(func=_cmd_rig_check)
 
 

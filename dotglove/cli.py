@@ -95,63 +95,6 @@ def _cmd_model(args: argparse.Namespace) -> int:
     return 0
 
 
-def _render_options(args: argparse.Namespace) -> Any:
-    from synth import RenderOptions
-    from synth.render import SKIN_TONES
-
-    kw: dict[str, Any] = {"seed": args.seed}
-    if args.background:
-        kw["background"] = args.background
-    if args.noise is not None:
-        kw["noise_sigma_dn"] = args.noise
-    camera = _camera_model(args)
-    if camera is not None:
-        kw["camera"] = camera
-    if args.skin_tone is not None and not args.bare_hand:
-        raise _user_error("--skin-tone needs --bare-hand (the glove is white)")
-    if args.bare_hand:
-        kw["bare_hand"] = True
-        kw["skin_rgb"] = SKIN_TONES[args.skin_tone or "medium"]
-    return RenderOptions(**kw)
-
-
-def _camera_model(args: argparse.Namespace) -> Any:
-    """The synth camera of ``--camera PRESET`` and its overrides (None without one)."""
-    from synth import CameraModel, camera_preset
-
-    over: dict[str, Any] = {"seed": args.seed}
-    if args.camera_quality is not None:
-        over["quality"] = args.camera_quality
-    if args.camera_codec is not None:
-        over["codec"] = args.camera_codec
-    if args.camera_chroma is not None:
-        over["chroma"] = args.camera_chroma
-    if args.camera_wb is not None:
-        over["wb_gains_rgb"] = tuple(args.camera_wb)
-    if args.camera is None:
-        if len(over) == 1:
-            return None
-        return CameraModel(**over)
-    return camera_preset(args.camera, **over)
-
-
-def _cmd_synth(args: argparse.Namespace) -> int:
-    from synth import record_to
-
-    path = record_to(
-        args.out,
-        args.motion,
-        args.frames,
-        seed=args.seed,
-        fps=args.fps,
-        options=_render_options(args),
-        layout=args.layout,
-        progress=not args.quiet,
-    )
-    _out(f"wrote take {path} ({args.frames} frames of {args.motion!r})")
-    return 0
-
-
 def _pipeline_options(args: argparse.Namespace) -> Any:
     from dotglove.pipeline import PipelineOptions
 
@@ -162,6 +105,12 @@ def _pipeline_options(args: argparse.Namespace) -> Any:
         kw["tracking"] = None
     if getattr(args, "no_tracking", False):
         kw["tracking"] = None
+    delay_ms = getattr(args, "right_delay_ms", None)
+    if getattr(args, "estimate_delay", False) or delay_ms:
+        from dotglove.desync import DesyncOptions
+
+        mode = "estimate" if getattr(args, "estimate_delay", False) else "fixed"
+        kw["desync"] = DesyncOptions(mode=mode, right_delay_s=(delay_ms or 0.0) * 1e-3)
     if getattr(args, "dip_pip_prior", None) is not None:
         import math
 
@@ -372,51 +321,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--live", action="store_true", help="also show it in the live viewer")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
-    p = _add(sub, "synth", _cmd_synth, "render a stereo take of the gloved hand with truth")
-    p.add_argument("--motion", required=True, help="motion name (see synth.MOTIONS)")
-    p.add_argument("--frames", type=positive_int, default=60, help="number of frames (60)")
-    p.add_argument("--out", required=True, help="take folder to write (new or empty)")
-    p.add_argument("--seed", type=seed_int, default=0, help="seed of motion and image noise")
-    p.add_argument("--fps", type=positive_float, default=30.0)
-    p.add_argument("--layout", choices=("png", "video", "sbs"), default="png")
-    p.add_argument("--background", choices=("black", "grey", "clutter"), default=None)
-    p.add_argument("--noise", type=nonneg_float, default=None, help="sensor noise std [DN]")
-    p.add_argument(
-        "--camera",
-        choices=("webcam", "machine-vision", "phone"),
-        default=None,
-        help="pass the render through a real camera's processing (synth.camera presets)",
-    )
-    p.add_argument(
-        "--camera-quality",
-        type=positive_int,
-        default=None,
-        metavar="Q",
-        help="JPEG quality 1..100 (H.264: CRF = (100 - Q) * 0.51)",
-    )
-    p.add_argument("--camera-codec", choices=("none", "jpeg", "h264"), default=None)
-    p.add_argument("--camera-chroma", choices=("444", "422", "420"), default=None)
-    p.add_argument(
-        "--camera-wb",
-        type=positive_float,
-        nargs=3,
-        default=None,
-        metavar=("R", "G", "B"),
-        help="white-balance gains on linear R G B (the camera's error, e.g. 0.9 1 1.08)",
-    )
-    p.add_argument(
-        "--bare-hand",
-        action="store_true",
-        help="the same hand without the glove: skin, no dots (for markerless trackers)",
-    )
-    p.add_argument(
-        "--skin-tone",
-        choices=("light", "medium", "dark"),
-        default=None,
-        help="with --bare-hand: the skin's colour (default medium)",
-    )
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-
     p = _add(sub, "track", _cmd_track, "track a take (or a live stereo camera)")
     p.add_argument("take", nargs="?", help="take folder (PNG sequences, videos or SBS video)")
     p.add_argument("--out", default="out/track", help="output folder (default out/track)")
@@ -456,6 +360,19 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also write each pose as MediaPipe/OpenPose's 21 hand keypoints (keypoints21_m)",
     )
+    p.add_argument(
+        "--right-delay-ms",
+        type=float,
+        default=None,
+        metavar="MS",
+        help="unsynchronised cameras: compensate a right camera MS later than the left",
+    )
+    p.add_argument(
+        "--estimate-delay",
+        action="store_true",
+        help="estimate the right camera's delay from the dots and compensate it "
+        "(starting from --right-delay-ms)",
+    )
     p.add_argument("--live", action="store_true", help="track a live stereo camera")
     p.add_argument(
         "--camera",
@@ -465,6 +382,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--rig", default=None, help="with --live: the rig YAML of the camera")
     p.add_argument("--view", action="store_true", help="with --live: open the meshcat viewer")
+    p.add_argument(
+        "--stream",
+        action="append",
+        metavar="URL",
+        help="with --live: send each frame to ws://HOST:PORT (also serves the browser page), "
+        "osc://HOST:PORT or lsl; repeatable",
+    )
+    p.add_argument(
+        "--camera-fps",
+        type=float,
+        default=None,
+        metavar="FPS",
+        help="with --live: release video-file devices at FPS (default their own rate; "
+        "0: in step with the tracker, dropping none)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
     p = _add(
@@ -492,11 +424,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--color-mode", choices=("hue", "correct", "outlier"), default="hue")
     p.add_argument("--stride", type=positive_int, default=1, help="keep every K-th frame")
 
-    from dotglove import calibration, pattern, study
+    from dotglove import calibration, pattern, replay, study, synthesis
 
+    synthesis.register(sub)
     calibration.register(sub)
     study.register(sub)
     pattern.register(sub)
+    replay.register(sub)
 
     p = _add(sub, "eval", _cmd_eval, "score a result (poses.jsonl) against a take's truth")
     p.add_argument("result", help="poses.jsonl or the folder holding it")

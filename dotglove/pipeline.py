@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from dotglove.desync import DelayCompensation, DesyncOptions
 from dotglove.formats import PoseRecord
 from fitting import FitOptions, FitResult
 from fitting.digits import LINK_DIGIT, DigitOptions, DigitReport, digit_reports
@@ -122,6 +123,9 @@ class PipelineOptions:
         fits that look fine on the dots they took. Measured on rendered takes (5 motions ×
         8 frames): one glove at most 0.05 (0.09 through mp4 video); a second hand 40 or
         100 px beside the first, at least 0.23.
+    desync : DesyncOptions
+        Unsynchronised cameras: compensate the right camera's delay, known or estimated
+        from the data (:mod:`dotglove.desync`); off by default.
     """
 
     identify: IdentifyParams = field(default_factory=IdentifyParams.recommended)
@@ -136,6 +140,7 @@ class PipelineOptions:
     digits: DigitOptions = field(default_factory=DigitOptions)
     learn_hues: bool = True
     max_unexplained_share: float = 0.15
+    desync: DesyncOptions = field(default_factory=DesyncOptions)
 
     def __post_init__(self) -> None:
         if not 0.0 < self.label_residual_max_m <= 0.05:
@@ -329,12 +334,25 @@ class Pipeline:
         R, T = np.asarray(rig.R, dtype=float), np.asarray(rig.T, dtype=float).reshape(3)
         self._camera_centres = np.stack([np.zeros(3), -R.T @ T])
         self.hues = HueClasses(tuple(np.unique(self.glove.hue_deg)))
+        self.desync: DelayCompensation | None = None
+        self._stereo = self.options.stereo
+        if self.options.desync.active:
+            self.desync = DelayCompensation(rig, self.hand, self.glove, self.options.desync)
+            if self._stereo is None:
+                self._stereo = StereoParams(epipolar_band_px=self.options.desync.epipolar_band_px)
+
+    @property
+    def right_delay_s(self) -> float:
+        """The right camera's delay compensated now [s] (0 with ``desync`` off)."""
+        return 0.0 if self.desync is None else self.desync.delay_s
 
     def reset(self) -> None:
         """Forget the track (the next frame is fitted from scratch)."""
         self.tracker.reset()
         self._last_time = None
         self.hues.reset()
+        if self.desync is not None:
+            self.desync.reset()
 
     def _dt(self, time_s: float) -> float:
         last = self._last_time
@@ -351,6 +369,11 @@ class Pipeline:
         ``error`` with the reason, and the track predicts through it.
         """
         t0 = time.perf_counter()
+        shift = None
+        if self.desync is not None and self.options.use_kalman:
+            last = self._last_time
+            dt_next = self.frame_interval_s if last is None else max(time_s - last, 1e-3)
+            shift = self.desync.right_shift(self.tracker, dt_next)
         try:
             found = identify_stereo_pair(
                 left_bgr,
@@ -359,8 +382,9 @@ class Pipeline:
                 self.model,
                 self.options.identify,
                 extract_params=self.options.extract,
-                stereo_params=self.options.stereo,
+                stereo_params=self._stereo,
                 hue_classes=self.hues if self.options.learn_hues else None,
+                right_shift=shift,
             )
         except IdentifyError as exc:
             return self.skip(frame=frame, time_s=time_s, status="error", message=str(exc))
@@ -381,6 +405,8 @@ class Pipeline:
             else:
                 model_id = merged.track_id
                 labelled = model_id >= 0
+        if self.desync is not None:
+            dots = self._compensate(dots, model_id, labelled, time_s)
         if self.options.use_kalman:
             fit = self.tracker.step(model_id[labelled], dots.xyz_cam_m[labelled], dt)
         else:
@@ -395,7 +421,9 @@ class Pipeline:
             # displaced detection (or a wrong label) than a glove that stretched that much.
             far = fit.outlier | (fit.residuals_m > self.options.label_residual_max_m)
             outlier[np.flatnonzero(labelled)[far]] = True
-            unexplained, n_seen = self._unexplained_dots(fit.q, found.left.uv_px, found.right.uv_px)
+            # A late right camera sees the hand elsewhere: then only the left image tells.
+            right_uv = found.right.uv_px if self.desync is None else np.zeros((0, 2))
+            unexplained, n_seen = self._unexplained_dots(fit.q, found.left.uv_px, right_uv)
             if unexplained > _MIN_UNEXPLAINED and (
                 unexplained > self.options.max_unexplained_share * n_seen
             ):
@@ -412,6 +440,16 @@ class Pipeline:
                 kept = labelled & ~outlier
                 glove_hue = self.glove.hue_deg[self._index_of_id[model_id[kept]]]
                 self.hues.update(self.hues.to_measured(dots.hue_deg[kept]), glove_hue)
+        if self.desync is not None:
+            kept = labelled & ~outlier
+            self.desync.observe(
+                status == "ok",
+                model_id[kept],
+                dots.uv_left_px[kept],
+                dots.uv_right_px[kept],
+                time_s,
+            )
+        ms["total"] = (time.perf_counter() - t0) * 1e3  # the checks after the fit included
         return FrameResult(
             frame=frame,
             time_s=time_s,
@@ -457,6 +495,17 @@ class Pipeline:
             if far > worst[0]:
                 worst = (far, len(uv))
         return worst
+
+    def _compensate(
+        self, dots: Dots3D, model_id: np.ndarray, labelled: np.ndarray, time_s: float
+    ) -> Dots3D:
+        """The labelled dots re-triangulated from their right centroids at ``time_s``."""
+        sel = np.flatnonzero(labelled)
+        out = dots.xyz_cam_m.copy()
+        out[sel] = self.desync.refine(
+            model_id[sel], dots.uv_left_px[sel], dots.uv_right_px[sel], out[sel], time_s
+        )
+        return replace(dots, xyz_cam_m=out)
 
     def _merge(self, dots: Dots3D, labels: Labels, dt: float) -> MergedLabels:
         """Tracking-by-fitting labels merged with the from-scratch ones."""

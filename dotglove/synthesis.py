@@ -1,0 +1,130 @@
+"""The ``dotglove synth`` command: rendered takes with truth, through an optional camera.
+
+Renders with :mod:`synth` into :mod:`capture`'s take format (imported only when the
+command runs, so the real path never loads the renderer).
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from dotglove.cli import _out, _user_error, nonneg_float, positive_float, positive_int, seed_int
+
+
+def _render_options(args: argparse.Namespace) -> Any:
+    from synth import RenderOptions
+    from synth.render import SKIN_TONES
+
+    kw: dict[str, Any] = {"seed": args.seed}
+    if args.background:
+        kw["background"] = args.background
+    if args.noise is not None:
+        kw["noise_sigma_dn"] = args.noise
+    camera = _camera_model(args)
+    if camera is not None:
+        kw["camera"] = camera
+    if args.skin_tone is not None and not args.bare_hand:
+        raise _user_error("--skin-tone needs --bare-hand (the glove is white)")
+    if args.bare_hand:
+        kw["bare_hand"] = True
+        kw["skin_rgb"] = SKIN_TONES[args.skin_tone or "medium"]
+    return RenderOptions(**kw)
+
+
+def _camera_model(args: argparse.Namespace) -> Any:
+    """The synth camera of ``--camera PRESET`` and its overrides (None without one)."""
+    from synth import CameraModel, camera_preset
+
+    over: dict[str, Any] = {"seed": args.seed}
+    if args.camera_quality is not None:
+        over["quality"] = args.camera_quality
+    if args.camera_codec is not None:
+        over["codec"] = args.camera_codec
+    if args.camera_chroma is not None:
+        over["chroma"] = args.camera_chroma
+    if args.camera_wb is not None:
+        over["wb_gains_rgb"] = tuple(args.camera_wb)
+    if args.camera is None:
+        if len(over) == 1:
+            return None
+        return CameraModel(**over)
+    return camera_preset(args.camera, **over)
+
+
+def _cmd_synth(args: argparse.Namespace) -> int:
+    from synth import record_to
+
+    path = record_to(
+        args.out,
+        args.motion,
+        args.frames,
+        seed=args.seed,
+        fps=args.fps,
+        options=_render_options(args),
+        layout=args.layout,
+        progress=not args.quiet,
+        right_delay_s=args.right_delay_ms * 1e-3,
+    )
+    _out(f"wrote take {path} ({args.frames} frames of {args.motion!r})")
+    return 0
+
+
+def register(sub: Any) -> None:
+    """Add the ``synth`` subcommand to argparse subparsers ``sub``."""
+    text = "render a stereo take of the gloved hand with truth"
+    p = sub.add_parser("synth", help=text, description=text)
+    p.set_defaults(func=_cmd_synth)
+    p.add_argument("--motion", required=True, help="motion name (see synth.MOTIONS)")
+    p.add_argument("--frames", type=positive_int, default=60, help="number of frames (60)")
+    p.add_argument("--out", required=True, help="take folder to write (new or empty)")
+    p.add_argument("--seed", type=seed_int, default=0, help="seed of motion and image noise")
+    p.add_argument("--fps", type=positive_float, default=30.0)
+    p.add_argument("--layout", choices=("png", "video", "sbs"), default="png")
+    p.add_argument("--background", choices=("black", "grey", "clutter"), default=None)
+    p.add_argument("--noise", type=nonneg_float, default=None, help="sensor noise std [DN]")
+    p.add_argument(
+        "--camera",
+        choices=("webcam", "machine-vision", "phone"),
+        default=None,
+        help="pass the render through a real camera's processing (synth.camera presets)",
+    )
+    p.add_argument(
+        "--camera-quality",
+        type=positive_int,
+        default=None,
+        metavar="Q",
+        help="JPEG quality 1..100 (H.264: CRF = (100 - Q) * 0.51)",
+    )
+    p.add_argument("--camera-codec", choices=("none", "jpeg", "h264"), default=None)
+    p.add_argument("--camera-chroma", choices=("444", "422", "420"), default=None)
+    p.add_argument(
+        "--camera-wb",
+        type=positive_float,
+        nargs=3,
+        default=None,
+        metavar=("R", "G", "B"),
+        help="white-balance gains on linear R G B (the camera's error, e.g. 0.9 1 1.08)",
+    )
+    p.add_argument(
+        "--bare-hand",
+        action="store_true",
+        help="the same hand without the glove: skin, no dots (for markerless trackers)",
+    )
+    p.add_argument(
+        "--skin-tone",
+        choices=("light", "medium", "dark"),
+        default=None,
+        help="with --bare-hand: the skin's colour (default medium)",
+    )
+    p.add_argument(
+        "--right-delay-ms",
+        type=float,
+        default=0.0,
+        metavar="MS",
+        help="desynchronised cameras: the right sees the motion MS later (default 0)",
+    )
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+
+__all__ = ["register"]
