@@ -9,7 +9,8 @@ rarely share a hue, which is what the identification's neighbour terms feed on.
 File format (JSON, ``models/glove.json``)::
 
     {"format": "dotglove-glove", "version": 1,
-     "hand": {"length_m": …, "breadth_m": …}, "dot_radius_m": 0.0025, "seed": 0,
+     "hand": {"length_m": …, "breadth_m": …, ["segment_scale": [15], "base_offset_m": [15]]},
+     "dot_radius_m": 0.0025, "seed": 0,
      "hues_deg": [0, 30, 90, …], "links": ["palm", "thumb_metacarpal", …],
      "dots": {"id": [M], "hue_index": [M], "link": [M], "side": [M],
               "p_link_m": [M×3], "n_link": [M×3], "p_rest_m": [M×3], "n_rest": [M×3],
@@ -18,7 +19,9 @@ File format (JSON, ``models/glove.json``)::
 ``p_link_m``/``n_link`` are in the frame of the dot's link, ``p_rest_m``/``n_rest`` in
 the wrist frame of the flat rest pose; ``side`` is 0 on the palmar side (the side a
 link flexes toward), 1 on the dorsal side; ``weights`` are the skinning weights
-(link index into ``links``) that ``synth`` uses to move the dot with the skin.
+(link index into ``links``) that ``synth`` uses to move the dot with the skin. The hand's
+``segment_scale`` and ``base_offset_m`` (:class:`~handmodel.hand.HandShape`) are written
+only for a hand of other proportions than the parametric one.
 """
 
 from __future__ import annotations
@@ -32,8 +35,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from handmodel.errors import GloveFileError
-from handmodel.hand import SKIN_LINKS, HandDimensions
+from handmodel.errors import DotGloveError, GloveFileError
+from handmodel.hand import SKIN_LINKS, HandDimensions, HandShape
 from handmodel.surface import HandSurface
 
 GLOVE_FORMAT = "dotglove-glove"
@@ -283,14 +286,43 @@ def generate_glove(
     )
 
 
+def hand_document(dims: HandDimensions) -> dict[str, Any]:
+    """The ``hand`` object of a glove (or subject) file."""
+    doc: dict[str, Any] = {"length_m": dims.length_m, "breadth_m": dims.breadth_m}
+    if not dims.shape.is_default:
+        doc["segment_scale"] = list(dims.shape.segment_scale)
+        doc["base_offset_m"] = list(dims.shape.base_offset_m)
+    return doc
+
+
+def hand_from_document(hand: Any, source: str) -> HandDimensions:
+    """:class:`HandDimensions` from a file's ``hand`` object (:func:`hand_document`)."""
+    try:
+        shape = HandShape()
+        if "segment_scale" in hand or "base_offset_m" in hand:
+            shape = HandShape(
+                tuple(hand.get("segment_scale", shape.segment_scale)),
+                tuple(hand.get("base_offset_m", shape.base_offset_m)),
+            )
+        return HandDimensions(float(hand["length_m"]), float(hand["breadth_m"]), shape)
+    except (KeyError, TypeError, ValueError, DotGloveError) as exc:
+        raise GloveFileError(f"{source}: the hand's size or shape is bad: {exc}") from exc
+
+
 def save_glove(glove: Glove, path: str | Path) -> Path:
     """Write ``glove`` as JSON (see the module docstring). Returns the path."""
     path = Path(path)
+    path.write_text(json.dumps(glove_document(glove), separators=(",", ":")) + "\n", "utf-8")
+    return path
+
+
+def glove_document(glove: Glove) -> dict[str, Any]:
+    """The JSON document of a glove file (what :func:`save_glove` writes)."""
     sparse = [[[int(k), float(w)] for k, w in enumerate(row) if w > 0.0] for row in glove.weights]
-    doc = {
+    return {
         "format": GLOVE_FORMAT,
         "version": GLOVE_VERSION,
-        "hand": {"length_m": glove.dims.length_m, "breadth_m": glove.dims.breadth_m},
+        "hand": hand_document(glove.dims),
         "dot_radius_m": glove.dot_radius_m,
         "seed": glove.seed,
         "hues_deg": list(HUES_DEG),
@@ -307,8 +339,6 @@ def save_glove(glove: Glove, path: str | Path) -> Path:
             "weights": sparse,
         },
     }
-    path.write_text(json.dumps(doc, separators=(",", ":")) + "\n", encoding="utf-8")
-    return path
 
 
 def _array(
@@ -349,6 +379,11 @@ def load_glove(path: str | Path | None = None) -> Glove:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise GloveFileError(f"{source} is not readable JSON: {exc}") from exc
+    return glove_from_document(doc, source)
+
+
+def glove_from_document(doc: Any, source: str = "glove document") -> Glove:
+    """A :class:`Glove` from the JSON document of a glove file (see :func:`load_glove`)."""
     if not isinstance(doc, dict) or doc.get("format") != GLOVE_FORMAT:
         raise GloveFileError(f"{source} is not a dotglove glove file (format {GLOVE_FORMAT!r})")
     if doc.get("version") != GLOVE_VERSION:
@@ -403,12 +438,11 @@ def load_glove(path: str | Path | None = None) -> Glove:
         raise GloveFileError(f"{source}: dots.weights is malformed: {exc}") from exc
     if m and not (np.all(np.isfinite(W)) and np.abs(W.sum(axis=1) - 1.0).max() <= 1e-6):
         raise GloveFileError(f"{source}: skinning weights of a dot must sum to 1")
+    dims = hand_from_document(doc.get("hand"), source)
     try:
-        hand = doc["hand"]
-        dims = HandDimensions(float(hand["length_m"]), float(hand["breadth_m"]))
         radius = float(doc["dot_radius_m"])
     except (KeyError, TypeError, ValueError) as exc:
-        raise GloveFileError(f"{source}: hand size or dot radius missing: {exc}") from exc
+        raise GloveFileError(f"{source}: the dot radius is missing: {exc}") from exc
     if not (math.isfinite(radius) and 0.0005 <= radius <= 0.01):
         raise GloveFileError(f"{source}: dot_radius_m must be in [0.0005, 0.01] m, got {radius}")
     seed = doc.get("seed", -1)

@@ -20,7 +20,8 @@ hand length (``y``) and breadth (``x``, ``z``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
@@ -122,6 +123,90 @@ JOINT_LIMITS: dict[str, tuple[float, float]] = {
     **{f"thumb_{k}": v for k, v in _THUMB_LIMITS.items()},
     **{f"{f}_{k}": v for f in FINGERS for k, v in _FINGER_LIMITS.items()},
 }
+#: Links that have a length (first joint to next joint, distal: to the tip), digit by digit
+#: in :data:`DIGITS` order, proximal to distal: the order of :attr:`HandShape.segment_scale`.
+SEGMENTS: tuple[str, ...] = tuple(lk for d in DIGITS for lk in digit_links(d))
+_SHAPE_SCALE_RANGE = (0.7, 1.3)
+_SHAPE_OFFSET_MAX_M = 0.02
+
+
+@dataclass(frozen=True)
+class HandShape:
+    """How one hand departs from the proportions of the parametric hand (a small value).
+
+    The default (all factors 1, all offsets 0) is the Buchholz/MyoHand hand of
+    :class:`HandDimensions`. ``synth`` renders other hands with it, and a subject
+    calibration (:mod:`handmodel.subject`) expresses the wearer's hand with it.
+
+    Attributes
+    ----------
+    segment_scale : tuple of 15 float
+        Factor on each link's length, :data:`SEGMENTS` order [1], in [0.7, 1.3].
+    base_offset_m : tuple of 15 float
+        ``(x, y, z)`` per digit (:data:`DIGITS` order) added to the centre of the digit's
+        first joint (finger MCP, thumb CMC) in the wrist frame [m], each within ±20 mm.
+    """
+
+    segment_scale: tuple[float, ...] = (1.0,) * len(SEGMENTS)
+    base_offset_m: tuple[float, ...] = (0.0,) * (3 * len(DIGITS))
+
+    def __post_init__(self) -> None:
+        for name, n, lo, hi in (
+            ("segment_scale", len(SEGMENTS), *_SHAPE_SCALE_RANGE),
+            ("base_offset_m", 3 * len(DIGITS), -_SHAPE_OFFSET_MAX_M, _SHAPE_OFFSET_MAX_M),
+        ):
+            try:
+                values = tuple(float(v) for v in getattr(self, name))
+            except (TypeError, ValueError) as exc:
+                raise HandModelError(f"HandShape.{name} must be {n} numbers: {exc}") from exc
+            if len(values) != n or not all(math.isfinite(v) and lo <= v <= hi for v in values):
+                raise HandModelError(
+                    f"HandShape.{name} must be {n} numbers in [{lo}, {hi}], got {values!r}"
+                )
+            object.__setattr__(self, name, values)
+
+    @classmethod
+    def from_digit_scale(cls, digit_scale: Mapping[str, float]) -> HandShape:
+        """A shape that scales every link of each named digit by one factor."""
+        unknown = sorted(set(digit_scale) - set(DIGITS))
+        if unknown:
+            raise HandModelError(f"unknown digits {unknown}; known digits: {', '.join(DIGITS)}")
+        scale = [float(digit_scale.get(lk.split("_")[0], 1.0)) for lk in SEGMENTS]
+        return cls(segment_scale=tuple(scale))
+
+    @staticmethod
+    def parse_digit_scale(text: str) -> dict[str, float]:
+        """``"thumb=1.05,index=0.97"`` → ``{"thumb": 1.05, "index": 0.97}``."""
+        out: dict[str, float] = {}
+        for item in filter(None, (t.strip() for t in text.split(","))):
+            name, sep, value = item.partition("=")
+            try:
+                if not sep:
+                    raise ValueError("no '='")
+                out[name.strip()] = float(value)
+            except ValueError as exc:
+                raise HandModelError(
+                    f"a digit scale is DIGIT=FACTOR (e.g. thumb=1.05,index=0.97), got {item!r}"
+                ) from exc
+        return out
+
+    @property
+    def is_default(self) -> bool:
+        """Whether this is the parametric hand's own shape."""
+        return self == HandShape()
+
+    def scale_of(self, link: str) -> float:
+        """Length factor of one link of :data:`SEGMENTS`."""
+        if link not in SEGMENTS:
+            raise HandModelError(f"unknown segment {link!r}; segments are: {', '.join(SEGMENTS)}")
+        return self.segment_scale[SEGMENTS.index(link)]
+
+    def base_offset(self, digit: str) -> np.ndarray:
+        """(3,) offset of a digit's first joint centre [m], wrist frame."""
+        if digit not in DIGITS:
+            raise HandModelError(f"unknown digit {digit!r}; known digits: {', '.join(DIGITS)}")
+        k = DIGITS.index(digit)
+        return np.array(self.base_offset_m[3 * k : 3 * k + 3])
 
 
 @dataclass(frozen=True)
@@ -131,13 +216,19 @@ class HandDimensions:
     Attributes
     ----------
     length_m : float
-        Hand length, wrist crease to the tip of the middle finger [m].
+        Hand length, wrist crease to the tip of the middle finger [m]: the scale of the
+        Buchholz segment lengths and of the palm's length.
     breadth_m : float
         Hand breadth across the metacarpal heads [m].
+    shape : HandShape
+        Per-segment length factors and joint-centre offsets on top of the proportions
+        (default: none). With a non-default shape the middle fingertip need not lie at
+        ``length_m``.
     """
 
     length_m: float = DEFAULT_LENGTH_M
     breadth_m: float = DEFAULT_BREADTH_M
+    shape: HandShape = field(default_factory=HandShape)
 
     def __post_init__(self) -> None:
         for name, value, lo, hi in (
@@ -148,6 +239,8 @@ class HandDimensions:
                 raise HandModelError(
                     f"hand {name} must be a number in [{lo}, {hi}] m, got {value!r}"
                 )
+        if not isinstance(self.shape, HandShape):
+            raise HandModelError(f"hand shape must be a HandShape, got {type(self.shape)}")
 
     @property
     def sx(self) -> float:
@@ -169,13 +262,23 @@ class HandDimensions:
         """Lengths of the links in :func:`digit_links` order [m].
 
         For the thumb that is (metacarpal, proximal, distal); for a finger (proximal,
-        middle, distal). Distal lengths run from the last joint to the fingertip.
+        middle, distal). Distal lengths run from the last joint to the fingertip. The
+        shape's factors apply (:attr:`HandShape.segment_scale`).
         """
         seg = self.segment_lengths(digit)
-        return seg if digit == "thumb" else seg[1:]
+        seg = seg if digit == "thumb" else seg[1:]
+        return tuple(
+            x * self.shape.scale_of(lk) for x, lk in zip(seg, digit_links(digit), strict=True)
+        )
 
     def base_position(self, digit: str) -> np.ndarray:
         """Position of the digit's first joint (finger MCP, thumb CMC) in the wrist frame [m]."""
+        if digit not in _MYO_MCP_MM:
+            raise HandModelError(f"unknown digit {digit!r}; known digits: {', '.join(DIGITS)}")
+        return self.nominal_base_position(digit) + self.shape.base_offset(digit)
+
+    def nominal_base_position(self, digit: str) -> np.ndarray:
+        """:meth:`base_position` without the shape's offset (MyoHand scaled to the size) [m]."""
         if digit not in _MYO_MCP_MM:
             raise HandModelError(f"unknown digit {digit!r}; known digits: {', '.join(DIGITS)}")
         x, y, z = _MYO_MCP_MM[digit]
@@ -321,7 +424,27 @@ def _capsule(length: float, r0: float, r1: float) -> tuple[list[Shape], float]:
     return shapes, 1000.0 * math.pi * rm**2 * length
 
 
-def build_urdf(dims: HandDimensions | None = None, name: str = "dotglove_right_hand") -> str:
+def check_limits(limits: Mapping[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
+    """Validate joint limits [rad] by joint name: known joints, finite, ``lo < hi``."""
+    out: dict[str, tuple[float, float]] = {}
+    for joint, pair in limits.items():
+        if joint not in JOINT_LIMITS:
+            raise HandModelError(f"limits for unknown joint {joint!r}; joints are: {JOINT_NAMES}")
+        try:
+            lo, hi = (float(v) for v in pair)
+        except (TypeError, ValueError) as exc:
+            raise HandModelError(f"limits of {joint} must be (lower, upper) [rad]: {exc}") from exc
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise HandModelError(f"limits of {joint} must be finite with lower < upper: {pair!r}")
+        out[joint] = (lo, hi)
+    return out
+
+
+def build_urdf(
+    dims: HandDimensions | None = None,
+    name: str = "dotglove_right_hand",
+    limits: Mapping[str, tuple[float, float]] | None = None,
+) -> str:
     """Write the URDF of a right hand of the given size.
 
     Parameters
@@ -330,6 +453,9 @@ def build_urdf(dims: HandDimensions | None = None, name: str = "dotglove_right_h
         Hand size; the ANSUR II adult male mean (193.3 mm × 88.3 mm) by default.
     name : str
         The robot name written into the file.
+    limits : mapping of joint name to (lower, upper) [rad], optional
+        Joint limits that replace :data:`JOINT_LIMITS` for the named joints (a subject's
+        widened ranges, :mod:`handmodel.subject`).
 
     Returns
     -------
@@ -338,6 +464,7 @@ def build_urdf(dims: HandDimensions | None = None, name: str = "dotglove_right_h
         free-flyer when loading (:func:`handmodel.model.load_hand`).
     """
     dims = dims or HandDimensions()
+    limit = {**JOINT_LIMITS, **check_limits(limits or {})}
     u = _Urdf(name)
     y_mcp = float(np.mean([dims.base_position(f)[1] for f in FINGERS]))
     size = (0.8 * dims.breadth_m, y_mcp, 2.0 * dims.palm_half_thickness_m)
@@ -367,7 +494,7 @@ def build_urdf(dims: HandDimensions | None = None, name: str = "dotglove_right_h
             dims.base_position(digit),
             R0,
             axis0,
-            JOINT_LIMITS[joints[0]],
+            limit[joints[0]],
         )
         parents = (knuckle, links[0], links[1])
         origins = (0.0, lengths[0], lengths[1])
@@ -382,7 +509,7 @@ def build_urdf(dims: HandDimensions | None = None, name: str = "dotglove_right_h
                 np.array([0.0, origins[k], 0.0]),
                 np.eye(3),
                 x_axis,
-                JOINT_LIMITS[joints[k + 1]],
+                limit[joints[k + 1]],
             )
         u.link(f"{digit}_tip", [])
         u.joint(

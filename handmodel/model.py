@@ -12,6 +12,7 @@ world frame (in this project: the left camera frame). ``θ`` are the articulated
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -27,10 +28,12 @@ from handmodel.hand import (
     FINGERS,
     JOINT_LIMITS,
     ROOT_JOINT,
+    SEGMENTS,
     SKIN_LINKS,
     TIP_FRAMES,
     HandDimensions,
     build_urdf,
+    digit_links,
 )
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
@@ -210,6 +213,27 @@ class HandModel:
         T = self.placements(q, TIP_FRAMES)
         return np.array([T[f"{d}_tip"].translation for d in DIGITS])
 
+    def segment_lengths(self) -> dict[str, float]:
+        """Length of each link of :data:`~handmodel.hand.SEGMENTS` [m], read from the model.
+
+        A link's length is the distance from its joint to the next joint of its digit (to
+        the fingertip frame for a distal phalanx), as the Pinocchio model places them.
+        """
+        T = self.placements(self.rest_q(), (*SEGMENTS, *TIP_FRAMES))
+        out = {}
+        for digit in DIGITS:
+            chain = [*digit_links(digit), f"{digit}_tip"]
+            for a, b in itertools.pairwise(chain):
+                out[a] = float(np.linalg.norm(T[b].translation - T[a].translation))
+        return {k: out[k] for k in SEGMENTS}
+
+    def limits(self) -> dict[str, tuple[float, float]]:
+        """Joint limits [rad] by joint name, as the model holds them."""
+        return {
+            j: (float(lo), float(hi))
+            for j, lo, hi in zip(self.joint_names, self.lower, self.upper, strict=True)
+        }
+
 
 def _check_joints(model: pin.Model, source: str) -> None:
     names = set(model.names[1:])
@@ -233,7 +257,11 @@ def hand_from_urdf_text(text: str, dims: HandDimensions, source: str = "URDF tex
     return HandModel(model=model, collision=collision, visual=visual, dims=dims)
 
 
-def load_hand(path: str | Path | None = None, dims: HandDimensions | None = None) -> HandModel:
+def load_hand(
+    path: str | Path | None = None,
+    dims: HandDimensions | None = None,
+    limits: Mapping[str, tuple[float, float]] | None = None,
+) -> HandModel:
     """Load a hand model.
 
     Parameters
@@ -245,6 +273,8 @@ def load_hand(path: str | Path | None = None, dims: HandDimensions | None = None
     dims : HandDimensions, optional
         The size the file was generated for (recorded on the model; the file itself is the
         truth for the kinematics). Default: the ANSUR II adult male mean.
+    limits : mapping of joint name to (lower, upper) [rad], optional
+        Joint limits other than the anatomical defaults (a generated hand only).
 
     Raises
     ------
@@ -253,10 +283,13 @@ def load_hand(path: str | Path | None = None, dims: HandDimensions | None = None
     """
     dims = dims or HandDimensions()
     if path is None:
-        if dims == HandDimensions() and DEFAULT_URDF.is_file():
+        if dims == HandDimensions() and not limits and DEFAULT_URDF.is_file():
             path = DEFAULT_URDF
         else:
-            return hand_from_urdf_text(build_urdf(dims), dims, source=f"generated {dims}")
+            text = build_urdf(dims, limits=limits)
+            return hand_from_urdf_text(text, dims, source=f"generated {dims}")
+    elif limits:
+        raise HandModelError("limits apply to a generated hand, not to a URDF file")
     path = Path(path)
     if not path.is_file():
         raise HandModelError(f"hand model file {str(path)!r} does not exist")

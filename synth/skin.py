@@ -128,5 +128,14 @@ def _check_sizes(hand: HandModel, glove: Glove) -> None:
         raise RenderError(
             f"the glove was made for a hand of {b.length_m * 1e3:.1f} x {b.breadth_m * 1e3:.1f}"
             f" mm but the hand is {a.length_m * 1e3:.1f} x {a.breadth_m * 1e3:.1f} mm "
-            "(length x breadth); generate a glove for this hand"
+            "(length x breadth); generate a glove for this hand or stretch one onto it"
+        )
+    shape_gap = max(
+        np.abs(np.subtract(a.shape.segment_scale, b.shape.segment_scale)).max(),
+        np.abs(np.subtract(a.shape.base_offset_m, b.shape.base_offset_m)).max() * 1e3,
+    )
+    if shape_gap > 1e-6:
+        raise RenderError(
+            "the glove was made for a hand of other proportions (HandShape) than the hand "
+            "drawn; stretch the glove onto this hand (handmodel.stretch_glove)"
         )
