@@ -52,21 +52,56 @@ def _camera_model(args: argparse.Namespace) -> Any:
     return camera_preset(args.camera, **over)
 
 
+def _synth_hand(args: argparse.Namespace) -> tuple[Any, Any, dict[str, Any]]:
+    """The rendered hand and its glove from ``synth``'s hand options (and take.json notes)."""
+    import numpy as np
+
+    from handmodel import HandDimensions, HandShape, Worn, WornShift
+    from handmodel.hand import DEFAULT_BREADTH_M, DEFAULT_LENGTH_M
+    from synth import worn_hand
+
+    length = DEFAULT_LENGTH_M if args.hand_length_mm is None else args.hand_length_mm * 1e-3
+    breadth = (
+        length * DEFAULT_BREADTH_M / DEFAULT_LENGTH_M
+        if args.hand_breadth_mm is None
+        else args.hand_breadth_mm * 1e-3
+    )
+    shape = HandShape.from_digit_scale(HandShape.parse_digit_scale(args.digit_scale or ""))
+    worn = None
+    if args.worn_seed is not None:
+        if args.glove_fit != "stretched":
+            raise _user_error("--worn-seed needs --glove-fit stretched")
+        worn = Worn.random(WornShift(), np.random.default_rng(args.worn_seed))
+    hand, glove = worn_hand(HandDimensions(length, breadth, shape), args.glove_fit, worn)
+    note: dict[str, Any] = {"fit": args.glove_fit}
+    if worn is not None:
+        note["worn"] = [round(float(v), 9) for v in worn.vector()]
+    return hand, glove, {"glove": note}
+
+
 def _cmd_synth(args: argparse.Namespace) -> int:
     from synth import record_to
+    from synth.motions import CALIBRATION_SECONDS
 
+    frames = args.frames
+    if frames is None:
+        frames = round(CALIBRATION_SECONDS * args.fps) if args.motion == "calibration" else 60
+    hand, glove, meta = _synth_hand(args)
     path = record_to(
         args.out,
         args.motion,
-        args.frames,
+        frames,
         seed=args.seed,
         fps=args.fps,
         options=_render_options(args),
+        hand=hand,
+        glove=glove,
         layout=args.layout,
         progress=not args.quiet,
         right_delay_s=args.right_delay_ms * 1e-3,
+        meta=meta,
     )
-    _out(f"wrote take {path} ({args.frames} frames of {args.motion!r})")
+    _out(f"wrote take {path} ({frames} frames of {args.motion!r})")
     return 0
 
 
@@ -76,7 +111,12 @@ def register(sub: Any) -> None:
     p = sub.add_parser("synth", help=text, description=text)
     p.set_defaults(func=_cmd_synth)
     p.add_argument("--motion", required=True, help="motion name (see synth.MOTIONS)")
-    p.add_argument("--frames", type=positive_int, default=60, help="number of frames (60)")
+    p.add_argument(
+        "--frames",
+        type=positive_int,
+        default=None,
+        help="number of frames (default 60; the whole sequence for --motion calibration)",
+    )
     p.add_argument("--out", required=True, help="take folder to write (new or empty)")
     p.add_argument("--seed", type=seed_int, default=0, help="seed of motion and image noise")
     p.add_argument("--fps", type=positive_float, default=30.0)
@@ -123,6 +163,33 @@ def register(sub: Any) -> None:
         default=0.0,
         metavar="MS",
         help="desynchronised cameras: the right sees the motion MS later (default 0)",
+    )
+    p.add_argument(
+        "--hand-length-mm", type=positive_float, default=None, help="hand length (default 193.3)"
+    )
+    p.add_argument(
+        "--hand-breadth-mm",
+        type=positive_float,
+        default=None,
+        help="hand breadth (default: in the default hand's proportion to the length)",
+    )
+    p.add_argument(
+        "--digit-scale",
+        default=None,
+        metavar="DIGIT=F,...",
+        help="length factor per digit, e.g. thumb=1.05,index=0.97 (default 1)",
+    )
+    p.add_argument(
+        "--glove-fit",
+        choices=("own", "stretched"),
+        default="own",
+        help="the glove printed for this hand (own) or the default glove stretched onto it",
+    )
+    p.add_argument(
+        "--worn-seed",
+        type=seed_int,
+        default=None,
+        help="with --glove-fit stretched: the glove sits shifted as worn (seed of the shift)",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 

@@ -11,12 +11,13 @@ Modules: :mod:`synth.skin` (linear blend skinning of dots and skin), :mod:`synth
 from synth.camera import CAMERA_PRESETS, CameraModel, CameraStream, camera_preset
 from synth.errors import RenderError
 from synth.motions import MOTIONS, POSES, motion_q
-from synth.recording import record, record_to
+from synth.recording import GLOVE_FITS, own_glove_dots, record, record_to, worn_hand
 from synth.render import RenderedFrame, Renderer, RenderOptions
 from synth.skin import skin_dots, skin_mesh_vertices, skin_transforms
 
 __all__ = [
     "CAMERA_PRESETS",
+    "GLOVE_FITS",
     "MOTIONS",
     "POSES",
     "CameraModel",
@@ -27,9 +28,11 @@ __all__ = [
     "Renderer",
     "camera_preset",
     "motion_q",
+    "own_glove_dots",
     "record",
     "record_to",
     "skin_dots",
     "skin_mesh_vertices",
     "skin_transforms",
+    "worn_hand",
 ]

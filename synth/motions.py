@@ -14,16 +14,18 @@ joint limits.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Mapping
 from functools import cache
 
 import numpy as np
+from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from capture.errors import TakeError
 from capture.rig import StereoRig
-from handmodel import FINGERS, HandModel, load_hand
+from handmodel import DIGITS, FINGERS, HandModel, load_hand
 
 _Pose = Mapping[str, float]
 
@@ -243,6 +245,114 @@ def _random(ctx: _Context, t: np.ndarray) -> tuple:
     return angles, R, lerp(keys_c)
 
 
+# -- the calibration sequence ------------------------------------------------------------
+# A subject calibration needs every joint centre seen turning: flat hand on both sides
+# (every dot seen), spread (MCP abduction), fist, each finger flexed alone (so that no
+# finger hides another), thumb circles (both CMC axes) and the thumb touching each
+# fingertip (thumb MCP and IP, opposition). Moves are 0.4–0.6 s, like the other motions'.
+_SPREAD = {
+    "index_mcp_abd": 15.0,
+    "ring_mcp_abd": -12.0,
+    "little_mcp_abd": -18.0,
+    "thumb_cmc_abd": 45.0,
+    "thumb_cmc_flex": -15.0,
+}
+_TOUCH_FLEX = {"index": 35.0, "middle": 40.0, "ring": 45.0, "little": 50.0}  # MCP/PIP [deg]
+_TOUCH_GAP_M = 0.012  # tip frames (on the bones' axes) this far apart: pads touch
+
+
+def _touch_pose(ctx: _Context, finger: str) -> np.ndarray:
+    """Angles with the thumb tip on ``finger``'s tip (solved on this hand, within limits)."""
+    flex = _TOUCH_FLEX[finger]
+    pose = {f"{finger}_mcp_flex": flex, f"{finger}_pip": flex, f"{finger}_dip": 0.5 * flex}
+    a = ctx.angles({**POSES["flat"], **pose})
+    hand = ctx.hand
+    thumb = [hand.q_index(j) - 7 for j in hand.joint_names if j.startswith("thumb_")]
+    k = DIGITS.index(finger)
+
+    def gap(x: np.ndarray) -> np.ndarray:
+        b = a.copy()
+        b[thumb] = x
+        tips = hand.tip_positions(hand.configuration(b))
+        return np.atleast_1d(np.linalg.norm(tips[0] - tips[k]) - _TOUCH_GAP_M)
+
+    x0 = np.clip(np.radians([40.0, 25.0, 20.0, 20.0]), ctx.lo[thumb], ctx.hi[thumb])
+    sol = least_squares(gap, x0, bounds=(ctx.lo[thumb], ctx.hi[thumb]), xtol=1e-6)
+    a[thumb] = sol.x
+    return a
+
+
+def _calibration(ctx: _Context, t: np.ndarray) -> tuple:
+    """The subject calibration sequence, 12.6 s (README: how to perform it)."""
+    A = ctx.angles
+    flat = A(POSES["flat"])
+    spread = A({**POSES["flat"], **_SPREAD})
+    fist = A(POSES["fist"])
+    alone = [A({**POSES["flat"], **_fingers(80.0, 95.0, 60.0, (f,))}) for f in FINGERS]
+    touches = [_touch_pose(ctx, f) for f in FINGERS]
+
+    def circle(u: np.ndarray) -> np.ndarray:
+        phi = 2 * np.pi * u[:, None]
+        out = np.tile(flat, (len(u), 1))
+        for name, centre, amp, ph in (
+            ("thumb_cmc_abd", 35.0, 25.0, 0.0),
+            ("thumb_cmc_flex", 15.0, 25.0, 0.5 * np.pi),
+            ("thumb_mcp", 15.0, 10.0, 0.0),
+        ):
+            out[:, ctx.hand.q_index(name) - 7] = np.radians(centre + amp * np.sin(phi + ph))[:, 0]
+        return np.clip(out, ctx.lo, ctx.hi)
+
+    c0 = circle(np.zeros(1))[0]
+    # (duration [s], angles at u in [0, 1] (n, 20), roll about the forearm [rad] at u)
+    pieces: list[tuple[float, Callable, Callable]] = []
+
+    def move(a: np.ndarray, b: np.ndarray, dur: float, r0: float = 0.0, r1: float = 0.0):
+        pieces.append(
+            (
+                dur,
+                lambda u: a + _min_jerk(u)[:, None] * (b - a),
+                lambda u: r0 + _min_jerk(u) * (r1 - r0),
+            )
+        )
+
+    move(flat, flat, 0.5)  # palm to the cameras
+    move(flat, flat, 0.7, 0.0, np.pi)  # turn to the back
+    move(flat, flat, 0.3, np.pi, np.pi)
+    move(flat, flat, 0.7, np.pi, 0.0)  # and back
+    move(flat, spread, 0.45)
+    move(spread, flat, 0.45)
+    move(flat, fist, 0.55)
+    move(fist, fist, 0.15)
+    move(fist, flat, 0.55)
+    for pose in alone:  # each finger alone
+        move(flat, pose, 0.45)
+        move(pose, flat, 0.45)
+    move(flat, c0, 0.35)
+    pieces.append((1.3, circle, lambda u: np.zeros(len(u))))  # thumb circle
+    move(c0, touches[0], 0.5)
+    for a, b in itertools.pairwise(touches):  # thumb to each fingertip
+        move(a, a, 0.12)
+        move(a, b, 0.5)
+    move(touches[-1], touches[-1], 0.12)
+    move(touches[-1], flat, 0.5)
+
+    ends = np.cumsum([p[0] for p in pieces])
+    angles = np.tile(flat, (len(t), 1))
+    roll = np.zeros(len(t))
+    k = np.searchsorted(ends, t, side="right")
+    for i, (dur, fa, fr) in enumerate(pieces):
+        sel = k == i
+        if np.any(sel):
+            u = (t[sel] - (ends[i] - dur)) / dur
+            angles[sel], roll[sel] = fa(u), fr(u)
+    R_sway, shift = ctx.sway(t, amp_deg=4.0, amp_m=0.008)
+    R = _R_PALM_TO_CAMERA @ _rot_y(roll) @ R_sway
+    return angles, R, ctx.place.home + shift
+
+
+#: Length of the calibration sequence [s]; later frames hold its last pose.
+CALIBRATION_SECONDS = 12.6
+
 _MOTIONS: dict[str, Callable[[_Context, np.ndarray], tuple]] = {
     "open_palm": _open(back=False),
     "open_back": _open(back=True),
@@ -255,6 +365,7 @@ _MOTIONS: dict[str, Callable[[_Context, np.ndarray], tuple]] = {
     "point": _static("point"),
     "grasp_sequence": _grasp_sequence,
     "random": _random,
+    "calibration": _calibration,
 }
 #: Names accepted by :func:`motion_q`.
 MOTIONS: tuple[str, ...] = tuple(_MOTIONS)

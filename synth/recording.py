@@ -14,7 +14,17 @@ from tqdm import tqdm
 
 from capture.rig import StereoRig
 from capture.take import ROOT_COORDS, Take, TakeWriter, Truth
-from handmodel import Glove, HandDimensions, HandModel, generate_glove, load_glove, load_hand
+from handmodel import (
+    Glove,
+    HandDimensions,
+    HandModel,
+    Worn,
+    generate_glove,
+    load_glove,
+    load_hand,
+    stretch_glove,
+)
+from handmodel.glove import hand_document
 from synth.errors import RenderError
 from synth.motions import stereo_motion_q
 from synth.render import RenderedFrame, Renderer, RenderOptions
@@ -37,21 +47,63 @@ def _dims(length_m: float | None, breadth_m: float | None) -> HandDimensions:
     return HandDimensions(length_m or default.length_m, breadth_m or default.breadth_m)
 
 
+def own_glove_dots(dims: HandDimensions, n_default: int = 1000) -> int:
+    """Dots of a glove printed for this hand: the default count, fewer on a smaller palm.
+
+    The default 1000 dots keep 5.3 mm apart only on a hand about the default's size; a
+    glove made for a smaller hand has the default's density (count × area ratio).
+    """
+    default = HandDimensions()
+    ratio = (dims.length_m * dims.breadth_m) / (default.length_m * default.breadth_m)
+    return min(n_default, int(n_default * ratio))
+
+
 @cache
-def _generated_glove(length_m: float, breadth_m: float) -> Glove:
+def _generated_glove(dims: HandDimensions) -> Glove:
     # Generating a glove takes about a second; a Glove is immutable (read-only arrays),
-    # so one per hand size can be shared.
-    dims = HandDimensions(length_m, breadth_m)
+    # so one per hand can be shared.
     log.info("generating a glove for a %s hand", dims)
-    return generate_glove(dims)
+    return generate_glove(dims, n_dots=own_glove_dots(dims))
+
+
+GLOVE_FITS = ("own", "stretched")
+
+
+def worn_hand(
+    dims: HandDimensions | None = None, glove: str = "own", worn: Worn | None = None
+) -> tuple[HandModel, Glove]:
+    """A hand of size and shape ``dims`` and the glove it wears.
+
+    Parameters
+    ----------
+    dims : HandDimensions, optional
+        Default: the committed hand.
+    glove : {"own", "stretched"}
+        ``"own"``: a glove printed for this hand (:func:`handmodel.generate_glove`, fewer
+        dots on a small hand, :func:`own_glove_dots`); ``"stretched"``: the committed
+        glove stretched onto it (:func:`handmodel.stretch_glove`), as one printed glove is
+        worn by many hands.
+    worn : Worn, optional
+        With ``"stretched"``: how the glove sits (slid, turned, shifted).
+    """
+    if glove not in GLOVE_FITS:
+        raise RenderError(f"glove must be one of {GLOVE_FITS}, got {glove!r}")
+    dims = dims or HandDimensions()
+    # A fresh HandModel each time (a few ms): it wraps a mutable Pinocchio model.
+    hand = load_hand(dims=dims)
+    if glove == "stretched":
+        return hand, stretch_glove(load_glove(), dims, worn)
+    if worn is not None:
+        raise RenderError("a worn shift applies to the stretched glove only")
+    if dims == HandDimensions():
+        return hand, load_glove()
+    return hand, _generated_glove(dims)
 
 
 def _hand_and_glove(length_m: float | None, breadth_m: float | None) -> tuple[HandModel, Glove]:
     if length_m is None and breadth_m is None:
         return load_hand(), load_glove()
-    dims = _dims(length_m, breadth_m)
-    # A fresh HandModel each time (a few ms): it wraps a mutable Pinocchio model.
-    return load_hand(dims=dims), _generated_glove(dims.length_m, dims.breadth_m)
+    return worn_hand(_dims(length_m, breadth_m))
 
 
 def _setup(
@@ -81,7 +133,13 @@ def _frames(
             yield q, renderer.render(q, q_prev=Q[i - 1] if i else None, frame_index=i, **kw)
 
 
-def _meta(s: _Setup, motion: str, seed: int, right_delay_s: float = 0.0) -> dict[str, Any]:
+def _meta(
+    s: _Setup,
+    motion: str,
+    seed: int,
+    right_delay_s: float = 0.0,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     delay = {"right_delay_ms": float(right_delay_s) * 1e3} if right_delay_s else {}
     meta: dict[str, Any] = {
         "source": "synth",
@@ -89,7 +147,7 @@ def _meta(s: _Setup, motion: str, seed: int, right_delay_s: float = 0.0) -> dict
         "seed": int(seed),
         # The right camera sees the motion this much later than the left [ms] (truth: left).
         **delay,
-        "hand": {"length_m": s.hand.dims.length_m, "breadth_m": s.hand.dims.breadth_m},
+        "hand": hand_document(s.hand.dims),
         "glove": {"dots": len(s.glove), "seed": s.glove.seed, "dot_radius_m": s.glove.dot_radius_m},
         "options": {
             k: (list(v) if isinstance(v, tuple) else v)
@@ -101,6 +159,8 @@ def _meta(s: _Setup, motion: str, seed: int, right_delay_s: float = 0.0) -> dict
     # Only when set, so that takes rendered without a camera model keep their bytes.
     if s.options.camera is not None and not s.options.camera.is_identity:
         meta["camera"] = s.options.camera.to_json()
+    for key, value in (extra or {}).items():
+        meta[key] = {**meta[key], **value} if isinstance(meta.get(key), dict) else value
     return meta
 
 
@@ -119,6 +179,7 @@ def record(
     hand: HandModel | None = None,
     glove: Glove | None = None,
     right_delay_s: float = 0.0,
+    meta: dict[str, Any] | None = None,
 ) -> Take:
     """Render a motion into an in-memory take with ground truth.
 
@@ -136,11 +197,14 @@ def record(
     rig : StereoRig, optional
         Default: :meth:`StereoRig.default`.
     hand, glove : optional
-        Default: the committed hand and glove (or ones of ``options``' hand size).
+        Default: the committed hand and glove (or ones of ``options``' hand size); see
+        :func:`worn_hand` for other hands and how they wear a glove.
     right_delay_s : float
         Desynchronised cameras: the right camera sees the motion at ``t + right_delay_s``
         [s] (:func:`synth.motions.stereo_motion_q`); the truth is the left's, and
         ``take.meta["right_delay_ms"]`` records the delay.
+    meta : dict, optional
+        More for ``take.json`` (merged into its objects, e.g. ``{"glove": {"fit": …}}``).
 
     Returns
     -------
@@ -156,7 +220,7 @@ def record(
         [f.right_bgr for _, f in frames],
         fps,
         truth,
-        _meta(s, motion, seed, right_delay_s),
+        _meta(s, motion, seed, right_delay_s, meta),
     )
 
 
@@ -174,6 +238,7 @@ def record_to(
     layout: str = "png",
     progress: bool = True,
     right_delay_s: float = 0.0,
+    meta: dict[str, Any] | None = None,
 ) -> Path:
     """Render a motion straight into a take folder, with a progress bar.
 
@@ -182,7 +247,7 @@ def record_to(
     Frames are streamed to disk, so long takes need little memory. Returns the folder.
     """
     s = _setup(options, rig, hand, glove)
-    writer = TakeWriter(path, s.rig, fps, layout, _meta(s, motion, seed, right_delay_s))
+    writer = TakeWriter(path, s.rig, fps, layout, _meta(s, motion, seed, right_delay_s, meta))
     kept: list[tuple[np.ndarray, Any]] = []
     bar = tqdm(total=n_frames, desc=f"synth {motion}", unit="frame", disable=not progress)
     try:
