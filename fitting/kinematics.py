@@ -18,6 +18,14 @@ For each requested frame ``k`` the pose is stored as 12 numbers ``(t, R[:, 0], R
 R[:, 2])``, so ``poses.reshape(K, 4, 3)`` gives ``T[k, 0] = t`` and ``T[k, 1 + b] =
 R[:, b]``, and a point ``x`` fixed on frame ``k`` is at ``T[k, 0] + Σ_b x_b T[k, 1 + b]``.
 The Jacobian with respect to ``dq`` has the same layout with a trailing ``nv`` axis.
+
+Shape
+-----
+:class:`ShapeKinematics` makes some placement translations (joint origins in their parent
+joint's frame, fixed frames in their joint's frame) symbolic too, linear in a parameter
+vector ``θ``: ``t = G θ``. The subject calibration (:mod:`fitting.subject`) puts segment
+lengths and joint centres there, so the same walk gives the derivatives of every link
+pose with respect to the hand's shape.
 """
 
 from __future__ import annotations
@@ -159,7 +167,16 @@ class SymbolicKinematics:
         self._buffer.set_res(0, memoryview(self._T_out))
         self._buffer.set_res(1, memoryview(self._J_out))
 
-    def _poses(self, model: pin.Model, q0: ca.SX, dq: ca.SX) -> ca.SX:
+    def _poses(
+        self,
+        model: pin.Model,
+        q0: ca.SX,
+        dq: ca.SX,
+        translations: dict[int, ca.SX] | None = None,
+        frame_translations: dict[int, ca.SX] | None = None,
+    ) -> ca.SX:
+        translations = translations or {}
+        frame_translations = frame_translations or {}
         # Root: M = M0 · exp6(dq[:6]).
         R0 = _quat_to_matrix(q0[3], q0[4], q0[5], q0[6])
         dR, dp = _exp6(dq[0:3], dq[3:6])
@@ -174,13 +191,16 @@ class SymbolicKinematics:
             Rp, pp = R_world[parent], p_world[parent]
             R_joint = _exp3(ca.SX(axis) * angle)
             R_world.append(Rp @ ca.SX(placement.rotation) @ R_joint)
-            p_world.append(pp + Rp @ ca.SX(placement.translation))
+            t = translations.get(i, ca.SX(placement.translation))
+            p_world.append(pp + Rp @ t)
         out = []
         for name in self.frames:
-            frame = model.frames[model.getFrameId(name)]
+            fid = model.getFrameId(name)
+            frame = model.frames[fid]
             j = frame.parentJoint
             R = R_world[j] @ ca.SX(frame.placement.rotation)
-            p = p_world[j] + R_world[j] @ ca.SX(frame.placement.translation)
+            t = frame_translations.get(fid, ca.SX(frame.placement.translation))
+            p = p_world[j] + R_world[j] @ t
             out.extend([p, R[:, 0], R[:, 1], R[:, 2]])
         return ca.vertcat(*out)
 
@@ -199,6 +219,119 @@ class SymbolicKinematics:
         K = len(self.frames)
         J = self._J_out.reshape(self.nv, 12 * K).T.reshape(K, 4, 3, self.nv)
         return Linearisation(T=self._T_out.reshape(K, 4, 3).copy(), J=J.copy())
+
+
+class ShapeKinematics(SymbolicKinematics):
+    """Forward kinematics in the configuration and in shape parameters ``θ``.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+        As for :class:`SymbolicKinematics`.
+    frames : tuple of str
+        Frames whose poses are computed.
+    placements : dict of str to (3, P) array
+        Joint or frame name → ``G`` with the placement's translation ``t = G θ`` [m];
+        every other placement stays the model's constant. At ``θ`` equal to
+        :attr:`theta_model` the kinematics are the model's.
+
+    Attributes
+    ----------
+    fk_shape : casadi.Function
+        ``(q0 (nq,), θ (P,)) -> (poses (12K,), d/d dq (12K, nv), d/d θ (12K, P))`` at
+        ``dq = 0``.
+    theta_model : (P,) float
+        The parameters that reproduce the model's own placements (least squares).
+    """
+
+    def __init__(
+        self, model: pin.Model, frames: tuple[str, ...], placements: dict[str, np.ndarray]
+    ) -> None:
+        super().__init__(model, frames)
+        sizes = {np.shape(G)[1] for G in placements.values() if np.ndim(G) == 2}
+        if len(sizes) != 1 or any(np.shape(G)[0] != 3 for G in placements.values()):
+            raise FitError("placements must map names to (3, P) arrays with one P")
+        self.n_params = P = sizes.pop()
+        theta = ca.SX.sym("theta", P)
+        joints: dict[int, ca.SX] = {}
+        fixed: dict[int, ca.SX] = {}
+        rows, target = [], []
+        for name, G in placements.items():
+            G = np.asarray(G, dtype=float)
+            if model.existJointName(name) and name != model.names[1]:
+                i = model.getJointId(name)
+                joints[i] = ca.SX(G) @ theta
+                target.append(model.jointPlacements[i].translation)
+            elif model.existFrame(name):
+                fid = model.getFrameId(name)
+                fixed[fid] = ca.SX(G) @ theta
+                target.append(model.frames[fid].placement.translation)
+            else:
+                raise FitError(f"placement {name!r} is neither a joint nor a frame of the model")
+            rows.append(G)
+        A, y = np.vstack(rows), np.concatenate(target)
+        self.theta_model = np.linalg.lstsq(A, y, rcond=None)[0]
+        if np.abs(A @ self.theta_model - y).max() > 1e-9:
+            raise FitError("the model's placements are not of the form G θ given")
+        q0 = ca.SX.sym("q0", self.nq)
+        dq = ca.SX.sym("dq", self.nv)
+        poses = self._poses(model, q0, dq, joints, fixed)
+        zero = ca.SX.zeros(self.nv)
+        jq = ca.substitute(ca.jacobian(poses, dq), dq, zero)
+        jt = ca.substitute(ca.jacobian(poses, theta), dq, zero)
+        at0 = ca.substitute(poses, dq, zero)
+        self.fk_shape = ca.Function(
+            "hand_fk_shape",
+            [q0, theta],
+            [at0, ca.densify(jq), ca.densify(jt)],
+            ["q0", "theta"],
+            ["poses", "jac_dq", "jac_theta"],
+        )
+        self._fk_shape_dq = ca.Function("hand_fk_shape_dq", [q0, dq, theta], [poses])
+        # The buffer API again (DM → numpy of a mapped call costs ~3 ms a frame).
+        n = 12 * len(self.frames)
+        self._sbuf, self._strigger = self.fk_shape.buffer()
+        self._sq, self._stheta = np.zeros(self.nq), np.zeros(P)
+        self._sT, self._sJq, self._sJt = np.zeros(n), np.zeros(n * self.nv), np.zeros(n * P)
+        for k, a in enumerate((self._sq, self._stheta)):
+            self._sbuf.set_arg(k, memoryview(a))
+        for k, a in enumerate((self._sT, self._sJq, self._sJt)):
+            self._sbuf.set_res(k, memoryview(a))
+
+    def shape_poses(self, q0: np.ndarray, theta: np.ndarray, dq: np.ndarray | None = None):
+        """Frame poses ``(K, 4, 3)`` at ``integrate(q0, dq)`` for shape ``θ``."""
+        dq = np.zeros(self.nv) if dq is None else np.asarray(dq, dtype=float)
+        return np.asarray(self._fk_shape_dq(q0, dq, theta)).reshape(len(self.frames), 4, 3)
+
+    def linearise_shape(self, Q: np.ndarray, theta: np.ndarray) -> tuple:
+        """Poses and Jacobians of many configurations ``Q`` (F, nq) at one shape ``θ``.
+
+        Returns
+        -------
+        T : (F, K, 4, 3)
+            Frame poses (layout in the module docstring).
+        J_dq : (F, K, 4, 3, nv)
+            Derivatives with respect to each frame's tangent increment at ``dq = 0``.
+        J_theta : (F, K, 4, 3, P)
+            Derivatives with respect to ``θ`` [m/m].
+        """
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        F, K, P, nv = len(Q), len(self.frames), self.n_params, self.nv
+        T = np.empty((F, 12 * K))
+        Jq = np.empty((F, 12 * K, nv))
+        Jt = np.empty((F, 12 * K, P))
+        self._stheta[:] = theta
+        for f in range(F):
+            self._sq[:] = Q[f]
+            self._strigger()
+            T[f] = self._sT
+            Jq[f] = self._sJq.reshape(nv, 12 * K).T  # column-major
+            Jt[f] = self._sJt.reshape(P, 12 * K).T
+        return (
+            T.reshape(F, K, 4, 3),
+            Jq.reshape(F, K, 4, 3, nv),
+            Jt.reshape(F, K, 4, 3, P),
+        )
 
 
 def points_world(T: np.ndarray, link: np.ndarray, p_link_m: np.ndarray) -> np.ndarray:

@@ -46,6 +46,7 @@ import pinocchio as pin
 from fitting.errors import FitError
 from fitting.initial import ransac_kabsch, robust_kabsch
 from fitting.kinematics import SymbolicKinematics, points_world
+from fitting.markers import MarkerSet
 from fitting.result import FitResult
 from handmodel import FINGERS, SKIN_LINKS, Glove, HandModel, HandModelError
 
@@ -239,27 +240,31 @@ class HandFitter:
     ----------
     hand : HandModel
         The hand (its Pinocchio model is the kinematics' source of truth).
-    glove : Glove
-        The dot glove: ``ids``, ``link`` and ``p_link_m`` give each dot's model point.
+    glove : Glove or MarkerSet
+        The points fitted: a glove's ``ids``, ``link`` and ``p_link_m`` give each dot's
+        model point; any other :class:`~fitting.markers.MarkerSet` works the same.
     options : FitOptions, optional
         Solver settings.
 
     Notes
     -----
-    The kinematics are built once in the constructor (~30 ms); :meth:`fit` reuses them.
-    An instance is not thread-safe.
+    The kinematics are built once in the constructor (~30 ms); :meth:`fit` reuses them,
+    and :meth:`set_offsets` changes the model points without rebuilding anything. An
+    instance is not thread-safe.
     """
 
-    def __init__(self, hand: HandModel, glove: Glove, options: FitOptions | None = None) -> None:
+    def __init__(
+        self, hand: HandModel, glove: Glove | MarkerSet, options: FitOptions | None = None
+    ) -> None:
         self.hand = hand
         self.glove = glove
+        self.markers = glove if isinstance(glove, MarkerSet) else MarkerSet.from_glove(glove)
         self.options = options or FitOptions()
         self.model = hand.model
         self.kin = SymbolicKinematics(hand.model, SKIN_LINKS)
-        self._order = np.argsort(glove.ids, kind="stable")
-        self._sorted_ids = np.asarray(glove.ids)[self._order]
-        self._link = np.asarray(glove.link, dtype=np.int64)
-        self._p_link = np.asarray(glove.p_link_m, dtype=float)
+        self._order = np.argsort(self.markers.ids, kind="stable")
+        self._sorted_ids = np.asarray(self.markers.ids)[self._order]
+        self._link = np.asarray(self.markers.link, dtype=np.int64)
         self._lower = hand.lower
         self._upper = hand.upper
         # The DIP ≈ ratio × PIP coupling as rows over q (a revolute joint's tangent index is
@@ -269,11 +274,21 @@ class HandFitter:
             self._couple[row, hand.q_index(f"{finger}_dip")] = 1.0
             self._couple[row, hand.q_index(f"{finger}_pip")] = -self.options.dip_pip_ratio
         self._couple_v = np.delete(self._couple, 6, axis=1)  # the same rows over the tangent
+        self.set_offsets(self.markers.offset_m)
+
+    def set_offsets(self, offset_m: np.ndarray) -> None:
+        """Replace every point's offset on its link (M, 3) [m], in the marker set's order.
+
+        Neither the kinematics nor anything else is rebuilt: the points are data.
+        """
+        p = np.asarray(offset_m, dtype=float)
+        if p.shape != (len(self._link), 3) or not np.all(np.isfinite(p)):
+            raise FitError(f"offsets must be ({len(self._link)}, 3) finite [m], got {p.shape}")
+        self._p_link = p.copy()
         # Reference point sets for the rigid initialisation: the palm in its own (= wrist)
-        # frame, and every dot on the relaxed hand in the wrist frame.
-        T_neutral = self.kin.poses(hand.neutral_q())
-        self._p_neutral = points_world(T_neutral, self._link, self._p_link)
-        self._p_rest = np.asarray(glove.p_rest_m, dtype=float)
+        # frame, and every point on the relaxed and on the flat hand in the wrist frame.
+        self._p_neutral = points_world(self.kin.poses(self.hand.neutral_q()), self._link, p)
+        self._p_rest = points_world(self.kin.poses(self.hand.rest_q()), self._link, p)
 
     # ----------------------------------------------------------------------------- inputs
     def rows(self, model_ids: np.ndarray) -> np.ndarray:
@@ -286,8 +301,8 @@ class HandFitter:
         bad = self._sorted_ids[pos] != ids
         if bad.any():
             raise FitError(
-                f"model_ids contains {int(bad.sum())} ids not on the glove "
-                f"(first {int(ids[bad][0])}); glove ids run "
+                f"model_ids contains {int(bad.sum())} ids not on the glove or marker set "
+                f"(first {int(ids[bad][0])}); ids run "
                 f"{int(self._sorted_ids[0])}..{int(self._sorted_ids[-1])}"
             )
         return self._order[pos]
