@@ -133,11 +133,18 @@ def _cmd_track(args: argparse.Namespace) -> int:
         raise _user_error("track needs a TAKE folder (or --live --camera ...)")
     if args.resume and args.overwrite:
         raise _user_error("--resume and --overwrite contradict each other; choose one")
-    from handmodel import load_glove, load_hand
+    from handmodel import load_glove, load_hand, load_subject
 
     take = read_take(args.take)
-    glove = load_glove(args.glove)
-    hand = load_hand()
+    subject = glove = None
+    if args.subject is not None:
+        if args.glove is not None:
+            raise _user_error("--subject brings its own glove: give --subject or --glove")
+        subject = load_subject(args.subject)
+        hand = subject.hand()
+    else:
+        glove = load_glove(args.glove)
+        hand = load_hand(dims=glove.dims)  # the hand the glove was made (or enrolled) for
     options = _pipeline_options(args)
     out = Path(args.out)
     with ExitStack() as stack:
@@ -160,12 +167,14 @@ def _cmd_track(args: argparse.Namespace) -> int:
             resume=args.resume,
             overwrite=args.overwrite,
             progress=not args.quiet,
-            hand=hand,
+            hand=None if subject else hand,
             glove=glove,
             on_frame=on_frame,
             keypoints21=args.keypoints21,
             lock=False,
             up=args.up,
+            subject=subject,
+            subject_path=args.subject,
         )
         doc = summary.to_json()
         with atomic_path(out / "summary.json") as tmp:
@@ -336,6 +345,11 @@ def build_parser() -> argparse.ArgumentParser:
         "or y up (x right, z toward the viewer)",
     )
     p.add_argument("--glove", default=None, help="glove file (default: models/glove.json)")
+    p.add_argument(
+        "--subject",
+        default=None,
+        help="subject file (dotglove subject): the wearer's calibrated hand and glove",
+    )
     p.add_argument(
         "--overlay",
         choices=("video", "png"),

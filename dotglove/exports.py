@@ -7,12 +7,15 @@ length, and is written under a temporary name and renamed into place when comple
 
 ``dots.c3d``
     Markers ``D0000`` … by glove id [mm]; a dot not labelled in a frame is the format's
-    invalid point (residual −1). Read with ezc3d.
+    invalid point (residual −1). When the poses carry fingertips (``tips_m``), the five
+    tips of the fitted hand follow as ``thumb_tip`` … ``little_tip``. Read with ezc3d.
 ``hand.bvh``
     One BVH joint per Pinocchio joint, ZXY Euler channels [deg], offsets [mm].
 ``poses.npz``
     ``q`` (F, 27) with NaN rows without a pose, ``status``, ``time_s``, ``rms_mm``,
-    ``frame``, ``dots_xyz_cam_m`` (F, M, 3), ``dot_ids``, ``joint_names``.
+    ``frame``, ``dots_xyz_cam_m`` (F, M, 3), ``dot_ids``, ``joint_names``; with
+    fingertips, ``tips_m`` (F, 5, 3, NaN without a pose) and the hand's
+    ``segment_names`` / ``segment_lengths_m`` [m] (the subject's when tracked with one).
 
 World frame (``up``): ``"camera"`` is the left camera's (x right, y down, z forward);
 ``"y"`` is y up, x right, z toward the viewer (the camera frame turned 180° about x), as
@@ -64,6 +67,16 @@ def _count(records: Iterable[Any], n_frames: int | None) -> int:
     raise ResultFileError("a streamed export needs n_frames")
 
 
+#: C3D labels of the fitted hand's fingertips, thumb to little (:data:`handmodel.TIP_FRAMES`).
+TIP_LABELS = ("thumb_tip", "index_tip", "middle_tip", "ring_tip", "little_tip")
+
+
+def has_tips(header: dict[str, Any]) -> bool:
+    """Whether a ``poses.jsonl`` header announces fingertips in its frames (its hand's
+    ``segment_lengths_m``: written since frames carry ``tips_m``)."""
+    return isinstance(header.get("segment_lengths_m"), dict)
+
+
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # fixed, so that the same input gives the same bytes
 _STATUS_DTYPE = np.dtype("<U16")
 
@@ -103,12 +116,18 @@ class NpzStream:
         ]
         if header.get("keypoints21"):  # tracked with --keypoints21 (NaN without a pose)
             members.append(("keypoints21_m", np.dtype("<f8"), (21, 3)))
+        if has_tips(header):
+            members.append(("tips_m", np.dtype("<f8"), (5, 3)))
         for name, dtype, tail in members:
             f = open(Path(self._tmp.name) / name, "w+b")  # closed in close()
             f.write(_npy_header((self.n, *tail), dtype))
             self._small[name] = (f, dtype)
         self._member("joint_names", np.array(header["joint_names"]))
         self._member("dot_ids", self.ids)
+        if has_tips(header):
+            lengths = header["segment_lengths_m"]
+            self._member("segment_names", np.array(list(lengths), dtype=str))
+            self._member("segment_lengths_m", np.array(list(lengths.values()), dtype=float))
         self._dots = self._open("dots_xyz_cam_m")
         self._dots.write(_npy_header((self.n, len(self.ids), 3), np.dtype("<f8")))
 
@@ -135,6 +154,9 @@ class NpzStream:
         if "keypoints21_m" in self._small:
             kp = rec.keypoints21_m
             rows["keypoints21_m"] = np.full((21, 3), np.nan) if kp is None else np.asarray(kp)
+        if "tips_m" in self._small:
+            tips = rec.tips_m
+            rows["tips_m"] = np.full((5, 3), np.nan) if tips is None else np.asarray(tips)
         for name, (f, dtype) in self._small.items():
             f.write(rows[name].astype(dtype).tobytes())
         self._dots.write(labelled_dots(rec, self.index, len(self.ids)).astype("<f8").tobytes())
@@ -182,7 +204,8 @@ def export_npz(
     ids: np.ndarray,
     n_frames: int | None = None,
 ) -> Path:
-    """Arrays of a tracked take: q, status, time, RMS, and labelled dots (F, M, 3).
+    """Arrays of a tracked take: q, status, time, RMS, labelled dots (F, M, 3) and, when
+    the header announces them (:func:`has_tips`), fingertips and segment lengths.
 
     Streams: ``records`` may be any iterable (give ``n_frames`` when it has no length).
     """
@@ -199,21 +222,34 @@ class C3dStream:
 
     A dot not labelled in a frame is the format's invalid point (residual −1); a labelled
     one carries the frame's inlier RMS [mm] as its residual (at least 0.01 mm: 0 would
-    mean a modelled point; at most 2.55 mm, the format's range at this unit).
+    mean a modelled point; at most 2.55 mm, the format's range at this unit). With
+    ``tips``, the fitted hand's fingertips follow as :data:`TIP_LABELS` (invalid without
+    a pose).
     """
 
     def __init__(
-        self, fh: BinaryIO, ids: np.ndarray, fps: float, n_frames: int, up: str = "camera"
+        self,
+        fh: BinaryIO,
+        ids: np.ndarray,
+        fps: float,
+        n_frames: int,
+        up: str = "camera",
+        tips: bool = False,
     ) -> None:
         self.ids = np.asarray(ids, dtype=np.int64)
         self.index = dot_index(self.ids)
         self.R = _up(up)
+        self.tips = bool(tips)
         screen = ("+X", "-Y") if up == "camera" else ("+X", "+Y")
-        labels = [f"D{int(i):04d}" for i in self.ids]
+        labels = [f"D{int(i):04d}" for i in self.ids] + (list(TIP_LABELS) if tips else [])
         self.writer = C3dWriter(fh, labels, float(fps), int(n_frames), "mm", screen)
 
     def add(self, rec: PoseRecord) -> None:
-        xyz = labelled_dots(rec, self.index, len(self.ids)) @ self.R.T * 1000.0
+        xyz = labelled_dots(rec, self.index, len(self.ids))
+        if self.tips:
+            tips = np.full((5, 3), np.nan) if rec.tips_m is None else np.asarray(rec.tips_m)
+            xyz = np.concatenate([xyz, tips])
+        xyz = xyz @ self.R.T * 1000.0
         rms = rec.rms_mm if rec.rms_mm is not None and math.isfinite(rec.rms_mm) else 0.0
         self.writer.write(xyz, float(rms))
 
@@ -228,11 +264,13 @@ def export_c3d(
     fps: float,
     n_frames: int | None = None,
     up: str = "camera",
+    tips: bool = False,
 ) -> Path:
-    """Labelled dots as C3D markers (``D0000`` … by glove id, mm; see :class:`C3dStream`)."""
+    """Labelled dots as C3D markers (``D0000`` … by glove id, mm; with ``tips`` the
+    fingertips after them; see :class:`C3dStream`)."""
     n = _count(records, n_frames)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        c3d = C3dStream(fh, ids, fps, n, up)
+        c3d = C3dStream(fh, ids, fps, n, up, tips)
         for rec in records:
             c3d.add(rec)
         c3d.close()
@@ -467,6 +505,7 @@ def read_bvh(path: str | Path) -> Bvh:
 
 
 __all__ = [
+    "TIP_LABELS",
     "UP_FRAMES",
     "Bvh",
     "BvhStream",
@@ -475,5 +514,6 @@ __all__ = [
     "export_bvh",
     "export_c3d",
     "export_npz",
+    "has_tips",
     "read_bvh",
 ]

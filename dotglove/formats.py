@@ -7,10 +7,14 @@
 
         {"frame": 12, "time_s": 0.4, "status": "ok", "q": [27 numbers] | null,
          "wrist": {"p_m": [x, y, z], "quat_xyzw": [qx, qy, qz, qw]} | null,
+         "tips_m": [[x, y, z] × 5] | null,
          "dots": [[model_id, x, y, z], ...], "outliers": [model_id, ...],
          "rms_mm": 1.3, "message": ""}
 
-    Positions are metres in the left-camera frame; ``model_id`` is the glove dot id or
+    Positions are metres in the left-camera frame; ``tips_m`` are the five fingertips
+    (thumb to little) of the fitted hand, so a consumer needs no hand model; the header's
+    ``segment_lengths_m`` and ``subject`` (null, or the subject file's name, digest and
+    hand) say which hand they come from. ``model_id`` is the glove dot id or
     ``-1`` for a dot that was triangulated but not labelled (or whose label was withdrawn
     after the fit); ``outliers`` lists the withdrawn labels: dots that lie more than 2 mm
     from their fitted model point, most of them merged or displaced detections. Each line
@@ -82,6 +86,8 @@ class PoseRecord:
         per-digit confidence existed.
     keypoints21_m : (21, 3) float64 or None
         The pose as 21 keypoints [m] (:mod:`dotglove.keypoints`), when exported.
+    tips_m : (5, 3) float64 or None
+        Fingertips of the fitted hand, thumb to little [m] (None without a pose).
     """
 
     frame: int
@@ -94,6 +100,7 @@ class PoseRecord:
     message: str = ""
     digits: dict[str, dict[str, Any]] | None = None
     keypoints21_m: np.ndarray | None = None
+    tips_m: np.ndarray | None = None
 
     def to_json(self) -> dict[str, Any]:
         wrist = None
@@ -105,6 +112,7 @@ class PoseRecord:
             "status": self.status,
             "q": None if self.q is None else _r(self.q, 8),
             "wrist": wrist,
+            "tips_m": None if self.tips_m is None else _rows(self.tips_m),
             "dots": [[int(d[0]), *_r(d[1:])] for d in self.dots],
             "outliers": [int(i) for i in self.outliers],
             "rms_mm": None if self.rms_mm is None else round(float(self.rms_mm), 4),
@@ -129,6 +137,7 @@ class PoseRecord:
                 raise ValueError(f"q must be {nq or 'N'} finite numbers or null")
         rms = doc.get("rms_mm")
         kp = doc.get("keypoints21_m")
+        tips = doc.get("tips_m")
         return cls(
             frame=frame,
             time_s=float(doc["time_s"]),
@@ -140,6 +149,7 @@ class PoseRecord:
             message=str(doc.get("message", "")),
             digits=doc.get("digits"),
             keypoints21_m=None if kp is None else np.asarray(kp, dtype=float).reshape(21, 3),
+            tips_m=None if tips is None else np.asarray(tips, dtype=float).reshape(5, 3),
         )
 
 

@@ -34,12 +34,13 @@ from dotglove.evaluate import (
     identification_scores,
     pose_errors,
 )
-from dotglove.exports import BvhStream, C3dStream, NpzStream
+from dotglove.exports import BvhStream, C3dStream, NpzStream, has_tips
 from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, iter_poses, poses_arrays
 from dotglove.keypoints import keypoints21_header, with_keypoints21
 from dotglove.outputs import OutputLock, atomic_path, digest
 from dotglove.pipeline import STAGES, Pipeline, PipelineOptions
-from handmodel import Glove, HandModel, load_glove, load_hand
+from handmodel import Glove, HandModel, Subject, load_glove, load_hand
+from handmodel.glove import hand_document
 
 log = logging.getLogger(__name__)
 
@@ -136,11 +137,16 @@ def take_identity(take: Take) -> str:
 
 
 def run_fingerprint(
-    take: Take, options: PipelineOptions, hand: HandModel, glove: Glove
+    take: Take,
+    options: PipelineOptions,
+    hand: HandModel,
+    glove: Glove,
+    subject: Subject | None = None,
 ) -> dict[str, str]:
-    """What ``--resume`` must find unchanged: take, options, glove, hand and software."""
+    """What ``--resume`` must find unchanged: take, options, glove, hand, software (and
+    the subject, when tracked with one)."""
     g = glove
-    return {
+    fp = {
         "take": take_identity(take),
         "options": digest(dataclasses.asdict(options)),
         "glove": digest(
@@ -152,6 +158,12 @@ def run_fingerprint(
         ),
         "software": f"dotglove {dotglove.__version__}",
     }
+    # Only beside the default hand's fields, so that runs without a subject keep theirs.
+    if not hand.dims.shape.is_default:
+        fp["shape"] = digest(hand.dims.shape.segment_scale, hand.dims.shape.base_offset_m)
+    if subject is not None:
+        fp["subject"] = subject.digest
+    return fp
 
 
 def poses_header(
@@ -163,16 +175,21 @@ def poses_header(
     source: str,
     run: dict[str, str] | None = None,
     keypoints21: bool = False,
+    subject: Subject | None = None,
+    subject_path: str | Path | None = None,
 ) -> dict[str, Any]:
     """The ``poses.jsonl`` header of a recording (``run``: :func:`run_fingerprint`;
-    ``keypoints21``: frames carry the 21 keypoints)."""
+    ``keypoints21``: frames carry the 21 keypoints; ``subject``: the subject tracked with,
+    recorded with its file ``subject_path``)."""
     doc: dict[str, Any] = {
         "joint_names": list(hand.joint_names),
         "fps": fps,
         "n_frames": n_frames,
         "take": source,
-        "hand": {"length_m": hand.dims.length_m, "breadth_m": hand.dims.breadth_m},
+        "hand": hand_document(hand.dims),
+        "segment_lengths_m": {k: round(v, 9) for k, v in hand.segment_lengths().items()},
         "glove_dots": len(glove),
+        "subject": None if subject is None else subject.header(subject_path),
     }
     if run is not None:
         doc["run"] = run
@@ -196,6 +213,8 @@ def track_take(
     lock: bool = True,
     up: str = "camera",
     keypoints21: bool = False,
+    subject: Subject | None = None,
+    subject_path: str | Path | None = None,
 ) -> TrackSummary:
     """Track every frame of ``take`` into ``out_dir``.
 
@@ -208,6 +227,9 @@ def track_take(
     options : PipelineOptions, optional
     hand, glove : optional
         Default: the committed ones.
+    subject : Subject, optional
+        Track with a wearer's calibrated hand and glove instead (``subject_path``, its
+        file, is recorded in the header).
     resume : bool
         Continue an interrupted ``poses.jsonl`` of the same run (take, options, glove,
         hand and software: else :class:`ResultFileError`) instead of starting over; the
@@ -230,9 +252,13 @@ def track_take(
         Also write each pose as MediaPipe's / OpenPose's 21 hand keypoints
         (``keypoints21_m`` in ``poses.jsonl`` and ``poses.npz``; :mod:`dotglove.keypoints`).
     """
-    hand = hand or load_hand()
+    if subject is not None:
+        if hand is not None or glove is not None:
+            raise ResultFileError("track with a subject or with a hand and a glove, not both")
+        hand, glove = subject.hand(), subject.glove
     glove = glove or load_glove()
     options = options or PipelineOptions()
+    hand = hand or load_hand(dims=glove.dims)
     out = Path(out_dir)
     with ExitStack() as stack:
         if lock:
@@ -257,6 +283,8 @@ def track_take(
             on_frame,
             up,
             keypoints21,
+            subject,
+            subject_path,
         )
     return summary
 
@@ -274,6 +302,8 @@ def _track_locked(
     on_frame: Any,
     up: str,
     keypoints21: bool,
+    subject: Subject | None,
+    subject_path: str | Path | None,
 ) -> TrackSummary:
     poses_path = out / "poses.jsonl"
     if poses_path.exists() and not resume and not overwrite:
@@ -290,8 +320,10 @@ def _track_locked(
         fps=take.fps,
         n_frames=take.n_frames,
         source=take.source,
-        run=run_fingerprint(take, options, hand, glove),
+        run=run_fingerprint(take, options, hand, glove, subject),
         keypoints21=keypoints21,
+        subject=subject,
+        subject_path=subject_path,
     )
     with PosesWriter(poses_path, header, resume=resume) as writer:
         start = writer.next_frame
@@ -386,7 +418,7 @@ def finish_exports(
         c3d_fh = stack.enter_context(open(tmp["c3d"], "wb"))
         bvh_fh = stack.enter_context(open(tmp["bvh"], "w", encoding="utf-8"))
         npz = stack.enter_context(NpzStream(npz_fh, header, glove.ids, n))
-        c3d = C3dStream(c3d_fh, glove.ids, fps, n, up)
+        c3d = C3dStream(c3d_fh, glove.ids, fps, n, up, tips=has_tips(header))
         bvh = BvhStream(bvh_fh, hand, fps, n, up)
         for rec in records:
             counts[rec.status] = counts.get(rec.status, 0) + 1
@@ -413,7 +445,7 @@ def write_exports(
     q = poses_arrays(records, hand.nq)["q"]
     return {
         "npz": str(export_npz(out / "poses.npz", header, records, glove.ids)),
-        "c3d": str(export_c3d(out / "dots.c3d", records, glove.ids, fps)),
+        "c3d": str(export_c3d(out / "dots.c3d", records, glove.ids, fps, tips=has_tips(header))),
         "bvh": str(export_bvh(out / "hand.bvh", hand, q, fps)),
     }
 

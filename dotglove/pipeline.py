@@ -34,6 +34,7 @@ from handmodel import (
     Glove,
     HandModel,
     HandSurface,
+    Subject,
     load_glove,
     load_hand,
 )
@@ -201,6 +202,9 @@ class FrameResult:
     uv_left_px, uv_right_px : (N_l, 2), (N_r, 2) float
         Every dot extracted in each image [px] (before stereo matching), for scoring the
         detection stage.
+    tips_m : (5, 3) float or None
+        Fingertips of the fitted hand (thumb to little), left-camera frame [m]; None
+        without a pose.
     """
 
     frame: int
@@ -219,6 +223,7 @@ class FrameResult:
     digits: dict[str, DigitReport] = field(default_factory=dict)
     uv_left_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     uv_right_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    tips_m: np.ndarray | None = None
 
     @property
     def q(self) -> np.ndarray | None:
@@ -247,6 +252,7 @@ class FrameResult:
             rms_mm=rms,
             message=self.message,
             digits={name: r.to_json() for name, r in self.digits.items()} or None,
+            tips_m=self.tips_m,
         )
 
 
@@ -296,7 +302,10 @@ class Pipeline:
     rig : StereoCameras
         Calibrated stereo pair (e.g. ``capture.StereoRig``).
     hand, glove : optional
-        Default: the committed hand and glove.
+        Default: the committed glove, and the hand the glove was made for.
+    subject : Subject, optional
+        A wearer's calibrated hand and glove (``dotglove subject``), instead of ``hand``
+        and ``glove``.
     options : PipelineOptions, optional
     fps : float
         Nominal frame rate [Hz] of the stream: the time step before two frames have been
@@ -311,13 +320,19 @@ class Pipeline:
         glove: Glove | None = None,
         options: PipelineOptions | None = None,
         fps: float = 30.0,
+        subject: Subject | None = None,
     ) -> None:
         if not (isinstance(fps, int | float) and 0.0 < fps <= 10_000.0):
             raise DotGloveError(f"fps must be a frame rate in (0, 10000] Hz, got {fps!r}")
+        if subject is not None:
+            if hand is not None or glove is not None:
+                raise DotGloveError("give the Pipeline a subject or a hand and a glove, not both")
+            hand, glove = subject.hand(), subject.glove
+        self.subject = subject
         self.rig = rig
         self.frame_interval_s = 1.0 / float(fps)
-        self.hand = hand or load_hand()
         self.glove = glove or load_glove()
+        self.hand = hand or load_hand(dims=self.glove.dims)
         self.options = options or PipelineOptions()
         self.model = model_graph_from_glove(
             self.glove, self.options.model_grouping, self.options.identify.d_th_m
@@ -467,6 +482,7 @@ class Pipeline:
             digits=digits,
             uv_left_px=found.left.uv_px,
             uv_right_px=found.right.uv_px,
+            tips_m=self._tips(fit),
         )
 
     def _unexplained_dots(
@@ -506,6 +522,11 @@ class Pipeline:
             model_id[sel], dots.uv_left_px[sel], dots.uv_right_px[sel], out[sel], time_s
         )
         return replace(dots, xyz_cam_m=out)
+
+    def _tips(self, fit: FitResult | None) -> np.ndarray | None:
+        if fit is None or not np.all(np.isfinite(fit.q)):
+            return None
+        return self.hand.tip_positions(fit.q)
 
     def _merge(self, dots: Dots3D, labels: Labels, dt: float) -> MergedLabels:
         """Tracking-by-fitting labels merged with the from-scratch ones."""
@@ -558,6 +579,7 @@ class Pipeline:
             ms={},
             message=message,
             digits=digit_reports(self.hand, self.glove, fit, self.options.digits),
+            tips_m=self._tips(fit),
         )
 
     @staticmethod
