@@ -17,6 +17,13 @@ thumb on the other side) it must fit clearly worse, else enrollment refuses (swa
 On rendered flat hands the registration lands within a few millimetres (about 1.5–6 mm
 median by side) and attaches 95–97 % of the dots to their true link; the in-plane position
 is what ICP pins least, since only the outline resists sliding along the palm.
+
+The hand's overall size: before that, each side is registered with a scale as well
+(similarity ICP, Umeyama's closed form in each step); the two sides' scales are averaged
+and the glove is attached to the parametric hand of that size (recorded in the glove
+file's ``hand``, which ``dotglove track --glove`` then uses), unless it is within 3 % of
+the model's. On rendered flat hands of 172–210 mm the length comes out within 1.1 %. That
+is the overall scale only; ``dotglove subject`` estimates every segment.
 """
 
 from __future__ import annotations
@@ -27,7 +34,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from handmodel import HUES_DEG, SKIN_LINKS, DotGloveError, Glove, HandModel, HandSurface
+from handmodel import (
+    HUES_DEG,
+    SKIN_LINKS,
+    DotGloveError,
+    Glove,
+    HandDimensions,
+    HandModel,
+    HandSurface,
+    load_hand,
+)
 from identify import (
     ExtractParams,
     ModelGraph,
@@ -44,6 +60,12 @@ _ICP_ITERATIONS = 120
 #: A view is refused when registering it as the other side fits this much better. On
 #: rendered flat hands the right side fits with about 1.1 mm RMS, the wrong one 3.2–3.7 mm.
 SIDE_MARGIN = 1.5
+_SCALE_RANGE = (0.8, 1.25)  # hand sizes an enrollment may find, × the model's
+_SCALE_MAX_RMS_M = 0.002
+# Within 3 % of the model's size the hand is kept: the estimate errs by about 1 % on
+# rendered flat hands (0.8 % on the model's own), and a rescaled hand lets the rigid
+# registration slide by millimetres along the flat palm, more than 3 % would gain.
+_SCALE_DEADBAND = 0.03
 
 
 class EnrollError(DotGloveError):
@@ -57,39 +79,56 @@ class Registration:
     Attributes
     ----------
     R_wrist_cam, t_wrist_cam_m : (3, 3), (3,) [m]
-        Maps camera-frame dots into the wrist frame of the flat rest pose.
+        Maps camera-frame dots into the wrist frame of the flat rest pose
+        (``scale · R x + t``).
     rms_m : float
         RMS distance to the skin of the dots within 3 medians of it [m].
     median_m : float
         Median distance of all dots to the skin [m].
+    scale : float
+        The similarity's scale (1 for a rigid registration): the skin's size over the
+        dots' (a hand 10 % larger than the skin gives about 0.91).
     """
 
     R_wrist_cam: np.ndarray
     t_wrist_cam_m: np.ndarray
     rms_m: float
     median_m: float
+    scale: float = 1.0
 
 
-def _kabsch(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """R, t minimising |R P + t − Q|."""
+def _kabsch(
+    P: np.ndarray, Q: np.ndarray, with_scale: bool = False
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """R, t (and s, Umeyama) minimising |s R P + t − Q|."""
     cp, cq = P.mean(axis=0), Q.mean(axis=0)
-    U, _, Vt = np.linalg.svd((P - cp).T @ (Q - cq))
+    U, S, Vt = np.linalg.svd((P - cp).T @ (Q - cq))
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
     R = Vt.T @ D @ U.T
-    return R, cq - R @ cp
+    s = float(np.sum(S * np.diag(D)) / np.sum((P - cp) ** 2)) if with_scale else 1.0
+    return R, cq - s * R @ cp, s
 
 
 def register_side(
-    xyz_cam_m: np.ndarray, skin_m: np.ndarray, skin_normal: np.ndarray, palm_side: bool
+    xyz_cam_m: np.ndarray,
+    skin_m: np.ndarray,
+    skin_normal: np.ndarray,
+    palm_side: bool,
+    with_scale: bool = False,
 ) -> Registration:
     """Align one side's dots (camera frame) to that side's skin samples (wrist frame).
 
     The camera looks at the side it enrolls, so the side's outward normal points back at
     the camera; the finger direction is the cloud's first principal axis, sign unknown.
     Each ICP step matches against the skin the camera can see from where it is (normals
-    facing it), so the partial view is not pulled toward skin it never saw.
+    facing it), so the partial view is not pulled toward skin it never saw. With
+    ``with_scale`` the alignment is a similarity (the hand may be larger or smaller).
     """
     X = np.asarray(xyz_cam_m, dtype=float)
+    # Gross stereo mismatches (dots triangulated far behind the hand) would pull the
+    # principal axes and a scale: leave out what lies far from the cloud's median.
+    r = np.linalg.norm(X - np.median(X, axis=0), axis=1)
+    X = X[r <= 2.5 * np.median(r)] if len(X) >= 10 else X
     c = X.mean(axis=0)
     _, _, Vt = np.linalg.svd(X - c)
     long_axis, normal = Vt[0], Vt[2]
@@ -101,20 +140,28 @@ def register_side(
         z = normal if palm_side else -normal  # wrist z is palmar
         x = np.cross(y, z)
         R = np.stack([x, y, z])  # rows: wrist axes in the camera frame → R_wrist_cam
-        t = skin_m.mean(axis=0) - R @ c
+        s = 1.0
+        if with_scale:  # start from the spread of the skin that faces the camera
+            facing = skin_m[skin_normal[:, 2] * (1.0 if palm_side else -1.0) > 0.5]
+            spread = np.sqrt(np.trace(np.cov(facing.T)) / np.trace(np.cov(X.T)))
+            s = float(np.clip(spread, 1.0 / _SCALE_RANGE[1], 1.0 / _SCALE_RANGE[0]))
+            t = facing.mean(axis=0) - s * R @ c
+        else:
+            t = skin_m.mean(axis=0) - R @ c
         for _ in range(_ICP_ITERATIONS):
             seen = np.sum(skin_normal * (t - skin_m), axis=1) > 0  # camera centre is at t
             target = skin_m[seen]
-            Y = X @ R.T + t
+            Y = s * X @ R.T + t
             # Only gross outliers (bad stereo matches) are left out: the dots at the outline
             # are what stops the cloud sliding along the flat palm and the finger tubes.
             d, k = cKDTree(target).query(Y)
             keep = d <= max(3.0 * float(np.median(d)), 0.004)
-            R_step, t_step = _kabsch(Y[keep], target[k[keep]])
-            R, t = R_step @ R, R_step @ t + t_step
-        d, _ = cKDTree(skin_m).query(X @ R.T + t)
+            R_step, t_step, s_step = _kabsch(Y[keep], target[k[keep]], with_scale)
+            R, t, s = R_step @ R, s_step * R_step @ t + t_step, s * s_step
+        d, _ = cKDTree(skin_m).query(s * X @ R.T + t)
         inl = d[d <= max(3.0 * float(np.median(d)), 0.004)]
-        candidates.append(Registration(R, t, float(np.sqrt(np.mean(inl**2))), float(np.median(d))))
+        rms = float(np.sqrt(np.mean(inl**2)))
+        candidates.append(Registration(R, t, rms, float(np.median(d)), s))
     return min(candidates, key=lambda r: r.rms_m)
 
 
@@ -204,11 +251,46 @@ def glove_from_model_graph(
     return glove, regs
 
 
+def estimate_hand_scale(model: ModelGraph, hand: HandModel) -> float:
+    """The wearer's hand size over ``hand``'s, from both sides' similarity registrations."""
+    surface = HandSurface(hand.dims)
+    samples = surface.sample(_SKIN_SAMPLES, np.random.default_rng(0))
+    scales = []
+    for side in (0, 1):
+        sel = model.component == side
+        if np.count_nonzero(sel) < 30:
+            continue  # glove_from_model_graph says why
+        reg = register_side(
+            model.xyz_m[sel], samples.p_wrist_m, samples.normal_wrist, side == 0, with_scale=True
+        )
+        if reg.rms_m <= _SCALE_MAX_RMS_M and _SCALE_RANGE[0] <= 1.0 / reg.scale <= _SCALE_RANGE[1]:
+            scales.append(1.0 / reg.scale)
+        else:
+            log.warning(
+                "enroll side %d: no plausible scale (%.3f, skin RMS %.1f mm); not used",
+                side,
+                1.0 / reg.scale,
+                reg.rms_m * 1e3,
+            )
+    return float(np.mean(scales)) if scales else 1.0
+
+
+def scaled_dims(dims: HandDimensions, scale: float) -> HandDimensions:
+    """``dims`` scaled as a whole (lengths, breadth and the shape's offsets)."""
+    shape = dims.shape
+    offsets = tuple(scale * v for v in shape.base_offset_m)
+    return HandDimensions(
+        dims.length_m * scale, dims.breadth_m * scale, type(shape)(shape.segment_scale, offsets)
+    )
+
+
 def enroll(
     palm_pair: tuple[np.ndarray, np.ndarray],
     back_pair: tuple[np.ndarray, np.ndarray],
     cams: StereoCameras,
     hand: HandModel,
+    *,
+    estimate_scale: bool = True,
 ) -> tuple[Glove, list[Registration]]:
     """A glove from a palm-side and a back-side stereo pair of the flat hand.
 
@@ -219,6 +301,9 @@ def enroll(
     a third of the dots their neighbour's hue. For the same reason the stereo matching
     is the one before real cameras' colours (mutual best by a margin, 15 deg hue gate).
     Enroll under steady light, uncompressed.
+
+    With ``estimate_scale`` the hand's overall size is estimated first (module docstring)
+    and the glove is attached to the parametric hand of that size (``glove.dims``).
     """
     model = enroll_model_graph(
         [palm_pair, back_pair],
@@ -226,4 +311,9 @@ def enroll(
         extract_params=ExtractParams(detector="edges"),
         stereo_params=StereoParams(hue_gate_deg=15.0, ambiguity_margin=0.05, assignment="mutual"),
     )
+    if estimate_scale:
+        scale = estimate_hand_scale(model, hand)
+        log.info("enroll: the hand is %.3f × the model's size", scale)
+        if abs(scale - 1.0) > _SCALE_DEADBAND:
+            hand = load_hand(dims=scaled_dims(hand.dims, scale))
     return glove_from_model_graph(model, hand)
