@@ -271,8 +271,8 @@ def _cmd_enroll(args: argparse.Namespace) -> int:
     stats = glove_stats(glove)
     _out(
         f"enrolled {len(glove)} dots ({stats['palmar_dorsal'][0]} palm side, "
-        f"{stats['palmar_dorsal'][1]} back side); skin RMS "
-        f"{regs[0].rms_m * 1e3:.2f} / {regs[1].rms_m * 1e3:.2f} mm; wrote {path}"
+        f"{stats['palmar_dorsal'][1]} back side) on a hand {glove.dims.length_m * 1e3:.1f} mm "
+        f"long; skin RMS {regs[0].rms_m * 1e3:.2f} / {regs[1].rms_m * 1e3:.2f} mm; wrote {path}"
     )
     return 0
 
@@ -438,13 +438,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--color-mode", choices=("hue", "correct", "outlier"), default="hue")
     p.add_argument("--stride", type=positive_int, default=1, help="keep every K-th frame")
 
-    from dotglove import calibration, pattern, replay, study, synthesis
+    from dotglove import calibration, pattern, replay, study, subject, synthesis
 
     synthesis.register(sub)
     calibration.register(sub)
     study.register(sub)
     pattern.register(sub)
     replay.register(sub)
+    subject.register(sub)
 
     p = _add(sub, "eval", _cmd_eval, "score a result (poses.jsonl) against a take's truth")
     p.add_argument("result", help="poses.jsonl or the folder holding it")
