@@ -39,7 +39,7 @@ from dotglove.pipeline import FrameResult, Pipeline, PipelineOptions
 from dotglove.present import view_of_result
 from dotglove.stream import Streamer, frame_message
 from dotglove.xrhand import XrHandMapper
-from handmodel import DotGloveError, load_glove, load_hand
+from handmodel import DotGloveError, load_glove, load_hand, load_subject
 
 log = logging.getLogger(__name__)
 
@@ -187,12 +187,24 @@ def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
     if not args.rig:
         raise DotGloveError("track --live needs --rig rig.yaml (see `dotglove calibrate`)")
     rig = load_rig(args.rig)
-    hand, glove = load_hand(), load_glove(args.glove)
+    subject = load_subject(args.subject) if getattr(args, "subject", None) else None
+    if subject is not None:
+        hand, glove = subject.hand(), subject.glove
+    else:
+        glove = load_glove(args.glove)
+        hand = load_hand(dims=glove.dims)
     pipeline = Pipeline(rig, hand=hand, glove=glove, options=options)
     out = Path(args.out)
     kp21 = bool(getattr(args, "keypoints21", False))
     header = poses_header(
-        hand, glove, fps=0.0, n_frames=-1, source=f"live {args.camera}", keypoints21=kp21
+        hand,
+        glove,
+        fps=0.0,
+        n_frames=-1,
+        source=f"live {args.camera}",
+        keypoints21=kp21,
+        subject=subject,
+        subject_path=getattr(args, "subject", None),
     )
     with ExitStack() as stack:
         stack.enter_context(OutputLock(out))

@@ -4,9 +4,10 @@ The take is the calibration sequence (README: "Your hand: the subject calibratio
 
 1. **Scale.** The glove's neighbour distances (what eq. (2) identifies dots by) grow with
    the hand, so a hand much larger or smaller than the glove's file is not identified at
-   all. The printed glove is stretched onto hands of scales 0.82–1.18 (4 % steps, then
-   1 % around the best) and a few frames are identified from scratch and fitted with
-   each; the scale whose fits explain most dots within 2 mm wins.
+   all. The printed glove is stretched onto hands of scales 0.82–1.18 (6 % steps, then
+   1.5 % around the best) and four frames are identified from scratch and fitted with
+   each; the scale whose fits explain most dots within 2 mm wins (the adjustment then
+   finds the hand's own size and proportions).
 2. **Labels.** The whole take is tracked with that hand and glove (the full pipeline:
    tracking-by-fitting and eq. (2)); each frame's labelled dots and fitted pose are kept.
 3. **Bundle adjustment** (:func:`fitting.subject.calibrate_subject`): segment lengths,
@@ -15,7 +16,7 @@ The take is the calibration sequence (README: "Your hand: the subject calibratio
    labels are better: the model now fits) and step 3 is repeated from the first result.
 
 Nothing is written when the take does not determine the hand (a digit that did not move,
-:class:`fitting.subject.NotExcited`); the error names the digit.
+:class:`fitting.excitation.NotExcited`); the error names the digit.
 """
 
 from __future__ import annotations
@@ -53,9 +54,9 @@ from handmodel.hand import DEFAULT_BREADTH_M, DEFAULT_LENGTH_M
 
 log = logging.getLogger(__name__)
 
-_COARSE_SCALES = tuple(np.round(np.arange(0.82, 1.1801, 0.04), 3))
-_FINE_STEP = 0.01
-_SCALE_FRAMES = 6
+_COARSE_SCALES = tuple(np.round(np.arange(0.82, 1.1801, 0.06), 3))
+_FINE_STEP = 0.015
+_SCALE_FRAMES = 4
 _INLIER_M = 0.002
 _MAX_LABEL_RESIDUAL_M = 0.008  # labels this far from the first fit are dropped outright
 
@@ -123,7 +124,7 @@ def estimate_scale(take: Take, glove: Glove, frames: Sequence[int] | None = None
         return scores[s]
 
     best = max(_COARSE_SCALES, key=score)
-    fine = np.round(best + _FINE_STEP * np.arange(-3, 4), 3)
+    fine = np.round(best + _FINE_STEP * np.arange(-2, 3), 3)
     best = max(fine, key=score)
     if scores[round(float(best), 3)] == 0:
         raise SubjectError(
@@ -171,7 +172,7 @@ def calibrate_take(
 
     Raises
     ------
-    fitting.subject.NotExcited
+    fitting.excitation.NotExcited
         The take does not determine part of the hand (the message names the digit).
     SubjectError
         No hand found in the take.

@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -117,41 +117,20 @@ class Linearisation:
     Jt: np.ndarray  # (F, K, 4, 3, P) (zero beyond the kinematic parameters)
 
 
-@dataclass
 class NormalEquations:
     """Gauss–Newton normal equations ``H x = −g`` over ``[dq_f (26 F), dθ (P), dp_m (3 M)]``.
 
     Kept by blocks: frames ``ff`` (F, 26, 26), frame–shape ``ft`` (F, 26, P), shape ``tt``
     (P, P), per-marker scalar ``mm`` (M,) (the offset block is ``mm · I``), shape–marker
     ``tm`` (M, P, 3), and frame–marker blocks ``fm`` (N, 26, 3) for the pairs
-    ``(pair_f, pair_m)``.
+    ``(pair_f, pair_m)``; gradients ``gf`` (F, 26), ``gt`` (P,), ``gm`` (M, 3).
     """
 
-    F: int
-    P: int
-    M: int
-    ff: np.ndarray = field(init=False)
-    ft: np.ndarray = field(init=False)
-    tt: np.ndarray = field(init=False)
-    mm: np.ndarray = field(init=False)
-    tm: np.ndarray = field(init=False)
-    gf: np.ndarray = field(init=False)
-    gt: np.ndarray = field(init=False)
-    gm: np.ndarray = field(init=False)
-    pair_f: np.ndarray = field(init=False)
-    pair_m: np.ndarray = field(init=False)
-    fm: np.ndarray = field(init=False)
-
-    def __post_init__(self) -> None:
-        F, P, M = self.F, self.P, self.M
-        self.ff = np.zeros((F, _NV, _NV))
-        self.ft = np.zeros((F, _NV, P))
-        self.tt = np.zeros((P, P))
-        self.mm = np.zeros(M)
-        self.tm = np.zeros((M, P, 3))
-        self.gf = np.zeros((F, _NV))
-        self.gt = np.zeros(P)
-        self.gm = np.zeros((M, 3))
+    def __init__(self, F: int, P: int, M: int) -> None:
+        self.F, self.P, self.M = F, P, M
+        self.ff, self.ft, self.tt = np.zeros((F, _NV, _NV)), np.zeros((F, _NV, P)), np.zeros((P, P))
+        self.mm, self.tm = np.zeros(M), np.zeros((M, P, 3))
+        self.gf, self.gt, self.gm = np.zeros((F, _NV)), np.zeros(P), np.zeros((M, 3))
         self.pair_f = np.zeros(0, dtype=np.int64)
         self.pair_m = np.zeros(0, dtype=np.int64)
         self.fm = np.zeros((0, _NV, 3))
@@ -178,18 +157,23 @@ class MarkerData:
     obs : Observations
     link : (M,) int
         Link (frame index of the kinematics) of each marker.
-    sigma_m : float
-        Standard deviation of an observed position [m].
+    sigma_m : float or (M,) float
+        Standard deviation of an observed position [m], one for all or per marker.
     robust_scale_m : float
         Scale of the Cauchy loss [m].
     """
 
     def __init__(
-        self, obs: Observations, link: np.ndarray, sigma_m: float, robust_scale_m: float
+        self,
+        obs: Observations,
+        link: np.ndarray,
+        sigma_m: float | np.ndarray,
+        robust_scale_m: float,
     ) -> None:
         self.obs = obs
         self.link = np.asarray(link, dtype=np.int64)[obs.marker]
-        self.inv_var = 1.0 / sigma_m**2
+        sigma = np.broadcast_to(np.asarray(sigma_m, dtype=float), np.shape(link))
+        self.inv_var = (1.0 / sigma**2)[obs.marker]
         self.scale = robust_scale_m
 
     def residuals(self, state: BundleState, lin: Linearisation) -> np.ndarray:
@@ -201,7 +185,7 @@ class MarkerData:
     def cost(self, state: BundleState, lin: Linearisation) -> float:
         r = self.residuals(state, lin)
         rho, _ = _cauchy(np.einsum("na,na->n", r, r), self.scale)
-        return 0.5 * self.inv_var * float(rho.sum())
+        return 0.5 * float(np.sum(self.inv_var * rho))
 
     def accumulate(self, state: BundleState, lin: Linearisation, eq: NormalEquations) -> None:
         o = self.obs

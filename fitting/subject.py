@@ -20,10 +20,12 @@ of ``s`` times the default hand's, each joint centre within ``base_sigma_m`` of 
 the default's. A distal segment's length (to the fingertip) is seen by no joint: it comes
 from where the glove's dots sit on that phalanx (the stretched prior) and the proportions.
 
-Refusals (:class:`NotExcited`): the take must move every digit (the joint ranges seen by a
-first fit, :data:`MIN_RANGE_DEG`), and afterwards the information matrix must pin every
-joint centre and every segment with a joint at both ends: a posterior standard deviation
-above ``max_std_ratio`` of the prior's means the take did not determine it.
+Refusals (:class:`~fitting.excitation.NotExcited`, :mod:`fitting.excitation`): the take
+must move every digit (the joint ranges seen by a first fit), and afterwards the
+information matrix must pin every joint centre and every segment with a joint at both
+ends (posterior standard deviations below ``max_centre_std_m`` and ``max_segment_std_m``).
+The first catches a digit held still (a frozen thumb: the glove's layout alone still
+places its centre within about 2 mm); the second a digit the cameras hardly saw.
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ from fitting.bundle import (
     ThetaPrior,
 )
 from fitting.errors import FitError
+from fitting.excitation import check_information, check_motion, joint_ranges
 from fitting.kinematics import ShapeKinematics
 from fitting.markers import MarkerSet
 from fitting.shape import (
@@ -55,9 +58,7 @@ from fitting.shape import (
     I_LEN,
     I_SCALE,
     I_WORN,
-    N_KIN,
     N_THETA,
-    SHAPE_NAMES,
     dims_of,
     glove_mean_jacobian,
     shape_placements,
@@ -83,20 +84,6 @@ from handmodel.subject import rest_positions, widest_limits
 
 log = logging.getLogger(__name__)
 
-#: Least range of motion [deg] (2nd to 98th percentile) each joint must show in the take.
-MIN_RANGE_DEG: dict[str, float] = {
-    **{f"{f}_{j}": v for f in DIGITS[1:] for j, v in (("mcp_flex", 30.0), ("pip", 30.0))},
-    **{f"{f}_dip": 15.0 for f in DIGITS[1:]},
-    "thumb_cmc_abd": 12.0,
-    "thumb_cmc_flex": 12.0,
-    "thumb_mcp": 8.0,
-    "thumb_ip": 12.0,
-}
-
-
-class NotExcited(FitError):
-    """The take does not determine part of the hand (the message names the digit)."""
-
 
 @dataclass(frozen=True)
 class SubjectOptions:
@@ -106,6 +93,9 @@ class SubjectOptions:
     ----------
     sigma_m : float
         Standard deviation of an observed marker position [m] (triangulation + skin).
+    band_sigma_gain : float
+        A glove dot in a joint's skin band (its own link's skinning weight ``w`` below 1:
+        it moves partly with the neighbouring bone) gets ``sigma_m × (1 + gain (1 − w))``.
     robust_scale_m : float
         Cauchy scale of the data term [m].
     offset_sigma_m : float
@@ -126,9 +116,12 @@ class SubjectOptions:
         Bundle adjustments, the glove prior re-linearised in between.
     max_iterations : int
         Levenberg–Marquardt iterations per round.
-    max_std_ratio : float
-        A joint centre or inner segment whose posterior spread exceeds this share of
-        its prior spread is not determined by the take (refused).
+    max_centre_std_m : float
+        A joint centre whose posterior standard deviation (any axis) exceeds this is not
+        determined by the take (refused) [m]. Measured on skinned calibration takes: at
+        most 0.8 mm for digits that move, 1.8 mm for a thumb that does not.
+    max_segment_std_m : float
+        The same for a segment with a joint at both ends [m] (0.6 mm moving, 1.1 mm not).
     min_range_scale : float
         Factor on :data:`MIN_RANGE_DEG` (1: as documented).
     widen_margin_rad : float
@@ -138,6 +131,7 @@ class SubjectOptions:
     """
 
     sigma_m: float = 0.001
+    band_sigma_gain: float = 3.0
     robust_scale_m: float = 0.003
     offset_sigma_m: float = 0.002
     segment_sigma: float = 0.08
@@ -148,7 +142,8 @@ class SubjectOptions:
     keyframes: int = 60
     rounds: int = 2
     max_iterations: int = 25
-    max_std_ratio: float = 0.5
+    max_centre_std_m: float = 0.002
+    max_segment_std_m: float = 0.0015
     min_range_scale: float = 1.0
     widen_margin_rad: float = math.radians(2.0)
     widen_min_excess_rad: float = math.radians(4.0)
@@ -179,50 +174,6 @@ class FrameObservation:
     ids: np.ndarray
     xyz_cam_m: np.ndarray
     q: np.ndarray | None
-
-
-# -- checks ---------------------------------------------------------------------------------
-def joint_ranges(hand: HandModel, Q: np.ndarray) -> dict[str, tuple[float, float]]:
-    """Per joint, the 2nd and 98th percentile of its angle over configurations (F, 27) [rad]."""
-    Q = np.asarray(Q, dtype=float).reshape(-1, hand.nq)
-    Q = Q[np.all(np.isfinite(Q), axis=1)]
-    if len(Q) == 0:
-        return {j: (0.0, 0.0) for j in hand.joint_names}
-    lo, hi = np.percentile(Q[:, 7:], [2.0, 98.0], axis=0)
-    return {j: (float(a), float(b)) for j, a, b in zip(hand.joint_names, lo, hi, strict=True)}
-
-
-def check_motion(hand: HandModel, Q: np.ndarray, scale: float = 1.0) -> dict[str, dict[str, float]]:
-    """Refuse a take that does not move every digit enough (:data:`MIN_RANGE_DEG`).
-
-    Returns
-    -------
-    dict
-        Per digit, each joint's range seen [deg].
-
-    Raises
-    ------
-    NotExcited
-        Naming every digit that moved too little, its joints' ranges and what is needed.
-    """
-    ranges = joint_ranges(hand, Q)
-    seen = {d: {} for d in DIGITS}
-    short: dict[str, list[str]] = {}
-    for joint, (lo, hi) in ranges.items():
-        digit = joint.split("_")[0]
-        deg = math.degrees(hi - lo)
-        seen[digit][joint] = round(deg, 1)
-        need = MIN_RANGE_DEG.get(joint, 0.0) * scale
-        if deg < need:
-            short.setdefault(digit, []).append(f"{joint} {deg:.0f}° (needs {need:.0f}°)")
-    if short:
-        what = "; ".join(f"the {d}: {', '.join(v)}" for d, v in short.items())
-        raise NotExcited(
-            f"the take does not move {' or '.join('the ' + d for d in short)} enough to "
-            f"calibrate it ({what}); perform the whole calibration sequence (README: your "
-            "hand, the subject calibration)"
-        )
-    return seen
 
 
 def _keyframes(hand: HandModel, Q: np.ndarray, usable: np.ndarray, n: int) -> np.ndarray:
@@ -471,7 +422,11 @@ def calibrate_subject(
     offset_prior = OffsetPrior(mu, sigma, theta, N)
     Q0 = Q_all[keys].copy()
     Q0[:, 7:] = np.clip(Q0[:, 7:], lo, hi)
-    data = MarkerData(obs, markers.link, opt.sigma_m, opt.robust_scale_m)
+    sigma_obs = np.full(M, opt.sigma_m)
+    if glove is not None:  # dots in a joint's skin band stretch and fold: trust them less
+        own = np.asarray(glove.weights)[np.arange(M), np.asarray(glove.link)]
+        sigma_obs *= 1.0 + opt.band_sigma_gain * (1.0 - own)
+    data = MarkerData(obs, markers.link, sigma_obs, opt.robust_scale_m)
     terms = [
         data,
         offset_prior,
@@ -497,7 +452,7 @@ def calibrate_subject(
             offset_prior.relinearise(mu, state.theta, N)
     assert result is not None  # rounds >= 1 (validated)
     theta_std = np.sqrt(np.maximum(np.diag(result.theta_covariance), 0.0))
-    _check_information(theta_std, prior_std, opt.max_std_ratio)
+    check_information(theta_std, opt.max_centre_std_m, opt.max_segment_std_m)
     dims = dims_of(state.theta)
 
     # Residuals per marker at the solution.
@@ -543,31 +498,6 @@ def calibrate_subject(
     )
 
 
-def _check_information(theta_std: np.ndarray, prior_std: np.ndarray, max_ratio: float) -> None:
-    """Refuse when the take left a joint centre or an inner segment undetermined."""
-    ratio = theta_std / np.maximum(prior_std, 1e-12)
-    bad: dict[str, list[str]] = {}
-    for p in range(N_KIN):
-        name = SHAPE_NAMES[p]
-        part = name.split(":")[1]
-        if name.startswith("length:") and part.endswith("_distal"):
-            continue  # no joint beyond it: the glove's layout and the proportions decide it
-        if ratio[p] > max_ratio:
-            digit = part.split("_")[0]
-            if name.startswith("length:"):
-                what = f"{part} length"
-            else:
-                what = f"{digit} joint centre {name[-1]}"
-            bad.setdefault(digit, []).append(f"{what} ±{theta_std[p] * 1e3:.1f} mm")
-    if bad:
-        raise NotExcited(
-            f"the take does not determine {' or '.join('the ' + d for d in bad)}: "
-            + "; ".join(", ".join(v) for v in bad.values())
-            + " (the prior alone would give about as much); move every joint of it "
-            "through its range in the calibration sequence"
-        )
-
-
 def _observed_ranges(
     dims: HandDimensions, markers: MarkerSet, frames: Sequence[FrameObservation], Q: np.ndarray
 ) -> dict[str, tuple[float, float]]:
@@ -581,4 +511,6 @@ def _observed_ranges(
         res = fitter.fit(np.asarray(fr.ids), np.asarray(fr.xyz_cam_m), q_init=q)
         if res.ok:
             fitted.append(res.q)
-    return joint_ranges(hand, np.array(fitted))
+    # A range is widened only by what a good share of the take shows (a held pose), not
+    # by the few frames a fit may get wrong.
+    return joint_ranges(hand, np.array(fitted), share=0.03, least=5)

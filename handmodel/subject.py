@@ -215,7 +215,10 @@ def load_subject(path: str | Path) -> Subject:
             f"{source} has version {doc.get('version')!r}; this dotglove reads version "
             f"{SUBJECT_VERSION}"
         )
-    dims = hand_from_document(doc.get("hand"), source)
+    try:
+        dims = hand_from_document(doc.get("hand"), source)
+    except GloveFileError as exc:
+        raise SubjectFileError(str(exc)) from exc
     raw = doc.get("joint_limits_rad")
     if not isinstance(raw, dict):
         raise SubjectFileError(f"{source}: joint_limits_rad is missing")

@@ -145,7 +145,7 @@ def _tube_map(
     # The sleeve slides at the root and not at the tip (the glove's fingertip sits on the
     # fingertip), so every dot stays on the skin.
     s_new = s_new + slide * (b.s_tip - s_new) / (b.s_tip - b.s0)
-    s_new = np.clip(s_new, b.s0, b.s_tip - 1e-6)
+    s_new = np.clip(s_new, b.s0 + 1e-6, b.s_tip - 1e-6)
     theta = theta + roll
     r = b.radius(s_new) * np.where(np.isfinite(rho), np.clip(rho, 0.5, 1.5), 1.0)
     local = np.stack([r * np.cos(theta), s_new, r * np.sin(theta)], axis=-1)
