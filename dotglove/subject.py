@@ -223,7 +223,8 @@ def format_report(run: CalibrationRun) -> str:
     rep = run.subject.calibration["report"]
     lengths, std = est.segment_lengths(), est.segment_std()
     lines = [
-        f"hand        length {est.dims.length_m * 1e3:.1f} mm (scale {rep['scale']:.3f}), "
+        f"hand        length {rep['hand_length_mm']:.1f} mm (wrist to middle fingertip; "
+        f"scale {rep['scale']:.3f}), "
         f"{len(est.keyframes)} keyframes, {rep['markers_seen']} dots seen",
     ]
     for d in DIGITS:

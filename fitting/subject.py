@@ -109,7 +109,9 @@ class SubjectOptions:
     worn_sigma : (float, float, float)
         Spreads of the palm shift [m], sleeve slide [m] and sleeve roll [rad].
     range_sigma_rad : float
-        Steepness of the soft anatomical joint ranges [rad].
+        Steepness of the soft anatomical joint ranges [rad]: 10°, because a steeper one
+        lets the geometry and the dots absorb a wearer's real excess range (on a skinned
+        take with a thumb MCP at −20°: 2° gave −11° back, 5° −17°, 10° −19°).
     keyframes : int
         Frames in the bundle adjustment (chosen to spread over poses and views).
     rounds : int
@@ -138,7 +140,7 @@ class SubjectOptions:
     base_sigma_m: float = 0.005
     scale_sigma: float = 0.10
     worn_sigma: tuple[float, float, float] = (0.003, 0.003, math.radians(8.0))
-    range_sigma_rad: float = math.radians(2.0)
+    range_sigma_rad: float = math.radians(10.0)
     keyframes: int = 60
     rounds: int = 2
     max_iterations: int = 25
@@ -266,6 +268,14 @@ class SubjectEstimate:
         """Each segment length's standard deviation [m]."""
         return dict(zip(SEGMENTS, self.theta_std[I_LEN].tolist(), strict=True))
 
+    def hand_length_m(self) -> float:
+        """The calibrated hand's length: wrist joint to middle fingertip, flat [m].
+
+        (``dims.length_m`` is the proportional scale's, which per-digit factors move.)
+        """
+        hand = load_hand(dims=self.dims)
+        return float(np.linalg.norm(hand.tip_positions(hand.rest_q())[DIGITS.index("middle")]))
+
     def hand(self) -> HandModel:
         """The calibrated hand with the subject's joint ranges."""
         return load_hand(dims=self.dims, limits=self.limits)
@@ -281,7 +291,7 @@ class SubjectEstimate:
         centre = self.theta[I_CEN].reshape(-1, 3)
         centre_std = self.theta_std[I_CEN].reshape(-1, 3)
         return {
-            "hand_length_mm": round(self.dims.length_m * 1e3, 2),
+            "hand_length_mm": round(self.hand_length_m() * 1e3, 2),
             "scale": round(float(self.theta[I_SCALE]), 5),
             "segments_mm": {
                 k: {"length": round(v * 1e3, 3), "std": round(self.segment_std()[k] * 1e3, 3)}

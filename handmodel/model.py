@@ -283,7 +283,13 @@ def load_hand(
     """
     dims = dims or HandDimensions()
     if path is None:
-        if dims == HandDimensions() and not limits and DEFAULT_URDF.is_file():
+        default = HandDimensions()
+        # Files round sizes (0.19330000000000003): that is still the committed hand.
+        same = all(
+            math.isclose(a, b, abs_tol=1e-12)
+            for a, b in ((dims.length_m, default.length_m), (dims.breadth_m, default.breadth_m))
+        )
+        if same and dims.shape.is_default and not limits and DEFAULT_URDF.is_file():
             path = DEFAULT_URDF
         else:
             text = build_urdf(dims, limits=limits)

@@ -154,7 +154,7 @@ def test_enroll_estimates_the_size_of_a_larger_hand():
     enrolled, _ = enroll(pairs[0], pairs[1], rig, load_hand())
     assert enrolled.dims.length_m == pytest.approx(0.210, rel=0.02)
     plain, _ = enroll(pairs[0], pairs[1], rig, load_hand(), estimate_scale=False)
-    assert plain.dims == load_glove().dims
+    assert plain.dims == load_hand().dims
 
 
 def test_stretched_glove_renders(tmp_path):

@@ -27,6 +27,7 @@ from fitting.markers import MarkerSet
 from fitting.shape import N_KIN, N_THETA, dims_of, shape_placements, shape_prior, theta_of
 from fitting.subject import FrameObservation, SubjectOptions, calibrate_subject
 from handmodel import (
+    JOINT_LIMITS,
     SEGMENTS,
     SKIN_LINKS,
     TIP_FRAMES,
@@ -252,9 +253,14 @@ def test_a_rendered_hands_lengths_are_recovered(glove):
     hand = load_hand(dims=TRUE)
     worn = stretch_glove(glove, TRUE, Worn.random(WornShift(), rng))
     Q = motion_q("calibration", 378, hand=hand)[::12]
+    Q[:8, hand.q_index("thumb_mcp")] = -0.35  # this wearer's thumb MCP hyperextends (-20°)
     start, frames = first_fits(skinned_take(hand, worn, Q, rng), glove)
     options = SubjectOptions(keyframes=24, rounds=1, max_iterations=12)
     est = calibrate_subject(start, glove, frames, options)
+    lo, hi = est.limits["thumb_mcp"]
+    assert -0.35 - 0.06 < lo < -0.35 + 0.04 and hi == JOINT_LIMITS["thumb_mcp"][1]
+    widened = {j for j in est.limits if est.limits[j] != JOINT_LIMITS[j]}
+    assert widened == {"thumb_mcp"}
     truth = hand.segment_lengths()
     err = np.array([est.segment_lengths()[k] - truth[k] for k in SEGMENTS])
     assert np.abs(err).max() < 0.0015
