@@ -371,15 +371,19 @@ def load_glove(path: str | Path | None = None) -> Glove:
         if not DEFAULT_GLOVE.is_file():
             return generate_glove()
         path = DEFAULT_GLOVE
-    path = Path(path)
     source = f"glove file {str(path)!r}"
+    return glove_from_document(read_json(path, source, GloveFileError), source)
+
+
+def read_json(path: str | Path, source: str, error: type[Exception]) -> Any:
+    """The JSON document of a file, or ``error`` saying it is missing or not JSON."""
+    path = Path(path)
     if not path.is_file():
-        raise GloveFileError(f"{source} does not exist")
+        raise error(f"{source} does not exist")
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        return json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise GloveFileError(f"{source} is not readable JSON: {exc}") from exc
-    return glove_from_document(doc, source)
+        raise error(f"{source} is not readable JSON: {exc}") from exc
 
 
 def glove_from_document(doc: Any, source: str = "glove document") -> Glove:

@@ -44,6 +44,7 @@ from handmodel.glove import (
     glove_from_document,
     hand_document,
     hand_from_document,
+    read_json,
 )
 from handmodel.hand import (
     JOINT_LIMITS,
@@ -200,14 +201,8 @@ def load_subject(path: str | Path) -> Subject:
         If the file is missing, not JSON, of another format or version, or inconsistent
         (the field is named).
     """
-    path = Path(path)
     source = f"subject file {str(path)!r}"
-    if not path.is_file():
-        raise SubjectFileError(f"{source} does not exist")
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise SubjectFileError(f"{source} is not readable JSON: {exc}") from exc
+    doc = read_json(path, source, SubjectFileError)
     if not isinstance(doc, dict) or doc.get("format") != SUBJECT_FORMAT:
         raise SubjectFileError(f"{source} is not a dotglove subject file ({SUBJECT_FORMAT!r})")
     if doc.get("version") != SUBJECT_VERSION:
