@@ -10,7 +10,8 @@ import pytest
 from capture import StereoRig, read_take
 from dotglove.cli import main
 from dotglove.enroll import enroll
-from dotglove.formats import read_bvh, read_poses
+from dotglove.exports import read_bvh
+from dotglove.formats import read_poses
 from dotglove.pipeline import Pipeline
 from handmodel import (
     JOINT_LIMITS,
