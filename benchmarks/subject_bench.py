@@ -13,7 +13,9 @@ Figures (per hand and overall): fingertip error median and p95 [mm] over every d
 every frame with a pose (tips of the tracked hand against the true hand's at the true
 pose), the largest segment-length error [mm], the median error of the dots' positions on
 their links [mm] (against the worn glove's rest positions), and the same fingertip figures
-without a subject and with the truth's hand.
+without a subject and with the truth's hand. The last line holds the issue's keys
+(:data:`FIELDS`); the other figures, per motion, and each hand's calibration report (what
+``dotglove subject`` prints) go to stderr.
 
 Seeds: hands and takes from ``benchmarks/seeds.py`` — ``--seeds test`` (default) for
 reported figures, ``--seeds tuning`` for choosing settings. Runs on one core (pins
@@ -45,7 +47,7 @@ from seeds import TEST_SEEDS, TUNING_SEEDS
 
 from capture import read_take
 from dotglove.pipeline import Pipeline
-from dotglove.subject import calibrate_take
+from dotglove.subject import calibrate_take, format_report
 from handmodel import (
     DIGITS,
     SEGMENTS,
@@ -63,13 +65,13 @@ from synth.motions import CALIBRATION_SECONDS
 
 LENGTHS_MM = (165.0, 175.0, 185.0, 195.0, 205.0, 215.0)
 MOTIONS = ("grasp_sequence", "fist", "random")
+#: The keys of the last line's ``hands.<name>`` and ``overall`` objects (the issue's);
+#: the other figures (dots on their links, the truth's hand, per motion) go to stderr.
 FIELDS = (
     "tip_mm_median",
     "tip_mm_p95",
     "segment_mm_max_error",
     "uncalibrated_tip_mm_median",
-    "dot_link_mm_median",
-    "oracle_tip_mm_p95",
 )
 
 
@@ -175,10 +177,10 @@ def run_hand(h: dict, frames: int, motions: tuple[str, ...], work: Path) -> tupl
         "tip_mm_p95": p95,
         "segment_mm_max_error": round(max(abs(v) for v in seg_err.values()), 3),
         "uncalibrated_tip_mm_median": stats(e["uncalibrated"])[0],
-        "dot_link_mm_median": round(float(np.median(dot_err)), 3),
-        "oracle_tip_mm_p95": stats(e["oracle"])[1],
     }
     detail = {
+        "dot_link_mm_median": round(float(np.median(dot_err)), 3),
+        "oracle_tip_mm_p95": stats(e["oracle"])[1],
         "length_mm": round(dims.length_m * 1e3, 1),
         "breadth_mm": round(dims.breadth_m * 1e3, 1),
         "digit_factors": h["factors"],
@@ -191,6 +193,7 @@ def run_hand(h: dict, frames: int, motions: tuple[str, ...], work: Path) -> tupl
         "per_motion": per_motion,
         "uncalibrated_tip_mm_p95": stats(e["uncalibrated"])[1],
         "oracle_tip_mm_median": stats(e["oracle"])[0],
+        "report": format_report(run),
     }
     return row, {
         "errors": e,
@@ -215,10 +218,13 @@ def main() -> None:
     for h in make_hands(seeds, args.hands):
         with tempfile.TemporaryDirectory(prefix="subject_bench_") as tmp:
             row, detail = run_hand(h, args.frames, motions, Path(tmp))
-        rows[h["name"]] = row
+        rows[h["name"]] = {k: row[k] for k in FIELDS}
         details[h["name"]] = detail
-        shown = {k: v for k, v in detail.items() if k not in ("errors", "segments", "dots")}
+        shown = {
+            k: v for k, v in detail.items() if k not in ("errors", "segments", "dots", "report")
+        }
         print(h["name"], json.dumps({**row, **shown}), file=sys.stderr, flush=True)
+        print(detail["report"], file=sys.stderr, flush=True)
     e = {
         k: np.concatenate([d["errors"][k] for d in details.values()])
         for k in details[next(iter(details))]["errors"]
@@ -231,12 +237,20 @@ def main() -> None:
             float(max(np.abs(d["segments"]).max() for d in details.values())), 3
         ),
         "uncalibrated_tip_mm_median": stats(e["uncalibrated"])[0],
+    }
+    extra = {
         "dot_link_mm_median": round(
             float(np.median(np.concatenate([d["dots"] for d in details.values()]))), 3
         ),
+        "dot_link_mm_max_hand_median": max(d["dot_link_mm_median"] for d in details.values()),
+        "uncalibrated_tip_mm_p95": stats(e["uncalibrated"])[1],
+        "oracle_tip_mm_median": stats(e["oracle"])[0],
         "oracle_tip_mm_p95": stats(e["oracle"])[1],
+        "frames": args.frames,
+        "seeds": args.seeds,
     }
-    print(json.dumps({"hands": rows, "overall": overall}))
+    print("overall", json.dumps(extra), file=sys.stderr, flush=True)
+    print(json.dumps({"hands": rows, "overall": {k: overall[k] for k in FIELDS}}))
 
 
 if __name__ == "__main__":
