@@ -22,7 +22,7 @@ reported figures, ``--seeds tuning`` for choosing settings. Runs on one core (pi
 itself to CPU 0; BLAS single-threaded).
 
 Usage: ``python benchmarks/subject_bench.py [--seeds test|tuning] [--frames 120]
-[--hands 6] [--motions grasp_sequence,fist,random]``
+[--hands 6 | --lengths 165,215] [--motions grasp_sequence,fist,random]``
 """
 
 from __future__ import annotations
@@ -75,10 +75,15 @@ FIELDS = (
 )
 
 
-def make_hands(seeds: tuple[int, ...], n: int) -> list[dict]:
-    """The benchmark's hands: one per length, seeds taken in turn."""
+def make_hands(
+    seeds: tuple[int, ...], n: int, lengths_mm: tuple[float, ...] | None = None
+) -> list[dict]:
+    """The benchmark's hands: one per length, seeds taken in turn (the first ``n``, or
+    those of ``lengths_mm``: each hand is the same whichever others are chosen)."""
     out = []
-    for k, length_mm in enumerate(LENGTHS_MM[:n]):
+    for k, length_mm in enumerate(LENGTHS_MM):
+        if (k >= n) if lengths_mm is None else (length_mm not in lengths_mm):
+            continue
         seed = seeds[k % len(seeds)]
         rng = np.random.default_rng([seed, k])
         factors = rng.uniform(0.92, 1.08, len(DIGITS))
@@ -208,6 +213,9 @@ def main() -> None:
     ap.add_argument("--seeds", choices=("test", "tuning"), default="test")
     ap.add_argument("--frames", type=int, default=120, help="frames per tracked motion (120)")
     ap.add_argument("--hands", type=int, default=len(LENGTHS_MM), help="first N hands (6)")
+    ap.add_argument(
+        "--lengths", default=None, help="only the hands of these lengths [mm], e.g. 165,215"
+    )
     ap.add_argument("--motions", default=",".join(MOTIONS))
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity") and len(os.sched_getaffinity(0)) > 1:
@@ -215,7 +223,8 @@ def main() -> None:
     seeds = TEST_SEEDS if args.seeds == "test" else TUNING_SEEDS
     motions = tuple(args.motions.split(","))
     rows, details = {}, {}
-    for h in make_hands(seeds, args.hands):
+    lengths = None if args.lengths is None else tuple(float(x) for x in args.lengths.split(","))
+    for h in make_hands(seeds, args.hands, lengths):
         with tempfile.TemporaryDirectory(prefix="subject_bench_") as tmp:
             row, detail = run_hand(h, args.frames, motions, Path(tmp))
         rows[h["name"]] = {k: row[k] for k in FIELDS}
@@ -248,6 +257,7 @@ def main() -> None:
         "oracle_tip_mm_p95": stats(e["oracle"])[1],
         "frames": args.frames,
         "seeds": args.seeds,
+        "hands": len(rows),
     }
     print("overall", json.dumps(extra), file=sys.stderr, flush=True)
     print(json.dumps({"hands": rows, "overall": {k: overall[k] for k in FIELDS}}))
