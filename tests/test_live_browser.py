@@ -21,6 +21,16 @@ from tests.test_viewer_browser import coloured, screenshot
 pytestmark = pytest.mark.browser
 
 
+def _drawn_screenshot(url, tmp_path, name, attempts=3):
+    """A screenshot once the page has drawn: under load, chromium's virtual-time budget
+    can run out before the stream's first message arrives, so a blank page is retried."""
+    for k in range(attempts):
+        img = screenshot(url, tmp_path / f"{name}{k}.png", tmp_path)
+        if coloured(img).sum() > 2000:
+            break
+    return img
+
+
 def test_page_draws_a_moving_hand_from_a_stream(tmp_path):
     Q = motion_q("fist", 300)
     records = [PoseRecord(frame=i, time_s=i / 30, status="ok", q=Q[i]) for i in range(len(Q))]
@@ -32,8 +42,8 @@ def test_page_draws_a_moving_hand_from_a_stream(tmp_path):
         worker.start()
         try:
             url = streamer.sinks[0].page_url
-            first = screenshot(url, tmp_path / "first.png", tmp_path)
-            second = screenshot(url, tmp_path / "second.png", tmp_path)
+            first = _drawn_screenshot(url, tmp_path, "first")
+            second = _drawn_screenshot(url, tmp_path, "second")
         finally:
             stop.set()
             worker.join(timeout=10)
