@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import cv2
@@ -16,12 +17,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from dotglove.desync import DelayCompensation, DesyncOptions
+from dotglove.focus import Box, FocusOptions, hand_boxes, identify_nodes
 from dotglove.formats import PoseRecord
 from fitting import FitOptions, FitResult
 from fitting.digits import LINK_DIGIT, DigitOptions, DigitReport, digit_reports
 from fitting.tracker import HandTracker, TrackerOptions
 from fitting.tracking import (
     MergedLabels,
+    PredictedDots,
     TrackingParams,
     facing_cameras,
     label_by_prediction,
@@ -41,6 +44,7 @@ from handmodel import (
 from identify import STAGES as IDENTIFY_STAGES
 from identify import (
     Dots3D,
+    ExtractedPair,
     ExtractParams,
     HueClasses,
     IdentifyError,
@@ -49,6 +53,8 @@ from identify import (
     ModelGraph,
     StereoCameras,
     StereoParams,
+    extract_pair,
+    identify,
     identify_stereo_pair,
 )
 
@@ -127,6 +133,11 @@ class PipelineOptions:
     desync : DesyncOptions
         Unsynchronised cameras: compensate the right camera's delay, known or estimated
         from the data (:mod:`dotglove.desync`); off by default.
+    focus : FocusOptions
+        Once tracked, extract inside the predicted hand's boxes and identify only what
+        the prediction does not explain, plus a sample (:mod:`dotglove.focus`).
+    extract_threads : {1, 2}
+        2 extracts the right image in a second thread while the left one is extracted.
     """
 
     identify: IdentifyParams = field(default_factory=IdentifyParams.recommended)
@@ -142,8 +153,12 @@ class PipelineOptions:
     learn_hues: bool = True
     max_unexplained_share: float = 0.15
     desync: DesyncOptions = field(default_factory=DesyncOptions)
+    focus: FocusOptions = field(default_factory=FocusOptions)
+    extract_threads: int = 1
 
     def __post_init__(self) -> None:
+        if self.extract_threads not in (1, 2):
+            raise DotGloveError(f"extract_threads must be 1 or 2, got {self.extract_threads!r}")
         if not 0.0 < self.label_residual_max_m <= 0.05:
             raise DotGloveError(
                 f"label_residual_max_m must be in (0, 0.05] m, got {self.label_residual_max_m!r}"
@@ -205,6 +220,11 @@ class FrameResult:
     tips_m : (5, 3) float or None
         Fingertips of the fitted hand (thumb to little), left-camera frame [m]; None
         without a pose.
+    rois : (box or None, box or None)
+        The region ``(x0, y0, x1, y1)`` [px] each image was searched in (None: whole).
+    identified : (N,) bool
+        The dots eq. (2) scored this frame (all, or those the prediction did not explain
+        and a sample, :mod:`dotglove.focus`).
     """
 
     frame: int
@@ -224,6 +244,8 @@ class FrameResult:
     uv_left_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     uv_right_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     tips_m: np.ndarray | None = None
+    rois: tuple[Box | None, Box | None] = (None, None)
+    identified: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
     @property
     def q(self) -> np.ndarray | None:
@@ -355,11 +377,32 @@ class Pipeline:
             self.desync = DelayCompensation(rig, self.hand, self.glove, self.options.desync)
             if self._stereo is None:
                 self._stereo = StereoParams(epipolar_band_px=self.options.desync.epipolar_band_px)
+        self._cameras = (
+            (
+                np.asarray(rig.K_left, float),
+                np.asarray(rig.dist_left, float),
+                np.eye(3),
+                np.zeros(3),
+            ),
+            (np.asarray(rig.K_right, float), np.asarray(rig.dist_right, float), R, T),
+        )
+        self._executor: ThreadPoolExecutor | None = None
+        if self.options.extract_threads == 2:
+            self._executor = ThreadPoolExecutor(1, thread_name_prefix="dotglove-extract")
+        self._since_full = 0  # frames since the images were last searched whole
+        self._last_ok = False
+        self._frames_seen = 0
 
     @property
     def right_delay_s(self) -> float:
         """The right camera's delay compensated now [s] (0 with ``desync`` off)."""
         return 0.0 if self.desync is None else self.desync.delay_s
+
+    def close(self) -> None:
+        """Stop the extraction thread (if any); the pipeline still works, in one thread."""
+        if self._executor is not None:
+            self._executor.shutdown()
+            self._executor = None
 
     def reset(self) -> None:
         """Forget the track (the next frame is fitted from scratch)."""
@@ -368,12 +411,75 @@ class Pipeline:
         self.hues.reset()
         if self.desync is not None:
             self.desync.reset()
+        self._last_ok = False
 
     def _dt(self, time_s: float) -> float:
         last = self._last_time
         dt = self.frame_interval_s if last is None else max(time_s - last, 1e-3)
         self._last_time = time_s
         return dt
+
+    def _next_dt(self, time_s: float) -> float:
+        """The time step to a frame at ``time_s`` [s], without moving the clock."""
+        last = self._last_time
+        return self.frame_interval_s if last is None else max(time_s - last, 1e-3)
+
+    def _prediction(self, dt: float) -> tuple[np.ndarray, np.ndarray, PredictedDots] | None:
+        """(q, tangent covariance, glove dots) predicted ``dt`` [s] ahead; None untracked."""
+        if self.options.tracking is None or not self.options.use_kalman:
+            return None
+        pred = self.tracker.peek(dt)
+        if pred is None:
+            return None
+        q_pred, cov = pred
+        return q_pred, cov, predict_dots(self.hand, self.glove, q_pred, cov)
+
+    def regions(
+        self, time_s: float, prediction: tuple | None = None
+    ) -> tuple[Box | None, Box | None]:
+        """The image boxes to search for a frame at ``time_s`` [s] (None: whole image).
+
+        Call once per frame, in order: it also counts the frames since the last whole
+        search (``FocusOptions.full_every``). For a frame after the next one (a two-stage
+        pipeline extracts ahead) the prediction simply reaches further.
+        """
+        focus = self.options.focus
+        if prediction is None and focus.roi and self._last_ok:
+            prediction = self._prediction(self._next_dt(time_s))
+        boxes: tuple[Box | None, Box | None] = (None, None)
+        if (
+            focus.roi
+            and self._last_ok
+            and prediction is not None
+            and self._since_full + 1 < focus.full_every
+        ):
+            boxes = hand_boxes(prediction[2], self._cameras, self.rig.image_size, focus)
+        whole = boxes[0] is None or boxes[1] is None
+        self._since_full = 0 if whole else self._since_full + 1
+        return (None, None) if whole else boxes
+
+    def extract(
+        self,
+        left_bgr: np.ndarray,
+        right_bgr: np.ndarray,
+        rois: tuple[Box | None, Box | None] = (None, None),
+    ) -> ExtractedPair | str:
+        """Stage 1: the dots of both images (in ``rois``); the error message on bad input.
+
+        Touches no state of the pipeline, so it can run in another thread while
+        :meth:`process_extracted` works on the previous frame.
+        """
+        try:
+            return extract_pair(
+                left_bgr,
+                right_bgr,
+                self.rig,
+                self.options.extract,
+                rois=rois,
+                executor=self._executor,
+            )
+        except IdentifyError as exc:
+            return str(exc)
 
     def process(
         self, left_bgr: np.ndarray, right_bgr: np.ndarray, *, frame: int, time_s: float
@@ -384,29 +490,87 @@ class Pipeline:
         ``error`` with the reason, and the track predicts through it.
         """
         t0 = time.perf_counter()
+        prediction = self._prediction(self._next_dt(time_s))
+        rois = self.regions(time_s, prediction)
+        lead_ms = (time.perf_counter() - t0) * 1e3
+        extracted = self.extract(left_bgr, right_bgr, rois)
+        return self.process_extracted(
+            extracted, frame=frame, time_s=time_s, prediction=prediction, lead_ms=lead_ms
+        )
+
+    def process_extracted(
+        self,
+        extracted: ExtractedPair | str,
+        *,
+        frame: int,
+        time_s: float,
+        prediction: tuple | None = None,
+        lead_ms: float = 0.0,
+    ) -> FrameResult:
+        """Stage 2: stereo, identification, tracking and fit of an extracted pair.
+
+        ``extracted`` is what :meth:`extract` returned (an error message gives status
+        ``error``); ``prediction`` may pass this frame's prediction when already made,
+        and ``lead_ms`` the time that took [ms] (counted as tracking).
+        """
+        if isinstance(extracted, str):
+            return self.skip(frame=frame, time_s=time_s, status="error", message=extracted)
+        t0 = time.perf_counter() - (extracted.ms + lead_ms) / 1e3
+        dt = self._next_dt(time_s)
+        if prediction is None:
+            prediction = self._prediction(dt)
+        params = self.options.tracking
+        focus = self.options.focus
+        track: dict[str, object] = {"ms": 0.0}
+
+        def select(dots: Dots3D) -> np.ndarray | None:
+            # tracking-by-fitting's labels first: eq. (2) then runs where they are missing
+            if prediction is None or params is None:
+                return None
+            ts = time.perf_counter()
+            dots_pred = prediction[2]
+            seen = facing_cameras(dots_pred, self._camera_centres)
+            index, _ = label_by_prediction(
+                dots.xyz_cam_m, dots.hue_deg, dots_pred, self.glove.hue_deg, seen, params
+            )
+            track["index"] = index
+            nodes = None
+            if focus.identify_subset and self._frames_seen % focus.identify_full_every:
+                nodes = identify_nodes(index >= 0, self._frames_seen, focus.sample_every)
+            track["ms"] = (time.perf_counter() - ts) * 1e3
+            return nodes
+
         shift = None
         if self.desync is not None and self.options.use_kalman:
-            last = self._last_time
-            dt_next = self.frame_interval_s if last is None else max(time_s - last, 1e-3)
-            shift = self.desync.right_shift(self.tracker, dt_next)
+            shift = self.desync.right_shift(self.tracker, dt)
         try:
             found = identify_stereo_pair(
-                left_bgr,
-                right_bgr,
+                None,
+                None,
                 self.rig,
                 self.model,
                 self.options.identify,
-                extract_params=self.options.extract,
                 stereo_params=self._stereo,
                 hue_classes=self.hues if self.options.learn_hues else None,
                 right_shift=shift,
+                extracted=extracted,
+                select=select,
             )
         except IdentifyError as exc:
             return self.skip(frame=frame, time_s=time_s, status="error", message=str(exc))
-        dots, labels, ms = found.dots, found.labels, found.ms
+        self._frames_seen += 1
+        dots, labels, ms = found.dots, found.labels, dict(found.ms)
+        ms["identify"] -= track["ms"]
+        identified = found.identified
         t1 = time.perf_counter()
-        dt = self._dt(time_s)
-        merged = self._merge(dots, labels, dt)
+        self._dt(time_s)
+        merged = self._merge(dots, labels, prediction, track.get("index"))
+        if merged.lost and not identified.all():
+            # The votes (or the tracked share) say the track is wrong: the restart needs
+            # every dot's from-scratch label.
+            labels = identify(found.graph, self.model, self.options.identify)
+            identified = np.ones(len(dots), dtype=bool)
+            merged = self._merge(dots, labels, prediction, track.get("index"))
         model_id = merged.model_id
         labelled = model_id >= 0
         t2 = time.perf_counter()
@@ -428,8 +592,14 @@ class Pipeline:
             fit = self.fitter.fit(model_id[labelled], dots.xyz_cam_m[labelled])
         digits = digit_reports(self.hand, self.glove, fit, self.options.digits)
         t3 = time.perf_counter()
-        ms = {**ms, "tracking": (t2 - t1) * 1e3, "fit": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
+        ms = {
+            **ms,
+            "tracking": (t2 - t1) * 1e3 + track["ms"] + lead_ms,
+            "fit": (t3 - t2) * 1e3,
+            "total": (t3 - t0) * 1e3,
+        }
         status, message = self._status(fit)
+        self._last_ok = status == "ok"
         outlier = np.zeros(len(dots), dtype=bool)
         if status == "ok":
             # A label whose dot sits well off the fitted hand is more likely a merged or
@@ -483,6 +653,8 @@ class Pipeline:
             uv_left_px=found.left.uv_px,
             uv_right_px=found.right.uv_px,
             tips_m=self._tips(fit),
+            rois=found.rois,
+            identified=identified,
         )
 
     def _unexplained_dots(
@@ -528,20 +700,20 @@ class Pipeline:
             return None
         return self.hand.tip_positions(fit.q)
 
-    def _merge(self, dots: Dots3D, labels: Labels, dt: float) -> MergedLabels:
-        """Tracking-by-fitting labels merged with the from-scratch ones."""
+    def _merge(
+        self,
+        dots: Dots3D,
+        labels: Labels,
+        prediction: tuple | None,
+        index: np.ndarray | None,
+    ) -> MergedLabels:
+        """Tracking-by-fitting labels (``index`` into the glove) merged with from scratch."""
         params = self.options.tracking
-        pred = self.tracker.peek(dt) if (params and self.options.use_kalman) else None
-        if pred is None:
+        if prediction is None or params is None or index is None:
             source = np.where(labels.model_id >= 0, 2, 0).astype(np.int8)
             none = np.full(len(dots), -1, dtype=np.int64)
             return MergedLabels(labels.model_id, none, source, 0, 0, False)
-        q_pred, cov = pred
-        dots_pred = predict_dots(self.hand, self.glove, q_pred, cov)
-        seen = facing_cameras(dots_pred, self._camera_centres)
-        index, _ = label_by_prediction(
-            dots.xyz_cam_m, dots.hue_deg, dots_pred, self.glove.hue_deg, seen, params
-        )
+        dots_pred = prediction[2]
         ok = labels.model_id >= 0
         named = np.where(ok, self._index_of_id[np.maximum(labels.model_id, 0)], -1)
         gap = np.full(len(dots), np.inf)
@@ -560,6 +732,7 @@ class Pipeline:
         self, *, frame: int, time_s: float, status: str = "unreadable", message: str = ""
     ) -> FrameResult:
         """A frame with no usable images: predict through it if a track exists."""
+        self._last_ok = False
         fit = None
         if self.options.use_kalman and self.tracker.tracking:
             fit = self.tracker.step(np.zeros(0, dtype=np.int64), np.zeros((0, 3)), self._dt(time_s))

@@ -128,36 +128,35 @@ def predict_dots(
     data = model.createData()
     pin.computeJointJacobians(model, data, q)
     pin.updateFramePlacements(model, data)
-    xyz = np.empty((len(glove), 3))
-    nrm = np.empty((len(glove), 3))
+    fids = [hand.frame_id(name) for name in SKIN_LINKS]
+    R = np.stack([data.oMf[f].rotation for f in fids])  # (L, 3, 3)
+    t = np.stack([data.oMf[f].translation for f in fids])  # (L, 3)
+    link = glove.link
+    xyz = np.einsum("mij,mj->mi", R[link], glove.p_link_m) + t[link]
+    nrm = np.einsum("mij,mj->mi", R[link], glove.n_link)
     sigma = np.zeros(len(glove))
-    for k, name in enumerate(SKIN_LINKS):
-        sel = np.flatnonzero(glove.link == k)
-        if sel.size == 0:
-            continue
-        fid = hand.frame_id(name)
-        T = data.oMf[fid]
-        p = glove.p_link_m[sel] @ T.rotation.T + T.translation
-        xyz[sel] = p
-        nrm[sel] = glove.n_link[sel] @ T.rotation.T
-        if cov_tangent is not None:
-            J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
-            r = p - T.translation
-            # Point Jacobian: v + ω × r = Jv − [r]× Jω.
-            Jw = J[3:]
-            cross = np.stack(
-                [
-                    r[:, 1, None] * Jw[2] - r[:, 2, None] * Jw[1],
-                    r[:, 2, None] * Jw[0] - r[:, 0, None] * Jw[2],
-                    r[:, 0, None] * Jw[1] - r[:, 1, None] * Jw[0],
-                ],
-                axis=1,
-            )
-            Jp = J[None, :3, :] - cross
-            # trace(Jp P Jpᵀ) per dot, without forming the 3×3 covariances.
-            flat = Jp.reshape(-1, Jp.shape[-1])
-            tr = np.sum((flat @ cov_tangent) * flat, axis=1).reshape(-1, 3).sum(axis=1)
-            sigma[sel] = np.sqrt(np.clip(tr / 3.0, 0.0, None))
+    if cov_tangent is not None:
+        # trace(Jp P Jpᵀ) per dot, with the point Jacobian Jp = Jv − [r]× Jω (r from the
+        # link origin), expanded so that only link-level products are formed:
+        # tr = tr(Jv P Jvᵀ) − 2 r·c + tr(S) |r|² − rᵀ S r, with S = Jω P Jωᵀ and
+        # c_k = ε_kab (Jω P Jvᵀ)_ab: the cross terms of [r]×.
+        J = np.stack([pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED) for f in fids])
+        Jv, Jw = J[:, :3], J[:, 3:]
+        P = np.asarray(cov_tangent, dtype=float)
+        JwP = Jw @ P
+        S = JwP @ np.swapaxes(Jw, 1, 2)  # (L, 3, 3)
+        C = JwP @ np.swapaxes(Jv, 1, 2)  # (L, 3, 3): Jω P Jvᵀ
+        tv = np.einsum("lij,jk,lik->l", Jv, P, Jv)
+        c = np.stack([C[:, 1, 2] - C[:, 2, 1], C[:, 2, 0] - C[:, 0, 2], C[:, 0, 1] - C[:, 1, 0]], 1)
+        r = xyz - t[link]
+        Sl = S[link]
+        tr = (
+            tv[link]
+            - 2.0 * np.sum(r * c[link], axis=1)
+            + np.trace(Sl, axis1=1, axis2=2) * np.sum(r * r, axis=1)
+            - np.einsum("mi,mij,mj->m", r, Sl, r)
+        )
+        sigma = np.sqrt(np.clip(tr / 3.0, 0.0, None))
     return PredictedDots(xyz, nrm, sigma)
 
 

@@ -15,7 +15,13 @@ from .colour import HueClasses, white_balance_gains
 from .extract import Dots2D, ExtractParams, extract_dots
 from .graph import DataGraph, ModelGraph, build_data_graph, enroll_model_graph
 from .identification import IdentifyParams, Labels, identify
-from .pipeline import STAGES, StereoIdentification, identify_stereo_pair
+from .pipeline import (
+    STAGES,
+    ExtractedPair,
+    StereoIdentification,
+    extract_pair,
+    identify_stereo_pair,
+)
 from .stereo import Dots3D, StereoParams, match_stereo, triangulate
 
 __all__ = [
@@ -25,6 +31,7 @@ __all__ = [
     "Dots2D",
     "Dots3D",
     "ExtractParams",
+    "ExtractedPair",
     "HueClasses",
     "IdentifyError",
     "IdentifyParams",
@@ -36,6 +43,7 @@ __all__ = [
     "build_data_graph",
     "enroll_model_graph",
     "extract_dots",
+    "extract_pair",
     "hue_distance_deg",
     "identify",
     "identify_stereo_pair",

@@ -270,6 +270,7 @@ class HueClasses:
     _sum: np.ndarray = field(init=False, repr=False)
     _sum2: np.ndarray = field(init=False, repr=False)
     _w: np.ndarray = field(init=False, repr=False)
+    _knots_cache: tuple | None = field(init=False, repr=False, default=None)
 
     def __post_init__(self) -> None:
         p = np.asarray(self.printed_deg, dtype=np.float64) % 360.0
@@ -291,6 +292,7 @@ class HueClasses:
         self._sum = np.zeros(k)
         self._sum2 = np.zeros(k)
         self._w = np.zeros(k)
+        self._knots_cache = None
 
     @property
     def evidence(self) -> np.ndarray:
@@ -335,6 +337,7 @@ class HueClasses:
             raise IdentifyError(
                 f"HueClasses.update needs equal shapes; received {measured.shape}, {printed.shape}"
             )
+        self._knots_cache = None
         self._sum *= self.forget
         self._sum2 *= self.forget
         self._w *= self.forget
@@ -352,6 +355,12 @@ class HueClasses:
 
     def _knots(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(measured, printed) knots of the piecewise-linear map, None for the identity."""
+        # the map changes only with update(): made once per update, used several times
+        if self._knots_cache is None:
+            self._knots_cache = (self._make_knots(),)
+        return self._knots_cache[0]
+
+    def _make_knots(self) -> tuple[np.ndarray, np.ndarray] | None:
         p = np.asarray(self.printed_deg)
         c = self.centres_deg
         if np.allclose(_offset(c, p), 0.0):

@@ -34,6 +34,12 @@ _COS_H = np.cos(np.arange(256) * (np.pi / 90.0))
 _SIN_H = np.sin(np.arange(256) * (np.pi / 90.0))
 _NO_DOTS = np.zeros(0, dtype=np.int32)
 _DETECTORS = ("luma", "edges")
+#: Context [px] processed around a region of interest: more than a dot's extent plus
+#: the reach of every neighbourhood operation (surround blur 3σ, 9×9 glove-white
+#: dilation, closings, rim growth), so that a dot whose centroid lies inside the region
+#: sees exactly the pixels it sees in the whole image.
+ROI_PAD_PX = 32
+_WB_STRIDE = 4
 
 
 @dataclass(frozen=True)
@@ -271,7 +277,35 @@ def _glove_region(
     return mask.view(bool), (x0c, y0c, x1c, y1c), hsv[y0c - oy0 : y1c - oy0, x0c - ox0 : x1c - ox0]
 
 
-def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> Dots2D:
+def _check_roi(roi: object, width: int, height: int) -> tuple[int, int, int, int]:
+    try:
+        x0, y0, x1, y1 = (round(float(c)) for c in roi)  # type: ignore[union-attr]
+    except (TypeError, ValueError) as exc:
+        raise IdentifyError(f"roi must be (x0, y0, x1, y1) [px]; received {roi!r}") from exc
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, width), min(y1, height)
+    if x1 <= x0 or y1 <= y0:
+        raise IdentifyError(
+            f"roi {roi!r} does not overlap the {width}x{height} image (x0 < x1, y0 < y1)"
+        )
+    return x0, y0, x1, y1
+
+
+def _apply_gains(img: np.ndarray, gains: np.ndarray) -> np.ndarray:
+    """``cv2.multiply(img, gains)`` (rounded, saturated) as a per-channel table look-up.
+
+    The table is made by ``cv2.multiply`` itself, so the result is the same byte for
+    byte, for a third of the time on a whole image.
+    """
+    ramp = np.repeat(np.arange(256, dtype=np.uint8), 3).reshape(1, 256, 3)
+    return cv2.LUT(img, cv2.multiply(ramp, (*gains, 0.0)))
+
+
+def extract_dots(
+    image_bgr: np.ndarray,
+    params: ExtractParams | None = None,
+    *,
+    roi: tuple[int, int, int, int] | None = None,
+) -> Dots2D:
     """Detect the coloured dots of the glove in one BGR image (method.md §2).
 
     First (not in the paper, ``ExtractParams.white_balance``) the image is scaled by the
@@ -306,6 +340,16 @@ def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> 
         Colour image, OpenCV BGR channel order.
     params : ExtractParams, optional
         Defaults to ``ExtractParams()`` (the paper's thresholds).
+    roi : (x0, y0, x1, y1), optional
+        Look only here [px] (columns x0..x1-1, rows y0..y1-1; clipped to the image): not
+        in the paper, for speed once the hand is tracked (the application predicts where
+        it is). The image is processed ``ROI_PAD_PX`` beyond the region and the dots whose
+        centroid lies inside it are returned: the same dots, to the bit, as the whole
+        image gives inside it when the white balance comes out the same (it is estimated
+        from the processed pixels, on the whole image's sampling grid: the same whenever
+        the glove is inside and no other bright grey surface is outside the region) and,
+        for the silhouette rule, the median dot area does (the region holds the whole
+        glove). ``glove_mask`` is zero outside the processed part.
 
     Returns
     -------
@@ -315,15 +359,44 @@ def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> 
     Raises
     ------
     IdentifyError
-        For a non-array, non-uint8, grey-scale or tiny image.
+        For a non-array, non-uint8, grey-scale or tiny image, or a region outside it.
     """
     p = ExtractParams() if params is None else params
-    img = _check_image(image_bgr)
+    full = _check_image(image_bgr)
+    hh, ww = full.shape[:2]
+    cx0 = cy0 = 0
+    img = full
+    if roi is not None:
+        rx0, ry0, rx1, ry1 = _check_roi(roi, ww, hh)
+        cx0, cy0 = max(rx0 - ROI_PAD_PX, 0), max(ry0 - ROI_PAD_PX, 0)
+        cx1, cy1 = min(rx1 + ROI_PAD_PX, ww), min(ry1 + ROI_PAD_PX, hh)
+        img = full[cy0:cy1, cx0:cx1]
     gains = np.ones(3)
     if p.white_balance:
-        gains = white_balance_gains(img)
+        # sampled on the whole image's grid: rows and columns that are multiples of 4
+        gains = white_balance_gains(
+            img[(-cy0) % _WB_STRIDE :, (-cx0) % _WB_STRIDE :], stride=_WB_STRIDE
+        )
         if np.any(np.abs(gains - 1.0) > 0.01):
-            img = cv2.multiply(img, (*gains, 0.0))  # rounds and saturates to 0..255
+            img = _apply_gains(img, gains)
+    dots = _extract_box(img, p, gains)
+    if roi is None:
+        return dots
+    mask = np.zeros((hh, ww), dtype=bool)
+    mask[cy0 : cy0 + img.shape[0], cx0 : cx0 + img.shape[1]] = dots.glove_mask
+    u, v = dots.uv_px[:, 0] + cx0, dots.uv_px[:, 1] + cy0
+    inside = (u >= rx0 - 0.5) & (u < rx1 - 0.5) & (v >= ry0 - 0.5) & (v < ry1 - 0.5)
+    return Dots2D(
+        uv_px=np.column_stack([u[inside], v[inside]]),
+        hue_deg=dots.hue_deg[inside],
+        area_px=dots.area_px[inside],
+        glove_mask=mask,
+        wb_gains_bgr=gains,
+    )
+
+
+def _extract_box(img: np.ndarray, p: ExtractParams, gains: np.ndarray) -> Dots2D:
+    """Everything of :func:`extract_dots` after the white balance, on ``img``."""
     mask, box, hsv = _glove_region(img, p)
     if box is None:
         return _empty_dots(mask, gains)

@@ -182,9 +182,14 @@ def _class_offset(hue_deg: np.ndarray, centre_deg: np.ndarray) -> np.ndarray:
 
 
 def candidate_pairs(
-    data: DataGraph, model: ModelGraph, params: IdentifyParams
+    data: DataGraph,
+    model: ModelGraph,
+    params: IdentifyParams,
+    nodes: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Hue-gated candidate pairs (model node i, data node j).
+
+    ``nodes`` (N,) bool: only these data nodes get candidates (default all).
 
     Returns
     -------
@@ -206,6 +211,8 @@ def candidate_pairs(
     hi = np.minimum(hi, lo + m)
     cnt = hi - lo
     cnt[data.degree() < params.min_neighbours] = 0
+    if nodes is not None:
+        cnt[~nodes] = 0
     pj = np.repeat(np.arange(n, dtype=np.int64), cnt)
     start = np.repeat(lo - (np.cumsum(cnt) - cnt), cnt)
     pi = ext_i[start + np.arange(pj.size)].astype(np.int64)
@@ -272,7 +279,13 @@ def log_scores(
     )
 
 
-def identify(data: DataGraph, model: ModelGraph, params: IdentifyParams | None = None) -> Labels:
+def identify(
+    data: DataGraph,
+    model: ModelGraph,
+    params: IdentifyParams | None = None,
+    *,
+    nodes: np.ndarray | None = None,
+) -> Labels:
     """Label data nodes with model dot ids (method.md §5).
 
     Scores every hue-gated candidate pair with eq. (1) or eq. (2) in the log domain
@@ -286,11 +299,15 @@ def identify(data: DataGraph, model: ModelGraph, params: IdentifyParams | None =
     data : DataGraph
     model : ModelGraph
     params : IdentifyParams, optional
+    nodes : (N,) bool, optional
+        Label only these data nodes (default all). Not in the paper, for speed: all data
+        nodes still serve as neighbours in eq. (1)/(2), but only these are candidates,
+        so the one-to-one assignment runs among them alone.
 
     Returns
     -------
     Labels
-        One entry per data node.
+        One entry per data node (-1 for those not in ``nodes``).
     """
     p = IdentifyParams() if params is None else params
     if not math.isclose(data.d_th_m, p.d_th_m) or not math.isclose(model.d_th_m, p.d_th_m):
@@ -301,7 +318,13 @@ def identify(data: DataGraph, model: ModelGraph, params: IdentifyParams | None =
             p.d_th_m,
         )
     n = len(data)
-    pi, pj = candidate_pairs(data, model, p)
+    if nodes is not None:
+        nodes = np.asarray(nodes, dtype=bool).reshape(-1)
+        if nodes.shape != (n,):
+            raise IdentifyError(
+                f"identify: nodes must be an ({n},) bool mask; received shape {nodes.shape}"
+            )
+    pi, pj = candidate_pairs(data, model, p, nodes)
     if pi.size == 0:
         return Labels.unlabelled(n)
     s = log_scores(data, model, pi, pj, p, prune=True)

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from concurrent.futures import Executor
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -16,7 +17,15 @@ from .graph import DataGraph, ModelGraph, build_data_graph
 from .identification import IdentifyParams, Labels, identify
 from .stereo import Dots3D, StereoParams, match_stereo
 
-__all__ = ["STAGES", "StereoIdentification", "identify_stereo_pair"]
+__all__ = [
+    "STAGES",
+    "ExtractedPair",
+    "StereoIdentification",
+    "extract_pair",
+    "identify_stereo_pair",
+]
+
+Box = tuple[int, int, int, int]
 
 #: Keys of the timings dict of :func:`identify_stereo_pair` (all in ms).
 STAGES: tuple[str, ...] = ("extract", "stereo", "graph", "identify", "total")
@@ -35,9 +44,13 @@ class StereoIdentification:
     graph : DataGraph
         Their neighbour graph (§3).
     labels : Labels
-        Their model ids (§5), one per triangulated dot.
+        Their model ids (§5), one per triangulated dot (-1 for those not identified).
     ms : dict
         Wall time [ms] per stage, keys :data:`STAGES`.
+    identified : (N,) bool
+        The dots eq. (1)/(2) was run on (all unless ``select`` chose fewer).
+    rois : ((x0, y0, x1, y1) or None, same)
+        The regions the dots were extracted from in each image [px] (None: the whole).
     """
 
     left: Dots2D
@@ -46,6 +59,76 @@ class StereoIdentification:
     graph: DataGraph
     labels: Labels
     ms: dict[str, float]
+    identified: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    rois: tuple[Box | None, Box | None] = (None, None)
+
+
+@dataclass(frozen=True, eq=False)
+class ExtractedPair:
+    """The dots of both images of a pair (§2), before stereo matching.
+
+    Attributes
+    ----------
+    left, right : Dots2D
+        Measured hues (no hue classes applied yet).
+    ms : float
+        Wall time of the extraction [ms].
+    rois : ((x0, y0, x1, y1) or None, same)
+        The region each image was searched in [px] (None: the whole image).
+    """
+
+    left: Dots2D
+    right: Dots2D
+    ms: float
+    rois: tuple[Box | None, Box | None] = (None, None)
+
+
+def extract_pair(
+    left_bgr: np.ndarray,
+    right_bgr: np.ndarray,
+    cams: StereoCameras,
+    params: ExtractParams | None = None,
+    *,
+    rois: tuple[Box | None, Box | None] = (None, None),
+    executor: Executor | None = None,
+) -> ExtractedPair:
+    """The dots of both images (§2), optionally inside a region of each.
+
+    Parameters
+    ----------
+    left_bgr, right_bgr : (H, W, 3) uint8
+        The stereo pair (BGR), of the rig's ``image_size``.
+    cams : StereoCameras
+    params : ExtractParams, optional
+    rois : (box or None, box or None)
+        Per image, the region ``(x0, y0, x1, y1)`` [px] to search (see
+        :func:`extract_dots`); None searches the whole image.
+    executor : concurrent.futures.Executor, optional
+        Extract the right image there while this thread extracts the left one (OpenCV
+        and the compiled kernels release the GIL, so two threads use two cores).
+
+    Raises
+    ------
+    IdentifyError
+        Bad images (see :func:`extract_dots`), or images that differ from each other or
+        from the rig in shape.
+    """
+    t0 = time.perf_counter()
+    cam = check_cameras(cams)
+    left_bgr, right_bgr = _check_image(left_bgr), _check_image(right_bgr)
+    if left_bgr.shape != right_bgr.shape:
+        raise IdentifyError(
+            f"left and right images differ in shape: {left_bgr.shape} vs {right_bgr.shape}"
+        )
+    cam.check_image_shape(left_bgr.shape, "the stereo pair")
+    if executor is None:
+        left = extract_dots(left_bgr, params, roi=rois[0])
+        right = extract_dots(right_bgr, params, roi=rois[1])
+    else:
+        job = executor.submit(extract_dots, right_bgr, params, roi=rois[1])
+        left = extract_dots(left_bgr, params, roi=rois[0])
+        right = job.result()
+    return ExtractedPair(left, right, (time.perf_counter() - t0) * 1e3, tuple(rois))
 
 
 def identify_stereo_pair(
@@ -59,6 +142,8 @@ def identify_stereo_pair(
     stereo_params: StereoParams | None = None,
     hue_classes: HueClasses | None = None,
     right_shift: Callable[[np.ndarray], np.ndarray] | None = None,
+    extracted: ExtractedPair | None = None,
+    select: Callable[[Dots3D], np.ndarray | None] | None = None,
 ) -> StereoIdentification:
     """Extract, match, triangulate, link and identify the dots of one stereo pair.
 
@@ -80,22 +165,26 @@ def identify_stereo_pair(
         before matching and triangulation: the image motion of a right camera that
         exposes later than the left, over its delay. ``Dots3D.uv_right_px`` keeps the
         detected centroids (the glove mask's frame).
+    extracted : ExtractedPair, optional
+        The pair's dots, already extracted (:func:`extract_pair`, e.g. in another thread
+        while the previous pair was identified): §2 is skipped and its time is taken
+        from there.
+    select : callable, optional
+        Called with the triangulated dots before §5; returns the (N,) bool mask of the
+        dots to identify (None: all). The others get no label. The application uses it
+        to score only what its tracked prediction does not explain.
 
     Returns
     -------
     StereoIdentification
     """
     p = IdentifyParams() if params is None else params
-    t0 = time.perf_counter()
     cam = check_cameras(cams)
-    left_bgr, right_bgr = _check_image(left_bgr), _check_image(right_bgr)
-    if left_bgr.shape != right_bgr.shape:
-        raise IdentifyError(
-            f"left and right images differ in shape: {left_bgr.shape} vs {right_bgr.shape}"
-        )
-    cam.check_image_shape(left_bgr.shape, "the stereo pair")
-    left = extract_dots(left_bgr, extract_params)
-    right = extract_dots(right_bgr, extract_params)
+    if extracted is None:
+        extracted = extract_pair(left_bgr, right_bgr, cam, extract_params)
+    left, right = extracted.left, extracted.right
+    # the extraction's own time counts as if it had just run here
+    t0 = time.perf_counter() - extracted.ms / 1e3
     if hue_classes is not None:
         left = replace(left, hue_deg=hue_classes.to_printed(left.hue_deg))
         right = replace(right, hue_deg=hue_classes.to_printed(right.hue_deg))
@@ -109,7 +198,8 @@ def identify_stereo_pair(
     t2 = time.perf_counter()
     graph = build_data_graph(dots, p.d_th_m, (left.glove_mask, right.glove_mask))
     t3 = time.perf_counter()
-    labels = identify(graph, model, p)
+    nodes = select(dots) if select is not None else None
+    labels = identify(graph, model, p, nodes=nodes)
     t4 = time.perf_counter()
     ms = 1000.0
     timings = {
@@ -119,4 +209,7 @@ def identify_stereo_pair(
         "identify": (t4 - t3) * ms,
         "total": (t4 - t0) * ms,
     }
-    return StereoIdentification(left, right, dots, graph, labels, timings)
+    identified = np.ones(len(dots), dtype=bool) if nodes is None else np.asarray(nodes, bool)
+    return StereoIdentification(
+        left, right, dots, graph, labels, timings, identified, extracted.rois
+    )

@@ -1,0 +1,155 @@
+"""Where to look and what to identify once the hand is tracked (speed, not in the paper).
+
+The paper extracts every image whole and identifies every dot from scratch each frame
+(method.md §2, §5). Once the Kalman track holds, its prediction already says where the
+hand is and which glove dot most detections are (tracking-by-fitting), so:
+
+- **Regions of interest.** Each camera's dots are extracted only inside the box of the
+  predicted dots' projections (:func:`hand_boxes`), grown per dot by its predicted
+  position's uncertainty; the whole image is searched when there is no track, after a
+  frame without an ``ok`` fit, and every ``FocusOptions.full_every`` frames, so that a
+  hand the prediction misses is found again.
+- **Identification where it is needed** (:func:`identify_nodes`). eq. (2) runs on the
+  detections the prediction does not explain, and on a rotating sample of those it does
+  (``sample_every``): the sample's confident labels are the votes that tell a wrong
+  track (:func:`fitting.tracking.merge_labels`); every ``identify_full_every`` frames,
+  and whenever the track is declared lost, all detections are identified.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from fitting.tracking import PredictedDots
+from handmodel import DotGloveError
+
+Box = tuple[int, int, int, int]
+
+
+@dataclass(frozen=True)
+class FocusOptions:
+    """When and how much of the images and dots the tracked pipeline looks at.
+
+    Attributes
+    ----------
+    roi : bool
+        Extract inside the predicted hand's box in each image while the track holds.
+    full_every : int
+        Search the whole images at least every this many frames (re-detection).
+    margin_m : float
+        Margin around each predicted dot [m], beyond ``margin_sigmas`` standard
+        deviations of its predicted position: about two dot spacings, for the skin the
+        rigid links do not model.
+    margin_sigmas : float
+    margin_px : int
+        Margin in the image [px] on top (centroid of a dot cut by the box edge).
+    max_area_share : float
+        A box covering more than this share of the image is replaced by the whole
+        image (nothing to gain).
+    identify_subset : bool
+        While the track holds, run eq. (2) only on the detections the prediction does
+        not explain and on a sample of those it does.
+    sample_every : int
+        The sample: every this-many-th explained detection (rotating with the frame).
+    identify_full_every : int
+        Identify every detection at least every this many frames.
+    """
+
+    roi: bool = True
+    full_every: int = 15
+    margin_m: float = 0.010
+    margin_sigmas: float = 3.0
+    margin_px: int = 4
+    max_area_share: float = 0.8
+    identify_subset: bool = True
+    sample_every: int = 4
+    identify_full_every: int = 10
+
+    def __post_init__(self) -> None:
+        ints = {"full_every": 1, "margin_px": 0, "sample_every": 1, "identify_full_every": 1}
+        for name, lo in ints.items():
+            v = getattr(self, name)
+            if not (isinstance(v, int) and lo <= v <= 10_000):
+                raise DotGloveError(
+                    f"FocusOptions.{name} must be an int in [{lo}, 10000], got {v!r}"
+                )
+        for name, hi in (("margin_m", 0.2), ("margin_sigmas", 10.0), ("max_area_share", 1.0)):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and 0.0 <= v <= hi):
+                raise DotGloveError(f"FocusOptions.{name} must be in [0, {hi}], got {v!r}")
+
+
+def hand_boxes(
+    pred: PredictedDots,
+    cameras: tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], ...],
+    image_size: tuple[int, int],
+    options: FocusOptions,
+) -> tuple[Box | None, ...]:
+    """Per camera, the image box [px] that holds every predicted glove dot, with margins.
+
+    Parameters
+    ----------
+    pred : PredictedDots
+        Every glove dot's predicted position (left-camera frame [m]) and σ [m].
+    cameras : tuple of (K, dist, R, t)
+        Each camera's intrinsics, distortion and pose ``x_cam = R x_left + t`` [m].
+    image_size : (width, height) [px]
+    options : FocusOptions
+
+    Returns
+    -------
+    tuple of (x0, y0, x1, y1) or None
+        None where the whole image should be searched: a dot behind or too near the
+        camera, or a box that covers most of the image anyway.
+    """
+    w, h = image_size
+    xyz = np.asarray(pred.xyz_cam_m, dtype=float).reshape(-1, 3)
+    out: list[Box | None] = []
+    if len(xyz) == 0:
+        return tuple(None for _ in cameras)
+    reach = options.margin_m + options.margin_sigmas * np.asarray(pred.sigma_m, dtype=float)
+    for K, dist, R, t in cameras:
+        R, t = np.asarray(R, dtype=float), np.asarray(t, dtype=float).reshape(3)
+        x = xyz @ R.T + t
+        z = x[:, 2]
+        if not np.all(z > 0.05):
+            out.append(None)
+            continue
+        if np.any(np.asarray(dist) != 0):
+            uv = cv2.projectPoints(xyz, cv2.Rodrigues(R)[0], t, K, dist)[0].reshape(-1, 2)
+        else:  # a pinhole: projectPoints costs more than the whole box otherwise
+            uv = x[:, :2] / z[:, None] @ K[:2, :2].T + K[:2, 2]
+        m = 0.5 * (K[0, 0] + K[1, 1]) * reach / z + options.margin_px
+        x0, y0 = np.min(uv - m[:, None], axis=0)
+        x1, y1 = np.max(uv + m[:, None], axis=0)
+        box = (
+            max(int(np.floor(x0)), 0),
+            max(int(np.floor(y0)), 0),
+            min(int(np.ceil(x1)) + 1, w),
+            min(int(np.ceil(y1)) + 1, h),
+        )
+        if not np.all(np.isfinite([x0, y0, x1, y1])) or box[2] <= box[0] or box[3] <= box[1]:
+            out.append(None)
+        elif (box[2] - box[0]) * (box[3] - box[1]) > options.max_area_share * w * h:
+            out.append(None)
+        else:
+            out.append(box)
+    return tuple(out)
+
+
+def identify_nodes(explained: np.ndarray, frame: int, every: int) -> np.ndarray:
+    """(N,) the detections to identify: all unexplained ones and a rotating sample.
+
+    ``explained`` (N,) bool marks the detections the prediction labels; of those, the
+    ones at positions ``k`` with ``k % every == frame % every`` (in their order) are
+    sampled, so that ``every`` consecutive frames cover all of them.
+    """
+    explained = np.asarray(explained, dtype=bool).reshape(-1)
+    rank = np.cumsum(explained) - 1
+    return ~explained | (rank % every == frame % every)
+
+
+__all__ = ["FocusOptions", "hand_boxes", "identify_nodes"]
