@@ -41,7 +41,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from seeds import TEST_MOTIONS, TEST_SEEDS  # noqa: E402
 
 from dotglove.evaluate import LabelCounts, frame_truth, true_dot_of_detections  # noqa: E402
-from dotglove.pipeline import Pipeline, model_graph_from_glove  # noqa: E402
+from dotglove.focus import FocusOptions  # noqa: E402
+from dotglove.pipeline import Pipeline, PipelineOptions, model_graph_from_glove  # noqa: E402
 from handmodel import Glove, load_glove, load_hand  # noqa: E402
 from handmodel.design import design_glove  # noqa: E402
 from identify import IdentifyParams, identify_stereo_pair  # noqa: E402
@@ -67,7 +68,9 @@ def run_glove(glove: Glove, args: argparse.Namespace) -> dict:
     for seed in args.seeds:
         for motion in args.motions:
             take = record(motion, args.frames, seed=seed, fps=FPS, glove=glove)
-            pipeline = Pipeline(take.rig, hand=hand, glove=glove)
+            # eq. (2) on every dot every frame: scratch_id is eq. (2) alone
+            options = PipelineOptions(focus=FocusOptions(identify_subset=False))
+            pipeline = Pipeline(take.rig, hand=hand, glove=glove, options=options)
             for i in range(take.n_frames):
                 left, right = take.frame(i)
                 res = pipeline.process(left, right, frame=i, time_s=i / FPS)

@@ -49,9 +49,12 @@ from scipy.spatial import cKDTree
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.seeds import TEST_SEEDS
+from capture import StereoRig
 from dotglove.evaluate import LabelCounts, frame_truth, pose_errors, true_dot_of_detections
 from dotglove.pipeline import STAGES, Pipeline, PipelineOptions
+from dotglove.stages import Prefetch
 from handmodel import DIGITS, load_glove, load_hand
+from identify.extract import ROI_PAD_PX
 from synth import record
 
 MOTIONS = (
@@ -66,6 +69,10 @@ MOTIONS = (
 DETECT_TOL_PX = 2.0
 WRONG_TIP_MM = 10.0
 LABELS = ("eq2_wta", "tracking", "merged")
+#: Timed configurations: the default rig on one core, a 720p rig (the default's field of
+#: view, 1.5× the focal length) on one core, and the default rig on two cores with the
+#: two-stage pipeline.
+CONFIGS = ("640x480", "1280x720", "two_cores")
 
 
 @dataclass
@@ -112,36 +119,50 @@ def _detected(uv_px: np.ndarray, truth_uv: np.ndarray) -> np.ndarray:
     return d <= DETECT_TOL_PX
 
 
-def run(take, hand, glove, options, tally: Tally, scratch_only: bool = False):
-    """Track one take into ``tally``; return per-stage and per-frame times [ms]."""
+def track(take, hand, glove, options, two_stage: bool = False):
+    """Track one take; return its results, per-frame wall and CPU times [ms].
+
+    Nothing but the pipeline runs inside the timed loop (scoring comes after it, so that
+    it cannot overlap a second thread's work). ``two_stage``: frame n+1 is extracted in
+    a second thread while frame n is processed (:class:`dotglove.stages.Prefetch`).
+    """
     pipeline = Pipeline(take.rig, hand=hand, glove=glove, options=options, fps=take.fps)
+    frames = [take.frame(i) for i in range(take.n_frames)]  # decoded before timing
+    results, wall, cpu = [], [], []
+    with Prefetch(pipeline, frames.__getitem__, take.fps, take.n_frames, two_stage) as pre:
+        for i in range(take.n_frames):
+            t0, c0 = time.perf_counter(), time.process_time()
+            if two_stage:
+                _, _, extracted = pre.get(i)
+                res = pipeline.process_extracted(extracted, frame=i, time_s=i / take.fps)
+            else:
+                left, right = frames[i]
+                res = pipeline.process(left, right, frame=i, time_s=i / take.fps)
+            wall.append((time.perf_counter() - t0) * 1e3)
+            cpu.append((time.process_time() - c0) * 1e3)
+            results.append(res)
+    pipeline.close()
+    return results, wall, cpu
+
+
+def score(take, hand, glove, results, tally: Tally, keys: dict[str, str]) -> None:
+    """Add one take's results to ``tally``; ``keys`` maps tally label keys to the
+    FrameResult field scored under them (e.g. ``{"merged": "model_id"}``)."""
     tips = glove.fingertip_ids()
-    times: dict[str, list[float]] = {s: [] for s in STAGES}
-    per_frame: list[float] = []
     truth = take.truth
-    for i in range(take.n_frames):
-        left, right = take.frame(i)
-        t0 = time.perf_counter()
-        res = pipeline.process(left, right, frame=i, time_s=i / take.fps)
-        per_frame.append((time.perf_counter() - t0) * 1e3)
+    for i, res in enumerate(results):
         q = res.q if res.q is not None else np.full(hand.nq, np.nan)
-        if scratch_only:
-            tally.q_scratch.append(q)
-            continue
-        for s in STAGES:
-            if s in res.ms:
-                times[s].append(res.ms[s])
         ft = frame_truth(truth, i)
         true_ids = true_dot_of_detections(res.dots.xyz_cam_m, ft)
         n_vis = int(np.count_nonzero(ft.visible))
         n_vis_tip = int(np.count_nonzero(ft.visible & np.isin(ft.dot_ids, tips)))
-        for key, labels in (
-            ("eq2_wta", res.scratch_id),
-            ("tracking", res.track_id),
-            ("merged", res.model_id),
-        ):
+        for key, name in keys.items():
+            labels = getattr(res, name)
             tally.labels[key].add(labels, true_ids, n_visible=n_vis)
             tally.tips[key].add(labels, true_ids, tips, n_visible=n_vis_tip)
+        if "merged" not in keys:
+            tally.q_scratch.append(q)
+            continue
         vis = ft.visible
         det = _detected(res.uv_left_px, truth.uv_left_px[i][vis]) & _detected(
             res.uv_right_px, truth.uv_right_px[i][vis]
@@ -171,7 +192,60 @@ def run(take, hand, glove, options, tally: Tally, scratch_only: bool = False):
                 tally.tip_tracked.append(float(err[k]))
         tally.q.append(q)
         tally.q_true.append(truth.q[i])
-    return times, per_frame
+
+
+@dataclass
+class Timing:
+    """Times and work counts of one configuration over all its frames."""
+
+    wall: list[float] = field(default_factory=list)
+    cpu: list[float] = field(default_factory=list)
+    stages: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in STAGES})
+    pixels: list[float] = field(default_factory=list)
+    identified: list[float] = field(default_factory=list)
+    iterations: list[int] = field(default_factory=list)
+
+    def add(self, results, wall, cpu, image_size) -> None:
+        self.wall += wall
+        self.cpu += cpu
+        area = image_size[0] * image_size[1]
+        for res in results:
+            for s in STAGES:
+                if s in res.ms:
+                    self.stages[s].append(res.ms[s])
+            # pixels searched (both images, each box grown by the extraction's context)
+            px = 0
+            for box in res.rois:
+                if box is None:
+                    px += area
+                else:
+                    w = min(box[2] + ROI_PAD_PX, image_size[0]) - max(box[0] - ROI_PAD_PX, 0)
+                    h = min(box[3] + ROI_PAD_PX, image_size[1]) - max(box[1] - ROI_PAD_PX, 0)
+                    px += w * h
+            self.pixels.append(px / (2 * area))
+            if len(res.identified):
+                self.identified.append(float(np.mean(res.identified)))
+            if res.fit is not None:
+                self.iterations.append(res.fit.iterations)
+
+    def summary(self) -> dict:
+        wall, cpu = np.array(self.wall), np.array(self.cpu)
+        return {
+            "fps": round(1e3 / float(np.mean(wall)), 1),
+            "ms_per_frame_p99": round(float(np.percentile(wall, 99)), 2),
+            "ms_per_stage": {s: round(float(np.median(v)), 2) for s, v in self.stages.items() if v},
+            "cpu_ms_per_frame": round(float(np.mean(cpu)), 2),
+            "cpu_ms_per_frame_p99": round(float(np.percentile(cpu, 99)), 2),
+            "work": {
+                "pixel_share": round(float(np.mean(self.pixels)), 3),
+                "identified_share": round(float(np.mean(self.identified)), 3)
+                if self.identified
+                else None,
+                "fit_iterations": round(float(np.mean(self.iterations)), 2)
+                if self.iterations
+                else None,
+            },
+        }
 
 
 def _pr(c: LabelCounts) -> dict:
@@ -216,46 +290,94 @@ def summary(t: Tally, hand) -> dict:
     }
 
 
+def _cores(n: int) -> None:
+    """Run on ``n`` cores of those allowed (the lowest-numbered)."""
+    if hasattr(os, "sched_setaffinity"):
+        allowed = sorted(_ALLOWED)
+        os.sched_setaffinity(0, set(allowed[:n]))
+
+
+_ALLOWED = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else {0}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--motions", default=",".join(MOTIONS))
     ap.add_argument("--seeds", default=",".join(str(s) for s in TEST_SEEDS))
+    ap.add_argument(
+        "--configs",
+        default=",".join(CONFIGS),
+        help="which timings to take (comma-separated): " + ", ".join(CONFIGS),
+    )
+    ap.add_argument(
+        "--no-scratch",
+        action="store_true",
+        help="skip the from-scratch runs (eq2_wta, from_scratch_pose): for quick runs",
+    )
     args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity") and len(os.sched_getaffinity(0)) > 1:
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, unless taskset chose
+    configs = args.configs.split(",")
+    unknown = set(configs) - set(CONFIGS)
+    if unknown or "640x480" not in configs:
+        ap.error(f"--configs must include 640x480 and be among {', '.join(CONFIGS)}")
+    _cores(1)  # one core, unless stated
     seeds = [int(s) for s in args.seeds.split(",")]
+    motions = args.motions.split(",")
     hand, glove = load_hand(), load_glove()
     full, scratch = PipelineOptions(), PipelineOptions(tracking=None)
+    rig_hd = StereoRig.default((1280, 720))
     overall = Tally()
-    all_times: dict[str, list[float]] = {s: [] for s in STAGES}
-    per_frame: list[float] = []
+    timing = {c: Timing() for c in configs}
     per_motion = {}
-    warm = record(args.motions.split(",")[0], 2, seed=seeds[0] + 1000)
-    run(warm, hand, glove, full, Tally())  # compile kernels outside the timing
-    for motion in args.motions.split(","):
+    warm = record(motions[0], 3, seed=seeds[0] + 1000)
+    track(warm, hand, glove, full)  # compile kernels outside the timing
+    for motion in motions:
         t = Tally()
         for seed in seeds:
             take = record(motion, args.frames, seed=seed)
-            times, frame_ms = run(take, hand, glove, full, t)
-            run(take, hand, glove, scratch, t, scratch_only=True)
-            for s in STAGES:
-                all_times[s] += times[s]
-            per_frame += frame_ms
+            results, wall, cpu = track(take, hand, glove, full)
+            timing["640x480"].add(results, wall, cpu, take.rig.image_size)
+            score(take, hand, glove, results, t, {"tracking": "track_id", "merged": "model_id"})
+            if not args.no_scratch:
+                results = track(take, hand, glove, scratch)[0]
+                score(take, hand, glove, results, t, {"eq2_wta": "scratch_id"})
+            if "two_cores" in configs:
+                _cores(2)
+                results, wall, cpu = track(take, hand, glove, full, two_stage=True)
+                _cores(1)
+                timing["two_cores"].add(results, wall, cpu, take.rig.image_size)
+            del take
+            if "1280x720" in configs:
+                hd = record(motion, args.frames, seed=seed, rig=rig_hd)
+                results, wall, cpu = track(hd, hand, glove, full)
+                timing["1280x720"].add(results, wall, cpu, hd.rig.image_size)
+                del hd
+        if args.no_scratch:
+            t.q_scratch = [np.full(hand.nq, np.nan)] * len(t.q)
         per_motion[motion] = summary(t, hand)
         overall.merge(t)
         print(motion, json.dumps(per_motion[motion]), file=sys.stderr)
+    vga = timing["640x480"].summary()
     out: dict = {
         "machine": f"{platform.node()} {platform.processor() or platform.machine()}",
         "cpu_affinity": sorted(os.sched_getaffinity(0)),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
         "frames_per_take": args.frames,
         "seeds": seeds,
-        "motions": args.motions.split(","),
-        "fps": round(1e3 / float(np.mean(per_frame)), 1),
-        "ms_per_frame_p99": round(float(np.percentile(per_frame, 99)), 2),
-        "ms_per_stage": {s: round(float(np.median(v)), 2) for s, v in all_times.items() if v},
-        "overall": summary(overall, hand),
+        "motions": motions,
+        "fps": vga["fps"],
+        "ms_per_frame_p99": vga["ms_per_frame_p99"],
+        "ms_per_stage": vga["ms_per_stage"],
     }
+    for c in configs[1:] if configs[0] == "640x480" else [x for x in configs if x != "640x480"]:
+        got = timing[c].summary()
+        out[f"fps_{c}"] = got["fps"]
+        out[f"ms_per_frame_p99_{c}"] = got["ms_per_frame_p99"]
+        out[f"ms_per_stage_{c}"] = got["ms_per_stage"]
+    out["cpu_time"] = {
+        c: {k: v for k, v in timing[c].summary().items() if k != "ms_per_stage"} for c in configs
+    }
+    out["overall"] = summary(overall, hand)
     out.update(per_motion)
     print(json.dumps(out))
 

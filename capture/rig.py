@@ -102,16 +102,25 @@ class StereoRig:
         object.__setattr__(self, "image_size", (int(size[0]), int(size[1])))
 
     @classmethod
-    def default(cls) -> StereoRig:
+    def default(cls, image_size: tuple[int, int] = DEFAULT_SIZE) -> StereoRig:
         """The default head-mounted pair: 640×480, 60° horizontal field of view, 60 mm.
 
         Both cameras are identical, parallel (``R`` = identity), the right camera 60 mm to
         the right of the left one (``T = (-0.06, 0, 0)``), and without lens distortion, so
         that rendered images are exact pinhole images; pass ``dist_left``/``dist_right``
         to :meth:`with_distortion` for a distorted rig.
+
+        Another ``image_size`` (e.g. ``(1280, 720)``) scales the focal length with the
+        image height, so the vertical field of view (46.8°) and so the hand's place in the
+        image stay those of the default and a wider image sees more to the sides: the
+        same scene at a higher resolution.
         """
-        w, h = DEFAULT_SIZE
-        f = 0.5 * w / math.tan(math.radians(DEFAULT_HFOV_DEG) / 2)
+        size = tuple(image_size)
+        if len(size) != 2 or not all(isinstance(v, int) and 16 <= v <= 16384 for v in size):
+            raise RigError(f"image_size must be (width, height) in pixels, got {image_size!r}")
+        w, h = size
+        f = 0.5 * DEFAULT_SIZE[0] / math.tan(math.radians(DEFAULT_HFOV_DEG) / 2)
+        f *= h / DEFAULT_SIZE[1]
         K = np.array([[f, 0.0, (w - 1) / 2], [0.0, f, (h - 1) / 2], [0.0, 0.0, 1.0]])
         return cls(
             K_left=K,
@@ -120,7 +129,7 @@ class StereoRig:
             dist_right=np.zeros(5),
             R=np.eye(3),
             T=np.array([-DEFAULT_BASELINE_M, 0.0, 0.0]),
-            image_size=DEFAULT_SIZE,
+            image_size=(w, h),
         )
 
     def with_distortion(self, dist_left: np.ndarray, dist_right: np.ndarray) -> StereoRig:

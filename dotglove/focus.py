@@ -44,6 +44,11 @@ class FocusOptions:
         deviations of its predicted position: about two dot spacings, for the skin the
         rigid links do not model.
     margin_sigmas : float
+    max_reach_m : float
+        ``margin_sigmas`` σ is capped here [m]: a joint without dots keeps the
+        information floor's variance (tens of rad²), whose linearised σ reaches far
+        beyond what the joint's range allows; the periodic whole search finds such a
+        digit's dots if it did move that far.
     margin_px : int
         Margin in the image [px] on top (centroid of a dot cut by the box edge).
     max_area_share : float
@@ -62,6 +67,7 @@ class FocusOptions:
     full_every: int = 15
     margin_m: float = 0.010
     margin_sigmas: float = 3.0
+    max_reach_m: float = 0.03
     margin_px: int = 4
     max_area_share: float = 0.8
     identify_subset: bool = True
@@ -76,7 +82,12 @@ class FocusOptions:
                 raise DotGloveError(
                     f"FocusOptions.{name} must be an int in [{lo}, 10000], got {v!r}"
                 )
-        for name, hi in (("margin_m", 0.2), ("margin_sigmas", 10.0), ("max_area_share", 1.0)):
+        for name, hi in (
+            ("margin_m", 0.2),
+            ("margin_sigmas", 10.0),
+            ("max_reach_m", 1.0),
+            ("max_area_share", 1.0),
+        ):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and 0.0 <= v <= hi):
                 raise DotGloveError(f"FocusOptions.{name} must be in [0, {hi}], got {v!r}")
@@ -110,7 +121,8 @@ def hand_boxes(
     out: list[Box | None] = []
     if len(xyz) == 0:
         return tuple(None for _ in cameras)
-    reach = options.margin_m + options.margin_sigmas * np.asarray(pred.sigma_m, dtype=float)
+    spread = options.margin_sigmas * np.asarray(pred.sigma_m, dtype=float)
+    reach = options.margin_m + np.minimum(spread, options.max_reach_m)
     for K, dist, R, t in cameras:
         R, t = np.asarray(R, dtype=float), np.asarray(t, dtype=float).reshape(3)
         x = xyz @ R.T + t

@@ -39,6 +39,7 @@ from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, iter_pose
 from dotglove.keypoints import keypoints21_header, with_keypoints21
 from dotglove.outputs import OutputLock, atomic_path, digest
 from dotglove.pipeline import STAGES, Pipeline, PipelineOptions
+from dotglove.stages import Prefetch
 from handmodel import Glove, HandModel, Subject, load_glove, load_hand
 from handmodel.glove import hand_document
 
@@ -215,6 +216,7 @@ def track_take(
     keypoints21: bool = False,
     subject: Subject | None = None,
     subject_path: str | Path | None = None,
+    two_stage: bool = True,
 ) -> TrackSummary:
     """Track every frame of ``take`` into ``out_dir``.
 
@@ -251,6 +253,9 @@ def track_take(
     keypoints21 : bool
         Also write each pose as MediaPipe's / OpenPose's 21 hand keypoints
         (``keypoints21_m`` in ``poses.jsonl`` and ``poses.npz``; :mod:`dotglove.keypoints`).
+    two_stage : bool
+        Read and extract frame n+1 in a second thread while frame n is identified and
+        fitted (:mod:`dotglove.stages`); False runs everything in this thread.
     """
     if subject is not None:
         if hand is not None or glove is not None:
@@ -285,6 +290,7 @@ def track_take(
             keypoints21,
             subject,
             subject_path,
+            two_stage,
         )
     return summary
 
@@ -304,6 +310,7 @@ def _track_locked(
     keypoints21: bool,
     subject: Subject | None,
     subject_path: str | Path | None,
+    two_stage: bool,
 ) -> TrackSummary:
     poses_path = out / "poses.jsonl"
     if poses_path.exists() and not resume and not overwrite:
@@ -331,19 +338,20 @@ def _track_locked(
         bar = tqdm(
             total=take.n_frames, initial=start, desc="track", unit="frame", disable=not progress
         )
-        with stop_on_signals() as flag:
+        frames = Prefetch(pipeline, take.frame, take.fps, take.n_frames, two_stage)
+        with stop_on_signals() as flag, frames:
             for i in range(start, take.n_frames):
                 t_s = i / take.fps
+                t0 = time.perf_counter()  # with the wait for stage 1 (two_stage)
                 try:
-                    left, right = take.frame(i)
+                    left, right, extracted = frames.get(i)
                 except TakeError as exc:
                     result = pipeline.skip(
                         frame=i, time_s=t_s, status="unreadable", message=str(exc)
                     )
                     left = right = None
                 else:
-                    t0 = time.perf_counter()
-                    result = pipeline.process(left, right, frame=i, time_s=t_s)
+                    result = pipeline.process_extracted(extracted, frame=i, time_s=t_s)
                     summary.pipeline_s += time.perf_counter() - t0
                     summary.processed += 1
                     for s in STAGES:

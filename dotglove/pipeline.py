@@ -91,6 +91,10 @@ class PipelineOptions:
     extract, stereo : optional
         Extraction and stereo parameters (identify's defaults when None).
     fit : FitOptions
+        The fit stops on a step below 0.1 mm / 0.1 mrad (``step_tol`` 1e-4; FitOptions'
+        own default is 1e-5): measured on the tuning seeds (fist, random, grasp, seed 0,
+        60 frames each), 7.2 → 5.9 iterations a frame, merged labels and fingertip
+        errors unchanged (precision 99.06 %, median 0.774 mm, p95 11.96 mm either way).
     tracker : TrackerOptions
     use_kalman : bool
         Track with the Kalman prior; False fits every frame on its own (then ``tracking``
@@ -143,7 +147,7 @@ class PipelineOptions:
     identify: IdentifyParams = field(default_factory=IdentifyParams.recommended)
     extract: ExtractParams | None = None
     stereo: StereoParams | None = None
-    fit: FitOptions = field(default_factory=FitOptions)
+    fit: FitOptions = field(default_factory=lambda: FitOptions(step_tol=1e-4))
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
     use_kalman: bool = True
     tracking: TrackingParams | None = field(default_factory=TrackingParams)

@@ -229,6 +229,7 @@ def _end_to_end(
     progress: bool,
 ) -> tuple[list[ConditionResult], dict[str, float | None]]:
     """eq. (1), eq. (2) and tracking-by-fitting from the images, each fitted both ways."""
+    from dotglove.focus import FocusOptions
     from dotglove.pipeline import Pipeline, PipelineOptions
     from fitting.tracking import TrackingParams
     from identify import IdentifyParams
@@ -238,8 +239,12 @@ def _end_to_end(
         take.rig,
         hand=hand,
         glove=glove,
+        # eq. (2) on every dot every frame: its labels are also the study's eq. (2) alone
         options=PipelineOptions(
-            identify=IdentifyParams.recommended(), tracking=TrackingParams(), fit=opts
+            identify=IdentifyParams.recommended(),
+            tracking=TrackingParams(),
+            fit=opts,
+            focus=FocusOptions(identify_subset=False),
         ),
     )
     eq1 = Pipeline(
