@@ -152,6 +152,56 @@ def hand_boxes(
     return tuple(out)
 
 
+class Focus:
+    """The schedule of one tracked stream: which frames are searched whole, which dots
+    identified. Holds the counters; :class:`dotglove.pipeline.Pipeline` owns one.
+
+    Parameters
+    ----------
+    options : FocusOptions
+    cameras : tuple of (K, dist, R, t)
+        As for :func:`hand_boxes`.
+    image_size : (width, height) [px]
+    """
+
+    def __init__(
+        self,
+        options: FocusOptions,
+        cameras: tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], ...],
+        image_size: tuple[int, int],
+    ) -> None:
+        self.options = options
+        self.cameras = cameras
+        self.image_size = image_size
+        self.since_full = 0  # frames since the images were last searched whole
+        self.frames = 0  # frames identified
+
+    def regions(self, pred: PredictedDots | None, tracked: bool) -> tuple[Box | None, Box | None]:
+        """The boxes to search in the next frame (None, None: the whole images).
+
+        ``pred``: the glove dots predicted for that frame; ``tracked``: the last frame
+        had an ``ok`` fit. Call once per frame, in order.
+        """
+        o = self.options
+        boxes: tuple[Box | None, ...] = (None, None)
+        if o.roi and tracked and pred is not None and self.since_full + 1 < o.full_every:
+            boxes = hand_boxes(pred, self.cameras, self.image_size, o)
+        whole = boxes[0] is None or boxes[1] is None
+        self.since_full = 0 if whole else self.since_full + 1
+        return (None, None) if whole else (boxes[0], boxes[1])
+
+    def nodes(self, explained: np.ndarray | None) -> np.ndarray | None:
+        """The dots eq. (2) should score this frame (None: all); counts the frame.
+
+        ``explained`` (N,) bool: the dots the prediction labels (None: no prediction).
+        """
+        frame, self.frames = self.frames, self.frames + 1
+        o = self.options
+        if explained is None or not o.identify_subset or frame % o.identify_full_every == 0:
+            return None
+        return identify_nodes(explained, frame, o.sample_every)
+
+
 def identify_nodes(explained: np.ndarray, frame: int, every: int) -> np.ndarray:
     """(N,) the detections to identify: all unexplained ones and a rotating sample.
 
@@ -164,4 +214,4 @@ def identify_nodes(explained: np.ndarray, frame: int, every: int) -> np.ndarray:
     return ~explained | (rank % every == frame % every)
 
 
-__all__ = ["FocusOptions", "hand_boxes", "identify_nodes"]
+__all__ = ["Focus", "FocusOptions", "hand_boxes", "identify_nodes"]

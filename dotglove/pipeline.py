@@ -17,7 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from dotglove.desync import DelayCompensation, DesyncOptions
-from dotglove.focus import Box, FocusOptions, hand_boxes, identify_nodes
+from dotglove.focus import Box, Focus, FocusOptions
 from dotglove.formats import PoseRecord
 from fitting import FitOptions, FitResult
 from fitting.digits import LINK_DIGIT, DigitOptions, DigitReport, digit_reports
@@ -91,10 +91,9 @@ class PipelineOptions:
     extract, stereo : optional
         Extraction and stereo parameters (identify's defaults when None).
     fit : FitOptions
-        The fit stops on a step below 0.1 mm / 0.1 mrad (``step_tol`` 1e-4; FitOptions'
-        own default is 1e-5): measured on the tuning seeds (fist, random, grasp, seed 0,
-        60 frames each), 7.2 → 5.9 iterations a frame, merged labels and fingertip
-        errors unchanged (precision 99.06 %, median 0.774 mm, p95 11.96 mm either way).
+        Stops on a step below 0.1 mm / 0.1 mrad (``step_tol`` 1e-4, FitOptions' 1e-5): on
+        tuning seed 0 (fist, random, grasp), 7.2 → 5.9 iterations a frame, labels and
+        fingertip errors the same (99.06 %, median 0.774 mm, p95 11.96 mm either way).
     tracker : TrackerOptions
     use_kalman : bool
         Track with the Kalman prior; False fits every frame on its own (then ``tracking``
@@ -141,7 +140,7 @@ class PipelineOptions:
         Once tracked, extract inside the predicted hand's boxes and identify only what
         the prediction does not explain, plus a sample (:mod:`dotglove.focus`).
     extract_threads : {1, 2}
-        2 extracts the right image in a second thread while the left one is extracted.
+        2: the right image is extracted in a second thread beside the left one.
     """
 
     identify: IdentifyParams = field(default_factory=IdentifyParams.recommended)
@@ -381,21 +380,14 @@ class Pipeline:
             self.desync = DelayCompensation(rig, self.hand, self.glove, self.options.desync)
             if self._stereo is None:
                 self._stereo = StereoParams(epipolar_band_px=self.options.desync.epipolar_band_px)
-        self._cameras = (
-            (
-                np.asarray(rig.K_left, float),
-                np.asarray(rig.dist_left, float),
-                np.eye(3),
-                np.zeros(3),
-            ),
-            (np.asarray(rig.K_right, float), np.asarray(rig.dist_right, float), R, T),
-        )
+        K_l, K_r = np.asarray(rig.K_left, float), np.asarray(rig.K_right, float)
+        d_l, d_r = np.asarray(rig.dist_left, float), np.asarray(rig.dist_right, float)
+        cameras = ((K_l, d_l, np.eye(3), np.zeros(3)), (K_r, d_r, R, T))
+        self.focus = Focus(self.options.focus, cameras, tuple(rig.image_size))
         self._executor: ThreadPoolExecutor | None = None
         if self.options.extract_threads == 2:
             self._executor = ThreadPoolExecutor(1, thread_name_prefix="dotglove-extract")
-        self._since_full = 0  # frames since the images were last searched whole
         self._last_ok = False
-        self._frames_seen = 0
 
     @property
     def right_delay_s(self) -> float:
@@ -418,14 +410,12 @@ class Pipeline:
         self._last_ok = False
 
     def _dt(self, time_s: float) -> float:
-        last = self._last_time
-        dt = self.frame_interval_s if last is None else max(time_s - last, 1e-3)
+        dt = self._next_dt(time_s)
         self._last_time = time_s
         return dt
 
     def _next_dt(self, time_s: float) -> float:
-        """The time step to a frame at ``time_s`` [s], without moving the clock."""
-        last = self._last_time
+        last = self._last_time  # the step to a frame at time_s, the clock left alone
         return self.frame_interval_s if last is None else max(time_s - last, 1e-3)
 
     def _prediction(self, dt: float) -> tuple[np.ndarray, np.ndarray, PredictedDots] | None:
@@ -441,26 +431,11 @@ class Pipeline:
     def regions(
         self, time_s: float, prediction: tuple | None = None
     ) -> tuple[Box | None, Box | None]:
-        """The image boxes to search for a frame at ``time_s`` [s] (None: whole image).
-
-        Call once per frame, in order: it also counts the frames since the last whole
-        search (``FocusOptions.full_every``). For a frame after the next one (a two-stage
-        pipeline extracts ahead) the prediction simply reaches further.
-        """
-        focus = self.options.focus
-        if prediction is None and focus.roi and self._last_ok:
+        """Boxes to search in a frame at ``time_s`` [s] (None: whole); once per frame, in
+        order (:meth:`Focus.regions`), perhaps two frames ahead (a two-stage pipeline)."""
+        if prediction is None and self.options.focus.roi and self._last_ok:
             prediction = self._prediction(self._next_dt(time_s))
-        boxes: tuple[Box | None, Box | None] = (None, None)
-        if (
-            focus.roi
-            and self._last_ok
-            and prediction is not None
-            and self._since_full + 1 < focus.full_every
-        ):
-            boxes = hand_boxes(prediction[2], self._cameras, self.rig.image_size, focus)
-        whole = boxes[0] is None or boxes[1] is None
-        self._since_full = 0 if whole else self._since_full + 1
-        return (None, None) if whole else boxes
+        return self.focus.regions(prediction and prediction[2], self._last_ok)
 
     def extract(
         self,
@@ -468,20 +443,11 @@ class Pipeline:
         right_bgr: np.ndarray,
         rois: tuple[Box | None, Box | None] = (None, None),
     ) -> ExtractedPair | str:
-        """Stage 1: the dots of both images (in ``rois``); the error message on bad input.
-
-        Touches no state of the pipeline, so it can run in another thread while
-        :meth:`process_extracted` works on the previous frame.
-        """
+        """Stage 1: both images' dots (in ``rois``), or the error message; touches no
+        state, so it may run in another thread while the previous frame is processed."""
+        ex, opts = self._executor, self.options.extract
         try:
-            return extract_pair(
-                left_bgr,
-                right_bgr,
-                self.rig,
-                self.options.extract,
-                rois=rois,
-                executor=self._executor,
-            )
+            return extract_pair(left_bgr, right_bgr, self.rig, opts, rois=rois, executor=ex)
         except IdentifyError as exc:
             return str(exc)
 
@@ -511,12 +477,9 @@ class Pipeline:
         prediction: tuple | None = None,
         lead_ms: float = 0.0,
     ) -> FrameResult:
-        """Stage 2: stereo, identification, tracking and fit of an extracted pair.
-
-        ``extracted`` is what :meth:`extract` returned (an error message gives status
-        ``error``); ``prediction`` may pass this frame's prediction when already made,
-        and ``lead_ms`` the time that took [ms] (counted as tracking).
-        """
+        """Stage 2: stereo, identification, tracking and fit of what :meth:`extract` gave
+        (a message gives status ``error``); ``prediction``: this frame's, if made already,
+        in ``lead_ms`` [ms] (counted as tracking)."""
         if isinstance(extracted, str):
             return self.skip(frame=frame, time_s=time_s, status="error", message=extracted)
         t0 = time.perf_counter() - (extracted.ms + lead_ms) / 1e3
@@ -524,13 +487,12 @@ class Pipeline:
         if prediction is None:
             prediction = self._prediction(dt)
         params = self.options.tracking
-        focus = self.options.focus
         track: dict[str, object] = {"ms": 0.0}
 
         def select(dots: Dots3D) -> np.ndarray | None:
             # tracking-by-fitting's labels first: eq. (2) then runs where they are missing
             if prediction is None or params is None:
-                return None
+                return self.focus.nodes(None)
             ts = time.perf_counter()
             dots_pred = prediction[2]
             seen = facing_cameras(dots_pred, self._camera_centres)
@@ -538,11 +500,8 @@ class Pipeline:
                 dots.xyz_cam_m, dots.hue_deg, dots_pred, self.glove.hue_deg, seen, params
             )
             track["index"] = index
-            nodes = None
-            if focus.identify_subset and self._frames_seen % focus.identify_full_every:
-                nodes = identify_nodes(index >= 0, self._frames_seen, focus.sample_every)
             track["ms"] = (time.perf_counter() - ts) * 1e3
-            return nodes
+            return self.focus.nodes(index >= 0)
 
         shift = None
         if self.desync is not None and self.options.use_kalman:
@@ -562,7 +521,6 @@ class Pipeline:
             )
         except IdentifyError as exc:
             return self.skip(frame=frame, time_s=time_s, status="error", message=str(exc))
-        self._frames_seen += 1
         dots, labels, ms = found.dots, found.labels, dict(found.ms)
         ms["identify"] -= track["ms"]
         identified = found.identified
@@ -570,8 +528,7 @@ class Pipeline:
         self._dt(time_s)
         merged = self._merge(dots, labels, prediction, track.get("index"))
         if merged.lost and not identified.all():
-            # The votes (or the tracked share) say the track is wrong: the restart needs
-            # every dot's from-scratch label.
+            # the track looks wrong: a restart needs every dot's from-scratch label
             labels = identify(found.graph, self.model, self.options.identify)
             identified = np.ones(len(dots), dtype=bool)
             merged = self._merge(dots, labels, prediction, track.get("index"))
