@@ -1,10 +1,26 @@
 """End-to-end benchmark: rendered stereo takes → extraction → stereo → identification → fit.
 
-Runs on one core (it pins itself to CPU 0). For each motion and each TEST seed
-(``benchmarks/seeds.py``: no setting was tuned on them) it renders a take with ``synth``
-(rendering and disk are not timed), tracks it twice with the full pipeline —
-tracking-by-fitting merged with eq. (2) labels, and eq. (2) from scratch alone — and
-scores both against the truth.
+Runs on one core (it pins itself to the lowest allowed CPU) unless a configuration says
+otherwise. For each motion and each TEST seed (``benchmarks/seeds.py``: no setting was
+tuned on them) it renders a take with ``synth`` (rendering and disk are not timed; the
+frames are decoded before the timed loop, and scoring comes after it) and tracks it:
+
+* ``640x480``: the full pipeline on the default rig, one core — the accuracy figures and
+  ``fps``, ``ms_per_stage``, ``ms_per_frame_p99``;
+* from scratch (eq. (2) + WTA alone, no tracking): ``eq2_wta`` and the from-scratch pose
+  (``--no-scratch`` skips it);
+* ``1280x720``: the same motions rendered by a 720p rig (``StereoRig.default((1280,
+  720))``: the default's vertical field of view at 1.5× the focal length), one core:
+  ``fps_1280x720``, ``ms_per_stage_1280x720``, ``ms_per_frame_p99_1280x720``;
+* ``two_cores``: the default rig on two cores, frame n+1 read and extracted in a second
+  thread while frame n is processed (:class:`dotglove.stages.Prefetch`): ``fps_two_cores``
+  and its ``ms_per_stage_two_cores`` (stage 1's ``extract`` runs beside the others) and
+  ``ms_per_frame_p99_two_cores``.
+
+``cpu_time`` holds, per configuration, the process CPU time per frame (mean and p99,
+all threads) beside the wall-clock figures, and the work done (``pixel_share``: image
+pixels searched; ``identified_share``: dots scored by eq. (2); ``fit_iterations``):
+figures that a loaded machine inflates less than wall time.
 
 Denominators, named (the README quotes these):
 
@@ -22,14 +38,14 @@ Denominators, named (the README quotes these):
   flagged positives / flagged; ``tip_mm_p95_tracked`` = fingertip p95 over digits
   reported ``tracked``.
 
-Last line: one JSON object with ``fps``, ``ms_per_stage``, ``ms_per_frame_p99``, and,
+Last line: one JSON object with the speed keys above, ``cpu_time``, and,
 overall and per motion, ``merged`` / ``tracking`` / ``eq2_wta`` label scores,
 ``funnel``, ``fingertips``, ``digits``, ``tip_mm_median``, ``tip_mm_p95``,
 ``tip_mm_p95_tracked``, ``joint_deg_median``, ``joint_deg_p95``, ``ok_share`` and the
 from-scratch pose.
 
 Usage: ``python benchmarks/pipeline_bench.py [--frames 60] [--motions a,b,...]
-[--seeds 101,102,103]``
+[--seeds 101,102,103] [--configs 640x480,1280x720,two_cores] [--no-scratch]``
 """
 
 from __future__ import annotations
@@ -120,7 +136,8 @@ def _detected(uv_px: np.ndarray, truth_uv: np.ndarray) -> np.ndarray:
 
 
 def track(take, hand, glove, options, two_stage: bool = False):
-    """Track one take; return its results, per-frame wall and CPU times [ms].
+    """Track one take; return its results, per-frame wall times and (process CPU, this
+    thread's CPU) times [ms].
 
     Nothing but the pipeline runs inside the timed loop (scoring comes after it, so that
     it cannot overlap a second thread's work). ``two_stage``: frame n+1 is extracted in
@@ -128,10 +145,10 @@ def track(take, hand, glove, options, two_stage: bool = False):
     """
     pipeline = Pipeline(take.rig, hand=hand, glove=glove, options=options, fps=take.fps)
     frames = [take.frame(i) for i in range(take.n_frames)]  # decoded before timing
-    results, wall, cpu = [], [], []
+    results, wall, cpu, main = [], [], [], []
     with Prefetch(pipeline, frames.__getitem__, take.fps, take.n_frames, two_stage) as pre:
         for i in range(take.n_frames):
-            t0, c0 = time.perf_counter(), time.process_time()
+            t0, c0, m0 = time.perf_counter(), time.process_time(), time.thread_time()
             if two_stage:
                 _, _, extracted = pre.get(i)
                 res = pipeline.process_extracted(extracted, frame=i, time_s=i / take.fps)
@@ -140,9 +157,10 @@ def track(take, hand, glove, options, two_stage: bool = False):
                 res = pipeline.process(left, right, frame=i, time_s=i / take.fps)
             wall.append((time.perf_counter() - t0) * 1e3)
             cpu.append((time.process_time() - c0) * 1e3)
+            main.append((time.thread_time() - m0) * 1e3)
             results.append(res)
     pipeline.close()
-    return results, wall, cpu
+    return results, wall, (cpu, main)
 
 
 def score(take, hand, glove, results, tally: Tally, keys: dict[str, str]) -> None:
@@ -200,6 +218,7 @@ class Timing:
 
     wall: list[float] = field(default_factory=list)
     cpu: list[float] = field(default_factory=list)
+    main: list[float] = field(default_factory=list)
     stages: dict[str, list[float]] = field(default_factory=lambda: {s: [] for s in STAGES})
     pixels: list[float] = field(default_factory=list)
     identified: list[float] = field(default_factory=list)
@@ -207,7 +226,8 @@ class Timing:
 
     def add(self, results, wall, cpu, image_size) -> None:
         self.wall += wall
-        self.cpu += cpu
+        self.cpu += cpu[0]
+        self.main += cpu[1]
         area = image_size[0] * image_size[1]
         for res in results:
             for s in STAGES:
@@ -236,6 +256,13 @@ class Timing:
             "ms_per_stage": {s: round(float(np.median(v)), 2) for s, v in self.stages.items() if v},
             "cpu_ms_per_frame": round(float(np.mean(cpu)), 2),
             "cpu_ms_per_frame_p99": round(float(np.percentile(cpu, 99)), 2),
+            # the main thread's share; the rest ran in other threads (stage 1, right image)
+            "cpu_ms_per_frame_main_thread": round(float(np.mean(self.main)), 2),
+            # a two-stage pipeline keeps up with its busier thread: the frame rate two
+            # idle cores would give, GIL contention aside
+            "cpu_bound_fps": round(
+                1e3 / max(float(np.mean(self.main)), float(np.mean(cpu) - np.mean(self.main))), 1
+            ),
             "work": {
                 "pixel_share": round(float(np.mean(self.pixels)), 3),
                 "identified_share": round(float(np.mean(self.identified)), 3)

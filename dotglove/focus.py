@@ -18,12 +18,13 @@ hand is and which glove dot most detections are (tracking-by-fitting), so:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from fitting.tracking import PredictedDots
+from fitting.tracking import PredictedDots, predict_dots
 from handmodel import DotGloveError
 
 Box = tuple[int, int, int, int]
@@ -176,19 +177,31 @@ class Focus:
         self.since_full = 0  # frames since the images were last searched whole
         self.frames = 0  # frames identified
 
-    def regions(self, pred: PredictedDots | None, tracked: bool) -> tuple[Box | None, Box | None]:
-        """The boxes to search in the next frame (None, None: the whole images).
-
-        ``pred``: the glove dots predicted for that frame; ``tracked``: the last frame
-        had an ``ok`` fit. Call once per frame, in order.
-        """
+    def wants_boxes(self, tracked: bool) -> bool:
+        """Whether the next frame may be searched in boxes (counts it; once per frame)."""
         o = self.options
-        boxes: tuple[Box | None, ...] = (None, None)
-        if o.roi and tracked and pred is not None and self.since_full + 1 < o.full_every:
-            boxes = hand_boxes(pred, self.cameras, self.image_size, o)
-        whole = boxes[0] is None or boxes[1] is None
-        self.since_full = 0 if whole else self.since_full + 1
-        return (None, None) if whole else (boxes[0], boxes[1])
+        use = o.roi and tracked and self.since_full + 1 < o.full_every
+        self.since_full = self.since_full + 1 if use else 0
+        return use
+
+    def boxes(self, pred: PredictedDots | None) -> tuple[Box | None, Box | None]:
+        """Both images' boxes around ``pred`` ((None, None) unless both are usable)."""
+        if pred is None:
+            return (None, None)
+        b = hand_boxes(pred, self.cameras, self.image_size, self.options)
+        return (None, None) if b[0] is None or b[1] is None else (b[0], b[1])
+
+    def boxes_job(
+        self, peek, dt: float, hand, glove
+    ) -> Callable[[], tuple[Box | None, Box | None]]:
+        """:meth:`boxes` as a job for another thread: ``peek`` is a frozen prediction
+        (:meth:`fitting.tracker.HandTracker.frozen_peek`), ``dt`` [s] how far ahead."""
+
+        def job() -> tuple[Box | None, Box | None]:
+            pred = peek(dt)
+            return self.boxes(None if pred is None else predict_dots(hand, glove, *pred))
+
+        return job
 
     def nodes(self, explained: np.ndarray | None) -> np.ndarray | None:
         """The dots eq. (2) should score this frame (None: all); counts the frame.

@@ -7,6 +7,7 @@ not be read is passed to :meth:`Pipeline.skip`, which predicts through it.
 
 from __future__ import annotations
 
+import copy
 import logging
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -56,6 +57,7 @@ from identify import (
     extract_pair,
     identify,
     identify_stereo_pair,
+    locate_pair,
 )
 
 log = logging.getLogger(__name__)
@@ -226,8 +228,7 @@ class FrameResult:
     rois : (box or None, box or None)
         The region ``(x0, y0, x1, y1)`` [px] each image was searched in (None: whole).
     identified : (N,) bool
-        The dots eq. (2) scored this frame (all, or those the prediction did not explain
-        and a sample, :mod:`dotglove.focus`).
+        The dots eq. (2) scored (all, or a subset: :mod:`dotglove.focus`).
     """
 
     frame: int
@@ -420,36 +421,42 @@ class Pipeline:
 
     def _prediction(self, dt: float) -> tuple[np.ndarray, np.ndarray, PredictedDots] | None:
         """(q, tangent covariance, glove dots) predicted ``dt`` [s] ahead; None untracked."""
-        if self.options.tracking is None or not self.options.use_kalman:
-            return None
-        pred = self.tracker.peek(dt)
-        if pred is None:
-            return None
-        q_pred, cov = pred
-        return q_pred, cov, predict_dots(self.hand, self.glove, q_pred, cov)
+        tracked = self.options.tracking is not None and self.options.use_kalman
+        pred = self.tracker.peek(dt) if tracked else None
+        return None if pred is None else (*pred, predict_dots(self.hand, self.glove, *pred))
 
-    def regions(
-        self, time_s: float, prediction: tuple | None = None
-    ) -> tuple[Box | None, Box | None]:
-        """Boxes to search in a frame at ``time_s`` [s] (None: whole); once per frame, in
-        order (:meth:`Focus.regions`), perhaps two frames ahead (a two-stage pipeline)."""
-        if prediction is None and self.options.focus.roi and self._last_ok:
-            prediction = self._prediction(self._next_dt(time_s))
-        return self.focus.regions(prediction and prediction[2], self._last_ok)
+    def regions(self, time_s: float, prediction: tuple | None = None, ahead: bool = False):
+        """Boxes to search in a frame at ``time_s`` [s] ((None, None): whole); once per
+        frame, in order. ``ahead`` (a two-stage pipeline, two frames ahead) returns a job
+        that computes them on a copy of the track, for stage 1's thread."""
+        o = self.options
+        if not self.focus.wants_boxes(self._last_ok and o.use_kalman and o.tracking is not None):
+            return (lambda: (None, None)) if ahead else (None, None)
+        if prediction is not None and not ahead:
+            return self.focus.boxes(prediction[2])
+        peek, dt = self.tracker.frozen_peek(), self._next_dt(time_s)
+        job = self.focus.boxes_job(peek, dt, self.hand, self.glove)
+        return job if ahead else job()
 
     def extract(
-        self,
-        left_bgr: np.ndarray,
-        right_bgr: np.ndarray,
-        rois: tuple[Box | None, Box | None] = (None, None),
+        self, left_bgr: np.ndarray, right_bgr: np.ndarray, rois=(None, None), hues=False
     ) -> ExtractedPair | str:
-        """Stage 1: both images' dots (in ``rois``), or the error message; touches no
-        state, so it may run in another thread while the previous frame is processed."""
-        ex, opts = self._executor, self.options.extract
+        """Stage 1: both images' dots (in ``rois``), or the error message; with ``hues``
+        (:meth:`hue_snapshot`) also §3 (:func:`identify.locate_pair`), unless the delay
+        compensation needs the track's right shift there. Touches no state, so it may
+        run in another thread while the previous frame is processed."""
+        o, ex = self.options, self._executor
         try:
-            return extract_pair(left_bgr, right_bgr, self.rig, opts, rois=rois, executor=ex)
+            pair = extract_pair(left_bgr, right_bgr, self.rig, o.extract, rois=rois, executor=ex)
+            if hues is False or self.desync is not None:
+                return pair
+            return locate_pair(pair, self.rig, o.identify.d_th_m, self._stereo, hues)
         except IdentifyError as exc:
             return str(exc)
+
+    def hue_snapshot(self) -> HueClasses | None:
+        """The learned hue classes as they stand (a copy), for :meth:`extract` ahead."""
+        return copy.deepcopy(self.hues) if self.options.learn_hues else None
 
     def process(
         self, left_bgr: np.ndarray, right_bgr: np.ndarray, *, frame: int, time_s: float
@@ -661,13 +668,7 @@ class Pipeline:
             return None
         return self.hand.tip_positions(fit.q)
 
-    def _merge(
-        self,
-        dots: Dots3D,
-        labels: Labels,
-        prediction: tuple | None,
-        index: np.ndarray | None,
-    ) -> MergedLabels:
+    def _merge(self, dots: Dots3D, labels: Labels, prediction, index) -> MergedLabels:
         """Tracking-by-fitting labels (``index`` into the glove) merged with from scratch."""
         params = self.options.tracking
         if prediction is None or params is None or index is None:

@@ -1,12 +1,13 @@
 """A two-stage pipeline for recorded takes: frame n+1 is read and extracted in a second
 thread while frame n is identified and fitted.
 
-Stage 1 (:meth:`Pipeline.extract`: reading, white balance, HSV, dot regions) is OpenCV
-and compiled kernels that release the GIL; stage 2 (:meth:`Pipeline.process_extracted`:
-stereo, graph, eq. (2), tracking, fit) runs in the caller's thread. The results are those
-of the one-thread pipeline except that frame n+1's search boxes come from the track as it
-stood before frame n (the prediction reaches two frames ahead, so the boxes are a little
-larger).
+Stage 1 (:meth:`Pipeline.extract`: reading, white balance, HSV, dot regions, stereo
+matching, triangulation, the data graph) is mostly OpenCV and compiled kernels that
+release the GIL; stage 2 (:meth:`Pipeline.process_extracted`: eq. (2), tracking, fit)
+runs in the caller's thread. The results are those of the one-thread pipeline except
+that frame n+1 is searched in boxes predicted from the track as it stood before frame n
+(two frames ahead, so a little larger) and its hues are mapped by the hue classes
+learned up to frame n-1 (:class:`identify.HueClasses`; one frame older).
 """
 
 from __future__ import annotations
@@ -53,9 +54,10 @@ class Prefetch:
         )
         self._pending: tuple[int, Future] | None = None
 
-    def _stage1(self, i: int, rois: tuple) -> tuple:
+    def _stage1(self, i: int, rois: object, hues: object = False) -> tuple:
         left, right = self.read(i)  # an exception travels with the future
-        return left, right, self.pipeline.extract(left, right, rois)
+        rois = rois() if callable(rois) else rois
+        return left, right, self.pipeline.extract(left, right, rois, hues)
 
     def get(self, i: int) -> tuple[np.ndarray, np.ndarray, ExtractedPair | str]:
         """Frame ``i``'s images and extracted dots (for :meth:`Pipeline.process_extracted`).
@@ -74,9 +76,11 @@ class Prefetch:
                 job.set_exception(exc)
         self._pending = None
         if self._pool is not None and i + 1 < self.n_frames:
-            # the track still stands before frame i: its prediction reaches two frames
-            rois = self.pipeline.regions((i + 1) / self.fps)
-            self._pending = (i + 1, self._pool.submit(self._stage1, i + 1, rois))
+            # the track still stands before frame i: its prediction reaches two frames,
+            # and the hue classes learned up to frame i - 1 map frame i + 1's hues
+            rois = self.pipeline.regions((i + 1) / self.fps, ahead=True)  # run there
+            hues = self.pipeline.hue_snapshot()
+            self._pending = (i + 1, self._pool.submit(self._stage1, i + 1, rois, hues))
         return job.result()
 
     def close(self) -> None:

@@ -39,8 +39,11 @@ stays at the upper edge of that optimum.
 
 from __future__ import annotations
 
+import copy
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
+from types import SimpleNamespace
 
 import numpy as np
 import pinocchio as pin
@@ -216,6 +219,14 @@ class HandTracker:
         q = self.hand.clamp(pin.integrate(self.hand.model, self._q_ref, x[:_NV, 0]))
         P_pos = P[:_NV, :_NV]
         return q, 0.5 * (P_pos + P_pos.T)
+
+    def frozen_peek(self) -> Callable[[float], tuple[np.ndarray, np.ndarray] | None]:
+        """:meth:`peek` on a copy of the state as it stands now: another thread may call
+        it while this tracker moves on (a two-stage pipeline predicts a frame ahead)."""
+        twin = copy.copy(self)  # the model and options are shared, read only
+        twin._q_ref = None if self._q_ref is None else self._q_ref.copy()
+        twin._kf = SimpleNamespace(x=self._kf.x.copy(), P=self._kf.P.copy())  # what peek reads
+        return twin.peek
 
     def step(self, model_ids: np.ndarray, xyz_cam_m: np.ndarray, dt: float) -> FitResult:
         """Process one frame.

@@ -21,6 +21,7 @@ from .pipeline import (
     StereoIdentification,
     extract_pair,
     identify_stereo_pair,
+    locate_pair,
 )
 from .stereo import Dots3D, StereoParams, match_stereo, triangulate
 
@@ -47,6 +48,7 @@ __all__ = [
     "hue_distance_deg",
     "identify",
     "identify_stereo_pair",
+    "locate_pair",
     "match_stereo",
     "triangulate",
     "white_balance_gains",

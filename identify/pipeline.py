@@ -23,6 +23,7 @@ __all__ = [
     "StereoIdentification",
     "extract_pair",
     "identify_stereo_pair",
+    "locate_pair",
 ]
 
 Box = tuple[int, int, int, int]
@@ -75,12 +76,24 @@ class ExtractedPair:
         Wall time of the extraction [ms].
     rois : ((x0, y0, x1, y1) or None, same)
         The region each image was searched in [px] (None: the whole image).
+    dots, graph : Dots3D, DataGraph, optional
+        Set by :func:`locate_pair` (§3), with ``ms_located`` its times [ms] (``stereo``,
+        ``graph``).
     """
 
     left: Dots2D
     right: Dots2D
     ms: float
     rois: tuple[Box | None, Box | None] = (None, None)
+    dots: Dots3D | None = None
+    graph: DataGraph | None = None
+    ms_located: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def located(self) -> bool:
+        """Whether §3 ran too (:func:`locate_pair`): ``dots`` and ``graph`` are set and
+        ``left``/``right`` hold the hues on the printed scale."""
+        return self.dots is not None and self.graph is not None
 
 
 def extract_pair(
@@ -131,6 +144,42 @@ def extract_pair(
     return ExtractedPair(left, right, (time.perf_counter() - t0) * 1e3, tuple(rois))
 
 
+def locate_pair(
+    extracted: ExtractedPair,
+    cams: StereoCameras,
+    d_th_m: float,
+    stereo_params: StereoParams | None = None,
+    hue_classes: HueClasses | None = None,
+    *,
+    right_shift: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> ExtractedPair:
+    """§3 on an extracted pair: hues onto the printed scale, stereo matching,
+    triangulation and the data graph (``d_th_m`` [m]); the pair with ``dots``/``graph``.
+
+    Needs no model and no state but ``hue_classes`` (read only), so that a second
+    thread can run it ahead of identification. ``right_shift``: as in
+    :func:`identify_stereo_pair`.
+    """
+    t0 = time.perf_counter()
+    cam = check_cameras(cams)
+    left, right = extracted.left, extracted.right
+    if hue_classes is not None:
+        left = replace(left, hue_deg=hue_classes.to_printed(left.hue_deg))
+        right = replace(right, hue_deg=hue_classes.to_printed(right.hue_deg))
+    t1 = time.perf_counter()
+    if right_shift is None:
+        dots = match_stereo(left, right, cam, stereo_params)
+    else:
+        shifted = replace(right, uv_px=right.uv_px - right_shift(right.uv_px))
+        dots = match_stereo(left, shifted, cam, stereo_params)
+        dots = replace(dots, uv_right_px=right.uv_px[dots.index_right])
+    t2 = time.perf_counter()
+    graph = build_data_graph(dots, d_th_m, (left.glove_mask, right.glove_mask))
+    t3 = time.perf_counter()
+    ms = {"hues": (t1 - t0) * 1e3, "stereo": (t2 - t1) * 1e3, "graph": (t3 - t2) * 1e3}
+    return replace(extracted, left=left, right=right, dots=dots, graph=graph, ms_located=ms)
+
+
 def identify_stereo_pair(
     left_bgr: np.ndarray,
     right_bgr: np.ndarray,
@@ -168,7 +217,8 @@ def identify_stereo_pair(
     extracted : ExtractedPair, optional
         The pair's dots, already extracted (:func:`extract_pair`, e.g. in another thread
         while the previous pair was identified): §2 is skipped and its time is taken
-        from there.
+        from there; also §3 when it is located (:func:`locate_pair`, whose hue classes
+        and right shift then apply instead of ``hue_classes`` and ``right_shift``).
     select : callable, optional
         Called with the triangulated dots before §5; returns the (N,) bool mask of the
         dots to identify (None: all). The others get no label. The application uses it
@@ -182,32 +232,22 @@ def identify_stereo_pair(
     cam = check_cameras(cams)
     if extracted is None:
         extracted = extract_pair(left_bgr, right_bgr, cam, extract_params)
-    left, right = extracted.left, extracted.right
-    # the extraction's own time counts as if it had just run here
-    t0 = time.perf_counter() - extracted.ms / 1e3
-    if hue_classes is not None:
-        left = replace(left, hue_deg=hue_classes.to_printed(left.hue_deg))
-        right = replace(right, hue_deg=hue_classes.to_printed(right.hue_deg))
-    t1 = time.perf_counter()
-    if right_shift is None:
-        dots = match_stereo(left, right, cam, stereo_params)
-    else:
-        shifted = replace(right, uv_px=right.uv_px - right_shift(right.uv_px))
-        dots = match_stereo(left, shifted, cam, stereo_params)
-        dots = replace(dots, uv_right_px=right.uv_px[dots.index_right])
-    t2 = time.perf_counter()
-    graph = build_data_graph(dots, p.d_th_m, (left.glove_mask, right.glove_mask))
+    if not extracted.located:
+        extracted = locate_pair(
+            extracted, cam, p.d_th_m, stereo_params, hue_classes, right_shift=right_shift
+        )
+    left, right, dots, graph = extracted.left, extracted.right, extracted.dots, extracted.graph
     t3 = time.perf_counter()
     nodes = select(dots) if select is not None else None
     labels = identify(graph, model, p, nodes=nodes)
     t4 = time.perf_counter()
-    ms = 1000.0
+    located = extracted.ms_located
     timings = {
-        "extract": (t1 - t0) * ms,
-        "stereo": (t2 - t1) * ms,
-        "graph": (t3 - t2) * ms,
-        "identify": (t4 - t3) * ms,
-        "total": (t4 - t0) * ms,
+        "extract": extracted.ms + located["hues"],
+        "stereo": located["stereo"],
+        "graph": located["graph"],
+        "identify": (t4 - t3) * 1e3,
+        "total": extracted.ms + sum(located.values()) + (t4 - t3) * 1e3,
     }
     identified = np.ones(len(dots), dtype=bool) if nodes is None else np.asarray(nodes, bool)
     return StereoIdentification(

@@ -177,10 +177,14 @@ def test_two_stage_pipeline_matches_one_thread(take, hand, glove):
 
     one = run(False, 1)
     for two in (run(True, 1), run(True, 2)):
+        # the same dots; hues mapped by classes one frame older, boxes a frame further
         for a, b in zip(one, two, strict=True):
             assert a.status == b.status == "ok"
-            np.testing.assert_allclose(a.dots.xyz_cam_m, b.dots.xyz_cam_m, rtol=0, atol=1e-12)
-            np.testing.assert_allclose(a.q, b.q, atol=1e-9)
+            assert abs(len(a.dots) - len(b.dots)) <= 0.02 * len(a.dots)
+            tips = np.linalg.norm(hand.tip_positions(a.q) - hand.tip_positions(b.q), axis=1)
+            assert tips.max() < 5e-4
+            ids_a, ids_b = a.model_id[a.model_id >= 0], b.model_id[b.model_id >= 0]
+            assert np.isin(ids_a, ids_b).mean() > 0.97
 
 
 def test_prefetch_passes_read_errors_on(take, hand, glove):
