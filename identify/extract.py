@@ -28,6 +28,7 @@ __all__ = ["Dots2D", "ExtractParams", "extract_dots"]
 
 _log = logging.getLogger(__name__)
 _KERNEL3 = np.ones((3, 3), dtype=np.uint8)
+_KERNEL7 = np.ones((7, 7), dtype=np.uint8)
 _KERNEL9 = np.ones((9, 9), dtype=np.uint8)
 # cos / sin of OpenCV's 8-bit hue (degrees / 2), indexed by hue 0..255
 _COS_H = np.cos(np.arange(256) * (np.pi / 90.0))
@@ -478,12 +479,13 @@ def _not_cut_by_silhouette(
     small = np.flatnonzero(area < frac * np.median(area))
     if small.size == 0:
         return keep
+    # a 7×7 window holds a non-glove pixel exactly where the eroded mask is 0 (the
+    # replicated border is the clipped window); one erosion of the box, not n windows
+    eroded = cv2.erode(mask, _KERNEL7, borderType=cv2.BORDER_REPLICATE)
     hh, ww = mask.shape
-    off = np.arange(-3, 4)
-    x = np.clip(np.rint(u[small]).astype(np.int64)[:, None] + off, 0, ww - 1)
-    y = np.clip(np.rint(v[small]).astype(np.int64)[:, None] + off, 0, hh - 1)
-    window = mask[y[:, :, None], x[:, None, :]]  # (n, 7, 7)
-    keep[small[window.min(axis=(1, 2)) == 0]] = False
+    x = np.clip(np.rint(u[small]).astype(np.int64), 0, ww - 1)
+    y = np.clip(np.rint(v[small]).astype(np.int64), 0, hh - 1)
+    keep[small[eroded[y, x] == 0]] = False
     return keep
 
 
