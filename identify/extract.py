@@ -291,14 +291,33 @@ def _check_roi(roi: object, width: int, height: int) -> tuple[int, int, int, int
     return x0, y0, x1, y1
 
 
-def _apply_gains(img: np.ndarray, gains: np.ndarray) -> np.ndarray:
-    """``cv2.multiply(img, gains)`` (rounded, saturated) as a per-channel table look-up.
+def _apply_gains(
+    img: np.ndarray, gains: np.ndarray, p: ExtractParams
+) -> tuple[np.ndarray | None, tuple[int, int]]:
+    """``cv2.multiply(img, gains)`` (rounded, saturated) where it matters, and its origin.
 
-    The table is made by ``cv2.multiply`` itself, so the result is the same byte for
-    byte, for a third of the time on a whole image.
+    A per-channel table look-up made by ``cv2.multiply`` itself (the same bytes), and only
+    inside the box of the pixels that some channel lifts above ``v_min_dot``, padded
+    beyond the reach of :func:`_glove_region`'s boxes: everything later runs inside those
+    (on a 720p image the look-up of the whole image cost 1.5 ms, most of a frame's
+    extraction when the glove fills a tenth of it).
     """
     ramp = np.repeat(np.arange(256, dtype=np.uint8), 3).reshape(1, 256, 3)
-    return cv2.LUT(img, cv2.multiply(ramp, (*gains, 0.0)))
+    table = cv2.multiply(ramp, (*gains, 0.0))
+    # the raw levels each channel maps to at most v_min_dot (the table is monotone)
+    raw_max = int(np.count_nonzero(table[0] <= p.v_min_dot, axis=0).min()) - 1
+    hh, ww = img.shape[:2]
+    if raw_max >= 0:
+        bright = cv2.threshold(img.reshape(hh, ww * 3), raw_max, 255, cv2.THRESH_BINARY)[1]
+        bx, by, bw, bh = cv2.boundingRect(bright)
+        if bw == 0 or bh == 0:
+            return None, (0, 0)  # nothing bright: no glove
+        pad = 4 + 2 * max(p.close_iterations, p.glove_close_iterations)
+        x0, y0 = max(bx // 3 - pad, 0), max(by - pad, 0)
+        x1, y1 = min((bx + bw + 2) // 3 + pad, ww), min(by + bh + pad, hh)
+        img = img[y0:y1, x0:x1]
+        return cv2.LUT(img, table), (x0, y0)
+    return cv2.LUT(img, table), (0, 0)
 
 
 def extract_dots(
@@ -379,13 +398,18 @@ def extract_dots(
             img[(-cy0) % _WB_STRIDE :, (-cx0) % _WB_STRIDE :], stride=_WB_STRIDE
         )
         if np.any(np.abs(gains - 1.0) > 0.01):
-            img = _apply_gains(img, gains)
+            img, (bx, by) = _apply_gains(img, gains, p)
+            if img is None:
+                return _empty_dots(np.zeros((hh, ww), dtype=bool), gains)
+            cx0, cy0 = cx0 + bx, cy0 + by
     dots = _extract_box(img, p, gains)
-    if roi is None:
+    if img.shape[:2] == (hh, ww):
         return dots
     mask = np.zeros((hh, ww), dtype=bool)
     mask[cy0 : cy0 + img.shape[0], cx0 : cx0 + img.shape[1]] = dots.glove_mask
     u, v = dots.uv_px[:, 0] + cx0, dots.uv_px[:, 1] + cy0
+    if roi is None:
+        rx0, ry0, rx1, ry1 = 0, 0, ww, hh
     inside = (u >= rx0 - 0.5) & (u < rx1 - 0.5) & (v >= ry0 - 0.5) & (v < ry1 - 0.5)
     return Dots2D(
         uv_px=np.column_stack([u[inside], v[inside]]),
