@@ -8,7 +8,8 @@ attached to a link, so a registration step follows: the flat rest-pose hand's sk
 camera can see (started from the point cloud's principal axes, both finger directions
 tried), and each dot is then attached to the link of the nearest skin point, with that
 point's normal and skinning weights. The result is an ordinary glove file (the format of
-``models/glove.json``).
+``models/glove.json``). The other way round, :func:`model_graph_from_glove` makes the
+model graph of a glove file.
 
 Each view must be the side it claims: registered as the other side (its mirror image: the
 thumb on the other side) it must fit clearly worse, else enrollment refuses (swapped
@@ -35,6 +36,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from handmodel import (
+    DIGITS,
     HUES_DEG,
     SKIN_LINKS,
     DotGloveError,
@@ -66,6 +68,8 @@ _SCALE_MAX_RMS_M = 0.002
 # rendered flat hands (0.8 % on the model's own), and a rescaled hand lets the rigid
 # registration slide by millimetres along the flat palm, more than 3 % would gain.
 _SCALE_DEADBAND = 0.03
+#: How the model graph is split into components (:func:`model_graph_from_glove`).
+MODEL_GROUPINGS: tuple[str, ...] = ("side", "digit", "whole")
 
 
 class EnrollError(DotGloveError):
@@ -317,3 +321,41 @@ def enroll(
         if abs(scale - 1.0) > _SCALE_DEADBAND:
             hand = load_hand(dims=scaled_dims(hand.dims, scale))
     return glove_from_model_graph(model, hand)
+
+
+def model_graph_from_glove(
+    glove: Glove,
+    grouping: str = "whole",
+    d_th_m: float = 0.020,
+    prune_gaps_m: float | None = None,
+) -> ModelGraph:
+    """The paper's model graph from the glove's rest pose (method.md §4).
+
+    ``grouping="side"`` keeps the palm side and the back side as two components (the
+    paper's two enrollment views); ``"digit"`` splits each side further into palm and the
+    five digits; ``"whole"`` is one graph of the whole rest-pose glove (edges across the
+    rim of the hand between palm and back side kept).
+
+    ``prune_gaps_m``: delete the edges whose straight segment leaves the hand (grown by
+    this margin [m]) — the edges between fingers that the glove mask of the paper's
+    enrollment views removes (§3-§4). Off by default: measured by
+    ``benchmarks/identify_bench.py`` (``model_grouping.side_pruned``), the pruned graph
+    labels fewer dots, and less precisely, than the full one, because a data graph keeps
+    the edges between touching fingers whose distances the full model graph still has.
+    """
+    if grouping not in MODEL_GROUPINGS:
+        raise DotGloveError(f"grouping must be one of {MODEL_GROUPINGS}, got {grouping!r}")
+    component = glove.side.copy() if grouping != "whole" else np.zeros(len(glove), np.int64)
+    if grouping == "digit":
+        digit = np.array(
+            [0 if n == "palm" else 1 + DIGITS.index(n.split("_")[0]) for n in glove.link_names]
+        )
+        component = component * 6 + digit
+    graph = ModelGraph.from_arrays(glove.ids, glove.p_rest_m, glove.hue_deg, component, d_th_m)
+    if prune_gaps_m is None:
+        return graph
+    P = glove.p_rest_m
+    surface = HandSurface(glove.dims)
+    return graph.with_edges(
+        surface.segments_inside(P[graph.edges[:, 0]], P[graph.edges[:, 1]], prune_gaps_m)
+    )

@@ -7,13 +7,17 @@ hand is and which glove dot most detections are (tracking-by-fitting), so:
 - **Regions of interest.** Each camera's dots are extracted only inside the box of the
   predicted dots' projections (:func:`hand_boxes`), grown per dot by its predicted
   position's uncertainty; the whole image is searched when there is no track, after a
-  frame without an ``ok`` fit, and every ``FocusOptions.full_every`` frames, so that a
-  hand the prediction misses is found again.
+  frame without an ``ok`` fit, every ``FocusOptions.full_every`` frames, so that a
+  hand the prediction misses is found again, and when much of an image's glove-white
+  lies outside its box (:func:`white_outside`: a second glove in view).
 - **Identification where it is needed** (:func:`identify_nodes`). eq. (2) runs on the
   detections the prediction does not explain, and on a rotating sample of those it does
   (``sample_every``): the sample's confident labels are the votes that tell a wrong
   track (:func:`fitting.tracking.merge_labels`); every ``identify_full_every`` frames,
   and whenever the track is declared lost, all detections are identified.
+
+The same projection tells whether a fitted hand explains the detections an image shows
+(:func:`unexplained_dots`: two gloves' worth of dots make a frame ``lost``).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from fitting.tracking import PredictedDots, predict_dots
 from handmodel import DotGloveError
@@ -55,6 +60,16 @@ class FocusOptions:
     max_area_share : float
         A box covering more than this share of the image is replaced by the whole
         image (nothing to gain).
+    white_level : int
+        A pixel whose every channel is above this (0..255) is glove-white, for
+        :func:`white_outside`.
+    max_white_outside : float
+        When more than this share of an image's glove-white pixels lie outside its box,
+        that frame is searched whole: another glove (or the hand far from where it was
+        predicted) is in view, which the box would hide from the check that a fit
+        explains the images' dots. Measured on rendered takes (tuning seed 0, 4 motions ×
+        20 frames, black and grey backgrounds): at most 0.000 for one glove; a second
+        one 100 px beside the first, 0.24 (40 px beside, it is inside the box anyway).
     identify_subset : bool
         While the track holds, run eq. (2) only on the detections the prediction does
         not explain and on a sample of those it does.
@@ -71,23 +86,32 @@ class FocusOptions:
     max_reach_m: float = 0.03
     margin_px: int = 4
     max_area_share: float = 0.8
+    white_level: int = 160
+    max_white_outside: float = 0.05
     identify_subset: bool = True
     sample_every: int = 4
     identify_full_every: int = 10
 
     def __post_init__(self) -> None:
-        ints = {"full_every": 1, "margin_px": 0, "sample_every": 1, "identify_full_every": 1}
-        for name, lo in ints.items():
+        ints = {
+            "full_every": (1, 10_000),
+            "margin_px": (0, 10_000),
+            "sample_every": (1, 10_000),
+            "identify_full_every": (1, 10_000),
+            "white_level": (0, 254),
+        }
+        for name, (lo, hi) in ints.items():
             v = getattr(self, name)
-            if not (isinstance(v, int) and lo <= v <= 10_000):
+            if not (isinstance(v, int) and lo <= v <= hi):
                 raise DotGloveError(
-                    f"FocusOptions.{name} must be an int in [{lo}, 10000], got {v!r}"
+                    f"FocusOptions.{name} must be an int in [{lo}, {hi}], got {v!r}"
                 )
         for name, hi in (
             ("margin_m", 0.2),
             ("margin_sigmas", 10.0),
             ("max_reach_m", 1.0),
             ("max_area_share", 1.0),
+            ("max_white_outside", 1.0),
         ):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and 0.0 <= v <= hi):
@@ -124,17 +148,12 @@ def hand_boxes(
         return tuple(None for _ in cameras)
     spread = options.margin_sigmas * np.asarray(pred.sigma_m, dtype=float)
     reach = options.margin_m + np.minimum(spread, options.max_reach_m)
-    for K, dist, R, t in cameras:
-        R, t = np.asarray(R, dtype=float), np.asarray(t, dtype=float).reshape(3)
-        x = xyz @ R.T + t
-        z = x[:, 2]
+    for camera in cameras:
+        uv, z = project(xyz, camera)
         if not np.all(z > 0.05):
             out.append(None)
             continue
-        if np.any(np.asarray(dist) != 0):
-            uv = cv2.projectPoints(xyz, cv2.Rodrigues(R)[0], t, K, dist)[0].reshape(-1, 2)
-        else:  # a pinhole: projectPoints costs more than the whole box otherwise
-            uv = x[:, :2] / z[:, None] @ K[:2, :2].T + K[:2, 2]
+        K = camera[0]
         m = 0.5 * (K[0, 0] + K[1, 1]) * reach / z + options.margin_px
         x0, y0 = np.min(uv - m[:, None], axis=0)
         x1, y1 = np.max(uv + m[:, None], axis=0)
@@ -151,6 +170,63 @@ def hand_boxes(
         else:
             out.append(box)
     return tuple(out)
+
+
+def white_outside(image_bgr: np.ndarray, box: Box, level: int, step: int = 4) -> float:
+    """The share of an image's glove-white pixels (every channel above ``level``) that lie
+    outside ``box`` = (x0, y0, x1, y1) [px]; 0 without any. Counted on every ``step``-th
+    row and column (a glove is hundreds of pixels; this costs about 0.1 ms at 720p)."""
+    off = step // 2
+    white = np.asarray(image_bgr)[off::step, off::step].min(axis=2) > level
+    total = int(np.count_nonzero(white))
+    if total == 0:
+        return 0.0
+    # sample j sits at pixel off + step j: inside when x0 <= off + step j < x1
+    j0, i0, j1, i1 = (max(-(-(c - off) // step), 0) for c in box)
+    return 1.0 - int(np.count_nonzero(white[i0:i1, j0:j1])) / total
+
+
+def project(
+    xyz_cam_m: np.ndarray, camera: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """(M, 2) image points [px] and (M,) depths [m] of left-camera points (M, 3) [m] in
+    ``camera`` = (K, dist, R, t), ``x_cam = R x_left + t``."""
+    K, dist, R, t = camera
+    xyz = np.asarray(xyz_cam_m, dtype=float).reshape(-1, 3)
+    R, t = np.asarray(R, dtype=float), np.asarray(t, dtype=float).reshape(3)
+    x = xyz @ R.T + t
+    z = x[:, 2]
+    if len(xyz) == 0:
+        return np.zeros((0, 2)), z
+    if np.any(np.asarray(dist) != 0):
+        K, dist = np.asarray(K, dtype=float), np.asarray(dist, dtype=float)
+        uv = cv2.projectPoints(xyz, cv2.Rodrigues(R)[0], t, K, dist)[0].reshape(-1, 2)
+    else:  # a pinhole: projectPoints costs more than this whole function otherwise
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = x[:, :2] / z[:, None] @ K[:2, :2].T + K[:2, 2]
+    return uv, z
+
+
+def unexplained_dots(
+    xyz_cam_m: np.ndarray,
+    uv_px: tuple[np.ndarray, ...],
+    cameras: tuple[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], ...],
+    far_px: float,
+) -> tuple[int, int]:
+    """(most, of how many): over the images, the largest number of detections farther
+    than ``far_px`` [px] from every glove dot ``xyz_cam_m`` (M, 3) [m] projected into
+    that image, and that image's number of detections. ``uv_px``: per camera the
+    detections (N, 2) [px] (an empty array leaves that image out)."""
+    worst = (0, 0)
+    for uv, camera in zip(uv_px, cameras, strict=True):
+        if len(uv) == 0 or len(xyz_cam_m) == 0:
+            continue
+        proj, _ = project(xyz_cam_m, camera)
+        d, _ = cKDTree(proj).query(uv)
+        far = int(np.count_nonzero(d > far_px))
+        if far > worst[0]:
+            worst = (far, len(uv))
+    return worst
 
 
 class Focus:
@@ -191,6 +267,21 @@ class Focus:
         b = hand_boxes(pred, self.cameras, self.image_size, self.options)
         return (None, None) if b[0] is None or b[1] is None else (b[0], b[1])
 
+    def checked(
+        self, images: tuple[np.ndarray, np.ndarray], boxes: tuple[Box | None, Box | None]
+    ) -> tuple[Box | None, Box | None]:
+        """``boxes``, or (None, None) when an image shows much glove-white outside its box
+        (``FocusOptions.max_white_outside``). Reads no state (stage 1 may call it)."""
+        o = self.options
+        if boxes[0] is None or boxes[1] is None:
+            return (None, None)
+        for image, box in zip(images, boxes, strict=True):
+            if not (isinstance(image, np.ndarray) and image.ndim == 3):
+                return (None, None)  # the extraction says what is wrong with it
+            if white_outside(image, box, o.white_level) > o.max_white_outside:
+                return (None, None)
+        return boxes
+
     def boxes_job(
         self, peek, dt: float, hand, glove
     ) -> Callable[[], tuple[Box | None, Box | None]]:
@@ -227,4 +318,12 @@ def identify_nodes(explained: np.ndarray, frame: int, every: int) -> np.ndarray:
     return ~explained | (rank % every == frame % every)
 
 
-__all__ = ["Focus", "FocusOptions", "hand_boxes", "identify_nodes"]
+__all__ = [
+    "Focus",
+    "FocusOptions",
+    "hand_boxes",
+    "identify_nodes",
+    "project",
+    "unexplained_dots",
+    "white_outside",
+]

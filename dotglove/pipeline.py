@@ -2,7 +2,14 @@
 
 The same :class:`Pipeline` serves live capture and offline takes: it keeps the temporal
 state (the Kalman track) between calls to :meth:`Pipeline.process`, and a frame that could
-not be read is passed to :meth:`Pipeline.skip`, which predicts through it.
+not be read is passed to :meth:`Pipeline.skip`, which predicts through it. For speed it
+is also two stages (:meth:`Pipeline.extract`, :meth:`Pipeline.process_extracted`) that a
+second thread can overlap (:mod:`dotglove.stages`).
+
+Why one file: the options, the per-frame result and the one stateful object that reads
+the first and builds the second belong together; what each step does lives elsewhere
+(where to look and what to identify: :mod:`dotglove.focus`; the late right camera:
+:mod:`dotglove.desync`; the model graph: :mod:`dotglove.enroll`).
 """
 
 from __future__ import annotations
@@ -13,12 +20,11 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
-import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 
 from dotglove.desync import DelayCompensation, DesyncOptions
-from dotglove.focus import Box, Focus, FocusOptions
+from dotglove.enroll import MODEL_GROUPINGS, model_graph_from_glove
+from dotglove.focus import Box, Focus, FocusOptions, unexplained_dots
 from dotglove.formats import PoseRecord
 from fitting import FitOptions, FitResult
 from fitting.digits import LINK_DIGIT, DigitOptions, DigitReport, digit_reports
@@ -33,11 +39,9 @@ from fitting.tracking import (
     predict_dots,
 )
 from handmodel import (
-    DIGITS,
     DotGloveError,
     Glove,
     HandModel,
-    HandSurface,
     Subject,
     load_glove,
     load_hand,
@@ -51,7 +55,6 @@ from identify import (
     IdentifyError,
     IdentifyParams,
     Labels,
-    ModelGraph,
     StereoCameras,
     StereoParams,
     extract_pair,
@@ -67,9 +70,6 @@ _FAR_PX = 6.0  # a dot farther than this from every projected glove dot is unexp
 
 #: Keys of ``FrameResult.ms``: time per stage [ms] — identify's stages, then the method's.
 STAGES: tuple[str, ...] = (*IDENTIFY_STAGES[:-1], "tracking", "fit", "total")
-
-#: How the model graph is split into components (:func:`model_graph_from_glove`).
-MODEL_GROUPINGS: tuple[str, ...] = ("side", "digit", "whole")
 
 #: Frame statuses of a result (and of ``poses.jsonl``).
 STATUSES: dict[str, str] = {
@@ -282,44 +282,6 @@ class FrameResult:
         )
 
 
-def model_graph_from_glove(
-    glove: Glove,
-    grouping: str = "whole",
-    d_th_m: float = 0.020,
-    prune_gaps_m: float | None = None,
-) -> ModelGraph:
-    """The paper's model graph from the glove's rest pose (method.md §4).
-
-    ``grouping="side"`` keeps the palm side and the back side as two components (the
-    paper's two enrollment views); ``"digit"`` splits each side further into palm and the
-    five digits; ``"whole"`` is one graph of the whole rest-pose glove (edges across the
-    rim of the hand between palm and back side kept).
-
-    ``prune_gaps_m``: delete the edges whose straight segment leaves the hand (grown by
-    this margin [m]) — the edges between fingers that the glove mask of the paper's
-    enrollment views removes (§3-§4). Off by default: measured by
-    ``benchmarks/identify_bench.py`` (``model_grouping.side_pruned``), the pruned graph
-    labels fewer dots, and less precisely, than the full one, because a data graph keeps
-    the edges between touching fingers whose distances the full model graph still has.
-    """
-    if grouping not in MODEL_GROUPINGS:
-        raise DotGloveError(f"grouping must be one of {MODEL_GROUPINGS}, got {grouping!r}")
-    component = glove.side.copy() if grouping != "whole" else np.zeros(len(glove), np.int64)
-    if grouping == "digit":
-        digit = np.array(
-            [0 if n == "palm" else 1 + DIGITS.index(n.split("_")[0]) for n in glove.link_names]
-        )
-        component = component * 6 + digit
-    graph = ModelGraph.from_arrays(glove.ids, glove.p_rest_m, glove.hue_deg, component, d_th_m)
-    if prune_gaps_m is None:
-        return graph
-    P = glove.p_rest_m
-    surface = HandSurface(glove.dims)
-    return graph.with_edges(
-        surface.segments_inside(P[graph.edges[:, 0]], P[graph.edges[:, 1]], prune_gaps_m)
-    )
-
-
 class Pipeline:
     """Stereo pair in, hand pose out; keeps the track between frames.
 
@@ -446,6 +408,7 @@ class Pipeline:
         compensation needs the track's right shift there. Touches no state, so it may
         run in another thread while the previous frame is processed."""
         o, ex = self.options, self._executor
+        rois = self.focus.checked((left_bgr, right_bgr), rois)
         try:
             pair = extract_pair(left_bgr, right_bgr, self.rig, o.extract, rois=rois, executor=ex)
             if hues is False or self.desync is not None:
@@ -567,7 +530,6 @@ class Pipeline:
             "total": (t3 - t0) * 1e3,
         }
         status, message = self._status(fit)
-        self._last_ok = status == "ok"
         outlier = np.zeros(len(dots), dtype=bool)
         if status == "ok":
             # A label whose dot sits well off the fitted hand is more likely a merged or
@@ -576,7 +538,10 @@ class Pipeline:
             outlier[np.flatnonzero(labelled)[far]] = True
             # A late right camera sees the hand elsewhere: then only the left image tells.
             right_uv = found.right.uv_px if self.desync is None else np.zeros((0, 2))
-            unexplained, n_seen = self._unexplained_dots(fit.q, found.left.uv_px, right_uv)
+            xyz = predict_dots(self.hand, self.glove, fit.q).xyz_cam_m
+            unexplained, n_seen = unexplained_dots(
+                xyz, (found.left.uv_px, right_uv), self.focus.cameras, _FAR_PX
+            )
             if unexplained > _MIN_UNEXPLAINED and (
                 unexplained > self.options.max_unexplained_share * n_seen
             ):
@@ -602,6 +567,7 @@ class Pipeline:
                 dots.uv_right_px[kept],
                 time_s,
             )
+        self._last_ok = status == "ok"
         ms["total"] = (time.perf_counter() - t0) * 1e3  # the checks after the fit included
         return FrameResult(
             frame=frame,
@@ -624,33 +590,6 @@ class Pipeline:
             rois=found.rois,
             identified=identified,
         )
-
-    def _unexplained_dots(
-        self, q: np.ndarray, uv_left_px: np.ndarray, uv_right_px: np.ndarray
-    ) -> tuple[int, int]:
-        """(most, of how many): the dots of the busier image farther than 6 px from every
-        glove dot of the hand at ``q`` projected into that image."""
-        xyz = predict_dots(self.hand, self.glove, q, np.zeros((26, 26))).xyz_cam_m
-        worst = (0, 0)
-        R, T = np.asarray(self.rig.R, dtype=float), np.asarray(self.rig.T, dtype=float)
-        for uv, K, dist, rvec, tvec in (
-            (uv_left_px, self.rig.K_left, self.rig.dist_left, np.zeros(3), np.zeros(3)),
-            (uv_right_px, self.rig.K_right, self.rig.dist_right, cv2.Rodrigues(R)[0], T),
-        ):
-            if len(uv) == 0:
-                continue
-            proj, _ = cv2.projectPoints(
-                xyz.reshape(-1, 1, 3),
-                np.asarray(rvec, dtype=float).reshape(3, 1),
-                np.asarray(tvec, dtype=float).reshape(3, 1),
-                np.asarray(K, dtype=float),
-                np.asarray(dist, dtype=float),
-            )
-            d, _ = cKDTree(proj.reshape(-1, 2)).query(uv)
-            far = int(np.count_nonzero(d > _FAR_PX))
-            if far > worst[0]:
-                worst = (far, len(uv))
-        return worst
 
     def _compensate(
         self, dots: Dots3D, model_id: np.ndarray, labelled: np.ndarray, time_s: float

@@ -8,7 +8,15 @@ import numpy as np
 import pytest
 
 from capture import RigError, StereoRig
-from dotglove.focus import FocusOptions, hand_boxes, identify_nodes
+from dotglove.desync import DesyncOptions
+from dotglove.focus import (
+    FocusOptions,
+    hand_boxes,
+    identify_nodes,
+    project,
+    unexplained_dots,
+    white_outside,
+)
 from dotglove.pipeline import Pipeline, PipelineOptions, model_graph_from_glove
 from dotglove.stages import Prefetch
 from fitting.tracking import predict_dots
@@ -200,6 +208,74 @@ def test_prefetch_passes_read_errors_on(take, hand, glove):
         with pytest.raises(DotGloveError, match="frame 1"):
             frames.get(1)
         assert frames.get(2)[2].left.uv_px.shape[1] == 2
+
+
+def test_projection_matches_opencv(take, hand, glove):
+    rig = take.rig.with_distortion(
+        np.array([-0.2, 0.05, 0.001, -0.001, 0.0]), np.array([0.1, -0.02, 0.0, 0.0, 0.0])
+    )
+    xyz = predict_dots(hand, glove, take.truth.q[0]).xyz_cam_m
+    for r in (take.rig, rig):
+        for K, dist, R, t in (r.camera("left"), r.camera("right")):
+            uv, z = project(xyz, (K, dist, R, t))
+            want = cv2.projectPoints(xyz, cv2.Rodrigues(np.asarray(R, float))[0], t, K, dist)[0]
+            np.testing.assert_allclose(uv, want.reshape(-1, 2), atol=1e-9)
+            np.testing.assert_allclose(z, (xyz @ np.asarray(R).T + np.ravel(t))[:, 2])
+    uv, z = project(np.zeros((0, 3)), rig.camera("left"))
+    assert uv.shape == (0, 2) and z.shape == (0,)
+
+
+def test_unexplained_dots_count_detections_off_the_hand(take, hand, glove):
+    rig = take.rig
+    cams = (rig.camera("left"), rig.camera("right"))
+    xyz = predict_dots(hand, glove, take.truth.q[3]).xyz_cam_m
+    tr = take.truth
+    left, right = tr.uv_left_px[3][tr.visible_left[3]], tr.uv_right_px[3][tr.visible_right[3]]
+    assert unexplained_dots(xyz, (left, right), cams, 6.0) == (0, 0)
+    # a second glove 200 px to the side of the first, in the right image only
+    both = np.concatenate([right, right + np.array([200.0, 0.0])])
+    far, n = unexplained_dots(xyz, (left, both), cams, 6.0)
+    assert n == len(both) and len(right) * 0.9 <= far <= len(right)
+    assert unexplained_dots(xyz, (np.zeros((0, 2)), np.zeros((0, 2))), cams, 6.0) == (0, 0)
+    assert unexplained_dots(np.zeros((0, 3)), (left, right), cams, 6.0) == (0, 0)
+
+
+def test_white_outside_the_box():
+    img = np.zeros((120, 160, 3), np.uint8)
+    assert white_outside(img, (0, 0, 160, 120), 160) == 0.0  # nothing white
+    img[20:60, 20:60] = 250
+    assert white_outside(img, (10, 10, 70, 70), 160) == 0.0
+    assert white_outside(img, (100, 100, 160, 120), 160) == 1.0
+    assert white_outside(img, (20, 20, 40, 60), 160) == pytest.approx(0.5)
+    img[20:60, 20:60, 1] = 100  # not every channel is bright: not glove-white
+    assert white_outside(img, (100, 100, 160, 120), 160) == 0.0
+
+
+def test_a_second_glove_beside_the_box_makes_a_whole_search(take, hand, glove):
+    pipeline = Pipeline(take.rig, hand=hand, glove=glove)
+    for i in range(3):
+        res = pipeline.process(*take.frame(i), frame=i, time_s=i / take.fps)
+    assert res.rois[0] is not None
+    boxes = pipeline.regions(3 / take.fps)
+    left, right = take.frame(3)
+    assert pipeline.extract(left, right, boxes).rois == boxes
+    # the same glove 200 px to the left, pasted beside the first
+    shifted = np.zeros_like(right)
+    shifted[:, :-200] = right[:, 200:]
+    right2 = np.maximum(right, shifted)
+    assert pipeline.extract(left, right2, boxes).rois == (None, None)
+
+
+def test_two_stage_pipeline_with_delay_compensation(take, hand, glove):
+    # the right shift needs the track: stage 1 then only extracts, stage 2 matches
+    options = PipelineOptions(desync=DesyncOptions(mode="fixed", right_delay_s=0.0))
+    pipeline = Pipeline(take.rig, hand=hand, glove=glove, options=options)
+    with Prefetch(pipeline, take.frame, take.fps, take.n_frames) as frames:
+        for i in range(take.n_frames):
+            _, _, extracted = frames.get(i)
+            assert not extracted.located
+            res = pipeline.process_extracted(extracted, frame=i, time_s=i / take.fps)
+            assert res.status == "ok"
 
 
 def test_720p_rig_keeps_the_vertical_field_of_view():

@@ -256,21 +256,21 @@ def test_overlay_is_a_browser_codec_and_keeps_frames_before_a_resume(
 ):
     from dotglove.cli import main as cli_main
 
-    real = Pipeline.process
+    real = Pipeline.process_extracted  # offline tracking's stage 2 (dotglove.stages)
 
-    def interrupt_after_frame_2(self, left, right, *, frame, time_s):
-        out = real(self, left, right, frame=frame, time_s=time_s)
+    def interrupt_after_frame_2(self, extracted, *, frame, time_s, **kw):
+        out = real(self, extracted, frame=frame, time_s=time_s, **kw)
         if frame == 2:
             os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C: stop after this frame
         return out
 
     out = tmp_path / "o"
     argv = ["track", str(take_dir), "--out", str(out), "--overlay", "video", "-q"]
-    monkeypatch.setattr(Pipeline, "process", interrupt_after_frame_2)
+    monkeypatch.setattr(Pipeline, "process_extracted", interrupt_after_frame_2)
     assert cli_main(argv) == 130
     first = (out / "poses.jsonl").read_bytes()
     assert _frames_in(out / "overlay.mp4") == 3
-    monkeypatch.setattr(Pipeline, "process", real)
+    monkeypatch.setattr(Pipeline, "process_extracted", real)
     assert cli_main([*argv, "--resume"]) == 0
     assert (out / "poses.jsonl").read_bytes().startswith(first)
     assert _frames_in(out / "overlay.mp4") == 5  # the 3 from before the resume kept

@@ -281,7 +281,7 @@ def test_a_bug_says_please_report_with_the_traceback(tmp_path, take_dir, capsys,
     def boom(self, *a, **k):
         return 1 / 0
 
-    monkeypatch.setattr(Pipeline, "process", boom)
+    monkeypatch.setattr(Pipeline, "process_extracted", boom)  # offline tracking's stage 2
     code, _, err = run(["track", take_dir, "--out", tmp_path / "o", "-q"], capsys)
     assert code == 70
     assert err.startswith("dotglove: internal error: ZeroDivisionError")
