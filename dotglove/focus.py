@@ -22,6 +22,7 @@ The same projection tells whether a fitted hand explains the detections an image
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -176,14 +177,19 @@ def white_outside(image_bgr: np.ndarray, box: Box, level: int, step: int = 4) ->
     """The share of an image's glove-white pixels (every channel above ``level``) that lie
     outside ``box`` = (x0, y0, x1, y1) [px]; 0 without any. Counted on every ``step``-th
     row and column (a glove is hundreds of pixels; this costs about 0.1 ms at 720p)."""
-    off = step // 2
-    white = np.asarray(image_bgr)[off::step, off::step].min(axis=2) > level
-    total = int(np.count_nonzero(white))
+    h, w = image_bgr.shape[:2]
+    sw, sh = max(w // step, 1), max(h // step, 1)
+    sample = cv2.resize(image_bgr, (sw, sh), interpolation=cv2.INTER_NEAREST)
+    white = cv2.inRange(sample, (level + 1,) * 3, (255,) * 3)
+    total = cv2.countNonZero(white)
     if total == 0:
         return 0.0
-    # sample j sits at pixel off + step j: inside when x0 <= off + step j < x1
-    j0, i0, j1, i1 = (max(-(-(c - off) // step), 0) for c in box)
-    return 1.0 - int(np.count_nonzero(white[i0:i1, j0:j1])) / total
+    # sample j is pixel floor(j s) (OpenCV's nearest): inside when x0 <= j s < x1
+    x0, y0, x1, y1 = box
+    j0, j1 = (max(math.ceil(c * sw / w), 0) for c in (x0, x1))
+    i0, i1 = (max(math.ceil(c * sh / h), 0) for c in (y0, y1))
+    inside = white[i0:i1, j0:j1]
+    return 1.0 - (cv2.countNonZero(inside) if inside.size else 0) / total
 
 
 def project(
@@ -222,7 +228,8 @@ def unexplained_dots(
         if len(uv) == 0 or len(xyz_cam_m) == 0:
             continue
         proj, _ = project(xyz_cam_m, camera)
-        d, _ = cKDTree(proj).query(uv)
+        # pruned at far_px (a neighbour at exactly far_px still explains the dot)
+        d, _ = cKDTree(proj).query(uv, distance_upper_bound=np.nextafter(far_px, np.inf))
         far = int(np.count_nonzero(d > far_px))
         if far > worst[0]:
             worst = (far, len(uv))

@@ -126,8 +126,11 @@ def predict_dots(
     """Glove dots at ``q`` with position uncertainties from a tangent covariance (26×26)."""
     model = hand.model
     data = model.createData()
-    pin.computeJointJacobians(model, data, q)
-    pin.updateFramePlacements(model, data)
+    if cov_tangent is None:
+        pin.framesForwardKinematics(model, data, q)  # placements only
+    else:
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
     fids = [hand.frame_id(name) for name in SKIN_LINKS]
     R = np.stack([data.oMf[f].rotation for f in fids])  # (L, 3, 3)
     t = np.stack([data.oMf[f].translation for f in fids])  # (L, 3)
