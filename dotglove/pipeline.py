@@ -2,26 +2,36 @@
 
 The same :class:`Pipeline` serves live capture and offline takes: it keeps the temporal
 state (the Kalman track) between calls to :meth:`Pipeline.process`, and a frame that could
-not be read is passed to :meth:`Pipeline.skip`, which predicts through it.
+not be read is passed to :meth:`Pipeline.skip`, which predicts through it. For speed it
+is also two stages (:meth:`Pipeline.extract`, :meth:`Pipeline.process_extracted`) that a
+second thread can overlap (:mod:`dotglove.stages`).
+
+Why one file: the options, the per-frame result and the one stateful object that reads
+the first and builds the second belong together; what each step does lives elsewhere
+(where to look and what to identify: :mod:`dotglove.focus`; the late right camera:
+:mod:`dotglove.desync`; the model graph: :mod:`dotglove.enroll`).
 """
 
 from __future__ import annotations
 
+import copy
 import logging
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
-import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 
 from dotglove.desync import DelayCompensation, DesyncOptions
+from dotglove.enroll import MODEL_GROUPINGS, model_graph_from_glove
+from dotglove.focus import Box, Focus, FocusOptions, unexplained_dots
 from dotglove.formats import PoseRecord
 from fitting import FitOptions, FitResult
 from fitting.digits import LINK_DIGIT, DigitOptions, DigitReport, digit_reports
 from fitting.tracker import HandTracker, TrackerOptions
 from fitting.tracking import (
     MergedLabels,
+    PredictedDots,
     TrackingParams,
     facing_cameras,
     label_by_prediction,
@@ -29,11 +39,9 @@ from fitting.tracking import (
     predict_dots,
 )
 from handmodel import (
-    DIGITS,
     DotGloveError,
     Glove,
     HandModel,
-    HandSurface,
     Subject,
     load_glove,
     load_hand,
@@ -41,15 +49,18 @@ from handmodel import (
 from identify import STAGES as IDENTIFY_STAGES
 from identify import (
     Dots3D,
+    ExtractedPair,
     ExtractParams,
     HueClasses,
     IdentifyError,
     IdentifyParams,
     Labels,
-    ModelGraph,
     StereoCameras,
     StereoParams,
+    extract_pair,
+    identify,
     identify_stereo_pair,
+    locate_pair,
 )
 
 log = logging.getLogger(__name__)
@@ -59,9 +70,6 @@ _FAR_PX = 6.0  # a dot farther than this from every projected glove dot is unexp
 
 #: Keys of ``FrameResult.ms``: time per stage [ms] — identify's stages, then the method's.
 STAGES: tuple[str, ...] = (*IDENTIFY_STAGES[:-1], "tracking", "fit", "total")
-
-#: How the model graph is split into components (:func:`model_graph_from_glove`).
-MODEL_GROUPINGS: tuple[str, ...] = ("side", "digit", "whole")
 
 #: Frame statuses of a result (and of ``poses.jsonl``).
 STATUSES: dict[str, str] = {
@@ -85,6 +93,9 @@ class PipelineOptions:
     extract, stereo : optional
         Extraction and stereo parameters (identify's defaults when None).
     fit : FitOptions
+        Stops on a step below 0.1 mm / 0.1 mrad (``step_tol`` 1e-4, FitOptions' 1e-5): on
+        tuning seed 0 (fist, random, grasp), 7.2 → 5.9 iterations a frame, labels and
+        fingertip errors the same (99.06 %, median 0.774 mm, p95 11.96 mm either way).
     tracker : TrackerOptions
     use_kalman : bool
         Track with the Kalman prior; False fits every frame on its own (then ``tracking``
@@ -127,12 +138,17 @@ class PipelineOptions:
     desync : DesyncOptions
         Unsynchronised cameras: compensate the right camera's delay, known or estimated
         from the data (:mod:`dotglove.desync`); off by default.
+    focus : FocusOptions
+        Once tracked, extract inside the predicted hand's boxes and identify only what
+        the prediction does not explain, plus a sample (:mod:`dotglove.focus`).
+    extract_threads : {1, 2}
+        2: the right image is extracted in a second thread beside the left one.
     """
 
     identify: IdentifyParams = field(default_factory=IdentifyParams.recommended)
     extract: ExtractParams | None = None
     stereo: StereoParams | None = None
-    fit: FitOptions = field(default_factory=FitOptions)
+    fit: FitOptions = field(default_factory=lambda: FitOptions(step_tol=1e-4))
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
     use_kalman: bool = True
     tracking: TrackingParams | None = field(default_factory=TrackingParams)
@@ -142,8 +158,12 @@ class PipelineOptions:
     learn_hues: bool = True
     max_unexplained_share: float = 0.15
     desync: DesyncOptions = field(default_factory=DesyncOptions)
+    focus: FocusOptions = field(default_factory=FocusOptions)
+    extract_threads: int = 1
 
     def __post_init__(self) -> None:
+        if self.extract_threads not in (1, 2):
+            raise DotGloveError(f"extract_threads must be 1 or 2, got {self.extract_threads!r}")
         if not 0.0 < self.label_residual_max_m <= 0.05:
             raise DotGloveError(
                 f"label_residual_max_m must be in (0, 0.05] m, got {self.label_residual_max_m!r}"
@@ -205,6 +225,10 @@ class FrameResult:
     tips_m : (5, 3) float or None
         Fingertips of the fitted hand (thumb to little), left-camera frame [m]; None
         without a pose.
+    rois : (box or None, box or None)
+        The region ``(x0, y0, x1, y1)`` [px] each image was searched in (None: whole).
+    identified : (N,) bool
+        The dots eq. (2) scored (all, or a subset: :mod:`dotglove.focus`).
     """
 
     frame: int
@@ -224,6 +248,8 @@ class FrameResult:
     uv_left_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     uv_right_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     tips_m: np.ndarray | None = None
+    rois: tuple[Box | None, Box | None] = (None, None)
+    identified: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
     @property
     def q(self) -> np.ndarray | None:
@@ -254,44 +280,6 @@ class FrameResult:
             digits={name: r.to_json() for name, r in self.digits.items()} or None,
             tips_m=self.tips_m,
         )
-
-
-def model_graph_from_glove(
-    glove: Glove,
-    grouping: str = "whole",
-    d_th_m: float = 0.020,
-    prune_gaps_m: float | None = None,
-) -> ModelGraph:
-    """The paper's model graph from the glove's rest pose (method.md §4).
-
-    ``grouping="side"`` keeps the palm side and the back side as two components (the
-    paper's two enrollment views); ``"digit"`` splits each side further into palm and the
-    five digits; ``"whole"`` is one graph of the whole rest-pose glove (edges across the
-    rim of the hand between palm and back side kept).
-
-    ``prune_gaps_m``: delete the edges whose straight segment leaves the hand (grown by
-    this margin [m]) — the edges between fingers that the glove mask of the paper's
-    enrollment views removes (§3-§4). Off by default: measured by
-    ``benchmarks/identify_bench.py`` (``model_grouping.side_pruned``), the pruned graph
-    labels fewer dots, and less precisely, than the full one, because a data graph keeps
-    the edges between touching fingers whose distances the full model graph still has.
-    """
-    if grouping not in MODEL_GROUPINGS:
-        raise DotGloveError(f"grouping must be one of {MODEL_GROUPINGS}, got {grouping!r}")
-    component = glove.side.copy() if grouping != "whole" else np.zeros(len(glove), np.int64)
-    if grouping == "digit":
-        digit = np.array(
-            [0 if n == "palm" else 1 + DIGITS.index(n.split("_")[0]) for n in glove.link_names]
-        )
-        component = component * 6 + digit
-    graph = ModelGraph.from_arrays(glove.ids, glove.p_rest_m, glove.hue_deg, component, d_th_m)
-    if prune_gaps_m is None:
-        return graph
-    P = glove.p_rest_m
-    surface = HandSurface(glove.dims)
-    return graph.with_edges(
-        surface.segments_inside(P[graph.edges[:, 0]], P[graph.edges[:, 1]], prune_gaps_m)
-    )
 
 
 class Pipeline:
@@ -355,11 +343,25 @@ class Pipeline:
             self.desync = DelayCompensation(rig, self.hand, self.glove, self.options.desync)
             if self._stereo is None:
                 self._stereo = StereoParams(epipolar_band_px=self.options.desync.epipolar_band_px)
+        K_l, K_r = np.asarray(rig.K_left, float), np.asarray(rig.K_right, float)
+        d_l, d_r = np.asarray(rig.dist_left, float), np.asarray(rig.dist_right, float)
+        cameras = ((K_l, d_l, np.eye(3), np.zeros(3)), (K_r, d_r, R, T))
+        self.focus = Focus(self.options.focus, cameras, tuple(rig.image_size))
+        self._executor: ThreadPoolExecutor | None = None
+        if self.options.extract_threads == 2:
+            self._executor = ThreadPoolExecutor(1, thread_name_prefix="dotglove-extract")
+        self._last_ok = False
 
     @property
     def right_delay_s(self) -> float:
         """The right camera's delay compensated now [s] (0 with ``desync`` off)."""
         return 0.0 if self.desync is None else self.desync.delay_s
+
+    def close(self) -> None:
+        """Stop the extraction thread (if any); the pipeline still works, in one thread."""
+        if self._executor is not None:
+            self._executor.shutdown()
+            self._executor = None
 
     def reset(self) -> None:
         """Forget the track (the next frame is fitted from scratch)."""
@@ -368,12 +370,56 @@ class Pipeline:
         self.hues.reset()
         if self.desync is not None:
             self.desync.reset()
+        self._last_ok = False
 
     def _dt(self, time_s: float) -> float:
-        last = self._last_time
-        dt = self.frame_interval_s if last is None else max(time_s - last, 1e-3)
+        dt = self._next_dt(time_s)
         self._last_time = time_s
         return dt
+
+    def _next_dt(self, time_s: float) -> float:
+        last = self._last_time  # the step to a frame at time_s, the clock left alone
+        return self.frame_interval_s if last is None else max(time_s - last, 1e-3)
+
+    def _prediction(self, dt: float) -> tuple[np.ndarray, np.ndarray, PredictedDots] | None:
+        """(q, tangent covariance, glove dots) predicted ``dt`` [s] ahead; None untracked."""
+        tracked = self.options.tracking is not None and self.options.use_kalman
+        pred = self.tracker.peek(dt) if tracked else None
+        return None if pred is None else (*pred, predict_dots(self.hand, self.glove, *pred))
+
+    def regions(self, time_s: float, prediction: tuple | None = None, ahead: bool = False):
+        """Boxes to search in a frame at ``time_s`` [s] ((None, None): whole); once per
+        frame, in order. ``ahead`` (a two-stage pipeline, two frames ahead) returns a job
+        that computes them on a copy of the track, for stage 1's thread."""
+        o = self.options
+        if not self.focus.wants_boxes(self._last_ok and o.use_kalman and o.tracking is not None):
+            return (lambda: (None, None)) if ahead else (None, None)
+        if prediction is not None and not ahead:
+            return self.focus.boxes(prediction[2])
+        peek, dt = self.tracker.frozen_peek(), self._next_dt(time_s)
+        job = self.focus.boxes_job(peek, dt, self.hand, self.glove)
+        return job if ahead else job()
+
+    def extract(
+        self, left_bgr: np.ndarray, right_bgr: np.ndarray, rois=(None, None), hues=False
+    ) -> ExtractedPair | str:
+        """Stage 1: both images' dots (in ``rois``), or the error message; with ``hues``
+        (:meth:`hue_snapshot`) also §3 (:func:`identify.locate_pair`), unless the delay
+        compensation needs the track's right shift there. Touches no state, so it may
+        run in another thread while the previous frame is processed."""
+        o, ex = self.options, self._executor
+        rois = self.focus.checked((left_bgr, right_bgr), rois)
+        try:
+            pair = extract_pair(left_bgr, right_bgr, self.rig, o.extract, rois=rois, executor=ex)
+            if hues is False or self.desync is not None:
+                return pair
+            return locate_pair(pair, self.rig, o.identify.d_th_m, self._stereo, hues)
+        except IdentifyError as exc:
+            return str(exc)
+
+    def hue_snapshot(self) -> HueClasses | None:
+        """The learned hue classes as they stand (a copy), for :meth:`extract` ahead."""
+        return copy.deepcopy(self.hues) if self.options.learn_hues else None
 
     def process(
         self, left_bgr: np.ndarray, right_bgr: np.ndarray, *, frame: int, time_s: float
@@ -384,29 +430,78 @@ class Pipeline:
         ``error`` with the reason, and the track predicts through it.
         """
         t0 = time.perf_counter()
+        prediction = self._prediction(self._next_dt(time_s))
+        rois = self.regions(time_s, prediction)
+        lead_ms = (time.perf_counter() - t0) * 1e3
+        extracted = self.extract(left_bgr, right_bgr, rois)
+        return self.process_extracted(
+            extracted, frame=frame, time_s=time_s, prediction=prediction, lead_ms=lead_ms
+        )
+
+    def process_extracted(
+        self,
+        extracted: ExtractedPair | str,
+        *,
+        frame: int,
+        time_s: float,
+        prediction: tuple | None = None,
+        lead_ms: float = 0.0,
+    ) -> FrameResult:
+        """Stage 2: stereo, identification, tracking and fit of what :meth:`extract` gave
+        (a message gives status ``error``); ``prediction``: this frame's, if made already,
+        in ``lead_ms`` [ms] (counted as tracking)."""
+        if isinstance(extracted, str):
+            return self.skip(frame=frame, time_s=time_s, status="error", message=extracted)
+        t0 = time.perf_counter() - (extracted.ms + lead_ms) / 1e3
+        dt = self._next_dt(time_s)
+        if prediction is None:
+            prediction = self._prediction(dt)
+        params = self.options.tracking
+        track: dict[str, object] = {"ms": 0.0}
+
+        def select(dots: Dots3D) -> np.ndarray | None:
+            # tracking-by-fitting's labels first: eq. (2) then runs where they are missing
+            if prediction is None or params is None:
+                return self.focus.nodes(None)
+            ts = time.perf_counter()
+            dots_pred = prediction[2]
+            seen = facing_cameras(dots_pred, self._camera_centres)
+            index, _ = label_by_prediction(
+                dots.xyz_cam_m, dots.hue_deg, dots_pred, self.glove.hue_deg, seen, params
+            )
+            track["index"] = index
+            track["ms"] = (time.perf_counter() - ts) * 1e3
+            return self.focus.nodes(index >= 0)
+
         shift = None
         if self.desync is not None and self.options.use_kalman:
-            last = self._last_time
-            dt_next = self.frame_interval_s if last is None else max(time_s - last, 1e-3)
-            shift = self.desync.right_shift(self.tracker, dt_next)
+            shift = self.desync.right_shift(self.tracker, dt)
         try:
             found = identify_stereo_pair(
-                left_bgr,
-                right_bgr,
+                None,
+                None,
                 self.rig,
                 self.model,
                 self.options.identify,
-                extract_params=self.options.extract,
                 stereo_params=self._stereo,
                 hue_classes=self.hues if self.options.learn_hues else None,
                 right_shift=shift,
+                extracted=extracted,
+                select=select,
             )
         except IdentifyError as exc:
             return self.skip(frame=frame, time_s=time_s, status="error", message=str(exc))
-        dots, labels, ms = found.dots, found.labels, found.ms
+        dots, labels, ms = found.dots, found.labels, dict(found.ms)
+        ms["identify"] -= track["ms"]
+        identified = found.identified
         t1 = time.perf_counter()
-        dt = self._dt(time_s)
-        merged = self._merge(dots, labels, dt)
+        self._dt(time_s)
+        merged = self._merge(dots, labels, prediction, track.get("index"))
+        if merged.lost and not identified.all():
+            # the track looks wrong: a restart needs every dot's from-scratch label
+            labels = identify(found.graph, self.model, self.options.identify)
+            identified = np.ones(len(dots), dtype=bool)
+            merged = self._merge(dots, labels, prediction, track.get("index"))
         model_id = merged.model_id
         labelled = model_id >= 0
         t2 = time.perf_counter()
@@ -428,7 +523,12 @@ class Pipeline:
             fit = self.fitter.fit(model_id[labelled], dots.xyz_cam_m[labelled])
         digits = digit_reports(self.hand, self.glove, fit, self.options.digits)
         t3 = time.perf_counter()
-        ms = {**ms, "tracking": (t2 - t1) * 1e3, "fit": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
+        ms = {
+            **ms,
+            "tracking": (t2 - t1) * 1e3 + track["ms"] + lead_ms,
+            "fit": (t3 - t2) * 1e3,
+            "total": (t3 - t0) * 1e3,
+        }
         status, message = self._status(fit)
         outlier = np.zeros(len(dots), dtype=bool)
         if status == "ok":
@@ -438,7 +538,10 @@ class Pipeline:
             outlier[np.flatnonzero(labelled)[far]] = True
             # A late right camera sees the hand elsewhere: then only the left image tells.
             right_uv = found.right.uv_px if self.desync is None else np.zeros((0, 2))
-            unexplained, n_seen = self._unexplained_dots(fit.q, found.left.uv_px, right_uv)
+            xyz = predict_dots(self.hand, self.glove, fit.q).xyz_cam_m
+            unexplained, n_seen = unexplained_dots(
+                xyz, (found.left.uv_px, right_uv), self.focus.cameras, _FAR_PX
+            )
             if unexplained > _MIN_UNEXPLAINED and (
                 unexplained > self.options.max_unexplained_share * n_seen
             ):
@@ -464,6 +567,7 @@ class Pipeline:
                 dots.uv_right_px[kept],
                 time_s,
             )
+        self._last_ok = status == "ok"
         ms["total"] = (time.perf_counter() - t0) * 1e3  # the checks after the fit included
         return FrameResult(
             frame=frame,
@@ -483,34 +587,9 @@ class Pipeline:
             uv_left_px=found.left.uv_px,
             uv_right_px=found.right.uv_px,
             tips_m=self._tips(fit),
+            rois=found.rois,
+            identified=identified,
         )
-
-    def _unexplained_dots(
-        self, q: np.ndarray, uv_left_px: np.ndarray, uv_right_px: np.ndarray
-    ) -> tuple[int, int]:
-        """(most, of how many): the dots of the busier image farther than 6 px from every
-        glove dot of the hand at ``q`` projected into that image."""
-        xyz = predict_dots(self.hand, self.glove, q, np.zeros((26, 26))).xyz_cam_m
-        worst = (0, 0)
-        R, T = np.asarray(self.rig.R, dtype=float), np.asarray(self.rig.T, dtype=float)
-        for uv, K, dist, rvec, tvec in (
-            (uv_left_px, self.rig.K_left, self.rig.dist_left, np.zeros(3), np.zeros(3)),
-            (uv_right_px, self.rig.K_right, self.rig.dist_right, cv2.Rodrigues(R)[0], T),
-        ):
-            if len(uv) == 0:
-                continue
-            proj, _ = cv2.projectPoints(
-                xyz.reshape(-1, 1, 3),
-                np.asarray(rvec, dtype=float).reshape(3, 1),
-                np.asarray(tvec, dtype=float).reshape(3, 1),
-                np.asarray(K, dtype=float),
-                np.asarray(dist, dtype=float),
-            )
-            d, _ = cKDTree(proj.reshape(-1, 2)).query(uv)
-            far = int(np.count_nonzero(d > _FAR_PX))
-            if far > worst[0]:
-                worst = (far, len(uv))
-        return worst
 
     def _compensate(
         self, dots: Dots3D, model_id: np.ndarray, labelled: np.ndarray, time_s: float
@@ -528,20 +607,14 @@ class Pipeline:
             return None
         return self.hand.tip_positions(fit.q)
 
-    def _merge(self, dots: Dots3D, labels: Labels, dt: float) -> MergedLabels:
-        """Tracking-by-fitting labels merged with the from-scratch ones."""
+    def _merge(self, dots: Dots3D, labels: Labels, prediction, index) -> MergedLabels:
+        """Tracking-by-fitting labels (``index`` into the glove) merged with from scratch."""
         params = self.options.tracking
-        pred = self.tracker.peek(dt) if (params and self.options.use_kalman) else None
-        if pred is None:
+        if prediction is None or params is None or index is None:
             source = np.where(labels.model_id >= 0, 2, 0).astype(np.int8)
             none = np.full(len(dots), -1, dtype=np.int64)
             return MergedLabels(labels.model_id, none, source, 0, 0, False)
-        q_pred, cov = pred
-        dots_pred = predict_dots(self.hand, self.glove, q_pred, cov)
-        seen = facing_cameras(dots_pred, self._camera_centres)
-        index, _ = label_by_prediction(
-            dots.xyz_cam_m, dots.hue_deg, dots_pred, self.glove.hue_deg, seen, params
-        )
+        dots_pred = prediction[2]
         ok = labels.model_id >= 0
         named = np.where(ok, self._index_of_id[np.maximum(labels.model_id, 0)], -1)
         gap = np.full(len(dots), np.inf)
@@ -560,6 +633,7 @@ class Pipeline:
         self, *, frame: int, time_s: float, status: str = "unreadable", message: str = ""
     ) -> FrameResult:
         """A frame with no usable images: predict through it if a track exists."""
+        self._last_ok = False
         fit = None
         if self.options.use_kalman and self.tracker.tracking:
             fit = self.tracker.step(np.zeros(0, dtype=np.int64), np.zeros((0, 3)), self._dt(time_s))

@@ -28,12 +28,19 @@ __all__ = ["Dots2D", "ExtractParams", "extract_dots"]
 
 _log = logging.getLogger(__name__)
 _KERNEL3 = np.ones((3, 3), dtype=np.uint8)
+_KERNEL7 = np.ones((7, 7), dtype=np.uint8)
 _KERNEL9 = np.ones((9, 9), dtype=np.uint8)
 # cos / sin of OpenCV's 8-bit hue (degrees / 2), indexed by hue 0..255
 _COS_H = np.cos(np.arange(256) * (np.pi / 90.0))
 _SIN_H = np.sin(np.arange(256) * (np.pi / 90.0))
 _NO_DOTS = np.zeros(0, dtype=np.int32)
 _DETECTORS = ("luma", "edges")
+#: Context [px] processed around a region of interest: more than a dot's extent plus
+#: the reach of every neighbourhood operation (surround blur 3σ, 9×9 glove-white
+#: dilation, closings, rim growth), so that a dot whose centroid lies inside the region
+#: sees exactly the pixels it sees in the whole image.
+ROI_PAD_PX = 32
+_WB_STRIDE = 4
 
 
 @dataclass(frozen=True)
@@ -271,7 +278,54 @@ def _glove_region(
     return mask.view(bool), (x0c, y0c, x1c, y1c), hsv[y0c - oy0 : y1c - oy0, x0c - ox0 : x1c - ox0]
 
 
-def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> Dots2D:
+def _check_roi(roi: object, width: int, height: int) -> tuple[int, int, int, int]:
+    try:
+        x0, y0, x1, y1 = (round(float(c)) for c in roi)  # type: ignore[union-attr]
+    except (TypeError, ValueError) as exc:
+        raise IdentifyError(f"roi must be (x0, y0, x1, y1) [px]; received {roi!r}") from exc
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, width), min(y1, height)
+    if x1 <= x0 or y1 <= y0:
+        raise IdentifyError(
+            f"roi {roi!r} does not overlap the {width}x{height} image (x0 < x1, y0 < y1)"
+        )
+    return x0, y0, x1, y1
+
+
+def _apply_gains(
+    img: np.ndarray, gains: np.ndarray, p: ExtractParams
+) -> tuple[np.ndarray | None, tuple[int, int]]:
+    """``cv2.multiply(img, gains)`` (rounded, saturated) where it matters, and its origin.
+
+    A per-channel table look-up made by ``cv2.multiply`` itself (the same bytes), and only
+    inside the box of the pixels that some channel lifts above ``v_min_dot``, padded
+    beyond the reach of :func:`_glove_region`'s boxes: everything later runs inside those
+    (on a 720p image the look-up of the whole image cost 1.5 ms, most of a frame's
+    extraction when the glove fills a tenth of it).
+    """
+    ramp = np.repeat(np.arange(256, dtype=np.uint8), 3).reshape(1, 256, 3)
+    table = cv2.multiply(ramp, (*gains, 0.0))
+    # the raw levels each channel maps to at most v_min_dot (the table is monotone)
+    raw_max = int(np.count_nonzero(table[0] <= p.v_min_dot, axis=0).min()) - 1
+    hh, ww = img.shape[:2]
+    if raw_max >= 0:
+        bright = cv2.threshold(img.reshape(hh, ww * 3), raw_max, 255, cv2.THRESH_BINARY)[1]
+        bx, by, bw, bh = cv2.boundingRect(bright)
+        if bw == 0 or bh == 0:
+            return None, (0, 0)  # nothing bright: no glove
+        pad = 4 + 2 * max(p.close_iterations, p.glove_close_iterations)
+        x0, y0 = max(bx // 3 - pad, 0), max(by - pad, 0)
+        x1, y1 = min((bx + bw + 2) // 3 + pad, ww), min(by + bh + pad, hh)
+        img = img[y0:y1, x0:x1]
+        return cv2.LUT(img, table), (x0, y0)
+    return cv2.LUT(img, table), (0, 0)
+
+
+def extract_dots(
+    image_bgr: np.ndarray,
+    params: ExtractParams | None = None,
+    *,
+    roi: tuple[int, int, int, int] | None = None,
+) -> Dots2D:
     """Detect the coloured dots of the glove in one BGR image (method.md §2).
 
     First (not in the paper, ``ExtractParams.white_balance``) the image is scaled by the
@@ -306,6 +360,16 @@ def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> 
         Colour image, OpenCV BGR channel order.
     params : ExtractParams, optional
         Defaults to ``ExtractParams()`` (the paper's thresholds).
+    roi : (x0, y0, x1, y1), optional
+        Look only here [px] (columns x0..x1-1, rows y0..y1-1; clipped to the image): not
+        in the paper, for speed once the hand is tracked (the application predicts where
+        it is). The image is processed ``ROI_PAD_PX`` beyond the region and the dots whose
+        centroid lies inside it are returned: the same dots, to the bit, as the whole
+        image gives inside it when the white balance comes out the same (it is estimated
+        from the processed pixels, on the whole image's sampling grid: the same whenever
+        the glove is inside and no other bright grey surface is outside the region) and,
+        for the silhouette rule, the median dot area does (the region holds the whole
+        glove). ``glove_mask`` is zero outside the processed part.
 
     Returns
     -------
@@ -315,15 +379,49 @@ def extract_dots(image_bgr: np.ndarray, params: ExtractParams | None = None) -> 
     Raises
     ------
     IdentifyError
-        For a non-array, non-uint8, grey-scale or tiny image.
+        For a non-array, non-uint8, grey-scale or tiny image, or a region outside it.
     """
     p = ExtractParams() if params is None else params
-    img = _check_image(image_bgr)
+    full = _check_image(image_bgr)
+    hh, ww = full.shape[:2]
+    cx0 = cy0 = 0
+    img = full
+    if roi is not None:
+        rx0, ry0, rx1, ry1 = _check_roi(roi, ww, hh)
+        cx0, cy0 = max(rx0 - ROI_PAD_PX, 0), max(ry0 - ROI_PAD_PX, 0)
+        cx1, cy1 = min(rx1 + ROI_PAD_PX, ww), min(ry1 + ROI_PAD_PX, hh)
+        img = full[cy0:cy1, cx0:cx1]
     gains = np.ones(3)
     if p.white_balance:
-        gains = white_balance_gains(img)
+        # sampled on the whole image's grid: rows and columns that are multiples of 4
+        gains = white_balance_gains(
+            img[(-cy0) % _WB_STRIDE :, (-cx0) % _WB_STRIDE :], stride=_WB_STRIDE
+        )
         if np.any(np.abs(gains - 1.0) > 0.01):
-            img = cv2.multiply(img, (*gains, 0.0))  # rounds and saturates to 0..255
+            img, (bx, by) = _apply_gains(img, gains, p)
+            if img is None:
+                return _empty_dots(np.zeros((hh, ww), dtype=bool), gains)
+            cx0, cy0 = cx0 + bx, cy0 + by
+    dots = _extract_box(img, p, gains)
+    if img.shape[:2] == (hh, ww):
+        return dots
+    mask = np.zeros((hh, ww), dtype=bool)
+    mask[cy0 : cy0 + img.shape[0], cx0 : cx0 + img.shape[1]] = dots.glove_mask
+    u, v = dots.uv_px[:, 0] + cx0, dots.uv_px[:, 1] + cy0
+    if roi is None:
+        rx0, ry0, rx1, ry1 = 0, 0, ww, hh
+    inside = (u >= rx0 - 0.5) & (u < rx1 - 0.5) & (v >= ry0 - 0.5) & (v < ry1 - 0.5)
+    return Dots2D(
+        uv_px=np.column_stack([u[inside], v[inside]]),
+        hue_deg=dots.hue_deg[inside],
+        area_px=dots.area_px[inside],
+        glove_mask=mask,
+        wb_gains_bgr=gains,
+    )
+
+
+def _extract_box(img: np.ndarray, p: ExtractParams, gains: np.ndarray) -> Dots2D:
+    """Everything of :func:`extract_dots` after the white balance, on ``img``."""
     mask, box, hsv = _glove_region(img, p)
     if box is None:
         return _empty_dots(mask, gains)
@@ -405,12 +503,13 @@ def _not_cut_by_silhouette(
     small = np.flatnonzero(area < frac * np.median(area))
     if small.size == 0:
         return keep
+    # a 7×7 window holds a non-glove pixel exactly where the eroded mask is 0 (the
+    # replicated border is the clipped window); one erosion of the box, not n windows
+    eroded = cv2.erode(mask, _KERNEL7, borderType=cv2.BORDER_REPLICATE)
     hh, ww = mask.shape
-    off = np.arange(-3, 4)
-    x = np.clip(np.rint(u[small]).astype(np.int64)[:, None] + off, 0, ww - 1)
-    y = np.clip(np.rint(v[small]).astype(np.int64)[:, None] + off, 0, hh - 1)
-    window = mask[y[:, :, None], x[:, None, :]]  # (n, 7, 7)
-    keep[small[window.min(axis=(1, 2)) == 0]] = False
+    x = np.clip(np.rint(u[small]).astype(np.int64), 0, ww - 1)
+    y = np.clip(np.rint(v[small]).astype(np.int64), 0, hh - 1)
+    keep[small[eroded[y, x] == 0]] = False
     return keep
 
 
