@@ -100,6 +100,14 @@ class ExtractParams:
         Not in the paper: scale B, G, R by gains that make the glove's white neutral and
         lift an under-exposed glove to the level v_th was set for
         (:func:`identify.colour.white_balance_gains`), before anything else.
+    min_white_ring : float
+        ``"luma"``, not in the paper (whose background is dark): the share of 16 pixels
+        on a circle 2 px outside a dot's rim that must be glove white (s <= s_th,
+        v > ``v_ring``); it rejects a coloured scene's edges (see
+        :func:`_ringed_by_white`). 0 turns the test off.
+    v_ring : int
+        Value (0..255) above which a ring pixel counts as lit glove white; lower than
+        ``v_th`` so that white in the shade of a curled finger counts.
     """
 
     s_th: int = 30
@@ -119,9 +127,11 @@ class ExtractParams:
     interior_frac: float = 0.5
     cut_area_frac: float = 0.5
     white_balance: bool = True
+    min_white_ring: float = 0.125
+    v_ring: int = 120
 
     def __post_init__(self) -> None:
-        for name in ("s_th", "v_th", "v_min_dot"):
+        for name in ("s_th", "v_th", "v_min_dot", "v_ring"):
             val = getattr(self, name)
             if not 0 <= val <= 255:
                 raise IdentifyError(f"ExtractParams.{name} must be in 0..255; received {val!r}")
@@ -150,6 +160,10 @@ class ExtractParams:
             raise IdentifyError(
                 "ExtractParams needs 0 < dark_rel < 1 and 0 <= interior_frac <= 1; received "
                 f"{self.dark_rel!r}, {self.interior_frac!r}"
+            )
+        if not 0.0 <= self.min_white_ring <= 1.0:
+            raise IdentifyError(
+                f"ExtractParams.min_white_ring must be in [0, 1]; received {self.min_white_ring!r}"
             )
         if not 0.3 <= self.surround_sigma_px <= 20.0:
             raise IdentifyError(
@@ -482,7 +496,43 @@ def _luma_regions(
         _SIN_H,
     )
     keep = _not_cut_by_silhouette(u, vv, cnt, m_roi, p.cut_area_frac)
+    if p.min_white_ring > 0:
+        keep &= _ringed_by_white(u, vv, cnt, s, v, p)
     return u[keep], vv[keep], hue[keep], cnt[keep]
+
+
+_RING_COS = np.cos(np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False))
+_RING_SIN = np.sin(np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False))
+
+
+def _ringed_by_white(
+    u: np.ndarray,
+    v: np.ndarray,
+    area: np.ndarray,
+    sat: np.ndarray,
+    val: np.ndarray,
+    p: ExtractParams,
+) -> np.ndarray:
+    """Mask of the dots with glove white around them.
+
+    Not in the paper, whose glove is filmed against a dark background: on a coloured
+    scene the glove region (any saturated pixel) and the centre-surround test fire on
+    the scene's edges too. A dot printed on the glove has the white fabric around it:
+    of 16 pixels on a circle just outside its rim, at least ``min_white_ring`` are
+    unsaturated (s <= s_th) and lit (v > v_ring). Two of 16 (chosen on tuning seed 0:
+    fist, grasp_sequence, random) keep dots at the silhouette and between close
+    neighbours: on a black background 0.2 % of true detections are lost, on a cluttered
+    one the false detections fall from 4490 to 355 over 36 images.
+    """
+    if u.size == 0:
+        return np.zeros(0, dtype=bool)
+    r = np.sqrt(area / np.pi) + 2.0  # 2 px outside the rim of a disc of that area
+    x = np.rint(u[:, None] + r[:, None] * _RING_COS).astype(np.intp)
+    y = np.rint(v[:, None] + r[:, None] * _RING_SIN).astype(np.intp)
+    inside = (x >= 0) & (x < sat.shape[1]) & (y >= 0) & (y < sat.shape[0])
+    x, y = np.clip(x, 0, sat.shape[1] - 1), np.clip(y, 0, sat.shape[0] - 1)
+    white = inside & (sat[y, x] <= p.s_th) & (val[y, x] > p.v_ring)
+    return white.mean(axis=1) >= p.min_white_ring
 
 
 def _not_cut_by_silhouette(

@@ -200,3 +200,29 @@ def test_synth_command_takes_a_camera_preset(tmp_path, capsys):
     assert main(bad) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("dotglove: error:") and "quality" in err[0]
+
+
+def test_a_coloured_scene_gives_no_dots_off_the_glove(hand, glove):
+    """On a cluttered, saturated background the glove-white ring rejects the scene's
+    edges (without it they outnumbered the glove's dots) and keeps the glove's dots."""
+    q = motion_q("grasp_sequence", 8, hand=hand)[4]
+    with Renderer(hand, glove, StereoRig.default(), RenderOptions(background="clutter")) as r:
+        f = r.render(q)
+    truth = f.uv_left_px[f.visible_left]
+
+    def false_and_found(params):
+        dots = extract_dots(f.left_bgr, params)
+        d, _ = cKDTree(truth).query(dots.uv_px)
+        return int(np.sum(d > 2.0)), int(np.sum(d <= 2.0))
+
+    false_off, found_off = false_and_found(ExtractParams(min_white_ring=0.0))
+    false_on, found_on = false_and_found(ExtractParams())
+    assert false_off > found_off / 2  # the scene's edges: what the test is about
+    assert false_on < 0.15 * found_on and false_on < false_off / 5
+    assert found_on >= 0.95 * found_off
+
+
+def test_the_white_ring_keeps_the_dots_on_a_dark_background(frame, glove):
+    off, _ = _recall(extract_dots(frame.left_bgr, ExtractParams(min_white_ring=0.0)), frame, glove)
+    on, _ = _recall(extract_dots(frame.left_bgr), frame, glove)
+    assert on >= off - 0.005
