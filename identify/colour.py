@@ -40,7 +40,7 @@ import numpy as np
 from ._errors import IdentifyError
 from ._hue import PAPER_HUES_DEG
 
-__all__ = ["HueClasses", "luma_dot_regions", "white_balance_gains"]
+__all__ = ["HueClasses", "luma_dot_regions", "ringed_by_white", "white_balance_gains"]
 
 
 def white_balance_gains(
@@ -228,6 +228,59 @@ def luma_dot_regions(
         sv[k] /= max(wsum[k], 1e-9)
         hue[k] = np.rad2deg(np.arctan2(ss[k], sc[k])) % 360.0
     return su, sv, hue, cnt
+
+
+_RING_COS = np.cos(np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False))
+_RING_SIN = np.sin(np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False))
+
+
+def ringed_by_white(
+    u: np.ndarray,
+    v: np.ndarray,
+    area: np.ndarray,
+    sat: np.ndarray,
+    val: np.ndarray,
+    s_th: int,
+    v_ring: int,
+    min_share: float,
+) -> np.ndarray:
+    """Mask of the dots with glove white around them.
+
+    Not in the paper, whose glove is filmed against a dark background: on a coloured
+    scene the glove region (any saturated pixel) and the centre-surround test fire on
+    the scene's edges too. A dot printed on the glove has the white fabric around it:
+    of 16 pixels on a circle just outside its rim, at least ``min_share`` are
+    unsaturated (s <= ``s_th``) and lit (v > ``v_ring``). Two of 16 (chosen on tuning seed 0:
+    fist, grasp_sequence, random) keep dots at the silhouette and between close
+    neighbours: on a black background 0.2 % of true detections are lost, on a cluttered
+    one the false detections fall from 4490 to 355 over 36 images.
+
+    Parameters
+    ----------
+    u, v : (N,) float
+        Dot centroids in the image of ``sat`` [px].
+    area : (N,) float
+        Dot areas [px²].
+    sat, val : (H, W) uint8
+        HSV saturation and value.
+    s_th, v_ring : int
+        White is s <= s_th and v > v_ring (0..255).
+    min_share : float
+        Share of the ring's 16 pixels that must be white.
+
+    Returns
+    -------
+    (N,) bool
+    """
+    if u.size == 0:
+        return np.zeros(0, dtype=bool)
+    r = np.sqrt(area / np.pi) + 2.0  # 2 px outside the rim of a disc of that area
+    x = np.rint(u[:, None] + r[:, None] * _RING_COS).astype(np.intp)
+    y = np.rint(v[:, None] + r[:, None] * _RING_SIN).astype(np.intp)
+    inside = (x >= 0) & (x < sat.shape[1]) & (y >= 0) & (y < sat.shape[0])
+    x, y = np.clip(x, 0, sat.shape[1] - 1), np.clip(y, 0, sat.shape[0] - 1)
+    white = inside & (sat[y, x] <= s_th) & (val[y, x] > v_ring)
+    return white.mean(axis=1) >= min_share
 
 
 def _offset(a: np.ndarray, b: np.ndarray) -> np.ndarray:

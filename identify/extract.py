@@ -22,7 +22,7 @@ import numpy as np
 
 from ._errors import IdentifyError
 from ._kernels import dot_regions
-from .colour import luma_dot_regions, white_balance_gains
+from .colour import luma_dot_regions, ringed_by_white, white_balance_gains
 
 __all__ = ["Dots2D", "ExtractParams", "extract_dots"]
 
@@ -104,7 +104,7 @@ class ExtractParams:
         ``"luma"``, not in the paper (whose background is dark): the share of 16 pixels
         on a circle 2 px outside a dot's rim that must be glove white (s <= s_th,
         v > ``v_ring``); it rejects a coloured scene's edges (see
-        :func:`_ringed_by_white`). 0 turns the test off.
+        :func:`identify.colour.ringed_by_white`). 0 turns the test off.
     v_ring : int
         Value (0..255) above which a ring pixel counts as lit glove white; lower than
         ``v_th`` so that white in the shade of a curled finger counts.
@@ -497,42 +497,8 @@ def _luma_regions(
     )
     keep = _not_cut_by_silhouette(u, vv, cnt, m_roi, p.cut_area_frac)
     if p.min_white_ring > 0:
-        keep &= _ringed_by_white(u, vv, cnt, s, v, p)
+        keep &= ringed_by_white(u, vv, cnt, s, v, p.s_th, p.v_ring, p.min_white_ring)
     return u[keep], vv[keep], hue[keep], cnt[keep]
-
-
-_RING_COS = np.cos(np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False))
-_RING_SIN = np.sin(np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False))
-
-
-def _ringed_by_white(
-    u: np.ndarray,
-    v: np.ndarray,
-    area: np.ndarray,
-    sat: np.ndarray,
-    val: np.ndarray,
-    p: ExtractParams,
-) -> np.ndarray:
-    """Mask of the dots with glove white around them.
-
-    Not in the paper, whose glove is filmed against a dark background: on a coloured
-    scene the glove region (any saturated pixel) and the centre-surround test fire on
-    the scene's edges too. A dot printed on the glove has the white fabric around it:
-    of 16 pixels on a circle just outside its rim, at least ``min_white_ring`` are
-    unsaturated (s <= s_th) and lit (v > v_ring). Two of 16 (chosen on tuning seed 0:
-    fist, grasp_sequence, random) keep dots at the silhouette and between close
-    neighbours: on a black background 0.2 % of true detections are lost, on a cluttered
-    one the false detections fall from 4490 to 355 over 36 images.
-    """
-    if u.size == 0:
-        return np.zeros(0, dtype=bool)
-    r = np.sqrt(area / np.pi) + 2.0  # 2 px outside the rim of a disc of that area
-    x = np.rint(u[:, None] + r[:, None] * _RING_COS).astype(np.intp)
-    y = np.rint(v[:, None] + r[:, None] * _RING_SIN).astype(np.intp)
-    inside = (x >= 0) & (x < sat.shape[1]) & (y >= 0) & (y < sat.shape[0])
-    x, y = np.clip(x, 0, sat.shape[1] - 1), np.clip(y, 0, sat.shape[0] - 1)
-    white = inside & (sat[y, x] <= p.s_th) & (val[y, x] > p.v_ring)
-    return white.mean(axis=1) >= p.min_white_ring
 
 
 def _not_cut_by_silhouette(
