@@ -4,8 +4,10 @@
 writer at a time), writes ``poses.jsonl`` one flushed line per input frame (an unreadable
 frame gets its own line with status ``unreadable``), stops cleanly on SIGINT/SIGTERM after
 the frame in hand, can resume an interrupted run of the same take, options, glove, hand
-and software (the run fingerprint in the header), and at the end streams the exports
-(NPZ, C3D, BVH) from the finished file, each written whole or not at all.
+and software (the run fingerprint in the header), smooths the finished track (a second
+pass, :mod:`dotglove.smoothing`: the smoothed ``poses.jsonl`` replaces the causal one,
+which is kept as ``poses_causal.jsonl``) and at the end streams the exports (NPZ, C3D,
+BVH, glTF, OpenSim TRC and MOT) from the finished file, each written whole or not at all.
 ``evaluate_result`` scores a result against a take's truth.
 """
 
@@ -36,10 +38,14 @@ from dotglove.evaluate import (
 )
 from dotglove.exports import BvhStream, C3dStream, NpzStream, has_tips
 from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, iter_poses, poses_arrays
+from dotglove.gltf import export_glb
 from dotglove.keypoints import keypoints21_header, with_keypoints21
+from dotglove.opensim import export_mot, export_trc
 from dotglove.outputs import OutputLock, atomic_path, digest
 from dotglove.pipeline import STAGES, Pipeline, PipelineOptions
+from dotglove.smoothing import open_filter_log, prepare_resume, smooth_poses
 from dotglove.stages import Prefetch
+from fitting.smooth import SmoothOptions
 from handmodel import Glove, HandModel, Subject, load_glove, load_hand
 from handmodel.glove import hand_document
 
@@ -59,6 +65,7 @@ class TrackSummary:
     resumed_from: int = 0
     outputs: dict[str, str] = field(default_factory=dict)
     scores: dict[str, Any] = field(default_factory=dict)
+    smoothing: dict[str, Any] | None = None
 
     @property
     def fps(self) -> float:
@@ -75,6 +82,7 @@ class TrackSummary:
             "interrupted": self.interrupted,
             "resumed_from": self.resumed_from,
             "outputs": self.outputs,
+            **({"smoothing": self.smoothing} if self.smoothing is not None else {}),
             **self.scores,
         }
 
@@ -217,6 +225,8 @@ def track_take(
     subject: Subject | None = None,
     subject_path: str | Path | None = None,
     two_stage: bool = True,
+    smooth: bool = True,
+    smooth_options: SmoothOptions | None = None,
 ) -> TrackSummary:
     """Track every frame of ``take`` into ``out_dir``.
 
@@ -225,7 +235,8 @@ def track_take(
     take : Take
     out_dir : path
         Created if needed; gets ``poses.jsonl`` and, unless interrupted, ``poses.npz``,
-        ``dots.c3d`` and ``hand.bvh``.
+        ``dots.c3d``, ``hand.bvh``, ``hand.glb``, ``hand.trc`` and ``hand.mot`` (and
+        ``poses_causal.jsonl`` when smoothing).
     options : PipelineOptions, optional
     hand, glove : optional
         Default: the committed ones.
@@ -242,20 +253,25 @@ def track_take(
     progress : bool
         Show a tqdm progress bar on stderr.
     exports : bool
-        Write NPZ, C3D and BVH at the end.
+        Write the exports at the end.
     on_frame : callable, optional
         Called with ``(FrameResult, left_bgr, right_bgr)`` after each processed frame (for
         overlays or a live viewer); ``left_bgr`` is None for an unreadable frame.
     lock : bool
         Hold the output folder's lock (False when the caller already holds it).
     up : {"camera", "y"}
-        World frame of the C3D and BVH exports (:data:`dotglove.exports.UP_FRAMES`).
+        World frame of the C3D, BVH, TRC and MOT exports
+        (:data:`dotglove.exports.UP_FRAMES`; glTF is y up by definition).
     keypoints21 : bool
         Also write each pose as MediaPipe's / OpenPose's 21 hand keypoints
         (``keypoints21_m`` in ``poses.jsonl`` and ``poses.npz``; :mod:`dotglove.keypoints`).
     two_stage : bool
         Read and extract frame n+1 in a second thread while frame n is identified and
         fitted (:mod:`dotglove.stages`); False runs everything in this thread.
+    smooth : bool
+        Smooth the finished track (:mod:`dotglove.smoothing`); the exports and scores are
+        then the smoothed result's.
+    smooth_options : SmoothOptions, optional
     """
     if subject is not None:
         if hand is not None or glove is not None:
@@ -291,6 +307,8 @@ def track_take(
             subject,
             subject_path,
             two_stage,
+            smooth,
+            smooth_options,
         )
     return summary
 
@@ -311,6 +329,8 @@ def _track_locked(
     subject: Subject | None,
     subject_path: str | Path | None,
     two_stage: bool,
+    smooth: bool,
+    smooth_options: SmoothOptions | None,
 ) -> TrackSummary:
     poses_path = out / "poses.jsonl"
     if poses_path.exists() and not resume and not overwrite:
@@ -332,6 +352,9 @@ def _track_locked(
         subject=subject,
         subject_path=subject_path,
     )
+    # A resumed run whose poses.jsonl is smoothed already has nothing left to track.
+    smooth = smooth and not (resume and prepare_resume(out, take.n_frames))
+    flog = open_filter_log(out, take.n_frames, resume) if smooth else None
     with PosesWriter(poses_path, header, resume=resume) as writer:
         start = writer.next_frame
         summary.resumed_from = start
@@ -358,6 +381,9 @@ def _track_locked(
                         if s in result.ms:
                             times[s].add(result.ms[s])
                 record = result.record()
+                if flog is not None:
+                    # Before the poses line: a frame on disk always has its filter state.
+                    flog.write(i, t_s, result.filter)
                 writer.write(with_keypoints21(record, hand) if keypoints21 else record)
                 if on_frame is not None:
                     on_frame(result, left, right)
@@ -368,9 +394,15 @@ def _track_locked(
         bar.close()
     summary.ms_per_stage = {s: round(m.value(), 3) for s, m in times.items() if m.n}
     summary.outputs["poses"] = str(poses_path)
+    if flog is not None:
+        flog.close()
     if summary.interrupted:
         summary.statuses = _status_counts(poses_path)
         return summary
+    if smooth:
+        done = smooth_poses(out, hand, glove, options, smooth_options)
+        summary.smoothing = done.to_json()
+        summary.outputs["poses_causal"] = str(out / "poses_causal.jsonl")
     # The finished file is the record of the run (a resumed run's earlier frames
     # included): the exports and the scores stream from it.
     outputs, summary.statuses = finish_exports(
@@ -407,7 +439,8 @@ def finish_exports(
     exports: bool = True,
     up: str = "camera",
 ) -> tuple[dict[str, str], dict[str, int]]:
-    """NPZ, C3D and BVH of a finished ``poses.jsonl``, streamed in one pass.
+    """NPZ, C3D, BVH, glTF, TRC and MOT of a finished ``poses.jsonl``, streamed in one pass
+    (glTF, TRC and MOT from the poses, 27 numbers a frame, kept for the end).
 
     Each is written under a temporary name and renamed when complete. Returns the written
     paths and the status counts of the whole file.
@@ -428,15 +461,34 @@ def finish_exports(
         npz = stack.enter_context(NpzStream(npz_fh, header, glove.ids, n))
         c3d = C3dStream(c3d_fh, glove.ids, fps, n, up, tips=has_tips(header))
         bvh = BvhStream(bvh_fh, hand, fps, n, up)
-        for rec in records:
+        q = np.full((n, hand.nq), np.nan)
+        statuses = []
+        for k, rec in enumerate(records):
             counts[rec.status] = counts.get(rec.status, 0) + 1
             npz.add(rec)
             c3d.add(rec)
             bvh.add(rec.q)
+            if rec.q is not None and k < n:
+                q[k] = rec.q
+            statuses.append(rec.status)
         npz.close()
         c3d.close()
         bvh.close()
+    paths.update(_pose_exports(out, hand, q[: len(statuses)], fps, statuses, up))
     return {k: str(p) for k, p in paths.items()}, counts
+
+
+def _pose_exports(
+    out: Path, hand: HandModel, q: np.ndarray, fps: float, statuses: list[str], up: str
+) -> dict[str, Path]:
+    """glTF (y up by definition), TRC and MOT (in ``up``) of the poses ``q`` (F, 27)."""
+    if not len(q):
+        return {}
+    return {
+        "glb": export_glb(out / "hand.glb", hand, q, fps, statuses=statuses),
+        "trc": export_trc(out / "hand.trc", hand, q, fps, up=up),
+        "mot": export_mot(out / "hand.mot", hand, q, fps, up=up),
+    }
 
 
 def write_exports(
@@ -447,14 +499,18 @@ def write_exports(
     header: dict[str, Any],
     records: list[PoseRecord],
 ) -> dict[str, str]:
-    """NPZ, C3D and BVH of records held in memory (see :func:`finish_exports`)."""
+    """NPZ, C3D, BVH, glTF, TRC and MOT of records held in memory (see
+    :func:`finish_exports`)."""
     from dotglove.exports import export_bvh, export_c3d, export_npz
 
-    q = poses_arrays(records, hand.nq)["q"]
+    arrays = poses_arrays(records, hand.nq)
+    q = arrays["q"]
+    pose = _pose_exports(out, hand, q, fps, [str(s) for s in arrays["status"]], "camera")
     return {
         "npz": str(export_npz(out / "poses.npz", header, records, glove.ids)),
         "c3d": str(export_c3d(out / "dots.c3d", records, glove.ids, fps, tips=has_tips(header))),
         "bvh": str(export_bvh(out / "hand.bvh", hand, q, fps)),
+        **{k: str(p) for k, p in pose.items()},
     }
 
 

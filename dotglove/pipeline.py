@@ -28,7 +28,7 @@ from dotglove.focus import Box, Focus, FocusOptions, unexplained_dots
 from dotglove.formats import PoseRecord
 from fitting import FitOptions, FitResult
 from fitting.digits import LINK_DIGIT, DigitOptions, DigitReport, digit_reports
-from fitting.tracker import HandTracker, TrackerOptions
+from fitting.tracker import FilterStep, HandTracker, TrackerOptions
 from fitting.tracking import (
     MergedLabels,
     PredictedDots,
@@ -229,6 +229,9 @@ class FrameResult:
         The region ``(x0, y0, x1, y1)`` [px] each image was searched in (None: whole).
     identified : (N,) bool
         The dots eq. (2) scored (all, or a subset: :mod:`dotglove.focus`).
+    filter : FilterStep or None
+        The Kalman filter after this frame (None without a track), for the offline
+        smoother (:mod:`fitting.smooth`).
     """
 
     frame: int
@@ -250,6 +253,7 @@ class FrameResult:
     tips_m: np.ndarray | None = None
     rois: tuple[Box | None, Box | None] = (None, None)
     identified: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    filter: FilterStep | None = None
 
     @property
     def q(self) -> np.ndarray | None:
@@ -589,6 +593,7 @@ class Pipeline:
             tips_m=self._tips(fit),
             rois=found.rois,
             identified=identified,
+            filter=self.tracker.pop_step(),
         )
 
     def _compensate(
@@ -654,6 +659,7 @@ class Pipeline:
             message=message,
             digits=digit_reports(self.hand, self.glove, fit, self.options.digits),
             tips_m=self._tips(fit),
+            filter=self.tracker.pop_step(),
         )
 
     @staticmethod

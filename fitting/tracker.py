@@ -24,6 +24,10 @@ Each frame
    ``max_predicted_frames`` of them, or when a fit with the prior is implausible but a
    fresh fit without it is fine, the tracker re-initialises from the dots.
 
+After every step the filter's state is kept as a :class:`FilterStep` (reference, state,
+covariance, how it got there), which :meth:`HandTracker.pop_step` hands out: the
+offline smoother (:mod:`fitting.smooth`) runs its backward pass over them.
+
 Tuning
 ------
 White-noise-acceleration spectral densities: wrist translation 0.2 m²/s³, wrist rotation
@@ -56,6 +60,94 @@ from fitting.solve import FitOptions, HandFitter, KalmanPrior
 from handmodel import DIGITS, Glove, HandModel
 
 _NV = 26
+
+#: What a tracker step did to the filter (:attr:`FilterStep.kind`).
+STEP_KINDS: dict[str, str] = {
+    "start": "(re)initialised from a fit without prior: no transition into this frame",
+    "update": "predicted from the previous frame, then updated with this frame's fit",
+    "predict": "predicted from the previous frame only (no usable fit)",
+}
+
+
+@dataclass(frozen=True)
+class FilterStep:
+    """The Kalman filter after one frame, as the smoother needs it.
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`STEP_KINDS`.
+    dt : float
+        Time step of the transition into this frame [s] (0 for ``start``).
+    q_ref : (27,) float
+        The configuration the state is a tangent offset from (its chart).
+    x : (52,) float
+        State ``[δ, v]`` after the step, in the chart of ``q_ref`` [m, rad; m/s, rad/s].
+    P : (52, 52) float
+        Its covariance.
+    released : (26,) bool
+        Tangent axes the filter forgot before this frame's update (a digit re-fit moved
+        them): the transition into this frame does not carry them (:func:`forget_axes`).
+    measurement_information : (26, 26) float
+        The information of this frame's measurement (the fit's data information plus the
+        floor) [1/m², 1/rad²]; zeros for ``predict``.
+    measurement_q : (27,) float
+        The measurement as a configuration: the fit with the prior taken back out (its
+        de-priored estimate, step 3 above); NaN for ``predict``.
+    """
+
+    kind: str
+    dt: float
+    q_ref: np.ndarray
+    x: np.ndarray
+    P: np.ndarray
+    released: np.ndarray
+    measurement_information: np.ndarray
+    measurement_q: np.ndarray
+
+
+def constant_velocity(dt: float, spectral_density: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Transition ``F`` and white-noise-acceleration process noise ``Q`` over ``dt`` [s].
+
+    Parameters
+    ----------
+    dt : float
+        Time step [s], > 0.
+    spectral_density : (n,) float
+        Acceleration spectral density per tangent axis [m²/s³, rad²/s³].
+
+    Returns
+    -------
+    F, Q : (2n, 2n) float
+        For the state ``[δ, v]``.
+    """
+    qc = np.asarray(spectral_density, dtype=float)
+    n = len(qc)
+    I = np.eye(n)
+    F = np.block([[I, dt * I], [np.zeros((n, n)), I]])
+    Q = np.block(
+        [
+            [np.diag(qc * dt**3 / 3), np.diag(qc * dt**2 / 2)],
+            [np.diag(qc * dt**2 / 2), np.diag(qc * dt)],
+        ]
+    )
+    return F, Q
+
+
+def forget_axes(
+    x: np.ndarray, P: np.ndarray, axes: np.ndarray, position_var: float, velocity_var: np.ndarray
+) -> None:
+    """Drop what the state knows of tangent ``axes`` (in place): their rows and columns of
+    ``P`` are cleared, their variances set to ``position_var`` [rad²] and
+    ``velocity_var[axes]`` [rad²/s²], their velocity to zero."""
+    v = np.asarray(axes, dtype=np.int64)
+    n = len(x) // 2
+    for block in (v, v + n):
+        P[block, :] = 0.0
+        P[:, block] = 0.0
+    P[v, v] = position_var
+    P[v + n, v + n] = velocity_var[v]
+    x[v + n] = 0.0
 
 
 @dataclass(frozen=True)
@@ -154,6 +246,7 @@ class HandTracker:
         self.options = options or TrackerOptions()
         self.digit_options = digit_options or DigitOptions()
         self._qc = self.options.spectral_density()
+        self._step: FilterStep | None = None
         self.reset()
 
     @property
@@ -167,31 +260,51 @@ class HandTracker:
         self._kf = KalmanFilter(dim_x=2 * _NV, dim_z=_NV)
         self._kf.H = np.hstack([np.eye(_NV), np.zeros((_NV, _NV))])
         self._missed = 0
+        self._released = np.zeros(_NV, dtype=bool)
+        self._step = None
+
+    def pop_step(self) -> FilterStep | None:
+        """The filter after the last :meth:`step`, once (None if there was no step since,
+        or the step left no track)."""
+        step, self._step = self._step, None
+        return step
+
+    def _record(
+        self,
+        kind: str,
+        dt: float,
+        info: np.ndarray | None = None,
+        q_meas: np.ndarray | None = None,
+    ) -> None:
+        self._step = FilterStep(
+            kind=kind,
+            dt=float(dt),
+            q_ref=np.array(self._q_ref, dtype=float),
+            x=self._kf.x[:, 0].copy(),
+            P=np.array(self._kf.P, dtype=float),
+            released=self._released.copy(),
+            measurement_information=np.zeros((_NV, _NV)) if info is None else info,
+            measurement_q=np.full(self.hand.nq, np.nan) if q_meas is None else q_meas,
+        )
+        self._released[:] = False
 
     def _start(self, result: FitResult) -> None:
         self._q_ref = result.q.copy()
         self._kf.x = np.zeros((2 * _NV, 1))
         P = np.zeros((2 * _NV, 2 * _NV))
-        P[:_NV, :_NV] = self._measurement_cov(result)
+        info = self._measurement_information(result)
+        P[:_NV, :_NV] = np.linalg.inv(info)
         P[_NV:, _NV:] = np.diag(self.options.velocity_variance())
         self._kf.P = P
         self._missed = 0
+        self._released[:] = False
+        self._record("start", 0.0, info, self._q_ref.copy())
 
-    def _measurement_cov(self, result: FitResult) -> np.ndarray:
-        info = result.information + self.options.information_floor * np.eye(_NV)
-        return np.linalg.inv(info)
+    def _measurement_information(self, result: FitResult) -> np.ndarray:
+        return result.information + self.options.information_floor * np.eye(_NV)
 
     def _transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        I = np.eye(_NV)
-        F = np.block([[I, dt * I], [np.zeros((_NV, _NV)), I]])
-        qc = self._qc
-        Q = np.block(
-            [
-                [np.diag(qc * dt**3 / 3), np.diag(qc * dt**2 / 2)],
-                [np.diag(qc * dt**2 / 2), np.diag(qc * dt)],
-            ]
-        )
-        return F, Q
+        return constant_velocity(dt, self._qc)
 
     def predict_q(self) -> np.ndarray | None:
         """The current state's configuration (None when not tracking)."""
@@ -277,12 +390,13 @@ class HandTracker:
                 # The prediction held those digits in the wrong place: forget it there.
                 prior = release_prior(prior, self.hand, moved)
                 self._release(moved)
-            self._update(result, prior)
+            self._update(result, prior, dt)
             return result
         self._missed += 1
         if self._missed > self.options.max_predicted_frames:
             self.reset()
             return result
+        self._record("predict", dt)
         predicted = fitter.evaluate(
             model_ids,
             xyz_cam_m,
@@ -299,22 +413,25 @@ class HandTracker:
     def _release(self, digits: list[int]) -> None:
         """Drop what the filter knows of these digits' joints (after a re-fit moved them)."""
         v = np.array([self.hand.q_index(j) - 1 for k in digits for j in DIGIT_JOINTS[DIGITS[k]]])
-        P = self._kf.P
-        for block in (v, v + _NV):
-            P[block, :] = 0.0
-            P[:, block] = 0.0
-        P[v, v] = self.options.released_position_variance_rad2
-        P[v + _NV, v + _NV] = self.options.velocity_variance()[v]
-        self._kf.x[v + _NV] = 0.0
+        x = self._kf.x[:, 0].copy()
+        P = np.array(self._kf.P, dtype=float)
+        opt = self.options
+        forget_axes(x, P, v, opt.released_position_variance_rad2, opt.velocity_variance())
+        self._kf.x = x.reshape(-1, 1)
+        self._kf.P = P
+        self._released[v] = True
 
-    def _update(self, result: FitResult, prior: KalmanPrior) -> None:
+    def _update(self, result: FitResult, prior: KalmanPrior, dt: float) -> None:
         model = self.hand.model
         d_hat = pin.difference(model, self._q_ref, result.q)
         d_pred = self._kf.x[:_NV, 0]
-        R = self._measurement_cov(result)
+        info = self._measurement_information(result)
+        R = np.linalg.inv(info)
         z = d_hat + R @ prior.information @ (d_hat - d_pred)
+        q_meas = pin.integrate(model, self._q_ref, z)
         self._kf.update(z.reshape(-1, 1), R=R)
         # Re-centre: the reference moves to the estimate, δ back to zero.
         self._q_ref = self.hand.clamp(pin.integrate(model, self._q_ref, self._kf.x[:_NV, 0]))
         self._kf.x[:_NV] = 0.0
         self._missed = 0
+        self._record("update", dt, info, q_meas)

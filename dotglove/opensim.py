@@ -1,0 +1,170 @@
+"""OpenSim exports: virtual markers at the joints (``hand.trc``) and joint angles (``hand.mot``).
+
+``hand.trc`` (OpenSim's marker file, tab-separated)
+    The documented header: ``PathFileType 4 (X/Y/Z) NAME``; ``DataRate CameraRate
+    NumFrames NumMarkers Units OrigDataRate OrigDataStartFrame OrigNumFrames`` and their
+    values; ``Frame# Time`` and each marker name (its column spanning X, Y, Z); ``X1 Y1 Z1
+    X2 …``; a blank line; then one row per frame (``Frame#`` from 1, time [s]). The
+    markers are *virtual*: the 21 joint centres and fingertips of the fitted hand
+    (:func:`joint_markers`: ``wrist``, ``thumb_cmc`` … ``thumb_tip``, ``index_mcp`` …
+    ``little_tip``) [mm]; a frame without a pose leaves its fields empty (a missing
+    marker).
+``hand.mot`` (OpenSim's motion file, a ``Storage``)
+    ``NAME``, ``version=1``, ``nRows=F``, ``nColumns=27``, ``inDegrees=yes``,
+    ``endheader``, then a tab-separated table: ``time``, the wrist translation
+    ``wrist_tx wrist_ty wrist_tz`` [m], its orientation as body-fixed X-Y-Z rotations
+    ``wrist_rx wrist_ry wrist_rz`` [deg] (continuous over frames) and the 20 joint angles
+    [deg] named as the hand model's joints; ``NaN`` in a frame without a pose.
+
+Both use the world frame ``up`` (:data:`OPENSIM_UP`): ``"y"`` (default, OpenSim's y up:
+the left camera frame turned 180° about its x axis) or ``"camera"``. Filled frames of a
+smoothed result carry their interpolated pose here; ``poses.jsonl`` says which they are.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from scipy.spatial.transform import Rotation
+
+from dotglove.formats import ResultFileError
+from handmodel import DIGITS, HandModel
+from handmodel.hand import finger_joint_names
+
+#: Rotation from the left-camera frame into the file's world frame, per ``up``.
+OPENSIM_UP: dict[str, np.ndarray] = {"camera": np.eye(3), "y": np.diag([1.0, -1.0, -1.0])}
+MOT_WRIST = ("wrist_tx", "wrist_ty", "wrist_tz", "wrist_rx", "wrist_ry", "wrist_rz")
+
+
+def _check(q: np.ndarray, hand: HandModel, fps: float, up: str) -> np.ndarray:
+    Q = np.atleast_2d(np.asarray(q, dtype=float))
+    if Q.ndim != 2 or Q.shape[1] != hand.nq:
+        raise ResultFileError(f"q must have shape (F, {hand.nq}), got {Q.shape}")
+    if not (isinstance(fps, int | float) and fps > 0):
+        raise ResultFileError(f"fps must be a positive frame rate, got {fps!r}")
+    if up not in OPENSIM_UP:
+        raise ResultFileError(f"up must be one of {', '.join(OPENSIM_UP)}, got {up!r}")
+    return Q
+
+
+def joint_markers(hand: HandModel, q: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
+    """Virtual markers: the wrist, each distinct joint centre and the fingertips.
+
+    Parameters
+    ----------
+    hand : HandModel
+    q : (F, 27) float
+        Configurations (wrist in the left-camera frame); NaN rows give NaN markers.
+
+    Returns
+    -------
+    names : tuple of str
+        21 names, per digit proximal to distal (``thumb_cmc``, ``thumb_mcp``, ``thumb_ip``,
+        ``thumb_tip``; ``index_mcp``, ``index_pip``, ``index_dip``, ``index_tip`` …), after
+        ``wrist``. A joint at the same place as its parent (MCP flexion after abduction)
+        is one marker.
+    xyz_cam_m : (F, 21, 3) float
+        Their positions in the left-camera frame [m].
+    """
+    model = hand.model
+    Q = np.atleast_2d(np.asarray(q, dtype=float))
+    # (name, joint id or None, frame id or None)
+    named: list[tuple[str, int | None, int | None]] = [("wrist", 1, None)]
+    for digit in DIGITS:
+        for joint in finger_joint_names(digit):
+            j = model.getJointId(joint)
+            if np.linalg.norm(model.jointPlacements[j].translation) > 0:
+                named.append((joint.removesuffix("_abd"), j, None))
+        named.append((f"{digit}_tip", None, hand.frame_id(f"{digit}_tip")))
+    names = tuple(name for name, _, _ in named)
+    out = np.full((len(Q), len(names), 3), np.nan)
+    data = model.createData()
+    for f, row in enumerate(Q):
+        if not np.all(np.isfinite(row)):
+            continue
+        pin.framesForwardKinematics(model, data, row)
+        for k, (_, j, fid) in enumerate(named):
+            out[f, k] = data.oMf[fid].translation if j is None else data.oMi[j].translation
+    return names, out
+
+
+def _write(path: Path, text_lines: list[str]) -> Path:
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write("\n".join(text_lines) + "\n")
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise ResultFileError(f"cannot write {str(path)!r}: {exc.strerror}") from exc
+    return path
+
+
+def export_trc(
+    path: str | Path, hand: HandModel, q: np.ndarray, fps: float, *, up: str = "y"
+) -> Path:
+    """Write the virtual joint markers of ``q`` (F, 27) as an OpenSim ``.trc`` [mm]."""
+    Q = _check(q, hand, fps, up)
+    names, xyz = joint_markers(hand, Q)
+    xyz = xyz @ OPENSIM_UP[up].T * 1e3
+    path = Path(path)
+    n, m = len(Q), len(names)
+    lines = [
+        f"PathFileType\t4\t(X/Y/Z)\t{path.name}",
+        "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\t"
+        "OrigDataStartFrame\tOrigNumFrames",
+        f"{fps:.6g}\t{fps:.6g}\t{n}\t{m}\tmm\t{fps:.6g}\t1\t{n}",
+        "Frame#\tTime\t" + "\t".join(f"{name}\t\t" for name in names).rstrip("\t"),
+        "\t\t" + "\t".join(f"X{k}\tY{k}\tZ{k}" for k in range(1, m + 1)),
+        "",
+    ]
+    for f in range(n):
+        row = xyz[f].reshape(-1)
+        cells = ["" if not np.isfinite(v) else f"{v:.5f}" for v in row]
+        lines.append(f"{f + 1}\t{f / fps:.6f}\t" + "\t".join(cells))
+    return _write(path, lines)
+
+
+def mot_table(hand: HandModel, q: np.ndarray, up: str = "y") -> tuple[tuple[str, ...], np.ndarray]:
+    """The ``.mot`` columns (after ``time``) and values (F, 26): wrist [m, deg], joints [deg]."""
+    Q = np.atleast_2d(np.asarray(q, dtype=float))
+    U = OPENSIM_UP[up]
+    out = np.full((len(Q), 6 + hand.nq - 7), np.nan)
+    posed = np.all(np.isfinite(Q), axis=1)
+    if posed.any():
+        P = Q[posed]
+        R = U @ Rotation.from_quat(P[:, 3:7]).as_matrix()
+        xyz = np.unwrap(Rotation.from_matrix(R).as_euler("XYZ"), axis=0)
+        out[posed, :3] = P[:, :3] @ U.T
+        out[posed, 3:6] = np.degrees(xyz)
+        out[posed, 6:] = np.degrees(P[:, 7:])
+    return (*MOT_WRIST, *hand.joint_names), out
+
+
+def export_mot(
+    path: str | Path, hand: HandModel, q: np.ndarray, fps: float, *, up: str = "y"
+) -> Path:
+    """Write the wrist pose and joint angles of ``q`` (F, 27) as an OpenSim ``.mot``."""
+    Q = _check(q, hand, fps, up)
+    columns, values = mot_table(hand, Q, up)
+    path = Path(path)
+    lines = [
+        path.stem,
+        "version=1",
+        f"nRows={len(Q)}",
+        f"nColumns={1 + len(columns)}",
+        "inDegrees=yes",
+        "endheader",
+        "time\t" + "\t".join(columns),
+    ]
+    for f, row in enumerate(values):
+        lines.append(
+            f"{f / fps:.6f}\t" + "\t".join("NaN" if np.isnan(v) else f"{v:.6f}" for v in row)
+        )
+    return _write(path, lines)
+
+
+__all__ = ["MOT_WRIST", "OPENSIM_UP", "export_mot", "export_trc", "joint_markers", "mot_table"]

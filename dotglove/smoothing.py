@@ -1,0 +1,286 @@
+"""The offline second pass: causal ``poses.jsonl`` + the filter's log → smoothed ``poses.jsonl``.
+
+``dotglove track`` (offline, ``--smooth`` by default) tracks causally as always, then
+smooths (:mod:`fitting.smooth`: the Rauch–Tung–Striebel backward pass over the filter's
+own states, gap filling, a re-fit where the smoothed pose and the dots disagree).
+
+Files of the output folder
+--------------------------
+``poses.jsonl``
+    While tracking, the causal result, one flushed line per finished frame (as without
+    smoothing). After the smoothing pass, the smoothed result: its header has
+    ``"smoothing": {...}`` (method and settings, and ``"causal": "poses_causal.jsonl"``).
+``poses_causal.jsonl``
+    The causal result, kept when the smoothed one replaces it.
+``filter_log.npy``
+    The Kalman filter after every frame (:class:`fitting.smooth.FilterLog`, about 15 kB a
+    frame), written as the causal pass goes so that ``--resume`` keeps it; deleted once
+    the smoothed result is in place.
+
+The pass never leaves ``poses.jsonl`` missing or torn: the smoothed file is written under
+a temporary name, the causal one is linked (or copied) to ``poses_causal.jsonl``
+atomically, and the temporary file then replaces ``poses.jsonl`` (``os.replace``). An
+interruption anywhere leaves either the causal ``poses.jsonl`` with its log (``--resume``
+finishes the track and smooths it) or the smoothed one (``--resume`` has nothing to do).
+Frames tracked by a run that kept no log (``--no-smooth``, or a resumed run's frames from
+before the log existed) keep their causal result.
+
+What changes per frame
+----------------------
+* ``ok`` frames get the smoothed pose (or its re-fit, :func:`fitting.smooth.refine_frame`),
+  the RMS distance of their kept dots from it, and per-digit confidences from the
+  smoothed covariance; their dots and labels are the causal ones.
+* Frames without a measurement in a gap of at most ``max_gap_s`` between measured frames
+  get status ``filled`` and the interpolated pose; ``message`` says what the frame was.
+* A digit whose own dots were not seen in a frame, in such a gap of that digit inside
+  one track, gets digit status ``filled`` (every digit of a filled frame does, unless its
+  fingertip is unknown beyond ``DigitOptions.lost_sigma_mm``: then ``lost``).
+* Everything else (frames before the first or after the last measurement, longer gaps)
+  keeps its causal line. Filled poses are never passed off as measured: C3D and TRC dots
+  are the measured ones only; BVH, glTF and MOT carry the filled poses, and the NPZ and
+  glTF list the frames' statuses.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import logging
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, read_poses
+from dotglove.pipeline import PipelineOptions
+from fitting import FitError, HandFitter
+from fitting.digits import DigitReport, digit_reports
+from fitting.smooth import (
+    FilterLog,
+    SmoothedTrack,
+    SmoothOptions,
+    filled_result,
+    refine_frame,
+    smooth_track,
+)
+from handmodel import DIGITS, Glove, HandModel
+
+log = logging.getLogger(__name__)
+
+POSES = "poses.jsonl"
+CAUSAL = "poses_causal.jsonl"
+FILTER_LOG = "filter_log.npy"
+_SMOOTHED_TMP = "smoothed.npy"
+
+
+@dataclass
+class SmoothSummary:
+    """What the smoothing pass did."""
+
+    frames: int = 0
+    filled: int = 0
+    refitted: int = 0
+    digits_filled: int = 0
+    seconds: float = 0.0
+    statuses: dict[str, int] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "frames": self.frames,
+            "filled": self.filled,
+            "refitted": self.refitted,
+            "digits_filled": self.digits_filled,
+            "seconds": round(self.seconds, 3),
+        }
+
+
+def is_smoothed(header: dict[str, Any]) -> bool:
+    """Whether a ``poses.jsonl`` header is a smoothed result's."""
+    return isinstance(header.get("smoothing"), dict)
+
+
+def open_filter_log(out: Path, n_frames: int, resume: bool) -> FilterLog:
+    """The filter log of a run in ``out`` (kept on ``resume``; a fresh one otherwise, and a
+    stale ``poses_causal.jsonl`` of an earlier run removed)."""
+    if not resume:
+        (out / CAUSAL).unlink(missing_ok=True)
+    path = out / FILTER_LOG
+    try:
+        return FilterLog(n_frames, path, resume=resume)
+    except FitError as exc:  # a log of another take, or unreadable: start afresh
+        log.warning("%s; starting a new filter log", exc)
+        path.unlink(missing_ok=True)
+        return FilterLog(n_frames, path)
+
+
+def digit_gaps(records: list[PoseRecord], starts: np.ndarray, max_gap_s: float) -> np.ndarray:
+    """(F, 5) whether each digit's pose in each frame is filled: the digit kept no dots
+    there (or the frame had no fit), in a gap of that digit whose measured frames either
+    side are at most ``max_gap_s`` apart, with no track restart after the gap's start."""
+    n = len(records)
+    seen = np.zeros((n, len(DIGITS)), dtype=bool)
+    for f, rec in enumerate(records):
+        if rec.status == "ok" and rec.digits:
+            seen[f] = [int(rec.digits.get(d, {}).get("dots", 0)) > 0 for d in DIGITS]
+    t = np.array([r.time_s for r in records]) if n else np.zeros(0)
+    out = np.zeros_like(seen)
+    for k in range(len(DIGITS)):
+        at = np.flatnonzero(seen[:, k])
+        for a, b in itertools.pairwise(at):
+            if b - a > 1 and t[b] - t[a] <= max_gap_s + 1e-9 and not starts[a + 1 : b + 1].any():
+                out[a + 1 : b, k] = True
+    return out
+
+
+def _digits_json(
+    reports: dict[str, DigitReport], filled: np.ndarray, max_sigma_mm: float
+) -> dict[str, dict[str, object]]:
+    out = {}
+    for k, name in enumerate(DIGITS):
+        r = reports[name]
+        doc = r.to_json()
+        if filled[k] and r.status != "lost" and not (r.tip_sigma_mm > max_sigma_mm):
+            doc["status"] = "filled"
+        out[name] = doc
+    return out
+
+
+def smooth_poses(
+    out_dir: str | Path,
+    hand: HandModel,
+    glove: Glove,
+    options: PipelineOptions | None = None,
+    smooth: SmoothOptions | None = None,
+) -> SmoothSummary:
+    """Smooth the finished causal ``poses.jsonl`` of ``out_dir`` with its filter log (module
+    notes): afterwards ``poses.jsonl`` is the smoothed result and ``poses_causal.jsonl``
+    the causal one.
+
+    Raises
+    ------
+    ResultFileError
+        No ``poses.jsonl`` or filter log, or a ``poses.jsonl`` that is smoothed already.
+    """
+    t0 = time.perf_counter()
+    options = options or PipelineOptions()
+    smooth = smooth or SmoothOptions()
+    out = Path(out_dir)
+    header, records = read_poses(out / POSES)
+    if is_smoothed(header):
+        raise ResultFileError(f"{str(out / POSES)!r} is smoothed already")
+    n = len(records)
+    log_path = out / FILTER_LOG
+    if not log_path.is_file():
+        raise ResultFileError(f"{str(out)!r} has no {FILTER_LOG}: it was tracked without smoothing")
+    flog = FilterLog(n, log_path, resume=True) if n else FilterLog(0)
+    fitter = HandFitter(hand, glove, options.fit)
+    track = smooth_track(
+        flog, hand, options.tracker, smooth, out=SmoothedTrack(n, out / _SMOOTHED_TMP)
+    )
+    starts = np.array([flog.kind(f) == "start" for f in range(n)], dtype=bool)
+    fill = digit_gaps(records, starts, smooth.max_gap_s)
+    summary = SmoothSummary(frames=n)
+    new_header = {k: v for k, v in header.items() if k not in ("format", "version", "q_layout")}
+    new_header["smoothing"] = {
+        "method": "rts",
+        "max_gap_s": smooth.max_gap_s,
+        "refit": smooth.refit,
+        "causal": CAUSAL,
+    }
+    tmp = out / (POSES + ".smooth.tmp")
+    lost_mm = options.digits.lost_sigma_mm
+    with PosesWriter(tmp, new_header) as writer:
+        for f, rec in enumerate(records):
+            frame = track.read(f)
+            new = rec
+            if frame.kind == "measured" and rec.status == "ok":
+                labelled = rec.dots[:, 0] >= 0
+                ids = rec.dots[labelled, 0].astype(np.int64)
+                xyz = rec.dots[labelled, 1:]
+                causal_rms = (rec.rms_mm or 0.0) * 1e-3
+                res, refitted = refine_frame(fitter, ids, xyz, frame, causal_rms, smooth)
+                summary.refitted += refitted
+                reports = digit_reports(hand, glove, res, options.digits)
+                new = PoseRecord(
+                    frame=rec.frame,
+                    time_s=rec.time_s,
+                    status="ok",
+                    q=res.q,
+                    dots=rec.dots,
+                    outliers=rec.outliers,
+                    rms_mm=res.inlier_rms_m * 1e3 if len(ids) else None,
+                    message=rec.message,
+                    digits=_digits_json(reports, fill[f], lost_mm),
+                )
+            elif frame.kind == "filled":
+                res = filled_result(fitter, frame)
+                reports = digit_reports(hand, glove, res, options.digits)
+                was = rec.status + (f": {rec.message}" if rec.message else "")
+                new = PoseRecord(
+                    frame=rec.frame,
+                    time_s=rec.time_s,
+                    status="filled",
+                    q=res.q,
+                    dots=rec.dots,
+                    outliers=np.zeros(0, dtype=np.int64),
+                    rms_mm=None,
+                    message=f"filled by the smoother (tracked as {was})",
+                    digits=_digits_json(reports, np.ones(len(DIGITS), dtype=bool), lost_mm),
+                )
+                summary.filled += 1
+            if new.digits:
+                summary.digits_filled += sum(d["status"] == "filled" for d in new.digits.values())
+            summary.statuses[new.status] = summary.statuses.get(new.status, 0) + 1
+            writer.write(new)
+    del track
+    _replace_causal(out, tmp)
+    for name in (FILTER_LOG, _SMOOTHED_TMP):
+        (out / name).unlink(missing_ok=True)
+    summary.seconds = time.perf_counter() - t0
+    return summary
+
+
+def _replace_causal(out: Path, tmp: Path) -> None:
+    """Keep the causal ``poses.jsonl`` as ``poses_causal.jsonl``, then put ``tmp`` in its
+    place; ``poses.jsonl`` is complete at every moment."""
+    poses, causal = out / POSES, out / CAUSAL
+    staged = out / (CAUSAL + ".tmp")
+    staged.unlink(missing_ok=True)
+    try:
+        try:
+            os.link(poses, staged)
+        except OSError:
+            shutil.copyfile(poses, staged)
+        os.replace(staged, causal)
+        os.replace(tmp, poses)
+    except OSError as exc:
+        raise ResultFileError(f"cannot replace {str(poses)!r}: {exc.strerror}") from exc
+
+
+def smoothed_already(out: Path) -> bool:
+    """Whether ``out``'s ``poses.jsonl`` is a smoothed result (a finished run: resuming it
+    has nothing left to track)."""
+    path = out / POSES
+    if not path.is_file():
+        return False
+    try:
+        header = json.loads(path.open(encoding="utf-8").readline())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return is_smoothed(header)
+
+
+__all__ = [
+    "CAUSAL",
+    "FILTER_LOG",
+    "SmoothSummary",
+    "digit_gaps",
+    "is_smoothed",
+    "open_filter_log",
+    "smooth_poses",
+    "smoothed_already",
+]
