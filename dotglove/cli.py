@@ -128,6 +128,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
     if args.live:
         from dotglove.live import run_live
 
+        if args.smooth:
+            raise _user_error("--smooth needs the whole take: it cannot run with --live")
         return run_live(args, _pipeline_options(args))
     if args.take is None:
         raise _user_error("track needs a TAKE folder (or --live --camera ...)")
@@ -175,6 +177,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
             up=args.up,
             subject=subject,
             subject_path=args.subject,
+            smooth=args.smooth is not False,
         )
         doc = summary.to_json()
         with atomic_path(out / "summary.json") as tmp:
@@ -358,6 +361,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-kalman", action="store_true", help="fit every frame on its own")
     p.add_argument(
+        "--smooth",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="smooth the finished track and fill short gaps (offline default; not with --live)",
+    )
+    p.add_argument(
         "--dip-pip-prior",
         type=positive_float,
         default=None,
@@ -438,7 +447,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--color-mode", choices=("hue", "correct", "outlier"), default="hue")
     p.add_argument("--stride", type=positive_int, default=1, help="keep every K-th frame")
 
-    from dotglove import calibration, pattern, replay, study, subject, synthesis
+    from dotglove import batch, calibration, pattern, replay, study, subject, synthesis
 
     synthesis.register(sub)
     calibration.register(sub)
@@ -446,6 +455,7 @@ def build_parser() -> argparse.ArgumentParser:
     pattern.register(sub)
     replay.register(sub)
     subject.register(sub)
+    batch.register(sub)
 
     p = _add(sub, "eval", _cmd_eval, "score a result (poses.jsonl) against a take's truth")
     p.add_argument("result", help="poses.jsonl or the folder holding it")

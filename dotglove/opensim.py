@@ -7,8 +7,8 @@
     X2 …``; a blank line; then one row per frame (``Frame#`` from 1, time [s]). The
     markers are *virtual*: the 21 joint centres and fingertips of the fitted hand
     (:func:`joint_markers`: ``wrist``, ``thumb_cmc`` … ``thumb_tip``, ``index_mcp`` …
-    ``little_tip``) [mm]; a frame without a pose leaves its fields empty (a missing
-    marker).
+    ``little_tip``) [mm]; a frame without a pose has ``NaN`` fields, which OpenSim reads as
+    missing markers (empty fields it does not: a row must have every column).
 ``hand.mot`` (OpenSim's motion file, a ``Storage``)
     ``NAME``, ``version=1``, ``nRows=F``, ``nColumns=27``, ``inDegrees=yes``,
     ``endheader``, then a tab-separated table: ``time``, the wrist translation
@@ -123,7 +123,7 @@ def export_trc(
     ]
     for f in range(n):
         row = xyz[f].reshape(-1)
-        cells = ["" if not np.isfinite(v) else f"{v:.5f}" for v in row]
+        cells = ["NaN" if not np.isfinite(v) else f"{v:.5f}" for v in row]
         lines.append(f"{f + 1}\t{f / fps:.6f}\t" + "\t".join(cells))
     return _write(path, lines)
 

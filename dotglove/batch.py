@@ -1,0 +1,540 @@
+"""Many takes at once: ``dotglove batch TAKES… --out DIR``.
+
+Every take is tracked (and smoothed, and exported) exactly as ``dotglove track`` would, in
+its own process: a child ``python -m dotglove.batch JOB`` per take, so a take that crashes
+its process costs that take only. Locally up to ``--jobs`` children run at once (all
+cores by default); with ``--scheduler ADDRESS`` the same jobs go to an existing Dask
+distributed cluster instead (each task starts the child on its worker, which must see the
+takes and the output folder at the same paths). One result folder per take,
+``DIR/NAME/`` (the take folder's name, ``_2``, ``_3`` … for repeats), and a summary table
+of frames, statuses, frame rate, wall time and errors, printed and written as
+``DIR/batch.csv``. A failed take is reported and the others go on.
+
+Long takes (``--chunk-s``): a take longer than that is cut into chunks of ``--chunk-s``
+seconds overlapping by ``--overlap-s``, each tracked and smoothed as a job of its own
+(``DIR/NAME/chunks/NNN/``), so one long take uses every core; the tracks are then
+stitched, each frame taken from the chunk where it lies farthest from a chunk edge (the
+switch falls in the middle of each overlap, where both chunks have half the overlap of
+context), into ``DIR/NAME/poses.jsonl`` (and ``poses_causal.jsonl``), with the exports
+and scores of the stitched result.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from handmodel import DotGloveError
+
+log = logging.getLogger(__name__)
+
+#: Statuses counted as columns of the summary table (``poses.jsonl`` frame statuses).
+TABLE_STATUSES = ("ok", "filled", "predicted", "no_hand", "lost", "unreadable", "error")
+_ERROR_TAIL = 400  # characters of a child's stderr kept as its error message
+
+
+class BatchError(DotGloveError):
+    """A batch that cannot start: no takes, a bad chunking, an unreachable scheduler."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """One child's work: frames ``[start, stop)`` of a take into a folder.
+
+    Attributes
+    ----------
+    take : str
+        Take folder.
+    out : str
+        Result folder.
+    start, stop : int
+        Frame range (``stop`` -1: to the end).
+    options : dict
+        The tracking flags of ``dotglove track`` (``glove``, ``no_kalman``,
+        ``no_tracking``, ``dip_pip_prior``, ``smooth``).
+    """
+
+    take: str
+    out: str
+    start: int = 0
+    stop: int = -1
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Row:
+    """A line of the summary table: one take (or one chunk)."""
+
+    take: str
+    out: str
+    result: str = "ok"  # "ok", "failed" or "interrupted"
+    frames: int = 0
+    statuses: dict[str, int] = field(default_factory=dict)
+    fps: float = 0.0
+    wall_s: float = 0.0
+    message: str = ""
+
+    def csv_row(self) -> dict[str, Any]:
+        other = sum(v for k, v in self.statuses.items() if k not in TABLE_STATUSES)
+        return {
+            "take": self.take,
+            "result": self.result,
+            "frames": self.frames,
+            **{s: self.statuses.get(s, 0) for s in TABLE_STATUSES},
+            "other": other,
+            "fps": round(self.fps, 2),
+            "wall_s": round(self.wall_s, 2),
+            "out": self.out,
+            "message": self.message,
+        }
+
+
+def run_job(job: Job) -> Row:
+    """Run one job in a child process and read its result (never raises: a failure is the
+    row's ``result`` and ``message``). Picklable, so Dask workers run it too."""
+    t0 = time.perf_counter()
+    row = Row(take=job.take, out=job.out)
+    cmd = [sys.executable, "-m", "dotglove.batch", json.dumps(asdict(job))]
+    try:
+        done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    except OSError as exc:
+        row.result, row.message = "failed", f"cannot start a child process: {exc}"
+        return row
+    row.wall_s = time.perf_counter() - t0
+    summary = Path(job.out) / "summary.json"
+    if done.returncode == 0 and summary.is_file():
+        doc = json.loads(summary.read_text(encoding="utf-8"))
+        row.frames = int(doc.get("frames", 0))
+        row.statuses = dict(doc.get("statuses", {}))
+        row.fps = float(doc.get("fps", 0.0))
+        return row
+    row.result = "interrupted" if done.returncode == 130 else "failed"
+    lines = [ln for ln in done.stderr.strip().splitlines() if ln.strip()]
+    row.message = (lines[-1] if lines else f"exit status {done.returncode}")[-_ERROR_TAIL:]
+    return row
+
+
+def _job_main(doc: str) -> int:
+    """The child: track one job as ``dotglove track`` does, leaving ``summary.json``."""
+    from capture import read_take
+    from dotglove.cli import EXIT_INTERRUPTED, _pipeline_options
+    from dotglove.offline import track_take
+    from handmodel import load_glove, load_hand
+
+    job = Job(**json.loads(doc))
+    opts = argparse.Namespace(**job.options)
+    take = read_take(job.take)
+    if job.start or job.stop >= 0:
+        take = take_window(take, job.start, job.stop if job.stop >= 0 else take.n_frames)
+    summary = track_take(
+        take,
+        job.out,
+        options=_pipeline_options(opts),
+        hand=load_hand(),
+        glove=load_glove(job.options.get("glove")),
+        progress=False,
+        smooth=job.options.get("smooth", True) is not False,
+    )
+    doc_out = summary.to_json()
+    (Path(job.out) / "summary.json").write_text(json.dumps(doc_out, indent=2) + "\n")
+    return EXIT_INTERRUPTED if summary.interrupted else 0
+
+
+class _Window(Sequence):
+    """One camera's frames ``start + i`` of a take, read lazily (a pair at a time)."""
+
+    def __init__(self, pairs: _Pairs, side: int) -> None:
+        self.pairs, self.side = pairs, side
+
+    def __len__(self) -> int:
+        return self.pairs.n
+
+    def __getitem__(self, i):  # type: ignore[override]
+        return self.pairs.get(i)[self.side]
+
+
+class _Pairs:
+    def __init__(self, take: Any, start: int, stop: int) -> None:
+        self.take, self.start, self.n = take, start, stop - start
+        self._last: tuple[int, Any] | None = None
+
+    def get(self, i: int) -> Any:
+        if self._last is None or self._last[0] != i:
+            self._last = (i, self.take.frame(self.start + i))
+        return self._last[1]
+
+
+def take_window(take: Any, start: int, stop: int) -> Any:
+    """Frames ``[start, stop)`` of a take as a take (frames read lazily, truth sliced)."""
+    from capture import Take, Truth
+
+    if not (0 <= start < stop <= take.n_frames):
+        raise BatchError(f"frames {start}:{stop} are not within the take's {take.n_frames}")
+    truth = take.truth
+    if truth is not None:
+        cut = slice(start, stop)
+        truth = Truth(
+            truth.joint_names,
+            truth.q[cut],
+            truth.dot_ids,
+            truth.xyz_cam_m[cut],
+            truth.visible_left[cut],
+            truth.visible_right[cut],
+            truth.uv_left_px[cut],
+            truth.uv_right_px[cut],
+        )
+    pairs = _Pairs(take, start, stop)
+    meta = {**take.meta, "window": [start, stop]}
+    out = Take.from_arrays(take.rig, _Window(pairs, 0), _Window(pairs, 1), take.fps, truth, meta)
+    out.source = f"{take.source} frames {start}:{stop}"
+    return out
+
+
+def chunks(n_frames: int, fps: float, chunk_s: float, overlap_s: float) -> list[tuple[int, int]]:
+    """Frame ranges ``[start, stop)`` of the chunks of a take (one range if it is short).
+
+    Chunk ``i`` starts at ``i · chunk`` frames and runs ``chunk + overlap`` frames (the
+    last to the end).
+    """
+    step = round(chunk_s * fps)
+    over = round(overlap_s * fps)
+    if step < 1 or over < 0:
+        raise BatchError(f"--chunk-s must be at least a frame and --overlap-s >= 0, got {chunk_s}")
+    if over >= step:
+        raise BatchError("--overlap-s must be shorter than --chunk-s")
+    if n_frames <= step + over:
+        return [(0, n_frames)]
+    out = []
+    a = 0
+    while a + step + over < n_frames:
+        out.append((a, a + step + over))
+        a += step
+    out.append((a, n_frames))
+    return out
+
+
+def _owner(ranges: list[tuple[int, int]], frame: int) -> int:
+    """The chunk whose range holds ``frame`` farthest from its edges (its switch points
+    are the middles of the overlaps)."""
+    for k in range(len(ranges) - 1):
+        a_next, b = ranges[k + 1][0], ranges[k][1]
+        if frame < (a_next + b) // 2:
+            return k
+    return len(ranges) - 1
+
+
+def stitch(parts: list[Path], ranges: list[tuple[int, int]], out: Path, name: str) -> Path:
+    """Stitch the chunks' ``name`` (``poses.jsonl`` or ``poses_causal.jsonl``) into
+    ``out/name``: frames renumbered to the take's, each from its owning chunk."""
+    from dotglove.formats import PosesWriter, read_poses
+
+    docs = [read_poses(p / name) for p in parts]
+    header = {k: v for k, v in docs[0][0].items() if k not in ("format", "version", "q_layout")}
+    header["n_frames"] = ranges[-1][1]
+    header["chunks"] = [list(r) for r in ranges]
+    tmp = out / (name + ".tmp")
+    with PosesWriter(tmp, header) as writer:
+        for f in range(ranges[-1][1]):
+            k = _owner(ranges, f)
+            rec = docs[k][1][f - ranges[k][0]]
+            writer.write(replace(rec, frame=f, time_s=f / header["fps"]))
+    os.replace(tmp, out / name)
+    return out / name
+
+
+def _finish_chunked(take_path: str, out: Path, ranges: list[tuple[int, int]]) -> dict[str, Any]:
+    """Stitch a chunked take and write its exports, scores and summary."""
+    from capture import read_take
+    from dotglove.formats import read_poses
+    from dotglove.offline import evaluate_records, write_exports
+    from handmodel import load_glove, load_hand
+
+    parts = [out / "chunks" / f"{k:03d}" for k in range(len(ranges))]
+    stitch(parts, ranges, out, "poses.jsonl")
+    if all((p / "poses_causal.jsonl").is_file() for p in parts):
+        stitch(parts, ranges, out, "poses_causal.jsonl")
+    take = read_take(take_path)
+    hand, glove = load_hand(), load_glove()
+    header, records = read_poses(out / "poses.jsonl")
+    statuses: dict[str, int] = {}
+    for r in records:
+        statuses[r.status] = statuses.get(r.status, 0) + 1
+    doc: dict[str, Any] = {"frames": len(records), "statuses": statuses, "chunks": len(ranges)}
+    doc["outputs"] = write_exports(out, hand, glove, take.fps, header, records)
+    if take.truth is not None:
+        doc.update(evaluate_records(records, take.truth, hand, glove))
+    (out / "summary.json").write_text(json.dumps(doc, indent=2) + "\n")
+    return doc
+
+
+def _names(takes: Sequence[str]) -> list[str]:
+    seen: dict[str, int] = {}
+    out = []
+    for t in takes:
+        base = Path(t).resolve().name or "take"
+        seen[base] = seen.get(base, 0) + 1
+        out.append(base if seen[base] == 1 else f"{base}_{seen[base]}")
+    return out
+
+
+def _dask_map(address: str, jobs: list[Job]) -> Iterator[tuple[int, Row]]:
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+    except ImportError as exc:
+        raise BatchError(
+            "--scheduler needs the 'distributed' package (pip install distributed)"
+        ) from exc
+    try:
+        client = Client(address, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise BatchError(f"cannot reach the Dask scheduler at {address!r}: {exc}") from exc
+    with client:
+        futures = client.map(run_job, jobs, pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        for fut in dask_completed(futures):
+            i = index[fut.key]
+            try:
+                yield i, fut.result()
+            except Exception as exc:  # a lost worker (KilledWorker, …) fails that take only
+                yield i, Row(jobs[i].take, jobs[i].out, "failed", message=f"dask: {exc!r}")
+
+
+def _local_map(n_jobs: int, jobs: list[Job]) -> Iterator[tuple[int, Row]]:
+    with ThreadPoolExecutor(max_workers=n_jobs) as pool:
+        futures = {pool.submit(run_job, j): i for i, j in enumerate(jobs)}
+        for fut in as_completed(futures):
+            yield futures[fut], fut.result()
+
+
+def default_jobs() -> int:
+    """Cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def run_batch(
+    takes: Sequence[str],
+    out_dir: str | Path,
+    *,
+    options: dict[str, Any] | None = None,
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    chunk_s: float | None = None,
+    overlap_s: float = 2.0,
+    on_row: Callable[[Row], None] | None = None,
+) -> list[Row]:
+    """Track every take (module notes); returns one :class:`Row` per take, in order.
+
+    Parameters
+    ----------
+    takes : sequence of path
+    out_dir : path
+        Gets ``NAME/`` per take and ``batch.csv``.
+    options : dict, optional
+        Tracking flags as ``dotglove track`` takes them (see :class:`Job`).
+    jobs : int, optional
+        Children at once, locally (default: every core).
+    scheduler : str, optional
+        Address of a Dask distributed scheduler to send the jobs to instead.
+    chunk_s, overlap_s : float, optional
+        Cut takes longer than ``chunk_s`` [s] into chunks overlapping by ``overlap_s`` [s].
+    on_row : callable, optional
+        Called with each take's row as it finishes.
+    """
+    from capture import read_take
+
+    if not takes:
+        raise BatchError("batch needs at least one take")
+    n_jobs = jobs or default_jobs()
+    if n_jobs < 1:
+        raise BatchError(f"--jobs must be at least 1, got {n_jobs}")
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BatchError(f"cannot create output folder {str(out)!r}: {exc.strerror}") from exc
+    opts = dict(options or {})
+    work: list[Job] = []
+    owner: list[int] = []  # take index of each job
+    split: dict[int, list[tuple[int, int]]] = {}
+    for i, (take, name) in enumerate(zip(takes, _names(takes), strict=True)):
+        ranges = [(0, -1)]
+        if chunk_s is not None:
+            try:
+                t = read_take(take)
+            except (DotGloveError, ValueError) as exc:  # reported as this take's failure
+                log.warning("%s: %s", take, exc)
+            else:
+                ranges = chunks(t.n_frames, t.fps, chunk_s, overlap_s)
+                if len(ranges) > 1:
+                    split[i] = ranges
+        for k, (a, b) in enumerate(ranges):
+            folder = out / name if len(ranges) == 1 else out / name / "chunks" / f"{k:03d}"
+            work.append(Job(str(take), str(folder), a, b, opts))
+            owner.append(i)
+    rows: list[Row | None] = [None] * len(takes)
+    parts: dict[int, list[Row]] = {i: [] for i in split}
+    started = {i: time.perf_counter() for i in range(len(takes))}
+    results = _dask_map(scheduler, work) if scheduler else _local_map(n_jobs, work)
+    for j, row in results:
+        i = owner[j]
+        if i not in split:
+            rows[i] = row
+        else:
+            parts[i].append(row)
+            if len(parts[i]) < len(split[i]):
+                continue
+            rows[i] = _stitched_row(takes[i], out / _names(takes)[i], split[i], parts[i])
+            rows[i].wall_s = time.perf_counter() - started[i]
+        if on_row is not None:
+            on_row(rows[i])  # type: ignore[arg-type]
+    final = [r for r in rows if r is not None]
+    write_table(final, out / "batch.csv")
+    return final
+
+
+def _stitched_row(take: str, out: Path, ranges: list[tuple[int, int]], parts: list[Row]) -> Row:
+    row = Row(take=take, out=str(out))
+    failed = [p for p in parts if p.result != "ok"]
+    if failed:
+        row.result = failed[0].result
+        row.message = f"chunk {Path(failed[0].out).name}: {failed[0].message}"
+        return row
+    try:
+        doc = _finish_chunked(take, out, ranges)
+    except DotGloveError as exc:
+        row.result, row.message = "failed", f"stitching: {exc}"
+        return row
+    row.frames = int(doc["frames"])
+    row.statuses = doc["statuses"]
+    frames = sum(p.frames for p in parts)
+    seconds = sum(p.frames / p.fps for p in parts if p.fps > 0)
+    row.fps = frames / seconds if seconds > 0 else 0.0
+    return row
+
+
+def write_table(rows: Sequence[Row], path: Path) -> Path:
+    """The summary table as CSV (one row per take)."""
+    fields = list(Row(take="", out="").csv_row())
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+        for r in rows:
+            w.writerow(r.csv_row())
+    os.replace(tmp, path)
+    return path
+
+
+def format_table(rows: Sequence[Row]) -> str:
+    """The summary table for a person."""
+    head = ("take", "result", "frames", "statuses", "fps", "wall s")
+    body = []
+    for r in rows:
+        st = ", ".join(f"{k} {v}" for k, v in sorted(r.statuses.items())) or "-"
+        body.append(
+            (Path(r.take).name, r.result, str(r.frames), st, f"{r.fps:.1f}", f"{r.wall_s:.1f}")
+        )
+    widths = [max(len(x) for x in col) for col in zip(head, *body, strict=True)]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True)).rstrip()]
+    for r, cells in zip(rows, body, strict=True):
+        lines.append("  ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)).rstrip())
+        if r.message:
+            lines.append(f"    {r.result}: {r.message}")
+    ok = sum(r.result == "ok" for r in rows)
+    lines.append(f"{ok} of {len(rows)} takes tracked")
+    return "\n".join(lines)
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    options = {
+        "glove": args.glove,
+        "no_kalman": args.no_kalman,
+        "no_tracking": args.no_tracking,
+        "dip_pip_prior": args.dip_pip_prior,
+        "smooth": args.smooth,
+    }
+    rows = run_batch(
+        args.takes,
+        args.out,
+        options=options,
+        jobs=args.jobs,
+        scheduler=args.scheduler,
+        chunk_s=args.chunk_s,
+        overlap_s=args.overlap_s,
+    )
+    sys.stdout.write(format_table(rows) + f"\nwrote {Path(args.out) / 'batch.csv'}\n")
+    if any(r.result == "interrupted" for r in rows):
+        return 130
+    return 0 if all(r.result == "ok" for r in rows) else 1
+
+
+def register(sub: Any) -> None:
+    """The ``batch`` subcommand."""
+    text = (
+        "track many takes, each in its own process (all cores, or a Dask cluster); one "
+        "result folder per take and a summary table; exit 1 when a take failed"
+    )
+    p = sub.add_parser("batch", help=text, description=text)
+    p.add_argument("takes", nargs="+", metavar="TAKE", help="take folders")
+    p.add_argument("--out", required=True, help="output folder (one sub-folder per take)")
+    p.add_argument("--jobs", type=int, default=None, help="takes at once (default: every core)")
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="send the takes to this Dask distributed scheduler (e.g. tcp://host:8786)",
+    )
+    p.add_argument(
+        "--chunk-s",
+        type=float,
+        default=None,
+        metavar="S",
+        help="cut takes longer than this [s] into overlapping chunks tracked in parallel",
+    )
+    p.add_argument("--overlap-s", type=float, default=2.0, metavar="S", help="chunk overlap [s]")
+    p.add_argument("--glove", default=None, help="glove file (default: models/glove.json)")
+    p.add_argument("--no-kalman", action="store_true", help="fit every frame on its own")
+    p.add_argument("--no-tracking", action="store_true", help="identify every frame from scratch")
+    p.add_argument("--dip-pip-prior", type=float, default=None, metavar="DEG")
+    p.add_argument(
+        "--smooth",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="smooth each track and fill short gaps (default)",
+    )
+    p.set_defaults(func=_cmd_batch)
+
+
+def _child(argv: list[str]) -> int:
+    """A child of :func:`run_job`: the CLI's error policy (one line, exit 2)."""
+    from capture import CaptureError
+    from identify import IdentifyError
+
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return _job_main(argv[0])
+    except (DotGloveError, IdentifyError, CaptureError) as exc:
+        sys.stderr.write(f"dotglove: error: {exc}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("dotglove: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(_child(sys.argv[1:]))
