@@ -447,7 +447,7 @@ def format_table(rows: Sequence[Row]) -> str:
     for r in rows:
         st = ", ".join(f"{k} {v}" for k, v in sorted(r.statuses.items())) or "-"
         body.append(
-            (Path(r.take).name, r.result, str(r.frames), st, f"{r.fps:.1f}", f"{r.wall_s:.1f}")
+            (Path(r.out).name, r.result, str(r.frames), st, f"{r.fps:.1f}", f"{r.wall_s:.1f}")
         )
     widths = [max(len(x) for x in col) for col in zip(head, *body, strict=True)]
     lines = ["  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True)).rstrip()]

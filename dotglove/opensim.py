@@ -14,7 +14,9 @@
     ``endheader``, then a tab-separated table: ``time``, the wrist translation
     ``wrist_tx wrist_ty wrist_tz`` [m], its orientation as body-fixed X-Y-Z rotations
     ``wrist_rx wrist_ry wrist_rz`` [deg] (continuous over frames) and the 20 joint angles
-    [deg] named as the hand model's joints; ``NaN`` in a frame without a pose.
+    [deg] named as the hand model's joints. A frame without a pose holds the last pose (the
+    rest pose before the first), like the BVH and glTF exports: OpenSim's ``Storage``
+    stops reading at a ``NaN``.
 
 Both use the world frame ``up`` (:data:`OPENSIM_UP`): ``"y"`` (default, OpenSim's y up:
 the left camera frame turned 180° about its x axis) or ``"camera"``. Filled frames of a
@@ -129,18 +131,20 @@ def export_trc(
 
 
 def mot_table(hand: HandModel, q: np.ndarray, up: str = "y") -> tuple[tuple[str, ...], np.ndarray]:
-    """The ``.mot`` columns (after ``time``) and values (F, 26): wrist [m, deg], joints [deg]."""
-    Q = np.atleast_2d(np.asarray(q, dtype=float))
+    """The ``.mot`` columns (after ``time``) and values (F, 26): wrist [m, deg], joints [deg]
+    (frames without a pose hold the last one)."""
+    Q = np.array(np.atleast_2d(q), dtype=float)
     U = OPENSIM_UP[up]
-    out = np.full((len(Q), 6 + hand.nq - 7), np.nan)
-    posed = np.all(np.isfinite(Q), axis=1)
-    if posed.any():
-        P = Q[posed]
-        R = U @ Rotation.from_quat(P[:, 3:7]).as_matrix()
-        xyz = np.unwrap(Rotation.from_matrix(R).as_euler("XYZ"), axis=0)
-        out[posed, :3] = P[:, :3] @ U.T
-        out[posed, 3:6] = np.degrees(xyz)
-        out[posed, 6:] = np.degrees(P[:, 7:])
+    last = hand.rest_q()
+    for f, row in enumerate(Q):  # hold the last pose through frames without one
+        if np.all(np.isfinite(row)):
+            last = row
+        Q[f] = last
+    R = U @ Rotation.from_quat(Q[:, 3:7]).as_matrix()
+    out = np.empty((len(Q), 6 + hand.nq - 7))
+    out[:, :3] = Q[:, :3] @ U.T
+    out[:, 3:6] = np.degrees(np.unwrap(Rotation.from_matrix(R).as_euler("XYZ"), axis=0))
+    out[:, 6:] = np.degrees(Q[:, 7:])
     return (*MOT_WRIST, *hand.joint_names), out
 
 
@@ -161,9 +165,7 @@ def export_mot(
         "time\t" + "\t".join(columns),
     ]
     for f, row in enumerate(values):
-        lines.append(
-            f"{f / fps:.6f}\t" + "\t".join("NaN" if np.isnan(v) else f"{v:.6f}" for v in row)
-        )
+        lines.append(f"{f / fps:.6f}\t" + "\t".join(f"{v:.6f}" for v in row))
     return _write(path, lines)
 
 

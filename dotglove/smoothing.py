@@ -201,8 +201,7 @@ def smooth_poses(
                 labelled = rec.dots[:, 0] >= 0
                 ids = rec.dots[labelled, 0].astype(np.int64)
                 xyz = rec.dots[labelled, 1:]
-                causal_rms = (rec.rms_mm or 0.0) * 1e-3
-                res, refitted = refine_frame(fitter, ids, xyz, frame, causal_rms, smooth)
+                res, refitted = refine_frame(fitter, ids, xyz, frame, rec.q, smooth)
                 summary.refitted += refitted
                 reports = digit_reports(hand, glove, res, options.digits)
                 new = PoseRecord(

@@ -498,7 +498,7 @@ def refine_frame(
     model_ids: np.ndarray,
     xyz_cam_m: np.ndarray,
     frame: SmoothedFrame,
-    causal_rms_m: float,
+    q_causal: np.ndarray,
     options: SmoothOptions | None = None,
 ) -> tuple[FitResult, bool]:
     """A measured frame's smoothed pose against its dots; re-fitted where they disagree.
@@ -510,8 +510,10 @@ def refine_frame(
         The frame's labelled dots (camera frame [m]).
     frame : SmoothedFrame
         Its smoothed frame (``kind`` "measured").
-    causal_rms_m : float
-        Inlier RMS distance of those dots from the causal fit [m].
+    q_causal : (27,) float
+        The causal fit of the frame: the dots disagree with the smoothed pose when their
+        inlier RMS distance from it exceeds ``refit_rms_ratio`` times theirs from this
+        one, and by more than ``refit_margin_m``.
     options : SmoothOptions, optional
 
     Returns
@@ -524,13 +526,15 @@ def refine_frame(
     if frame.kind != "measured":
         raise FitError(f"only measured frames are refined, got a {frame.kind!r} frame")
     ev = fitter.evaluate(model_ids, xyz_cam_m, frame.q, status="ok")
-    rms = ev.inlier_rms_m
-    limit = max(opt.refit_rms_ratio * causal_rms_m, causal_rms_m + opt.refit_margin_m)
-    if opt.refit and len(ev.model_ids) and not (rms <= limit):
-        prior = KalmanPrior(frame.prior_q, frame.prior_information)
-        refit = fitter.fit(model_ids, xyz_cam_m, prior=prior, q_init=frame.q)
-        if refit.ok:
-            return refit, True
+    if opt.refit and len(ev.model_ids):
+        rms = ev.inlier_rms_m
+        causal = fitter.evaluate(model_ids, xyz_cam_m, q_causal, status="ok").inlier_rms_m
+        limit = max(opt.refit_rms_ratio * causal, causal + opt.refit_margin_m)
+        if not rms <= limit:
+            prior = KalmanPrior(frame.prior_q, frame.prior_information)
+            refit = fitter.fit(model_ids, xyz_cam_m, prior=prior, q_init=frame.q)
+            if refit.ok:
+                return refit, True
     return (
         replace(
             ev,
