@@ -79,6 +79,8 @@ STATUSES: dict[str, str] = {
     "lost": "the fit failed or was implausible and there is no track to predict from",
     "unreadable": "the frame could not be read or decoded; predicted if a track exists",
     "error": "the frame was rejected (bad input); predicted if a track exists",
+    "filled": "smoothed results only: no measurement this frame; the pose is the smoother's "
+    "interpolation from the measured frames around it (dotglove.smoothing)",
 }
 
 

@@ -260,17 +260,34 @@ def _replace_causal(out: Path, tmp: Path) -> None:
         raise ResultFileError(f"cannot replace {str(poses)!r}: {exc.strerror}") from exc
 
 
-def smoothed_already(out: Path) -> bool:
-    """Whether ``out``'s ``poses.jsonl`` is a smoothed result (a finished run: resuming it
-    has nothing left to track)."""
+def prepare_resume(out: Path, n_frames: int) -> bool:
+    """Before resuming in ``out``: whether its ``poses.jsonl`` is a finished smoothed result
+    of ``n_frames`` frames (nothing left to track). A smoothed ``poses.jsonl`` cut short
+    (by hand: the pass itself replaces it whole) gives way to ``poses_causal.jsonl``,
+    which the resumed run continues (its frames without a filter log stay causal)."""
     path = out / POSES
     if not path.is_file():
         return False
     try:
-        header = json.loads(path.open(encoding="utf-8").readline())
-    except (OSError, json.JSONDecodeError):
+        with path.open(encoding="utf-8") as fh:
+            header = json.loads(fh.readline())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return False  # PosesWriter reports what is wrong with it
+    if not is_smoothed(header):
         return False
-    return is_smoothed(header)
+    _, records = read_poses(path)
+    if len(records) == n_frames:
+        return True
+    causal = out / CAUSAL
+    try:
+        if causal.is_file():
+            os.replace(causal, path)
+        else:
+            path.unlink()
+    except OSError as exc:
+        raise ResultFileError(f"cannot resume in {str(out)!r}: {exc.strerror}") from exc
+    log.warning("%s was cut short: resuming from the causal result", path)
+    return False
 
 
 __all__ = [
@@ -280,6 +297,6 @@ __all__ = [
     "digit_gaps",
     "is_smoothed",
     "open_filter_log",
+    "prepare_resume",
     "smooth_poses",
-    "smoothed_already",
 ]

@@ -71,23 +71,29 @@ def test_unreadable_frame_still_gets_its_line(pinch_take, tmp_path, hand, glove)
     summary = track_take(
         read_take(broken), tmp_path / "out", hand=hand, glove=glove, progress=False
     )
-    _, records = read_poses(tmp_path / "out" / "poses.jsonl")
+    _, records = read_poses(tmp_path / "out" / "poses_causal.jsonl")
     assert [r.frame for r in records] == list(range(6))
     assert records[3].status == "unreadable"
     assert "000003.png" in records[3].message
     assert records[3].q is not None  # predicted through by the track
     assert records[4].status == "ok"
-    assert summary.statuses == {"ok": 5, "unreadable": 1}
+    # The smoothed result fills the frame from both sides, and says what it was.
+    _, smoothed = read_poses(tmp_path / "out" / "poses.jsonl")
+    assert smoothed[3].status == "filled" and "unreadable" in smoothed[3].message
+    assert "000003.png" in smoothed[3].message
+    assert summary.statuses == {"ok": 5, "filled": 1}
 
 
 def test_resume_continues_without_duplicates(pinch_take, tmp_path, hand, glove):
     take = read_take(pinch_take)
     out = tmp_path / "out"
-    track_take(take, out, hand=hand, glove=glove, progress=False)
+    track_take(take, out, hand=hand, glove=glove, progress=False, smooth=False)
     _, full = read_poses(out / "poses.jsonl")
     lines = (out / "poses.jsonl").read_text().splitlines()
     (out / "poses.jsonl").write_text("\n".join(lines[:4]) + "\n" + lines[4][:25])
-    summary = track_take(take, out, hand=hand, glove=glove, resume=True, progress=False)
+    summary = track_take(
+        take, out, hand=hand, glove=glove, resume=True, progress=False, smooth=False
+    )
     assert summary.resumed_from == 3
     _, records = read_poses(out / "poses.jsonl")
     assert [r.frame for r in records] == list(range(6))

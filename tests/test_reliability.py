@@ -119,11 +119,14 @@ def test_frames_of_the_wrong_size_are_marked_not_fatal(tmp_path, take_dir, hand,
     img = cv2.imread(str(bad / "left" / "000002.png"))
     cv2.imwrite(str(bad / "left" / "000002.png"), img[:240, :320])
     summary = track_take(read_take(bad), tmp_path / "o", hand=hand, glove=glove, progress=False)
-    assert summary.statuses == {"ok": 4, "unreadable": 1}
+    # Smoothed: the frame is filled from both sides; the causal record says what it was.
+    assert summary.statuses == {"ok": 4, "filled": 1}
+    _, causal = read_poses(tmp_path / "o" / "poses_causal.jsonl")
+    assert [r.status for r in causal].count("unreadable") == 1
 
 
 def test_every_status_is_documented():
-    for status in ("ok", "predicted", "no_hand", "lost", "unreadable", "error"):
+    for status in ("ok", "predicted", "no_hand", "lost", "unreadable", "error", "filled"):
         assert status in STATUSES
 
 
