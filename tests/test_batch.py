@@ -1,0 +1,88 @@
+"""``dotglove batch``: takes in their own processes, a broken take reported while the others
+finish, chunked takes stitched, and the same work through a Dask LocalCluster."""
+
+from __future__ import annotations
+
+import csv
+import itertools
+
+import pytest
+
+from dotglove.batch import BatchError, _owner, chunks, run_batch
+from dotglove.cli import main
+from dotglove.formats import read_poses
+
+
+@pytest.fixture(scope="module")
+def takes(tmp_path_factory):
+    root = tmp_path_factory.mktemp("batch_takes")
+    for name, motion, n in (("pinch", "pinch", 5), ("long", "open_palm", 12)):
+        assert (
+            main(["synth", "--motion", motion, "--frames", str(n), "--out", str(root / name), "-q"])
+            == 0
+        )
+    broken = root / "broken"
+    (broken / "left").mkdir(parents=True)
+    (broken / "right").mkdir()
+    (broken / "rig.yaml").write_bytes((root / "pinch" / "rig.yaml").read_bytes())
+    return root
+
+
+def test_chunks_cover_the_take_and_switch_in_the_middle_of_each_overlap():
+    assert chunks(12, 30.0, 0.2, 0.1) == [(0, 9), (6, 12)]
+    assert chunks(9, 30.0, 0.2, 0.1) == [(0, 9)]
+    ranges = chunks(100, 10.0, 3.0, 1.0)
+    assert ranges[0] == (0, 40) and ranges[-1][1] == 100
+    assert all(b[0] - a[0] == 30 and a[1] - b[0] == 10 for a, b in itertools.pairwise(ranges))
+    owners = [_owner(ranges, f) for f in range(100)]
+    assert owners == sorted(owners) and owners[34] == 0 and owners[35] == 1
+    for f, k in enumerate(owners):
+        a, b = ranges[k]
+        assert min(f - a if k else 99, b - 1 - f if k < len(ranges) - 1 else 99) >= 4
+    with pytest.raises(BatchError, match="shorter"):
+        chunks(100, 10.0, 1.0, 1.0)
+
+
+def test_batch_goes_on_past_a_broken_take_and_stitches_a_chunked_one(takes, tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = [str(takes / n) for n in ("pinch", "broken", "long")]
+    code = main(
+        ["batch", *argv, "--out", str(out), "--jobs", "2", "--chunk-s", "0.2", "--overlap-s", "0.1"]
+    )
+    text = capsys.readouterr().out
+    assert code == 1  # one take failed
+    assert "2 of 3 takes tracked" in text and "has no frames" in text
+    with open(out / "batch.csv", newline="") as fh:
+        rows = {r["take"].rsplit("/", 1)[-1]: r for r in csv.DictReader(fh)}
+    assert rows["pinch"]["result"] == "ok" and int(rows["pinch"]["frames"]) == 5
+    assert int(rows["pinch"]["ok"]) + int(rows["pinch"]["filled"]) == 5
+    assert rows["broken"]["result"] == "failed" and "has no frames" in rows["broken"]["message"]
+    assert rows["long"]["result"] == "ok" and int(rows["long"]["frames"]) == 12
+    assert float(rows["pinch"]["wall_s"]) > 0
+    # The chunked take: two chunks tracked on their own, one stitched result.
+    header, records = read_poses(out / "long" / "poses.jsonl")
+    assert header["chunks"] == [[0, 9], [6, 12]] and [r.frame for r in records] == list(range(12))
+    _, first = read_poses(out / "long" / "chunks" / "000" / "poses.jsonl")
+    _, second = read_poses(out / "long" / "chunks" / "001" / "poses.jsonl")
+    assert (records[6].q == first[6].q).all() and (records[8].q == second[2].q).all()
+    for name in ("poses_causal.jsonl", "hand.glb", "hand.bvh", "summary.json"):
+        assert (out / "long" / name).is_file(), name
+    assert (out / "pinch" / "hand.glb").is_file()
+
+
+def test_the_same_batch_runs_on_a_dask_cluster(takes, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        rows = run_batch(
+            [str(takes / "pinch"), str(takes / "broken")],
+            tmp_path / "out",
+            scheduler=cluster.scheduler_address,
+        )
+    assert [r.result for r in rows] == ["ok", "failed"]
+    assert rows[0].frames == 5 and "has no frames" in rows[1].message
+    _, records = read_poses(tmp_path / "out" / "pinch" / "poses.jsonl")
+    assert len(records) == 5
+    with pytest.raises(BatchError, match="cannot reach"):
+        run_batch([str(takes / "pinch")], tmp_path / "x", scheduler="tcp://127.0.0.1:9")
