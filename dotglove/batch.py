@@ -26,6 +26,7 @@ import csv
 import json
 import logging
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -83,6 +84,7 @@ class Row:
     statuses: dict[str, int] = field(default_factory=dict)
     fps: float = 0.0
     wall_s: float = 0.0
+    cpu_s: float = 0.0
     message: str = ""
 
     def csv_row(self) -> dict[str, Any]:
@@ -95,6 +97,7 @@ class Row:
             "other": other,
             "fps": round(self.fps, 2),
             "wall_s": round(self.wall_s, 2),
+            "cpu_s": round(self.cpu_s, 2),
             "out": self.out,
             "message": self.message,
         }
@@ -118,6 +121,7 @@ def run_job(job: Job) -> Row:
         row.frames = int(doc.get("frames", 0))
         row.statuses = dict(doc.get("statuses", {}))
         row.fps = float(doc.get("fps", 0.0))
+        row.cpu_s = float(doc.get("cpu_s", 0.0))
         return row
     row.result = "interrupted" if done.returncode == 130 else "failed"
     lines = [ln for ln in done.stderr.strip().splitlines() if ln.strip()]
@@ -147,6 +151,8 @@ def _job_main(doc: str) -> int:
         smooth=job.options.get("smooth", True) is not False,
     )
     doc_out = summary.to_json()
+    use = resource.getrusage(resource.RUSAGE_SELF)
+    doc_out["cpu_s"] = round(use.ru_utime + use.ru_stime, 3)  # the whole child, start-up too
     (Path(job.out) / "summary.json").write_text(json.dumps(doc_out, indent=2) + "\n")
     return EXIT_INTERRUPTED if summary.interrupted else 0
 
