@@ -23,7 +23,7 @@ Last line: one JSON object with ``causal``, ``smooth`` (``tip_mm_median``, ``tip
 targets.
 
 Usage: ``python benchmarks/offline_bench.py [--frames 90] [--batch-frames 90]
-[--motions a,b] [--seeds 101,102,103] [--skip-batch]``
+[--motions a,b] [--seeds 101,102,103] [--skip-batch | --only-batch]``
 """
 
 from __future__ import annotations
@@ -228,6 +228,7 @@ def main() -> None:
     ap.add_argument("--motions", default=",".join(TEST_MOTIONS))
     ap.add_argument("--seeds", default=",".join(str(s) for s in TEST_SEEDS))
     ap.add_argument("--skip-batch", action="store_true")
+    ap.add_argument("--only-batch", action="store_true", help="the batch part alone")
     args = ap.parse_args()
     args.motions = args.motions.split(",")
     args.seeds = [int(s) for s in args.seeds.split(",")]
@@ -242,21 +243,28 @@ def main() -> None:
     }
     with tempfile.TemporaryDirectory(prefix="offline_bench_") as tmp:
         scratch = Path(tmp)
-        out.update(accuracy(args, scratch))
+        if not args.only_batch:
+            out.update(accuracy(args, scratch))
         if not args.skip_batch:
             out["batch"] = batch(args, scratch)
+    out["targets"] = {}
+    if not args.only_batch:
+        out["targets"] = _accuracy_targets(out)
+    if "batch" in out:
+        out["targets"]["batch_speedup_ge_1.6"] = out["batch"]["speedup"] >= 1.6
+        out["targets"]["dask_speedup_ge_1.6"] = out["batch"]["dask_speedup"] >= 1.6
+    print(json.dumps(out))
+
+
+def _accuracy_targets(out: dict) -> dict[str, bool]:
     c, s = out["causal"], out["smooth"]
-    out["targets"] = {
+    return {
         "tip_p95_down_30pct": out["reduction"]["tip_mm_p95"] >= 0.30,
         "joint_p95_down_30pct": out["reduction"]["joint_deg_p95"] >= 0.30,
         "tip_median_no_worse": s["tip_mm_median"] <= c["tip_mm_median"],
         "joint_median_no_worse": s["joint_deg_median"] <= c["joint_deg_median"],
         "filled_tip_median_le_5mm": (out["filled"]["smooth"]["tip_mm_median"] or 99) <= 5.0,
     }
-    if "batch" in out:
-        out["targets"]["batch_speedup_ge_1.6"] = out["batch"]["speedup"] >= 1.6
-        out["targets"]["dask_speedup_ge_1.6"] = out["batch"]["dask_speedup"] >= 1.6
-    print(json.dumps(out))
 
 
 if __name__ == "__main__":
