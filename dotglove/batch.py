@@ -240,13 +240,17 @@ def _owner(ranges: list[tuple[int, int]], frame: int) -> int:
     return len(ranges) - 1
 
 
-def stitch(parts: list[Path], ranges: list[tuple[int, int]], out: Path, name: str) -> Path:
+def stitch(
+    parts: list[Path], ranges: list[tuple[int, int]], out: Path, name: str, source: str
+) -> Path:
     """Stitch the chunks' ``name`` (``poses.jsonl`` or ``poses_causal.jsonl``) into
-    ``out/name``: frames renumbered to the take's, each from its owning chunk."""
+    ``out/name``: frames renumbered to the take's, each from its owning chunk; ``source``
+    is the take's (the header's ``take``)."""
     from dotglove.formats import PosesWriter, read_poses
 
     docs = [read_poses(p / name) for p in parts]
     header = {k: v for k, v in docs[0][0].items() if k not in ("format", "version", "q_layout")}
+    header["take"] = source
     header["n_frames"] = ranges[-1][1]
     header["chunks"] = [list(r) for r in ranges]
     tmp = out / (name + ".tmp")
@@ -267,10 +271,10 @@ def _finish_chunked(take_path: str, out: Path, ranges: list[tuple[int, int]]) ->
     from handmodel import load_glove, load_hand
 
     parts = [out / "chunks" / f"{k:03d}" for k in range(len(ranges))]
-    stitch(parts, ranges, out, "poses.jsonl")
-    if all((p / "poses_causal.jsonl").is_file() for p in parts):
-        stitch(parts, ranges, out, "poses_causal.jsonl")
     take = read_take(take_path)
+    stitch(parts, ranges, out, "poses.jsonl", take.source)
+    if all((p / "poses_causal.jsonl").is_file() for p in parts):
+        stitch(parts, ranges, out, "poses_causal.jsonl", take.source)
     hand, glove = load_hand(), load_glove()
     header, records = read_poses(out / "poses.jsonl")
     statuses: dict[str, int] = {}
@@ -318,10 +322,14 @@ def _dask_map(address: str, jobs: list[Job]) -> Iterator[tuple[int, Row]]:
 
 
 def _local_map(n_jobs: int, jobs: list[Job]) -> Iterator[tuple[int, Row]]:
-    with ThreadPoolExecutor(max_workers=n_jobs) as pool:
+    pool = ThreadPoolExecutor(max_workers=n_jobs)
+    try:
         futures = {pool.submit(run_job, j): i for i, j in enumerate(jobs)}
         for fut in as_completed(futures):
             yield futures[fut], fut.result()
+    finally:
+        # Ctrl-C: the running children stop on the same signal; start no new ones.
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def default_jobs() -> int:

@@ -33,8 +33,9 @@ What changes per frame
 * Frames without a measurement in a gap of at most ``max_gap_s`` between measured frames
   get status ``filled`` and the interpolated pose; ``message`` says what the frame was.
 * A digit whose own dots were not seen in a frame, in such a gap of that digit inside
-  one track, gets digit status ``filled`` (every digit of a filled frame does, unless its
-  fingertip is unknown beyond ``DigitOptions.lost_sigma_mm``: then ``lost``).
+  one track, gets digit status ``filled``; so does every digit of a filled frame that the
+  measured frames either side of the gap saw (the others are ``uncertain``: a guess).
+  A fingertip unknown beyond ``DigitOptions.lost_sigma_mm`` stays ``lost``.
 * Everything else (frames before the first or after the last measurement, longer gaps)
   keeps its causal line. Filled poses are never passed off as measured: C3D and TRC dots
   are the measured ones only; BVH, glTF and MOT carry the filled poses, and the NPZ and
@@ -117,33 +118,36 @@ def open_filter_log(out: Path, n_frames: int, resume: bool) -> FilterLog:
         return FilterLog(n_frames, path)
 
 
-def digit_gaps(records: list[PoseRecord], starts: np.ndarray, max_gap_s: float) -> np.ndarray:
-    """(F, 5) whether each digit's pose in each frame is filled: the digit kept no dots
-    there (or the frame had no fit), in a gap of that digit whose measured frames either
-    side are at most ``max_gap_s`` apart, with no track restart after the gap's start."""
-    n = len(records)
-    seen = np.zeros((n, len(DIGITS)), dtype=bool)
+def digits_seen(records: list[PoseRecord]) -> np.ndarray:
+    """(F, 5) whether each digit kept dots of its own in each ``ok`` frame."""
+    seen = np.zeros((len(records), len(DIGITS)), dtype=bool)
     for f, rec in enumerate(records):
         if rec.status == "ok" and rec.digits:
             seen[f] = [int(rec.digits.get(d, {}).get("dots", 0)) > 0 for d in DIGITS]
-    t = np.array([r.time_s for r in records]) if n else np.zeros(0)
+    return seen
+
+
+def digit_gaps(
+    records: list[PoseRecord], seen: np.ndarray, starts: np.ndarray, max_gap_s: float
+) -> np.ndarray:
+    """(F, 5) whether each digit's pose in each frame is interpolated across a gap of its
+    own: the digit unseen there (``seen`` from :func:`digits_seen`), seen at frames either
+    side at most ``max_gap_s`` apart, with no track restart in between (the smoother
+    bridges whole frames across a restart, not one finger)."""
+    t = np.array([r.time_s for r in records]) if records else np.zeros(0)
     out = np.zeros_like(seen)
-    for k in range(len(DIGITS)):
-        at = np.flatnonzero(seen[:, k])
-        for a, b in itertools.pairwise(at):
+    for k in range(seen.shape[1]):
+        for a, b in itertools.pairwise(np.flatnonzero(seen[:, k])):
             if b - a > 1 and t[b] - t[a] <= max_gap_s + 1e-9 and not starts[a + 1 : b + 1].any():
                 out[a + 1 : b, k] = True
     return out
 
 
-def _digits_json(
-    reports: dict[str, DigitReport], filled: np.ndarray, max_sigma_mm: float
-) -> dict[str, dict[str, object]]:
+def _digits_json(reports: dict[str, DigitReport], filled: np.ndarray) -> dict[str, dict]:
     out = {}
     for k, name in enumerate(DIGITS):
-        r = reports[name]
-        doc = r.to_json()
-        if filled[k] and r.status != "lost" and not (r.tip_sigma_mm > max_sigma_mm):
+        doc = reports[name].to_json()
+        if filled[k] and doc["status"] != "lost":
             doc["status"] = "filled"
         out[name] = doc
     return out
@@ -182,7 +186,12 @@ def smooth_poses(
         flog, hand, options.tracker, smooth, out=SmoothedTrack(n, out / _SMOOTHED_TMP)
     )
     starts = np.array([flog.kind(f) == "start" for f in range(n)], dtype=bool)
-    fill = digit_gaps(records, starts, smooth.max_gap_s)
+    seen = digits_seen(records)
+    fill = digit_gaps(records, seen, starts, smooth.max_gap_s)
+    # A filled frame's fingers: interpolated where the measured frames around the gap saw
+    # them, a guess otherwise.
+    measured = [f for f in range(n) if track.kind(f) == "measured"]
+    before = np.searchsorted(measured, np.arange(n)) - 1
     summary = SmoothSummary(frames=n)
     new_header = {k: v for k, v in header.items() if k not in ("format", "version", "q_layout")}
     new_header["smoothing"] = {
@@ -192,7 +201,6 @@ def smooth_poses(
         "causal": CAUSAL,
     }
     tmp = out / (POSES + ".smooth.tmp")
-    lost_mm = options.digits.lost_sigma_mm
     with PosesWriter(tmp, new_header) as writer:
         for f, rec in enumerate(records):
             frame = track.read(f)
@@ -213,9 +221,10 @@ def smooth_poses(
                     outliers=rec.outliers,
                     rms_mm=res.inlier_rms_m * 1e3 if len(ids) else None,
                     message=rec.message,
-                    digits=_digits_json(reports, fill[f], lost_mm),
+                    digits=_digits_json(reports, fill[f]),
                 )
             elif frame.kind == "filled":
+                a = int(before[f])  # measured[a] < f < measured[a + 1]
                 res = filled_result(fitter, frame)
                 reports = digit_reports(hand, glove, res, options.digits)
                 was = rec.status + (f": {rec.message}" if rec.message else "")
@@ -228,7 +237,7 @@ def smooth_poses(
                     outliers=np.zeros(0, dtype=np.int64),
                     rms_mm=None,
                     message=f"filled by the smoother (tracked as {was})",
-                    digits=_digits_json(reports, np.ones(len(DIGITS), dtype=bool), lost_mm),
+                    digits=_digits_json(reports, seen[measured[a]] & seen[measured[a + 1]]),
                 )
                 summary.filled += 1
             if new.digits:
@@ -295,6 +304,7 @@ __all__ = [
     "FILTER_LOG",
     "SmoothSummary",
     "digit_gaps",
+    "digits_seen",
     "is_smoothed",
     "open_filter_log",
     "prepare_resume",

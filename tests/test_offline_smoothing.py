@@ -48,7 +48,9 @@ def test_blank_frames_are_filled_and_marked(occluded, tmp_path, hand, glove):
     for f in BLANK:
         rec = records[f]
         assert "predicted" in rec.message and rec.rms_mm is None
-        assert {d["status"] for d in rec.digits.values()} <= {"filled", "lost"}
+        # Fingers the frames around the gap saw are filled; any other is a guess.
+        assert "filled" in {d["status"] for d in rec.digits.values()}
+        assert {d["status"] for d in rec.digits.values()} <= {"filled", "uncertain", "lost"}
         assert np.median(_tip_mm(hand, rec.q, truth[f])) < 5.0
     # Filled is better than the causal prediction it replaces.
     assert sum(_tip_mm(hand, records[f].q, truth[f]).mean() for f in BLANK) < sum(
