@@ -50,7 +50,7 @@ import logging
 import os
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -212,15 +212,10 @@ def smooth_poses(
                 res, refitted = refine_frame(fitter, ids, xyz, frame, rec.q, smooth)
                 summary.refitted += refitted
                 reports = digit_reports(hand, glove, res, options.digits)
-                new = PoseRecord(
-                    frame=rec.frame,
-                    time_s=rec.time_s,
-                    status="ok",
+                new = replace(
+                    rec,
                     q=res.q,
-                    dots=rec.dots,
-                    outliers=rec.outliers,
                     rms_mm=res.inlier_rms_m * 1e3 if len(ids) else None,
-                    message=rec.message,
                     digits=_digits_json(reports, fill[f]),
                 )
             elif frame.kind == "filled":
@@ -228,12 +223,10 @@ def smooth_poses(
                 res = filled_result(fitter, frame)
                 reports = digit_reports(hand, glove, res, options.digits)
                 was = rec.status + (f": {rec.message}" if rec.message else "")
-                new = PoseRecord(
-                    frame=rec.frame,
-                    time_s=rec.time_s,
+                new = replace(
+                    rec,
                     status="filled",
                     q=res.q,
-                    dots=rec.dots,
                     outliers=np.zeros(0, dtype=np.int64),
                     rms_mm=None,
                     message=f"filled by the smoother (tracked as {was})",
