@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -234,3 +235,28 @@ def test_opensim_reads_the_trc_and_the_mot(hand, motion, tmp_path):
     assert doc["gap"] == [True] * 3 and doc["mot_rows"] == 12 and doc["degrees"]
     assert doc["labels"][7:] == list(hand.joint_names)
     assert doc["pip"] == pytest.approx(np.degrees(motion[0, hand.q_index("index_pip")]), abs=1e-4)
+
+
+_VALIDATE_JS = """
+const fs = require('fs');
+const validator = require('gltf-validator');
+validator.validateBytes(new Uint8Array(fs.readFileSync(process.argv[1])))
+  .then((r) => console.log(JSON.stringify(r.issues)))
+  .catch((e) => { console.error(e); process.exit(1); });
+"""
+
+
+def test_the_khronos_validator_finds_no_error_or_warning(hand, motion, tmp_path):
+    """Runs the Khronos glTF validator (npm ``gltf-validator``) when node has it: set
+    DOTGLOVE_GLTF_VALIDATOR to the ``node_modules`` folder that holds it."""
+    modules = os.environ.get("DOTGLOVE_GLTF_VALIDATOR")
+    if not modules or not shutil.which("node"):
+        pytest.skip("the Khronos validator is not installed (npm install gltf-validator)")
+    path = export_glb(tmp_path / "hand.glb", hand, motion, FPS)
+    env = {**os.environ, "NODE_PATH": modules}
+    done = subprocess.run(
+        ["node", "-e", _VALIDATE_JS, str(path)], env=env, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    issues = json.loads(done.stdout)
+    assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
