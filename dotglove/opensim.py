@@ -5,10 +5,11 @@
     NumFrames NumMarkers Units OrigDataRate OrigDataStartFrame OrigNumFrames`` and their
     values; ``Frame# Time`` and each marker name (its column spanning X, Y, Z); ``X1 Y1 Z1
     X2 …``; a blank line; then one row per frame (``Frame#`` from 1, time [s]). The
-    markers are *virtual*: the 21 joint centres and fingertips of the fitted hand
-    (:func:`joint_markers`: ``wrist``, ``thumb_cmc`` … ``thumb_tip``, ``index_mcp`` …
-    ``little_tip``) [mm]; a frame without a pose has ``NaN`` fields, which OpenSim reads as
-    missing markers (empty fields it does not: a row must have every column).
+    markers are *virtual*: the joint centres and fingertips of the fitted hand, the 21
+    keypoints of :mod:`dotglove.keypoints` (:data:`MARKERS`: ``wrist``, ``thumb_cmc`` …
+    ``thumb_tip``, ``index_mcp`` … ``little_tip``) [mm]; a frame without a pose has
+    ``NaN`` fields, which OpenSim reads as missing markers (empty fields it does not: a
+    row must have every column).
 ``hand.mot`` (OpenSim's motion file, a ``Storage``)
     ``NAME``, ``version=1``, ``nRows=F``, ``nColumns=27``, ``inDegrees=yes``,
     ``endheader``, then a tab-separated table: ``time``, the wrist translation
@@ -29,12 +30,11 @@ import os
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
 from dotglove.formats import ResultFileError
-from handmodel import DIGITS, HandModel
-from handmodel.hand import finger_joint_names
+from dotglove.keypoints import KEYPOINT21_FRAMES, keypoint_placements
+from handmodel import HandModel
 
 #: Rotation from the left-camera frame into the file's world frame, per ``up``.
 OPENSIM_UP: dict[str, np.ndarray] = {"camera": np.eye(3), "y": np.diag([1.0, -1.0, -1.0])}
@@ -52,8 +52,13 @@ def _check(q: np.ndarray, hand: HandModel, fps: float, up: str) -> np.ndarray:
     return Q
 
 
+#: The TRC's virtual markers: the 21 keypoints of :mod:`dotglove.keypoints` (MediaPipe's
+#: and OpenPose's order), named after their hand-model frames.
+MARKERS: tuple[str, ...] = tuple(f.removesuffix("_flex") for f in KEYPOINT21_FRAMES)
+
+
 def joint_markers(hand: HandModel, q: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
-    """Virtual markers: the wrist, each distinct joint centre and the fingertips.
+    """Virtual markers: the wrist, the joint centres and the fingertips of each frame.
 
     Parameters
     ----------
@@ -64,33 +69,18 @@ def joint_markers(hand: HandModel, q: np.ndarray) -> tuple[tuple[str, ...], np.n
     Returns
     -------
     names : tuple of str
-        21 names, per digit proximal to distal (``thumb_cmc``, ``thumb_mcp``, ``thumb_ip``,
-        ``thumb_tip``; ``index_mcp``, ``index_pip``, ``index_dip``, ``index_tip`` …), after
-        ``wrist``. A joint at the same place as its parent (MCP flexion after abduction)
-        is one marker.
+        :data:`MARKERS`: ``wrist``, then per digit proximal to distal (``thumb_cmc``,
+        ``thumb_mcp``, ``thumb_ip``, ``thumb_tip``; ``index_mcp``, ``index_pip``,
+        ``index_dip``, ``index_tip`` …).
     xyz_cam_m : (F, 21, 3) float
         Their positions in the left-camera frame [m].
     """
-    model = hand.model
     Q = np.atleast_2d(np.asarray(q, dtype=float))
-    # (name, joint id or None, frame id or None)
-    named: list[tuple[str, int | None, int | None]] = [("wrist", 1, None)]
-    for digit in DIGITS:
-        for joint in finger_joint_names(digit):
-            j = model.getJointId(joint)
-            if np.linalg.norm(model.jointPlacements[j].translation) > 0:
-                named.append((joint.removesuffix("_abd"), j, None))
-        named.append((f"{digit}_tip", None, hand.frame_id(f"{digit}_tip")))
-    names = tuple(name for name, _, _ in named)
-    out = np.full((len(Q), len(names), 3), np.nan)
-    data = model.createData()
+    out = np.full((len(Q), len(MARKERS), 3), np.nan)
     for f, row in enumerate(Q):
-        if not np.all(np.isfinite(row)):
-            continue
-        pin.framesForwardKinematics(model, data, row)
-        for k, (_, j, fid) in enumerate(named):
-            out[f, k] = data.oMf[fid].translation if j is None else data.oMi[j].translation
-    return names, out
+        if np.all(np.isfinite(row)):
+            out[f] = keypoint_placements(hand, row)[0]
+    return MARKERS, out
 
 
 def _write(path: Path, text_lines: list[str]) -> Path:
@@ -169,4 +159,12 @@ def export_mot(
     return _write(path, lines)
 
 
-__all__ = ["MOT_WRIST", "OPENSIM_UP", "export_mot", "export_trc", "joint_markers", "mot_table"]
+__all__ = [
+    "MARKERS",
+    "MOT_WRIST",
+    "OPENSIM_UP",
+    "export_mot",
+    "export_trc",
+    "joint_markers",
+    "mot_table",
+]

@@ -57,6 +57,7 @@ from typing import Any
 import numpy as np
 
 from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, read_poses
+from dotglove.keypoints import with_keypoints21
 from dotglove.pipeline import PipelineOptions
 from fitting import FitError, HandFitter
 from fitting.digits import DigitReport, digit_reports
@@ -200,6 +201,7 @@ def smooth_poses(
         "refit": smooth.refit,
         "causal": CAUSAL,
     }
+    keypoints = bool(header.get("keypoints21"))
     tmp = out / (POSES + ".smooth.tmp")
     with PosesWriter(tmp, new_header) as writer:
         for f, rec in enumerate(records):
@@ -233,6 +235,8 @@ def smooth_poses(
                     digits=_digits_json(reports, seen[measured[a]] & seen[measured[a + 1]]),
                 )
                 summary.filled += 1
+            if keypoints and new is not rec:
+                new = with_keypoints21(new, hand)  # of the smoothed pose
             if new.digits:
                 summary.digits_filled += sum(d["status"] == "filled" for d in new.digits.values())
             summary.statuses[new.status] = summary.statuses.get(new.status, 0) + 1

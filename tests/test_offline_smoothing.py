@@ -12,6 +12,7 @@ import pytest
 from capture import Take
 from dotglove.cli import main
 from dotglove.formats import read_poses
+from dotglove.keypoints import keypoints21
 from dotglove.offline import track_take
 from handmodel import DIGITS
 from synth import record
@@ -36,7 +37,7 @@ def _tip_mm(hand, q, q_true):
 
 def test_blank_frames_are_filled_and_marked(occluded, tmp_path, hand, glove):
     out = tmp_path / "out"
-    summary = track_take(occluded, out, hand=hand, glove=glove, progress=False)
+    summary = track_take(occluded, out, hand=hand, glove=glove, progress=False, keypoints21=True)
     header, records = read_poses(out / "poses.jsonl")
     c_header, causal = read_poses(out / "poses_causal.jsonl")
     assert header["smoothing"]["method"] == "rts" and "smoothing" not in c_header
@@ -64,6 +65,11 @@ def test_blank_frames_are_filled_and_marked(occluded, tmp_path, hand, glove):
     ]
     assert np.median(err) <= np.median(err_c) + 0.1
     assert all(set(r.digits) == set(DIGITS) for r in records)
+    # Keypoints follow the smoothed pose, the filled ones included.
+    for f in (3, 9):
+        np.testing.assert_allclose(
+            records[f].keypoints21_m, keypoints21(hand, records[f].q), atol=1e-6
+        )
     for name in ("hand.glb", "hand.trc", "hand.mot", "hand.bvh", "dots.c3d", "poses.npz"):
         assert (out / name).stat().st_size > 0, name
     npz = np.load(out / "poses.npz")
