@@ -225,7 +225,9 @@ def test_opensim_reads_the_trc_and_the_mot(hand, motion, tmp_path):
         }}))
         """
     )
-    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True)
+    done = subprocess.run(  # in tmp_path: OpenSim writes opensim.log where it runs
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, cwd=tmp_path
+    )
     assert done.returncode == 0, done.stderr
     doc = json.loads(done.stdout.strip().splitlines()[-1])
     names, xyz = joint_markers(hand, motion)
