@@ -50,13 +50,14 @@ import logging
 import os
 import shutil
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, read_poses
+from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, iter_poses, read_poses
 from dotglove.keypoints import with_keypoints21
 from dotglove.pipeline import PipelineOptions
 from fitting import FitError, HandFitter
@@ -119,23 +120,25 @@ def open_filter_log(out: Path, n_frames: int, resume: bool) -> FilterLog:
         return FilterLog(n_frames, path)
 
 
-def digits_seen(records: list[PoseRecord]) -> np.ndarray:
-    """(F, 5) whether each digit kept dots of its own in each ``ok`` frame."""
-    seen = np.zeros((len(records), len(DIGITS)), dtype=bool)
-    for f, rec in enumerate(records):
-        if rec.status == "ok" and rec.digits:
-            seen[f] = [int(rec.digits.get(d, {}).get("dots", 0)) > 0 for d in DIGITS]
-    return seen
+def digits_seen(records: Iterable[PoseRecord]) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame, whether each digit kept dots of its own in an ``ok`` frame, (F, 5), and
+    the frame times [s], (F,): one pass over the records, little memory."""
+    seen, times = [], []
+    for rec in records:
+        ok = rec.status == "ok" and bool(rec.digits)
+        seen.append([ok and int(rec.digits.get(d, {}).get("dots", 0)) > 0 for d in DIGITS])
+        times.append(rec.time_s)
+    return np.array(seen, dtype=bool).reshape(-1, len(DIGITS)), np.array(times, dtype=float)
 
 
 def digit_gaps(
-    records: list[PoseRecord], seen: np.ndarray, starts: np.ndarray, max_gap_s: float
+    times_s: np.ndarray, seen: np.ndarray, starts: np.ndarray, max_gap_s: float
 ) -> np.ndarray:
     """(F, 5) whether each digit's pose in each frame is interpolated across a gap of its
     own: the digit unseen there (``seen`` from :func:`digits_seen`), seen at frames either
     side at most ``max_gap_s`` apart, with no track restart in between (the smoother
     bridges whole frames across a restart, not one finger)."""
-    t = np.array([r.time_s for r in records]) if records else np.zeros(0)
+    t = np.asarray(times_s, dtype=float)
     out = np.zeros_like(seen)
     for k in range(seen.shape[1]):
         for a, b in itertools.pairwise(np.flatnonzero(seen[:, k])):
@@ -174,10 +177,12 @@ def smooth_poses(
     options = options or PipelineOptions()
     smooth = smooth or SmoothOptions()
     out = Path(out_dir)
-    header, records = read_poses(out / POSES)
+    header, records = iter_poses(out / POSES)
     if is_smoothed(header):
         raise ResultFileError(f"{str(out / POSES)!r} is smoothed already")
-    n = len(records)
+    # Two passes over the records, none held: what each frame's digits saw, then the rest.
+    seen, times = digits_seen(records)
+    n = len(times)
     log_path = out / FILTER_LOG
     if not log_path.is_file():
         raise ResultFileError(f"{str(out)!r} has no {FILTER_LOG}: it was tracked without smoothing")
@@ -187,8 +192,7 @@ def smooth_poses(
         flog, hand, options.tracker, smooth, out=SmoothedTrack(n, out / _SMOOTHED_TMP)
     )
     starts = np.array([flog.kind(f) == "start" for f in range(n)], dtype=bool)
-    seen = digits_seen(records)
-    fill = digit_gaps(records, seen, starts, smooth.max_gap_s)
+    fill = digit_gaps(times, seen, starts, smooth.max_gap_s)
     # A filled frame's fingers: interpolated where the measured frames around the gap saw
     # them, a guess otherwise.
     measured = [f for f in range(n) if track.kind(f) == "measured"]
@@ -203,6 +207,7 @@ def smooth_poses(
     }
     keypoints = bool(header.get("keypoints21"))
     tmp = out / (POSES + ".smooth.tmp")
+    _, records = iter_poses(out / POSES)
     with PosesWriter(tmp, new_header) as writer:
         for f, rec in enumerate(records):
             frame = track.read(f)
@@ -241,7 +246,8 @@ def smooth_poses(
                 summary.digits_filled += sum(d["status"] == "filled" for d in new.digits.values())
             summary.statuses[new.status] = summary.statuses.get(new.status, 0) + 1
             writer.write(new)
-    del track
+    track.close()
+    flog.close()
     _replace_causal(out, tmp)
     for name in (FILTER_LOG, _SMOOTHED_TMP):
         (out / name).unlink(missing_ok=True)

@@ -45,6 +45,7 @@ counted twice. In the linear limit that fit lands on the smoothed estimate itsel
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -109,42 +110,90 @@ def _pack(M: np.ndarray) -> np.ndarray:
 
 
 class _Rows:
-    """A (frames, width) float64 table in memory or in a memory-mapped ``.npy`` file."""
+    """A (frames, width) float64 table, in memory or in a ``.npy`` file read and written a
+    row at a time (positioned reads and writes: the file's pages stay in the page cache,
+    out of the process's resident memory, whatever the take's length). A new table's rows
+    are zeros."""
 
     def __init__(self, n_frames: int, width: int, path: str | Path | None, resume: bool) -> None:
         if not (isinstance(n_frames, int | np.integer) and n_frames >= 0):
             raise FitError(f"n_frames must be an integer >= 0, got {n_frames!r}")
         self.path = None if path is None else Path(path)
-        shape = (int(n_frames), width)
+        self.shape = (int(n_frames), int(width))
+        self._fd: int | None = None
         if self.path is None:
-            self.rows = np.zeros(shape)
-            return
-        if resume and self.path.is_file():
-            try:
-                rows = np.lib.format.open_memmap(self.path, mode="r+")
-            except (OSError, ValueError) as exc:
-                raise FitError(f"cannot read the filter log {str(self.path)!r}: {exc}") from exc
-            if rows.shape != shape or rows.dtype != np.float64:
-                raise FitError(
-                    f"{str(self.path)!r} holds {rows.shape} rows, expected {shape}: it was "
-                    "written for another take"
-                )
-            self.rows = rows
+            self._rows = np.zeros(self.shape)
             return
         try:
-            self.rows = np.lib.format.open_memmap(
-                self.path, mode="w+", dtype=np.float64, shape=shape
+            if resume and self.path.is_file():
+                self._open_existing()
+            else:
+                self._create()
+        except (OSError, ValueError) as exc:
+            raise FitError(f"cannot use the filter log {str(self.path)!r}: {exc}") from exc
+
+    def _create(self) -> None:
+        with open(self.path, "wb") as fh:  # type: ignore[arg-type]
+            header = {"descr": "<f8", "fortran_order": False, "shape": self.shape}
+            np.lib.format.write_array_header_1_0(fh, header)
+            self._offset = fh.tell()
+            fh.truncate(self._offset + self.shape[0] * self.shape[1] * 8)
+        self._fd = os.open(self.path, os.O_RDWR)  # type: ignore[arg-type]
+
+    def _open_existing(self) -> None:
+        with open(self.path, "rb") as fh:  # type: ignore[arg-type]
+            version = np.lib.format.read_magic(fh)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+            else:
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+            self._offset = fh.tell()
+        if tuple(shape) != self.shape or dtype != np.float64 or fortran:
+            raise FitError(
+                f"{str(self.path)!r} holds {tuple(shape)} rows, expected {self.shape}: it was "
+                "written for another take"
             )
-        except OSError as exc:
-            raise FitError(f"cannot write {str(self.path)!r}: {exc.strerror}") from exc
+        size = self.path.stat().st_size  # type: ignore[union-attr]
+        if size < self._offset + self.shape[0] * self.shape[1] * 8:
+            raise FitError(f"{str(self.path)!r} is cut short ({size} bytes)")
+        self._fd = os.open(self.path, os.O_RDWR)  # type: ignore[arg-type]
 
     @property
     def n_frames(self) -> int:
-        return int(self.rows.shape[0])
+        return self.shape[0]
+
+    def get(self, frame: int) -> np.ndarray:
+        """Row ``frame`` (a copy)."""
+        if self._fd is None:
+            return self._rows[frame].copy()
+        if not 0 <= frame < self.shape[0]:
+            raise IndexError(frame)
+        n = self.shape[1] * 8
+        raw = os.pread(self._fd, n, self._offset + frame * n)
+        return np.frombuffer(raw, dtype="<f8").copy()
+
+    def put(self, frame: int, row: np.ndarray) -> None:
+        """Write row ``frame``."""
+        row = np.asarray(row, dtype="<f8")
+        if self._fd is None:
+            self._rows[frame] = row
+            return
+        if not 0 <= frame < self.shape[0]:
+            raise IndexError(frame)
+        n = self.shape[1] * 8
+        os.pwrite(self._fd, row.tobytes(), self._offset + frame * n)
 
     def flush(self) -> None:
-        if isinstance(self.rows, np.memmap):
-            self.rows.flush()
+        if self._fd is not None:
+            os.fsync(self._fd)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def __del__(self) -> None:
+        self.close()
 
 
 # Row layout of a FilterLog: code, time, dt, q_ref, x, P (upper triangle), released,
@@ -180,9 +229,9 @@ class FilterLog(_Rows):
     ----------
     n_frames : int
     path : path, optional
-        A ``.npy`` file, memory-mapped, so that long takes need little memory and an
-        interrupted run resumes with its earlier frames' states (about 15 kB a frame);
-        in memory without it.
+        A ``.npy`` file, read and written a row at a time, so that long takes need little
+        memory and an interrupted run resumes with its earlier frames' states (about 15 kB
+        a frame); in memory without it.
     resume : bool
         Keep the rows of an existing file (it must have been made for ``n_frames``).
     """
@@ -207,23 +256,23 @@ class FilterLog(_Rows):
             row[_F["released"]] = step.released
             row[_F["M"]] = _pack(step.measurement_information)
             row[_F["q_meas"]] = step.measurement_q
-        self.rows[frame] = row
+        self.put(frame, row)
 
     def kind(self, frame: int) -> str | None:
         """The step kind of ``frame`` ("none" without a track; None if never written)."""
-        code = int(self.rows[frame, 0])
+        code = int(self.get(frame)[0])
         return _KINDS[code - 1] if code > 0 else None
 
     def written(self, frame: int) -> bool:
         """Whether row ``frame`` holds a frame (an interrupted run leaves later rows empty)."""
-        return bool(self.rows[frame, 0] > 0)
+        return self.kind(frame) is not None
 
     def time_s(self, frame: int) -> float:
-        return float(self.rows[frame, _F["time"]][0])
+        return float(self.get(frame)[_F["time"]][0])
 
     def read(self, frame: int) -> FilterStep | None:
         """The filter step of ``frame``; None without a track (or an unwritten row)."""
-        row = np.asarray(self.rows[frame])
+        row = self.get(frame)
         code = int(row[0])
         if code <= 1:
             return None
@@ -241,9 +290,9 @@ class FilterLog(_Rows):
 
 #: What a smoothed frame is (:attr:`SmoothedFrame.kind`).
 SMOOTHED_KINDS: dict[str, str] = {
+    "kept": "no smoothed estimate: keep the causal result (no track, or a gap not filled)",
     "measured": "the frame had a measurement: smoothed, with the cavity prior for a re-fit",
     "filled": "no measurement; filled from the frames either side (gap within max_gap_s)",
-    "kept": "no smoothed estimate: keep the causal result (no track, or a gap not filled)",
 }
 
 _S_LAYOUT = (
@@ -267,7 +316,8 @@ class SmoothedFrame:
     kind : str
         One of :data:`SMOOTHED_KINDS`.
     q : (27,) float
-        Smoothed (or filled) configuration; NaN for ``kept``.
+        Smoothed (or filled) configuration (a ``kept`` frame's is its causal pass's
+        business: its smoothed prediction, or zeros without one).
     prior_q : (27,) float
         Mean of the prior a re-fit of this frame's dots takes: the cavity mean of a
         measured frame, ``q`` itself for a filled one.
@@ -288,12 +338,10 @@ class SmoothedFrame:
 
 
 class SmoothedTrack(_Rows):
-    """The smoothed frames of a take, one row each (in memory or a memory-mapped file)."""
+    """The smoothed frames of a take, one row each (in memory or a ``.npy`` file)."""
 
     def __init__(self, n_frames: int, path: str | Path | None = None) -> None:
-        super().__init__(n_frames, _S_WIDTH, path, resume=False)
-        self.rows[:, 0] = _S_KINDS.index("kept")
-        self.rows[:, _S["q"]] = np.nan
+        super().__init__(n_frames, _S_WIDTH, path, resume=False)  # zeros: every row "kept"
 
     def _write(self, frame: int, f: SmoothedFrame) -> None:
         row = np.empty(_S_WIDTH)
@@ -303,16 +351,18 @@ class SmoothedTrack(_Rows):
         row[_S["prior_info"]] = _pack(f.prior_information)
         row[_S["data_info"]] = _pack(f.data_information)
         row[_S["cov"]] = _pack(f.covariance)
-        self.rows[frame] = row
+        self.put(frame, row)
 
     def _set_kind(self, frame: int, kind: str) -> None:
-        self.rows[frame, 0] = _S_KINDS.index(kind)
+        row = self.get(frame)
+        row[0] = _S_KINDS.index(kind)
+        self.put(frame, row)
 
     def kind(self, frame: int) -> str:
-        return _S_KINDS[int(self.rows[frame, 0])]
+        return _S_KINDS[int(self.get(frame)[0])]
 
     def read(self, frame: int) -> SmoothedFrame:
-        row = np.asarray(self.rows[frame])
+        row = self.get(frame)
         return SmoothedFrame(
             kind=_S_KINDS[int(row[0])],
             q=row[_S["q"]].copy(),
@@ -446,7 +496,7 @@ def smooth_track(
         Those the track was made with (its process noise and forgetting).
     options : SmoothOptions, optional
     out : SmoothedTrack, optional
-        Where to write (e.g. memory-mapped for a long take); a new in-memory one by default.
+        Where to write (e.g. a ``.npy`` file for a long take); a new in-memory one by default.
 
     Returns
     -------
@@ -489,7 +539,6 @@ def smooth_track(
             out._write(k, sm.measured(s))
             measured_after = s
         later = s
-    out.flush()
     return out
 
 

@@ -212,6 +212,11 @@ def test_filter_log_on_disk_survives_a_resume(hand, glove, tmp_path):
     assert again.kind(4) == "none" and again.read(4) is None
     with pytest.raises(FitError, match="another take"):
         FilterLog(7, path, resume=True)
+    again.close()
+    with open(path, "r+b") as fh:
+        fh.truncate(path.stat().st_size - 8)
+    with pytest.raises(FitError, match="cut short"):
+        FilterLog(6, path, resume=True)
     # Empty logs smooth to empty tracks.
     assert smooth_track(FilterLog(0), hand).n_frames == 0
     assert SmoothedTrack(3).read(1).kind == "kept"
