@@ -3,9 +3,11 @@ interrupted run resumed and smoothed; the files each step leaves."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 
+import jsonschema
 import numpy as np
 import pytest
 
@@ -14,6 +16,9 @@ from dotglove.cli import main
 from dotglove.formats import read_poses
 from dotglove.keypoints import keypoints21
 from dotglove.offline import track_take
+from dotglove.replay import replay_messages
+from dotglove.stream import SCHEMA_PATH
+from dotglove.xrhand import XrHandMapper
 from handmodel import DIGITS
 from synth import record
 
@@ -74,6 +79,10 @@ def test_blank_frames_are_filled_and_marked(occluded, tmp_path, hand, glove):
         assert (out / name).stat().st_size > 0, name
     npz = np.load(out / "poses.npz")
     assert list(npz["status"][8:11]) == ["filled"] * 3
+    # dotglove replay streams the smoothed take, filled frames and digits within the schema.
+    validator = jsonschema.Draft202012Validator(json.loads(SCHEMA_PATH.read_text()))
+    for msg in replay_messages(records, XrHandMapper(hand)):
+        validator.validate(json.loads(json.dumps(msg)))
 
 
 def test_an_interrupted_run_resumes_and_is_smoothed_once(occluded, tmp_path, hand, glove):
