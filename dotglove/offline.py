@@ -353,7 +353,7 @@ def _track_locked(
         subject_path=subject_path,
     )
     # A resumed run whose poses.jsonl is smoothed already has nothing left to track.
-    smooth = smooth and not (resume and prepare_resume(out, take.n_frames))
+    smooth = smooth and not (resume and prepare_resume(out, header))
     flog = open_filter_log(out, take.n_frames, resume) if smooth else None
     with PosesWriter(poses_path, header, resume=resume) as writer:
         start = writer.next_frame

@@ -57,7 +57,7 @@ from typing import Any
 
 import numpy as np
 
-from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, iter_poses, read_poses
+from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, iter_poses
 from dotglove.keypoints import with_keypoints21
 from dotglove.pipeline import PipelineOptions
 from fitting import FitError, HandFitter
@@ -272,23 +272,29 @@ def _replace_causal(out: Path, tmp: Path) -> None:
         raise ResultFileError(f"cannot replace {str(poses)!r}: {exc.strerror}") from exc
 
 
-def prepare_resume(out: Path, n_frames: int) -> bool:
-    """Before resuming in ``out``: whether its ``poses.jsonl`` is a finished smoothed result
-    of ``n_frames`` frames (nothing left to track). A smoothed ``poses.jsonl`` cut short
-    (by hand: the pass itself replaces it whole) gives way to ``poses_causal.jsonl``,
-    which the resumed run continues (its frames without a filter log stay causal)."""
+def prepare_resume(out: Path, header: dict[str, Any]) -> bool:
+    """Before resuming in ``out`` the run ``header`` describes: whether its ``poses.jsonl``
+    is a finished smoothed result of the take (nothing left to track).
+
+    The file gets the checks of any resume first (:class:`PosesWriter`: the same run, no
+    more frames than the take), so a file another run wrote is refused untouched. A
+    smoothed ``poses.jsonl`` cut short (by hand: the pass itself replaces it whole) then
+    gives way to ``poses_causal.jsonl``, which the resumed run continues (its frames
+    without a filter log stay causal).
+    """
     path = out / POSES
     if not path.is_file():
         return False
     try:
         with path.open(encoding="utf-8") as fh:
-            header = json.loads(fh.readline())
+            old = json.loads(fh.readline())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return False  # PosesWriter reports what is wrong with it
-    if not is_smoothed(header):
+    if not isinstance(old, dict) or not is_smoothed(old):
         return False
-    _, records = read_poses(path)
-    if len(records) == n_frames:
+    with PosesWriter(path, {**header, "smoothing": old["smoothing"]}, resume=True) as writer:
+        done = writer.next_frame
+    if done == header.get("n_frames"):
         return True
     causal = out / CAUSAL
     try:

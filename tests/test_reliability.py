@@ -275,7 +275,8 @@ def test_overlay_is_a_browser_codec_and_keeps_frames_before_a_resume(
     assert _frames_in(out / "overlay.mp4") == 3
     monkeypatch.setattr(Pipeline, "process_extracted", real)
     assert cli_main([*argv, "--resume"]) == 0
-    assert (out / "poses.jsonl").read_bytes().startswith(first)
+    # The causal pass continued the interrupted file; the smoothed result took its place.
+    assert (out / "poses_causal.jsonl").read_bytes().startswith(first)
     assert _frames_in(out / "overlay.mp4") == 5  # the 3 from before the resume kept
     capsys.readouterr()
     if shutil.which("ffprobe"):

@@ -186,11 +186,14 @@ def test_resume_of_a_complete_file_leaves_its_bytes(tmp_path, take_dir, finished
 
 def test_resume_after_a_torn_line_keeps_the_finished_bytes(tmp_path, take_dir, finished, capsys):
     out = copy(finished, tmp_path / "o")
-    full = poses_bytes(out)
+    # The causal pass killed inside frame 2 (without smoothing its file is the result).
+    full = (out / "poses_causal.jsonl").read_bytes()
+    (out / "poses_causal.jsonl").unlink()
     lines = full.splitlines(keepends=True)
     kept = b"".join(lines[:3])  # header and frames 0, 1
     (out / "poses.jsonl").write_bytes(kept + lines[3][:40])  # killed inside frame 2
-    code, _, err = run(["track", take_dir, "--out", out, "--resume", "-q"], capsys)
+    argv = ["track", take_dir, "--out", out, "--resume", "--no-smooth", "-q"]
+    code, _, err = run(argv, capsys)
     assert code == 0, err
     after = poses_bytes(out)
     assert after.startswith(kept)  # finished lines untouched
@@ -248,6 +251,21 @@ def test_disk_full_while_tracking_is_one_line(tmp_path, take_dir, capsys):
     assert_one_line(code, err, 2, "No space left on device")
 
 
+def test_resume_of_a_smoothed_file_cut_short_continues_the_causal_one(
+    tmp_path, take_dir, finished, capsys, caplog
+):
+    out = copy(finished, tmp_path / "o")
+    causal = (out / "poses_causal.jsonl").read_bytes()
+    lines = poses_bytes(out).splitlines(keepends=True)
+    (out / "poses.jsonl").write_bytes(b"".join(lines[:3]))  # cut by hand: 2 of 4 frames
+    code, _, err = run(["track", take_dir, "--out", out, "--resume", "-q"], capsys)
+    assert code == 0, err
+    assert "cut short: resuming from the causal result" in caplog.text
+    assert (out / "poses_causal.jsonl").read_bytes() == causal
+    header, records = read_poses(out / "poses.jsonl")
+    assert "smoothing" in header and [r.frame for r in records] == [0, 1, 2, 3]
+
+
 def test_disk_full_during_the_exports_keeps_poses_and_leaves_no_half_file(
     tmp_path, take_dir, finished, capsys, monkeypatch
 ):
@@ -261,7 +279,8 @@ def test_disk_full_during_the_exports_keeps_poses_and_leaves_no_half_file(
     code, _, err = run(["track", take_dir, "--out", out, "-q"], capsys)
     assert_one_line(code, err, 2, "No space left on device")
     assert poses_bytes(out) == poses_bytes(finished)  # every frame is there
-    assert sorted(p.name for p in out.iterdir()) == ["poses.jsonl"]  # no npz, no .partial
+    # No npz, no .partial: the smoothed poses.jsonl and the causal one it was made from.
+    assert sorted(p.name for p in out.iterdir()) == ["poses.jsonl", "poses_causal.jsonl"]
 
 
 def test_permission_denied_is_one_line(tmp_path, take_dir, capsys, monkeypatch):
@@ -357,7 +376,8 @@ def test_sigterm_during_the_exports_exits_130_and_resume_finishes(
     assert code == 130
     assert err.strip() == "dotglove: interrupted"
     assert poses_bytes(out) == poses_bytes(finished)
-    assert sorted(p.name for p in out.iterdir()) == ["poses.jsonl"]  # nothing half-written
+    # Nothing half-written: the smoothed poses.jsonl and the causal one it was made from.
+    assert sorted(p.name for p in out.iterdir()) == ["poses.jsonl", "poses_causal.jsonl"]
     monkeypatch.setattr(exports.BvhStream, "add", real)
     code, _, err = run(["track", take_dir, "--out", out, "--resume", "-q"], capsys)
     assert code == 0, err
