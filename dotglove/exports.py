@@ -1,4 +1,5 @@
-"""Exports of a finished ``poses.jsonl``: NPZ, C3D and BVH, streamed frame by frame.
+"""Exports of a finished ``poses.jsonl``: NPZ, C3D and BVH, streamed frame by frame; glTF,
+TRC and MOT from the poses (:func:`pose_exports`).
 
 Each export is a stream (:class:`NpzStream`, :class:`C3dStream`, :class:`BvhStream`) fed
 one :class:`~dotglove.formats.PoseRecord` at a time, so memory stays flat for any take
@@ -41,6 +42,8 @@ from scipy.spatial.transform import Rotation
 
 from dotglove.c3d import C3dWriter
 from dotglove.formats import PoseRecord, ResultFileError, dot_index, labelled_dots
+from dotglove.gltf import export_glb
+from dotglove.opensim import export_mot, export_trc
 from dotglove.outputs import atomic_path
 from handmodel import HandModel
 
@@ -504,6 +507,26 @@ def read_bvh(path: str | Path) -> Bvh:
     )
 
 
+def pose_exports(
+    out: Path,
+    hand: HandModel,
+    q: np.ndarray,
+    fps: float,
+    statuses: Sequence[str],
+    up: str = "camera",
+) -> dict[str, Path]:
+    """``hand.glb`` (y up by definition), ``hand.trc`` and ``hand.mot`` (in ``up``) of the
+    poses ``q`` (F, 27) [m, quaternion, rad] with their frame ``statuses``, into ``out``;
+    nothing for no frames."""
+    if not len(q):
+        return {}
+    return {
+        "glb": export_glb(out / "hand.glb", hand, q, fps, statuses=statuses),
+        "trc": export_trc(out / "hand.trc", hand, q, fps, up=up),
+        "mot": export_mot(out / "hand.mot", hand, q, fps, up=up),
+    }
+
+
 __all__ = [
     "TIP_LABELS",
     "UP_FRAMES",
@@ -515,5 +538,6 @@ __all__ = [
     "export_c3d",
     "export_npz",
     "has_tips",
+    "pose_exports",
     "read_bvh",
 ]

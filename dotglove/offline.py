@@ -36,11 +36,9 @@ from dotglove.evaluate import (
     identification_scores,
     pose_errors,
 )
-from dotglove.exports import BvhStream, C3dStream, NpzStream, has_tips
+from dotglove.exports import BvhStream, C3dStream, NpzStream, has_tips, pose_exports
 from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, iter_poses, poses_arrays
-from dotglove.gltf import export_glb
 from dotglove.keypoints import keypoints21_header, with_keypoints21
-from dotglove.opensim import export_mot, export_trc
 from dotglove.outputs import OutputLock, atomic_path, digest
 from dotglove.pipeline import STAGES, Pipeline, PipelineOptions
 from dotglove.smoothing import open_filter_log, prepare_resume, smooth_poses
@@ -474,21 +472,8 @@ def finish_exports(
         npz.close()
         c3d.close()
         bvh.close()
-    paths.update(_pose_exports(out, hand, q[: len(statuses)], fps, statuses, up))
+    paths.update(pose_exports(out, hand, q[: len(statuses)], fps, statuses, up))
     return {k: str(p) for k, p in paths.items()}, counts
-
-
-def _pose_exports(
-    out: Path, hand: HandModel, q: np.ndarray, fps: float, statuses: list[str], up: str
-) -> dict[str, Path]:
-    """glTF (y up by definition), TRC and MOT (in ``up``) of the poses ``q`` (F, 27)."""
-    if not len(q):
-        return {}
-    return {
-        "glb": export_glb(out / "hand.glb", hand, q, fps, statuses=statuses),
-        "trc": export_trc(out / "hand.trc", hand, q, fps, up=up),
-        "mot": export_mot(out / "hand.mot", hand, q, fps, up=up),
-    }
 
 
 def write_exports(
@@ -505,7 +490,7 @@ def write_exports(
 
     arrays = poses_arrays(records, hand.nq)
     q = arrays["q"]
-    pose = _pose_exports(out, hand, q, fps, [str(s) for s in arrays["status"]], "camera")
+    pose = pose_exports(out, hand, q, fps, [str(s) for s in arrays["status"]], "camera")
     return {
         "npz": str(export_npz(out / "poses.npz", header, records, glove.ids)),
         "c3d": str(export_c3d(out / "dots.c3d", records, glove.ids, fps, tips=has_tips(header))),

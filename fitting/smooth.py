@@ -40,6 +40,10 @@ disagree (the dots sit farther off than after the causal fit), the frame is fitt
 with the *cavity* prior: the smoothed estimate with this frame's own measurement taken
 back out (information form: Λ_c = Λˢ − HᵀMH, η_c = Λˢxˢ − HᵀMz), so that the dots are not
 counted twice. In the linear limit that fit lands on the smoothed estimate itself.
+
+Why one file (~620 lines): the row layouts of the filter log and the smoothed track and the
+pass that reads one and writes the other are one contract; split, a change to a layout
+would be a change to files that must agree.
 """
 
 from __future__ import annotations
