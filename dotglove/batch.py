@@ -63,7 +63,8 @@ class Job:
         Frame range (``stop`` -1: to the end).
     options : dict
         The tracking flags of ``dotglove track`` (``glove``, ``no_kalman``,
-        ``no_tracking``, ``dip_pip_prior``, ``smooth``).
+        ``no_tracking``, ``dip_pip_prior``, ``right_delay_ms``, ``estimate_delay``, ``up``,
+        ``keypoints21``, ``smooth``).
     """
 
     take: str
@@ -148,6 +149,8 @@ def _job_main(doc: str) -> int:
         hand=load_hand(),
         glove=load_glove(job.options.get("glove")),
         progress=False,
+        up=job.options.get("up") or "camera",
+        keypoints21=bool(job.options.get("keypoints21")),
         smooth=job.options.get("smooth", True) is not False,
     )
     doc_out = summary.to_json()
@@ -245,45 +248,53 @@ def stitch(
 ) -> Path:
     """Stitch the chunks' ``name`` (``poses.jsonl`` or ``poses_causal.jsonl``) into
     ``out/name``: frames renumbered to the take's, each from its owning chunk; ``source``
-    is the take's (the header's ``take``)."""
-    from dotglove.formats import PosesWriter, read_poses
+    is the take's (the header's ``take``). Streamed: a chunk at a time, a line at a time."""
+    from dotglove.formats import PosesWriter, ResultFileError, iter_poses
 
-    docs = [read_poses(p / name) for p in parts]
-    header = {k: v for k, v in docs[0][0].items() if k not in ("format", "version", "q_layout")}
+    first, first_records = iter_poses(parts[0] / name)
+    header = {k: v for k, v in first.items() if k not in ("format", "version", "q_layout")}
     header["take"] = source
-    header["n_frames"] = ranges[-1][1]
+    header["n_frames"] = n = ranges[-1][1]
     header["chunks"] = [list(r) for r in ranges]
     tmp = out / (name + ".tmp")
     with PosesWriter(tmp, header) as writer:
-        for f in range(ranges[-1][1]):
-            k = _owner(ranges, f)
-            rec = docs[k][1][f - ranges[k][0]]
-            writer.write(replace(rec, frame=f, time_s=f / header["fps"]))
+        for k, part in enumerate(parts):
+            records = first_records if k == 0 else iter_poses(part / name)[1]
+            for rec in records:  # a chunk's own frames are one run, after the last chunk's
+                f = ranges[k][0] + rec.frame
+                if _owner(ranges, f) == k:
+                    writer.write(replace(rec, frame=f, time_s=f / header["fps"]))
+    if writer.next_frame != n:
+        raise ResultFileError(f"the chunks of {source!r} hold {writer.next_frame} of {n} frames")
     os.replace(tmp, out / name)
     return out / name
 
 
-def _finish_chunked(take_path: str, out: Path, ranges: list[tuple[int, int]]) -> dict[str, Any]:
-    """Stitch a chunked take and write its exports, scores and summary."""
+def _finish_chunked(
+    take_path: str, out: Path, ranges: list[tuple[int, int]], options: dict[str, Any]
+) -> dict[str, Any]:
+    """Stitch a chunked take and write its exports (streamed from the stitched file, in
+    the ``up`` of ``options``), scores and summary, with the glove of ``options``."""
     from capture import read_take
-    from dotglove.formats import read_poses
-    from dotglove.offline import evaluate_records, write_exports
+    from dotglove.formats import iter_poses
+    from dotglove.offline import evaluate_records, finish_exports
     from handmodel import load_glove, load_hand
 
     parts = [out / "chunks" / f"{k:03d}" for k in range(len(ranges))]
     take = read_take(take_path)
-    stitch(parts, ranges, out, "poses.jsonl", take.source)
+    poses = stitch(parts, ranges, out, "poses.jsonl", take.source)
     if all((p / "poses_causal.jsonl").is_file() for p in parts):
         stitch(parts, ranges, out, "poses_causal.jsonl", take.source)
-    hand, glove = load_hand(), load_glove()
-    header, records = read_poses(out / "poses.jsonl")
-    statuses: dict[str, int] = {}
-    for r in records:
-        statuses[r.status] = statuses.get(r.status, 0) + 1
-    doc: dict[str, Any] = {"frames": len(records), "statuses": statuses, "chunks": len(ranges)}
-    doc["outputs"] = write_exports(out, hand, glove, take.fps, header, records)
+    hand, glove = load_hand(), load_glove(options.get("glove"))
+    n = ranges[-1][1]
+    outputs, statuses = finish_exports(
+        out, hand, glove, take.fps, poses, n, up=options.get("up") or "camera"
+    )
+    doc: dict[str, Any] = {"frames": n, "statuses": statuses, "chunks": len(ranges)}
+    doc["outputs"] = {"poses": str(poses), **outputs}
     if take.truth is not None:
-        doc.update(evaluate_records(records, take.truth, hand, glove))
+        _, records = iter_poses(poses)
+        doc.update(evaluate_records(list(records), take.truth, hand, glove))
     (out / "summary.json").write_text(json.dumps(doc, indent=2) + "\n")
     return doc
 
@@ -412,7 +423,7 @@ def run_batch(
             parts[i].append(row)
             if len(parts[i]) < len(split[i]):
                 continue
-            rows[i] = _stitched_row(takes[i], out / _names(takes)[i], split[i], parts[i])
+            rows[i] = _stitched_row(takes[i], out / _names(takes)[i], split[i], parts[i], opts)
             rows[i].wall_s = time.perf_counter() - started[i]
         if on_row is not None:
             on_row(rows[i])  # type: ignore[arg-type]
@@ -421,7 +432,13 @@ def run_batch(
     return final
 
 
-def _stitched_row(take: str, out: Path, ranges: list[tuple[int, int]], parts: list[Row]) -> Row:
+def _stitched_row(
+    take: str,
+    out: Path,
+    ranges: list[tuple[int, int]],
+    parts: list[Row],
+    options: dict[str, Any],
+) -> Row:
     row = Row(take=take, out=str(out))
     failed = [p for p in parts if p.result != "ok"]
     if failed:
@@ -429,7 +446,7 @@ def _stitched_row(take: str, out: Path, ranges: list[tuple[int, int]], parts: li
         row.message = f"chunk {Path(failed[0].out).name}: {failed[0].message}"
         return row
     try:
-        doc = _finish_chunked(take, out, ranges)
+        doc = _finish_chunked(take, out, ranges, options)
     except DotGloveError as exc:
         row.result, row.message = "failed", f"stitching: {exc}"
         return row
@@ -480,6 +497,10 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         "no_kalman": args.no_kalman,
         "no_tracking": args.no_tracking,
         "dip_pip_prior": args.dip_pip_prior,
+        "right_delay_ms": args.right_delay_ms,
+        "estimate_delay": args.estimate_delay,
+        "up": args.up,
+        "keypoints21": args.keypoints21,
         "smooth": args.smooth,
     }
     rows = run_batch(
@@ -499,6 +520,8 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
 def register(sub: Any) -> None:
     """The ``batch`` subcommand."""
+    from dotglove.cli import nonneg_float, positive_float, positive_int
+
     text = (
         "track many takes, each in its own process (all cores, or a Dask cluster); one "
         "result folder per take and a summary table; exit 1 when a take failed"
@@ -506,7 +529,9 @@ def register(sub: Any) -> None:
     p = sub.add_parser("batch", help=text, description=text)
     p.add_argument("takes", nargs="+", metavar="TAKE", help="take folders")
     p.add_argument("--out", required=True, help="output folder (one sub-folder per take)")
-    p.add_argument("--jobs", type=int, default=None, help="takes at once (default: every core)")
+    p.add_argument(
+        "--jobs", type=positive_int, default=None, help="takes at once (default: every core)"
+    )
     p.add_argument(
         "--scheduler",
         default=None,
@@ -515,16 +540,33 @@ def register(sub: Any) -> None:
     )
     p.add_argument(
         "--chunk-s",
-        type=float,
+        type=positive_float,
         default=None,
         metavar="S",
         help="cut takes longer than this [s] into overlapping chunks tracked in parallel",
     )
-    p.add_argument("--overlap-s", type=float, default=2.0, metavar="S", help="chunk overlap [s]")
+    p.add_argument(
+        "--overlap-s", type=nonneg_float, default=2.0, metavar="S", help="chunk overlap [s]"
+    )
+    # The tracking flags of ``dotglove track``, passed to every take's child.
     p.add_argument("--glove", default=None, help="glove file (default: models/glove.json)")
     p.add_argument("--no-kalman", action="store_true", help="fit every frame on its own")
     p.add_argument("--no-tracking", action="store_true", help="identify every frame from scratch")
-    p.add_argument("--dip-pip-prior", type=float, default=None, metavar="DEG")
+    p.add_argument("--dip-pip-prior", type=positive_float, default=None, metavar="DEG")
+    p.add_argument(
+        "--right-delay-ms",
+        type=float,
+        default=None,
+        metavar="MS",
+        help="unsynchronised cameras: compensate a right camera MS later than the left",
+    )
+    p.add_argument(
+        "--estimate-delay", action="store_true", help="estimate the right camera's delay"
+    )
+    p.add_argument(
+        "--up", choices=("camera", "y"), default="camera", help="world frame of the exports"
+    )
+    p.add_argument("--keypoints21", action="store_true", help="also the 21 hand keypoints")
     p.add_argument(
         "--smooth",
         action=argparse.BooleanOptionalAction,

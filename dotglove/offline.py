@@ -476,29 +476,6 @@ def finish_exports(
     return {k: str(p) for k, p in paths.items()}, counts
 
 
-def write_exports(
-    out: Path,
-    hand: HandModel,
-    glove: Glove,
-    fps: float,
-    header: dict[str, Any],
-    records: list[PoseRecord],
-) -> dict[str, str]:
-    """NPZ, C3D, BVH, glTF, TRC and MOT of records held in memory (see
-    :func:`finish_exports`)."""
-    from dotglove.exports import export_bvh, export_c3d, export_npz
-
-    arrays = poses_arrays(records, hand.nq)
-    q = arrays["q"]
-    pose = pose_exports(out, hand, q, fps, [str(s) for s in arrays["status"]], "camera")
-    return {
-        "npz": str(export_npz(out / "poses.npz", header, records, glove.ids)),
-        "c3d": str(export_c3d(out / "dots.c3d", records, glove.ids, fps, tips=has_tips(header))),
-        "bvh": str(export_bvh(out / "hand.bvh", hand, q, fps)),
-        **{k: str(p) for k, p in pose.items()},
-    }
-
-
 def detected_per_frame(take: Take) -> list[int]:
     """Per frame, the dots both cameras see that the paper's extraction (§2, default
     parameters) detects in both images: the funnel's ``detected`` stage."""
@@ -632,5 +609,4 @@ __all__ = [
     "poses_header",
     "run_fingerprint",
     "track_take",
-    "write_exports",
 ]

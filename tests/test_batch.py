@@ -46,9 +46,8 @@ def test_chunks_cover_the_take_and_switch_in_the_middle_of_each_overlap():
 def test_batch_goes_on_past_a_broken_take_and_stitches_a_chunked_one(takes, tmp_path, capsys):
     out = tmp_path / "out"
     argv = [str(takes / n) for n in ("pinch", "broken", "long")]
-    code = main(
-        ["batch", *argv, "--out", str(out), "--jobs", "2", "--chunk-s", "0.2", "--overlap-s", "0.1"]
-    )
+    flags = ["--chunk-s", "0.2", "--overlap-s", "0.1", "--up", "y", "--keypoints21"]
+    code = main(["batch", *argv, "--out", str(out), "--jobs", "2", *flags])
     text = capsys.readouterr().out
     assert code == 1  # one take failed
     assert "2 of 3 takes tracked" in text and "has no frames" in text
@@ -67,6 +66,13 @@ def test_batch_goes_on_past_a_broken_take_and_stitches_a_chunked_one(takes, tmp_
     assert (records[6].q == first[6].q).all() and (records[8].q == second[2].q).all()
     for name in ("poses_causal.jsonl", "hand.glb", "hand.bvh", "summary.json"):
         assert (out / "long" / name).is_file(), name
+    # The stitched exports are in the world frame asked for, as each chunk's are (frame 0
+    # is the first chunk's).
+    row = (out / "long" / "chunks" / "000" / "hand.trc").read_text().splitlines()[6]
+    assert (out / "long" / "hand.trc").read_text().splitlines()[6] == row
+    wrist_z_mm = float(row.split("\t")[4])
+    assert wrist_z_mm < -100  # y up: z toward the viewer, the hand in front of the camera
+    assert header["keypoints21"] and records[0].keypoints21_m is not None
     assert (out / "pinch" / "hand.glb").is_file()
 
 
