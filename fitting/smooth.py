@@ -192,9 +192,10 @@ class _Rows:
             os.fsync(self._fd)
 
     def close(self) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
+        fd = getattr(self, "_fd", None)  # None too when __init__ refused its arguments
+        if fd is not None:
             self._fd = None
+            os.close(fd)
 
     def __del__(self) -> None:
         self.close()

@@ -217,6 +217,8 @@ def test_filter_log_on_disk_survives_a_resume(hand, glove, tmp_path):
         fh.truncate(path.stat().st_size - 8)
     with pytest.raises(FitError, match="cut short"):
         FilterLog(6, path, resume=True)
+    with pytest.raises(FitError, match="n_frames"):
+        FilterLog(-1, tmp_path / "bad.npy")
     # Empty logs smooth to empty tracks.
     assert smooth_track(FilterLog(0), hand).n_frames == 0
     assert SmoothedTrack(3).read(1).kind == "kept"
