@@ -26,7 +26,9 @@ smoothed result carry their interpolated pose here; ``poses.jsonl`` says which t
 
 from __future__ import annotations
 
+import itertools
 import os
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -83,11 +85,14 @@ def joint_markers(hand: HandModel, q: np.ndarray) -> tuple[tuple[str, ...], np.n
     return MARKERS, out
 
 
-def _write(path: Path, text_lines: list[str]) -> Path:
+def _write(path: Path, text_lines: Iterable[str]) -> Path:
+    """Write the lines as they come (a long take's rows are never all held) under a
+    temporary name, renamed when complete."""
     tmp = path.with_name(path.name + ".tmp")
     try:
         with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write("\n".join(text_lines) + "\n")
+            for line in text_lines:
+                fh.write(line + "\n")
         os.replace(tmp, path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
@@ -100,11 +105,10 @@ def export_trc(
 ) -> Path:
     """Write the virtual joint markers of ``q`` (F, 27) as an OpenSim ``.trc`` [mm]."""
     Q = _check(q, hand, fps, up)
-    names, xyz = joint_markers(hand, Q)
-    xyz = xyz @ OPENSIM_UP[up].T * 1e3
+    names, U = MARKERS, OPENSIM_UP[up]
     path = Path(path)
     n, m = len(Q), len(names)
-    lines = [
+    header = [
         f"PathFileType\t4\t(X/Y/Z)\t{path.name}",
         "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\t"
         "OrigDataStartFrame\tOrigNumFrames",
@@ -113,11 +117,15 @@ def export_trc(
         "\t\t" + "\t".join(f"X{k}\tY{k}\tZ{k}" for k in range(1, m + 1)),
         "",
     ]
-    for f in range(n):
-        row = xyz[f].reshape(-1)
-        cells = ["NaN" if not np.isfinite(v) else f"{v:.5f}" for v in row]
-        lines.append(f"{f + 1}\t{f / fps:.6f}\t" + "\t".join(cells))
-    return _write(path, lines)
+
+    def rows() -> Iterator[str]:
+        yield from header
+        for f in range(n):  # a frame at a time: joint_markers' FK, in mm
+            row = (joint_markers(hand, Q[f])[1][0] @ U.T * 1e3).reshape(-1)
+            cells = ["NaN" if not np.isfinite(v) else f"{v:.5f}" for v in row]
+            yield f"{f + 1}\t{f / fps:.6f}\t" + "\t".join(cells)
+
+    return _write(path, rows())
 
 
 def mot_table(hand: HandModel, q: np.ndarray, up: str = "y") -> tuple[tuple[str, ...], np.ndarray]:
@@ -145,7 +153,7 @@ def export_mot(
     Q = _check(q, hand, fps, up)
     columns, values = mot_table(hand, Q, up)
     path = Path(path)
-    lines = [
+    header = [
         path.stem,
         "version=1",
         f"nRows={len(Q)}",
@@ -154,9 +162,8 @@ def export_mot(
         "endheader",
         "time\t" + "\t".join(columns),
     ]
-    for f, row in enumerate(values):
-        lines.append(f"{f / fps:.6f}\t" + "\t".join(f"{v:.6f}" for v in row))
-    return _write(path, lines)
+    rows = (f"{f / fps:.6f}\t" + "\t".join(f"{v:.6f}" for v in row) for f, row in enumerate(values))
+    return _write(path, itertools.chain(header, rows))
 
 
 __all__ = [
