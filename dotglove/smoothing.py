@@ -240,8 +240,10 @@ def smooth_poses(
                     digits=_digits_json(reports, seen[measured[a]] & seen[measured[a + 1]]),
                 )
                 summary.filled += 1
-            if keypoints and new is not rec:
-                new = with_keypoints21(new, hand)  # of the smoothed pose
+            if new is not rec:  # the fingertips (and keypoints) of the smoothed pose
+                new = replace(new, tips_m=hand.tip_positions(new.q))
+                if keypoints:
+                    new = with_keypoints21(new, hand)
             if new.digits:
                 summary.digits_filled += sum(d["status"] == "filled" for d in new.digits.values())
             summary.statuses[new.status] = summary.statuses.get(new.status, 0) + 1

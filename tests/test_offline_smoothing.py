@@ -70,11 +70,12 @@ def test_blank_frames_are_filled_and_marked(occluded, tmp_path, hand, glove):
     ]
     assert np.median(err) <= np.median(err_c) + 0.1
     assert all(set(r.digits) == set(DIGITS) for r in records)
-    # Keypoints follow the smoothed pose, the filled ones included.
+    # Keypoints and fingertips follow the smoothed pose, the filled ones included.
     for f in (3, 9):
         np.testing.assert_allclose(
             records[f].keypoints21_m, keypoints21(hand, records[f].q), atol=1e-6
         )
+        np.testing.assert_allclose(records[f].tips_m, hand.tip_positions(records[f].q), atol=1e-6)
     for name in ("hand.glb", "hand.trc", "hand.mot", "hand.bvh", "dots.c3d", "poses.npz"):
         assert (out / name).stat().st_size > 0, name
     npz = np.load(out / "poses.npz")
