@@ -17,6 +17,11 @@ stitched, each frame taken from the chunk where it lies farthest from a chunk ed
 switch falls in the middle of each overlap, where both chunks have half the overlap of
 context), into ``DIR/NAME/poses.jsonl`` (and ``poses_causal.jsonl``), with the exports
 and scores of the stitched result.
+
+Why one file (~610 lines): the parent and its child are one protocol — the job the parent
+sends is what the child reads, the ``summary.json`` the child leaves is what the parent's
+row and the stitching read; split, each side of it would live in a file that must agree
+with another.
 """
 
 from __future__ import annotations
@@ -62,7 +67,7 @@ class Job:
     start, stop : int
         Frame range (``stop`` -1: to the end).
     options : dict
-        The tracking flags of ``dotglove track`` (``glove``, ``no_kalman``,
+        The tracking flags of ``dotglove track`` (``glove``, ``subject``, ``no_kalman``,
         ``no_tracking``, ``dip_pip_prior``, ``right_delay_ms``, ``estimate_delay``, ``up``,
         ``keypoints21``, ``smooth``).
     """
@@ -135,7 +140,6 @@ def _job_main(doc: str) -> int:
     from capture import read_take
     from dotglove.cli import EXIT_INTERRUPTED, _pipeline_options
     from dotglove.offline import track_take
-    from handmodel import load_glove, load_hand
 
     job = Job(**json.loads(doc))
     opts = argparse.Namespace(**job.options)
@@ -146,8 +150,7 @@ def _job_main(doc: str) -> int:
         take,
         job.out,
         options=_pipeline_options(opts),
-        hand=load_hand(),
-        glove=load_glove(job.options.get("glove")),
+        **_hand_and_glove(job.options),
         progress=False,
         up=job.options.get("up") or "camera",
         keypoints21=bool(job.options.get("keypoints21")),
@@ -158,6 +161,19 @@ def _job_main(doc: str) -> int:
     doc_out["cpu_s"] = round(use.ru_utime + use.ru_stime, 3)  # the whole child, start-up too
     (Path(job.out) / "summary.json").write_text(json.dumps(doc_out, indent=2) + "\n")
     return EXIT_INTERRUPTED if summary.interrupted else 0
+
+
+def _hand_and_glove(options: dict[str, Any]) -> dict[str, Any]:
+    """``track_take``'s hand, glove and subject for the flags: the subject's, or the glove
+    file's with the hand it was made for (as ``dotglove track`` chooses them)."""
+    from handmodel import load_glove, load_hand, load_subject
+
+    path = options.get("subject")
+    if path:
+        subject = load_subject(path)
+        return {"hand": None, "glove": None, "subject": subject, "subject_path": path}
+    glove = load_glove(options.get("glove"))
+    return {"hand": load_hand(dims=glove.dims), "glove": glove}
 
 
 class _Window(Sequence):
@@ -278,14 +294,17 @@ def _finish_chunked(
     from capture import read_take
     from dotglove.formats import iter_poses
     from dotglove.offline import evaluate_records, finish_exports
-    from handmodel import load_glove, load_hand
 
     parts = [out / "chunks" / f"{k:03d}" for k in range(len(ranges))]
     take = read_take(take_path)
     poses = stitch(parts, ranges, out, "poses.jsonl", take.source)
     if all((p / "poses_causal.jsonl").is_file() for p in parts):
         stitch(parts, ranges, out, "poses_causal.jsonl", take.source)
-    hand, glove = load_hand(), load_glove(options.get("glove"))
+    chosen = _hand_and_glove(options)
+    if "subject" in chosen:
+        hand, glove = chosen["subject"].hand(), chosen["subject"].glove
+    else:
+        hand, glove = chosen["hand"], chosen["glove"]
     n = ranges[-1][1]
     outputs, statuses = finish_exports(
         out, hand, glove, take.fps, poses, n, up=options.get("up") or "camera"
@@ -492,8 +511,11 @@ def format_table(rows: Sequence[Row]) -> str:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
+    if args.subject is not None and args.glove is not None:
+        raise BatchError("--subject brings its own glove: give --subject or --glove")
     options = {
         "glove": args.glove,
+        "subject": args.subject,
         "no_kalman": args.no_kalman,
         "no_tracking": args.no_tracking,
         "dip_pip_prior": args.dip_pip_prior,
@@ -550,6 +572,7 @@ def register(sub: Any) -> None:
     )
     # The tracking flags of ``dotglove track``, passed to every take's child.
     p.add_argument("--glove", default=None, help="glove file (default: models/glove.json)")
+    p.add_argument("--subject", default=None, help="subject file: the wearer's hand and glove")
     p.add_argument("--no-kalman", action="store_true", help="fit every frame on its own")
     p.add_argument("--no-tracking", action="store_true", help="identify every frame from scratch")
     p.add_argument("--dip-pip-prior", type=positive_float, default=None, metavar="DEG")

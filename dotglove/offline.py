@@ -395,7 +395,9 @@ def _track_locked(
     if flog is not None:
         flog.close()
     if summary.interrupted:
-        summary.statuses = _status_counts(poses_path)
+        _, summary.statuses = finish_exports(
+            out, hand, glove, take.fps, poses_path, take.n_frames, exports=False
+        )
         return summary
     if smooth:
         done = smooth_poses(out, hand, glove, options, smooth_options)
@@ -417,14 +419,6 @@ def _track_locked(
                 _, records = iter_poses(poses_path)
                 summary.scores = evaluate_records(list(records), truth, hand, glove)
     return summary
-
-
-def _status_counts(poses_path: Path) -> dict[str, int]:
-    counts: dict[str, int] = {}
-    _, records = iter_poses(poses_path)
-    for rec in records:
-        counts[rec.status] = counts.get(rec.status, 0) + 1
-    return counts
 
 
 def finish_exports(

@@ -232,8 +232,7 @@ class FrameResult:
     identified : (N,) bool
         The dots eq. (2) scored (all, or a subset: :mod:`dotglove.focus`).
     filter : FilterStep or None
-        The Kalman filter after this frame (None without a track), for the offline
-        smoother (:mod:`fitting.smooth`).
+        The Kalman filter after this frame (None without a track), for :mod:`fitting.smooth`.
     """
 
     frame: int

@@ -92,3 +92,10 @@ def test_the_same_batch_runs_on_a_dask_cluster(takes, tmp_path):
     assert len(records) == 5
     with pytest.raises(BatchError, match="cannot reach"):
         run_batch([str(takes / "pinch")], tmp_path / "x", scheduler="tcp://127.0.0.1:9")
+
+
+def test_batch_refuses_a_subject_with_a_glove(takes, tmp_path, capsys):
+    argv = ["batch", str(takes / "pinch"), "--out", str(tmp_path / "o")]
+    code = main([*argv, "--subject", "me.json", "--glove", "g.json"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and err[0].startswith("dotglove: error: --subject")
