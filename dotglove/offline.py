@@ -4,10 +4,9 @@
 writer at a time), writes ``poses.jsonl`` one flushed line per input frame (an unreadable
 frame gets its own line with status ``unreadable``), stops cleanly on SIGINT/SIGTERM after
 the frame in hand, can resume an interrupted run of the same take, options, glove, hand
-and software (the run fingerprint in the header), smooths the finished track (a second
-pass, :mod:`dotglove.smoothing`: the smoothed ``poses.jsonl`` replaces the causal one,
-which is kept as ``poses_causal.jsonl``) and at the end streams the exports (NPZ, C3D,
-BVH, glTF, OpenSim TRC and MOT) from the finished file, each written whole or not at all.
+and software (the run fingerprint in the header), smooths the track (:mod:`dotglove.smoothing`:
+the causal file is kept as ``poses_causal.jsonl``) and at the end streams the exports (NPZ,
+C3D, BVH, glTF, OpenSim TRC and MOT) from the finished file, each whole or not at all.
 ``evaluate_result`` scores a result against a take's truth.
 """
 
@@ -266,10 +265,9 @@ def track_take(
     two_stage : bool
         Read and extract frame n+1 in a second thread while frame n is identified and
         fitted (:mod:`dotglove.stages`); False runs everything in this thread.
-    smooth : bool
+    smooth, smooth_options : bool, SmoothOptions (optional)
         Smooth the finished track (:mod:`dotglove.smoothing`); the exports and scores are
         then the smoothed result's.
-    smooth_options : SmoothOptions, optional
     """
     if subject is not None:
         if hand is not None or glove is not None:
@@ -305,8 +303,7 @@ def track_take(
             subject,
             subject_path,
             two_stage,
-            smooth,
-            smooth_options,
+            (smooth_options or SmoothOptions()) if smooth else None,
         )
     return summary
 
@@ -327,8 +324,7 @@ def _track_locked(
     subject: Subject | None,
     subject_path: str | Path | None,
     two_stage: bool,
-    smooth: bool,
-    smooth_options: SmoothOptions | None,
+    smoothing: SmoothOptions | None,
 ) -> TrackSummary:
     poses_path = out / "poses.jsonl"
     if poses_path.exists() and not resume and not overwrite:
@@ -350,8 +346,7 @@ def _track_locked(
         subject=subject,
         subject_path=subject_path,
     )
-    # A resumed run whose poses.jsonl is smoothed already has nothing left to track.
-    smooth = smooth and not (resume and prepare_resume(out, header))
+    smooth = smoothing is not None and not (resume and prepare_resume(out, header))
     flog = open_filter_log(out, take.n_frames, resume) if smooth else None
     with PosesWriter(poses_path, header, resume=resume) as writer:
         start = writer.next_frame
@@ -395,12 +390,11 @@ def _track_locked(
     if flog is not None:
         flog.close()
     if summary.interrupted:
-        _, summary.statuses = finish_exports(
-            out, hand, glove, take.fps, poses_path, take.n_frames, exports=False
-        )
+        counts = finish_exports(out, hand, glove, take.fps, poses_path, take.n_frames, False)
+        summary.statuses = counts[1]
         return summary
     if smooth:
-        done = smooth_poses(out, hand, glove, options, smooth_options)
+        done = smooth_poses(out, hand, glove, options, smoothing)
         summary.smoothing = done.to_json()
         summary.outputs["poses_causal"] = str(out / "poses_causal.jsonl")
     # The finished file is the record of the run (a resumed run's earlier frames
@@ -431,8 +425,7 @@ def finish_exports(
     exports: bool = True,
     up: str = "camera",
 ) -> tuple[dict[str, str], dict[str, int]]:
-    """NPZ, C3D, BVH, glTF, TRC and MOT of a finished ``poses.jsonl``, streamed in one pass
-    (glTF, TRC and MOT from the poses, 27 numbers a frame, kept for the end).
+    """NPZ, C3D, BVH, glTF, TRC and MOT of a finished ``poses.jsonl``, streamed in one pass.
 
     Each is written under a temporary name and renamed when complete. Returns the written
     paths and the status counts of the whole file.
@@ -453,7 +446,7 @@ def finish_exports(
         npz = stack.enter_context(NpzStream(npz_fh, header, glove.ids, n))
         c3d = C3dStream(c3d_fh, glove.ids, fps, n, up, tips=has_tips(header))
         bvh = BvhStream(bvh_fh, hand, fps, n, up)
-        q = np.full((n, hand.nq), np.nan)
+        q = np.full((n, hand.nq), np.nan)  # for glTF, TRC and MOT: 27 numbers a frame
         statuses = []
         for k, rec in enumerate(records):
             counts[rec.status] = counts.get(rec.status, 0) + 1
