@@ -4,8 +4,9 @@
 writer at a time), writes ``poses.jsonl`` one flushed line per input frame (an unreadable
 frame gets its own line with status ``unreadable``), stops cleanly on SIGINT/SIGTERM after
 the frame in hand, can resume an interrupted run of the same take, options, glove, hand
-and software (the run fingerprint in the header), and at the end streams the exports
-(NPZ, C3D, BVH) from the finished file, each written whole or not at all.
+and software (the run fingerprint in the header), smooths the track (:mod:`dotglove.smoothing`:
+the causal file is kept as ``poses_causal.jsonl``) and at the end streams the exports (NPZ,
+C3D, BVH, glTF, OpenSim TRC and MOT) from the finished file, each whole or not at all.
 ``evaluate_result`` scores a result against a take's truth.
 """
 
@@ -34,12 +35,14 @@ from dotglove.evaluate import (
     identification_scores,
     pose_errors,
 )
-from dotglove.exports import BvhStream, C3dStream, NpzStream, has_tips
+from dotglove.exports import BvhStream, C3dStream, NpzStream, has_tips, pose_exports
 from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, iter_poses, poses_arrays
 from dotglove.keypoints import keypoints21_header, with_keypoints21
 from dotglove.outputs import OutputLock, atomic_path, digest
 from dotglove.pipeline import STAGES, Pipeline, PipelineOptions
+from dotglove.smoothing import open_filter_log, prepare_resume, smooth_poses
 from dotglove.stages import Prefetch
+from fitting.smooth import SmoothOptions
 from handmodel import Glove, HandModel, Subject, load_glove, load_hand
 from handmodel.glove import hand_document
 
@@ -59,6 +62,7 @@ class TrackSummary:
     resumed_from: int = 0
     outputs: dict[str, str] = field(default_factory=dict)
     scores: dict[str, Any] = field(default_factory=dict)
+    smoothing: dict[str, Any] | None = None
 
     @property
     def fps(self) -> float:
@@ -75,6 +79,7 @@ class TrackSummary:
             "interrupted": self.interrupted,
             "resumed_from": self.resumed_from,
             "outputs": self.outputs,
+            **({"smoothing": self.smoothing} if self.smoothing is not None else {}),
             **self.scores,
         }
 
@@ -217,6 +222,8 @@ def track_take(
     subject: Subject | None = None,
     subject_path: str | Path | None = None,
     two_stage: bool = True,
+    smooth: bool = True,
+    smooth_options: SmoothOptions | None = None,
 ) -> TrackSummary:
     """Track every frame of ``take`` into ``out_dir``.
 
@@ -225,7 +232,8 @@ def track_take(
     take : Take
     out_dir : path
         Created if needed; gets ``poses.jsonl`` and, unless interrupted, ``poses.npz``,
-        ``dots.c3d`` and ``hand.bvh``.
+        ``dots.c3d``, ``hand.bvh``, ``hand.glb``, ``hand.trc`` and ``hand.mot`` (and
+        ``poses_causal.jsonl`` when smoothing).
     options : PipelineOptions, optional
     hand, glove : optional
         Default: the committed ones.
@@ -242,20 +250,24 @@ def track_take(
     progress : bool
         Show a tqdm progress bar on stderr.
     exports : bool
-        Write NPZ, C3D and BVH at the end.
+        Write the exports at the end.
     on_frame : callable, optional
         Called with ``(FrameResult, left_bgr, right_bgr)`` after each processed frame (for
         overlays or a live viewer); ``left_bgr`` is None for an unreadable frame.
     lock : bool
         Hold the output folder's lock (False when the caller already holds it).
     up : {"camera", "y"}
-        World frame of the C3D and BVH exports (:data:`dotglove.exports.UP_FRAMES`).
+        World frame of the C3D, BVH, TRC and MOT exports
+        (:data:`dotglove.exports.UP_FRAMES`; glTF is y up by definition).
     keypoints21 : bool
         Also write each pose as MediaPipe's / OpenPose's 21 hand keypoints
         (``keypoints21_m`` in ``poses.jsonl`` and ``poses.npz``; :mod:`dotglove.keypoints`).
     two_stage : bool
         Read and extract frame n+1 in a second thread while frame n is identified and
         fitted (:mod:`dotglove.stages`); False runs everything in this thread.
+    smooth, smooth_options : bool, SmoothOptions (optional)
+        Smooth the finished track (:mod:`dotglove.smoothing`); the exports and scores are
+        then the smoothed result's.
     """
     if subject is not None:
         if hand is not None or glove is not None:
@@ -291,6 +303,7 @@ def track_take(
             subject,
             subject_path,
             two_stage,
+            (smooth_options or SmoothOptions()) if smooth else None,
         )
     return summary
 
@@ -311,6 +324,7 @@ def _track_locked(
     subject: Subject | None,
     subject_path: str | Path | None,
     two_stage: bool,
+    smoothing: SmoothOptions | None,
 ) -> TrackSummary:
     poses_path = out / "poses.jsonl"
     if poses_path.exists() and not resume and not overwrite:
@@ -332,6 +346,8 @@ def _track_locked(
         subject=subject,
         subject_path=subject_path,
     )
+    smooth = smoothing is not None and not (resume and prepare_resume(out, header))
+    flog = open_filter_log(out, take.n_frames, resume) if smooth else None
     with PosesWriter(poses_path, header, resume=resume) as writer:
         start = writer.next_frame
         summary.resumed_from = start
@@ -358,6 +374,9 @@ def _track_locked(
                         if s in result.ms:
                             times[s].add(result.ms[s])
                 record = result.record()
+                if flog is not None:
+                    # Before the poses line: a frame on disk always has its filter state.
+                    flog.write(i, t_s, result.filter)
                 writer.write(with_keypoints21(record, hand) if keypoints21 else record)
                 if on_frame is not None:
                     on_frame(result, left, right)
@@ -368,9 +387,16 @@ def _track_locked(
         bar.close()
     summary.ms_per_stage = {s: round(m.value(), 3) for s, m in times.items() if m.n}
     summary.outputs["poses"] = str(poses_path)
+    if flog is not None:
+        flog.close()
     if summary.interrupted:
-        summary.statuses = _status_counts(poses_path)
+        counts = finish_exports(out, hand, glove, take.fps, poses_path, take.n_frames, False)
+        summary.statuses = counts[1]
         return summary
+    if smooth:
+        done = smooth_poses(out, hand, glove, options, smoothing)
+        summary.smoothing = done.to_json()
+        summary.outputs["poses_causal"] = str(out / "poses_causal.jsonl")
     # The finished file is the record of the run (a resumed run's earlier frames
     # included): the exports and the scores stream from it.
     outputs, summary.statuses = finish_exports(
@@ -389,14 +415,6 @@ def _track_locked(
     return summary
 
 
-def _status_counts(poses_path: Path) -> dict[str, int]:
-    counts: dict[str, int] = {}
-    _, records = iter_poses(poses_path)
-    for rec in records:
-        counts[rec.status] = counts.get(rec.status, 0) + 1
-    return counts
-
-
 def finish_exports(
     out: Path,
     hand: HandModel,
@@ -407,7 +425,7 @@ def finish_exports(
     exports: bool = True,
     up: str = "camera",
 ) -> tuple[dict[str, str], dict[str, int]]:
-    """NPZ, C3D and BVH of a finished ``poses.jsonl``, streamed in one pass.
+    """NPZ, C3D, BVH, glTF, TRC and MOT of a finished ``poses.jsonl``, streamed in one pass.
 
     Each is written under a temporary name and renamed when complete. Returns the written
     paths and the status counts of the whole file.
@@ -428,34 +446,21 @@ def finish_exports(
         npz = stack.enter_context(NpzStream(npz_fh, header, glove.ids, n))
         c3d = C3dStream(c3d_fh, glove.ids, fps, n, up, tips=has_tips(header))
         bvh = BvhStream(bvh_fh, hand, fps, n, up)
-        for rec in records:
+        q = np.full((n, hand.nq), np.nan)  # for glTF, TRC and MOT: 27 numbers a frame
+        statuses = []
+        for k, rec in enumerate(records):
             counts[rec.status] = counts.get(rec.status, 0) + 1
             npz.add(rec)
             c3d.add(rec)
             bvh.add(rec.q)
+            if rec.q is not None and k < n:
+                q[k] = rec.q
+            statuses.append(rec.status)
         npz.close()
         c3d.close()
         bvh.close()
+    paths.update(pose_exports(out, hand, q[: len(statuses)], fps, statuses, up))
     return {k: str(p) for k, p in paths.items()}, counts
-
-
-def write_exports(
-    out: Path,
-    hand: HandModel,
-    glove: Glove,
-    fps: float,
-    header: dict[str, Any],
-    records: list[PoseRecord],
-) -> dict[str, str]:
-    """NPZ, C3D and BVH of records held in memory (see :func:`finish_exports`)."""
-    from dotglove.exports import export_bvh, export_c3d, export_npz
-
-    q = poses_arrays(records, hand.nq)["q"]
-    return {
-        "npz": str(export_npz(out / "poses.npz", header, records, glove.ids)),
-        "c3d": str(export_c3d(out / "dots.c3d", records, glove.ids, fps, tips=has_tips(header))),
-        "bvh": str(export_bvh(out / "hand.bvh", hand, q, fps)),
-    }
 
 
 def detected_per_frame(take: Take) -> list[int]:
@@ -591,5 +596,4 @@ __all__ = [
     "poses_header",
     "run_fingerprint",
     "track_take",
-    "write_exports",
 ]

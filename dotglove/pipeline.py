@@ -28,7 +28,7 @@ from dotglove.focus import Box, Focus, FocusOptions, unexplained_dots
 from dotglove.formats import PoseRecord
 from fitting import FitOptions, FitResult
 from fitting.digits import LINK_DIGIT, DigitOptions, DigitReport, digit_reports
-from fitting.tracker import HandTracker, TrackerOptions
+from fitting.tracker import FilterStep, HandTracker, TrackerOptions
 from fitting.tracking import (
     MergedLabels,
     PredictedDots,
@@ -79,6 +79,8 @@ STATUSES: dict[str, str] = {
     "lost": "the fit failed or was implausible and there is no track to predict from",
     "unreadable": "the frame could not be read or decoded; predicted if a track exists",
     "error": "the frame was rejected (bad input); predicted if a track exists",
+    "filled": "smoothed results only: no measurement this frame; the pose is the smoother's "
+    "interpolation from the measured frames around it (dotglove.smoothing)",
 }
 
 
@@ -229,6 +231,8 @@ class FrameResult:
         The region ``(x0, y0, x1, y1)`` [px] each image was searched in (None: whole).
     identified : (N,) bool
         The dots eq. (2) scored (all, or a subset: :mod:`dotglove.focus`).
+    filter : FilterStep or None
+        The Kalman filter after this frame (None without a track), for :mod:`fitting.smooth`.
     """
 
     frame: int
@@ -250,6 +254,7 @@ class FrameResult:
     tips_m: np.ndarray | None = None
     rois: tuple[Box | None, Box | None] = (None, None)
     identified: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    filter: FilterStep | None = None
 
     @property
     def q(self) -> np.ndarray | None:
@@ -589,6 +594,7 @@ class Pipeline:
             tips_m=self._tips(fit),
             rois=found.rois,
             identified=identified,
+            filter=self.tracker.pop_step(),
         )
 
     def _compensate(
@@ -654,6 +660,7 @@ class Pipeline:
             message=message,
             digits=digit_reports(self.hand, self.glove, fit, self.options.digits),
             tips_m=self._tips(fit),
+            filter=self.tracker.pop_step(),
         )
 
     @staticmethod

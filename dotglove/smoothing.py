@@ -1,0 +1,323 @@
+"""The offline second pass: causal ``poses.jsonl`` + the filter's log → smoothed ``poses.jsonl``.
+
+``dotglove track`` (offline, ``--smooth`` by default) tracks causally as always, then
+smooths (:mod:`fitting.smooth`: the Rauch–Tung–Striebel backward pass over the filter's
+own states, gap filling, a re-fit where the smoothed pose and the dots disagree).
+
+Files of the output folder
+--------------------------
+``poses.jsonl``
+    While tracking, the causal result, one flushed line per finished frame (as without
+    smoothing). After the smoothing pass, the smoothed result: its header has
+    ``"smoothing": {...}`` (method and settings, and ``"causal": "poses_causal.jsonl"``).
+``poses_causal.jsonl``
+    The causal result, kept when the smoothed one replaces it.
+``filter_log.npy``
+    The Kalman filter after every frame (:class:`fitting.smooth.FilterLog`, about 15 kB a
+    frame), written as the causal pass goes so that ``--resume`` keeps it; deleted once
+    the smoothed result is in place.
+
+The pass never leaves ``poses.jsonl`` missing or torn: the smoothed file is written under
+a temporary name, the causal one is linked (or copied) to ``poses_causal.jsonl``
+atomically, and the temporary file then replaces ``poses.jsonl`` (``os.replace``). An
+interruption anywhere leaves either the causal ``poses.jsonl`` with its log (``--resume``
+finishes the track and smooths it) or the smoothed one (``--resume`` has nothing to do).
+Frames tracked by a run that kept no log (``--no-smooth``, or a resumed run's frames from
+before the log existed) keep their causal result.
+
+What changes per frame
+----------------------
+* ``ok`` frames get the smoothed pose (or its re-fit, :func:`fitting.smooth.refine_frame`),
+  the RMS distance of their kept dots from it, and per-digit confidences from the
+  smoothed covariance; their dots and labels are the causal ones.
+* Frames without a measurement in a gap of at most ``max_gap_s`` between measured frames
+  get status ``filled`` and the interpolated pose; ``message`` says what the frame was.
+* A digit whose own dots were not seen in a frame, in such a gap of that digit inside
+  one track, gets digit status ``filled``; so does every digit of a filled frame that the
+  measured frames either side of the gap saw (the others are ``uncertain``: a guess).
+  A fingertip unknown beyond ``DigitOptions.lost_sigma_mm`` stays ``lost``.
+* Everything else (frames before the first or after the last measurement, longer gaps)
+  keeps its causal line. Filled poses are never passed off as measured: C3D and TRC dots
+  are the measured ones only; BVH, glTF and MOT carry the filled poses, and the NPZ and
+  glTF list the frames' statuses.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import logging
+import os
+import shutil
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, iter_poses
+from dotglove.keypoints import with_keypoints21
+from dotglove.pipeline import PipelineOptions
+from fitting import FitError, HandFitter
+from fitting.digits import DigitReport, digit_reports
+from fitting.smooth import (
+    FilterLog,
+    SmoothedTrack,
+    SmoothOptions,
+    filled_result,
+    refine_frame,
+    smooth_track,
+)
+from handmodel import DIGITS, Glove, HandModel
+
+log = logging.getLogger(__name__)
+
+POSES = "poses.jsonl"
+CAUSAL = "poses_causal.jsonl"
+FILTER_LOG = "filter_log.npy"
+_SMOOTHED_TMP = "smoothed.npy"
+
+
+@dataclass
+class SmoothSummary:
+    """What the smoothing pass did."""
+
+    frames: int = 0
+    filled: int = 0
+    refitted: int = 0
+    digits_filled: int = 0
+    seconds: float = 0.0
+    statuses: dict[str, int] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "frames": self.frames,
+            "filled": self.filled,
+            "refitted": self.refitted,
+            "digits_filled": self.digits_filled,
+            "seconds": round(self.seconds, 3),
+        }
+
+
+def is_smoothed(header: dict[str, Any]) -> bool:
+    """Whether a ``poses.jsonl`` header is a smoothed result's."""
+    return isinstance(header.get("smoothing"), dict)
+
+
+def open_filter_log(out: Path, n_frames: int, resume: bool) -> FilterLog:
+    """The filter log of a run in ``out`` (kept on ``resume``; a fresh one otherwise, and a
+    stale ``poses_causal.jsonl`` of an earlier run removed)."""
+    if not resume:
+        (out / CAUSAL).unlink(missing_ok=True)
+    path = out / FILTER_LOG
+    try:
+        return FilterLog(n_frames, path, resume=resume)
+    except FitError as exc:  # a log of another take, or unreadable: start afresh
+        log.warning("%s; starting a new filter log", exc)
+        path.unlink(missing_ok=True)
+        return FilterLog(n_frames, path)
+
+
+def digits_seen(records: Iterable[PoseRecord]) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame, whether each digit kept dots of its own in an ``ok`` frame, (F, 5), and
+    the frame times [s], (F,): one pass over the records, little memory."""
+    seen, times = [], []
+    for rec in records:
+        ok = rec.status == "ok" and bool(rec.digits)
+        seen.append([ok and int(rec.digits.get(d, {}).get("dots", 0)) > 0 for d in DIGITS])
+        times.append(rec.time_s)
+    return np.array(seen, dtype=bool).reshape(-1, len(DIGITS)), np.array(times, dtype=float)
+
+
+def digit_gaps(
+    times_s: np.ndarray, seen: np.ndarray, starts: np.ndarray, max_gap_s: float
+) -> np.ndarray:
+    """(F, 5) whether each digit's pose in each frame is interpolated across a gap of its
+    own: the digit unseen there (``seen`` from :func:`digits_seen`), seen at frames either
+    side at most ``max_gap_s`` apart, with no track restart in between (the smoother
+    bridges whole frames across a restart, not one finger)."""
+    t = np.asarray(times_s, dtype=float)
+    out = np.zeros_like(seen)
+    for k in range(seen.shape[1]):
+        for a, b in itertools.pairwise(np.flatnonzero(seen[:, k])):
+            if b - a > 1 and t[b] - t[a] <= max_gap_s + 1e-9 and not starts[a + 1 : b + 1].any():
+                out[a + 1 : b, k] = True
+    return out
+
+
+def _digits_json(reports: dict[str, DigitReport], filled: np.ndarray) -> dict[str, dict]:
+    out = {}
+    for k, name in enumerate(DIGITS):
+        doc = reports[name].to_json()
+        if filled[k] and doc["status"] != "lost":
+            doc["status"] = "filled"
+        out[name] = doc
+    return out
+
+
+def smooth_poses(
+    out_dir: str | Path,
+    hand: HandModel,
+    glove: Glove,
+    options: PipelineOptions | None = None,
+    smooth: SmoothOptions | None = None,
+) -> SmoothSummary:
+    """Smooth the finished causal ``poses.jsonl`` of ``out_dir`` with its filter log (module
+    notes): afterwards ``poses.jsonl`` is the smoothed result and ``poses_causal.jsonl``
+    the causal one.
+
+    Raises
+    ------
+    ResultFileError
+        No ``poses.jsonl`` or filter log, or a ``poses.jsonl`` that is smoothed already.
+    """
+    t0 = time.perf_counter()
+    options = options or PipelineOptions()
+    smooth = smooth or SmoothOptions()
+    out = Path(out_dir)
+    header, records = iter_poses(out / POSES)
+    if is_smoothed(header):
+        raise ResultFileError(f"{str(out / POSES)!r} is smoothed already")
+    # Two passes over the records, none held: what each frame's digits saw, then the rest.
+    seen, times = digits_seen(records)
+    n = len(times)
+    log_path = out / FILTER_LOG
+    if not log_path.is_file():
+        raise ResultFileError(f"{str(out)!r} has no {FILTER_LOG}: it was tracked without smoothing")
+    flog = FilterLog(n, log_path, resume=True) if n else FilterLog(0)
+    fitter = HandFitter(hand, glove, options.fit)
+    track = smooth_track(
+        flog, hand, options.tracker, smooth, out=SmoothedTrack(n, out / _SMOOTHED_TMP)
+    )
+    starts = np.array([flog.kind(f) == "start" for f in range(n)], dtype=bool)
+    fill = digit_gaps(times, seen, starts, smooth.max_gap_s)
+    # A filled frame's fingers: interpolated where the measured frames around the gap saw
+    # them, a guess otherwise.
+    measured = [f for f in range(n) if track.kind(f) == "measured"]
+    before = np.searchsorted(measured, np.arange(n)) - 1
+    summary = SmoothSummary(frames=n)
+    new_header = {k: v for k, v in header.items() if k not in ("format", "version", "q_layout")}
+    new_header["smoothing"] = {
+        "method": "rts",
+        "max_gap_s": smooth.max_gap_s,
+        "refit": smooth.refit,
+        "causal": CAUSAL,
+    }
+    keypoints = bool(header.get("keypoints21"))
+    tmp = out / (POSES + ".smooth.tmp")
+    _, records = iter_poses(out / POSES)
+    with PosesWriter(tmp, new_header) as writer:
+        for f, rec in enumerate(records):
+            frame = track.read(f)
+            new = rec
+            if frame.kind == "measured" and rec.status == "ok":
+                labelled = rec.dots[:, 0] >= 0
+                ids = rec.dots[labelled, 0].astype(np.int64)
+                xyz = rec.dots[labelled, 1:]
+                res, refitted = refine_frame(fitter, ids, xyz, frame, rec.q, smooth)
+                summary.refitted += refitted
+                reports = digit_reports(hand, glove, res, options.digits)
+                new = replace(
+                    rec,
+                    q=res.q,
+                    rms_mm=res.inlier_rms_m * 1e3 if len(ids) else None,
+                    digits=_digits_json(reports, fill[f]),
+                )
+            elif frame.kind == "filled":
+                a = int(before[f])  # measured[a] < f < measured[a + 1]
+                res = filled_result(fitter, frame)
+                reports = digit_reports(hand, glove, res, options.digits)
+                was = rec.status + (f": {rec.message}" if rec.message else "")
+                new = replace(
+                    rec,
+                    status="filled",
+                    q=res.q,
+                    outliers=np.zeros(0, dtype=np.int64),
+                    rms_mm=None,
+                    message=f"filled by the smoother (tracked as {was})",
+                    digits=_digits_json(reports, seen[measured[a]] & seen[measured[a + 1]]),
+                )
+                summary.filled += 1
+            if new is not rec:  # the fingertips (and keypoints) of the smoothed pose
+                new = replace(new, tips_m=hand.tip_positions(new.q))
+                if keypoints:
+                    new = with_keypoints21(new, hand)
+            if new.digits:
+                summary.digits_filled += sum(d["status"] == "filled" for d in new.digits.values())
+            summary.statuses[new.status] = summary.statuses.get(new.status, 0) + 1
+            writer.write(new)
+    track.close()
+    flog.close()
+    _replace_causal(out, tmp)
+    for name in (FILTER_LOG, _SMOOTHED_TMP):
+        (out / name).unlink(missing_ok=True)
+    summary.seconds = time.perf_counter() - t0
+    return summary
+
+
+def _replace_causal(out: Path, tmp: Path) -> None:
+    """Keep the causal ``poses.jsonl`` as ``poses_causal.jsonl``, then put ``tmp`` in its
+    place; ``poses.jsonl`` is complete at every moment."""
+    poses, causal = out / POSES, out / CAUSAL
+    staged = out / (CAUSAL + ".tmp")
+    staged.unlink(missing_ok=True)
+    try:
+        try:
+            os.link(poses, staged)
+        except OSError:
+            shutil.copyfile(poses, staged)
+        os.replace(staged, causal)
+        os.replace(tmp, poses)
+    except OSError as exc:
+        raise ResultFileError(f"cannot replace {str(poses)!r}: {exc.strerror}") from exc
+
+
+def prepare_resume(out: Path, header: dict[str, Any]) -> bool:
+    """Before resuming in ``out`` the run ``header`` describes: whether its ``poses.jsonl``
+    is a finished smoothed result of the take (nothing left to track).
+
+    The file gets the checks of any resume first (:class:`PosesWriter`: the same run, no
+    more frames than the take), so a file another run wrote is refused untouched. A
+    smoothed ``poses.jsonl`` cut short (by hand: the pass itself replaces it whole) then
+    gives way to ``poses_causal.jsonl``, which the resumed run continues (its frames
+    without a filter log stay causal).
+    """
+    path = out / POSES
+    if not path.is_file():
+        return False
+    try:
+        with path.open(encoding="utf-8") as fh:
+            old = json.loads(fh.readline())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return False  # PosesWriter reports what is wrong with it
+    if not isinstance(old, dict) or not is_smoothed(old):
+        return False
+    with PosesWriter(path, {**header, "smoothing": old["smoothing"]}, resume=True) as writer:
+        done = writer.next_frame
+    if done == header.get("n_frames"):
+        return True
+    causal = out / CAUSAL
+    try:
+        if causal.is_file():
+            os.replace(causal, path)
+        else:
+            path.unlink()
+    except OSError as exc:
+        raise ResultFileError(f"cannot resume in {str(out)!r}: {exc.strerror}") from exc
+    log.warning("%s was cut short: resuming from the causal result", path)
+    return False
+
+
+__all__ = [
+    "CAUSAL",
+    "FILTER_LOG",
+    "SmoothSummary",
+    "digit_gaps",
+    "digits_seen",
+    "is_smoothed",
+    "open_filter_log",
+    "prepare_resume",
+    "smooth_poses",
+]
