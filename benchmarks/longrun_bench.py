@@ -87,9 +87,10 @@ def replaying_pipeline(period: int):
     class Replay(Pipeline):
         cache: dict = {}  # noqa: RUF012 (one pipeline per process)
 
-        def process(self, left, right, *, frame, time_s):
+        # the offline path's stage 2 (stage 1 sees black images beyond the period)
+        def process_extracted(self, extracted, *, frame, time_s, **kwargs):
             if frame < period:
-                res = super().process(left, right, frame=frame, time_s=time_s)
+                res = super().process_extracted(extracted, frame=frame, time_s=time_s, **kwargs)
                 self.cache[frame] = res
                 return res
             return dataclasses.replace(self.cache[frame % period], frame=frame, time_s=time_s)
