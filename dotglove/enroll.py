@@ -177,7 +177,7 @@ def glove_from_model_graph(
     max_skin_distance_m: float = 0.008,
 ) -> tuple[Glove, list[Registration]]:
     """Attach enrolled dots (component 0 palm side, 1 back side) to the hand's links."""
-    surface = HandSurface(hand.dims)
+    surface = HandSurface(hand.dims, hand.side)
     samples = surface.sample(_SKIN_SAMPLES, np.random.default_rng(0))
     T = hand.placements(hand.rest_q())
     R_link = np.stack([T[n].rotation for n in SKIN_LINKS])[samples.link]
@@ -251,13 +251,14 @@ def glove_from_model_graph(
         n_rest=samples.normal_wrist[k],
         weights=samples.weights[k],
         seed=-1,
+        hand_side=hand.side,
     )
     return glove, regs
 
 
 def estimate_hand_scale(model: ModelGraph, hand: HandModel) -> float:
     """The wearer's hand size over ``hand``'s, from both sides' similarity registrations."""
-    surface = HandSurface(hand.dims)
+    surface = HandSurface(hand.dims, hand.side)
     samples = surface.sample(_SKIN_SAMPLES, np.random.default_rng(0))
     scales = []
     for side in (0, 1):
@@ -319,7 +320,7 @@ def enroll(
         scale = estimate_hand_scale(model, hand)
         log.info("enroll: the hand is %.3f × the model's size", scale)
         if abs(scale - 1.0) > _SCALE_DEADBAND:
-            hand = load_hand(dims=scaled_dims(hand.dims, scale))
+            hand = load_hand(dims=scaled_dims(hand.dims, scale), side=hand.side)
     return glove_from_model_graph(model, hand)
 
 
@@ -355,7 +356,7 @@ def model_graph_from_glove(
     if prune_gaps_m is None:
         return graph
     P = glove.p_rest_m
-    surface = HandSurface(glove.dims)
+    surface = HandSurface(glove.dims, glove.hand_side)
     return graph.with_edges(
         surface.segments_inside(P[graph.edges[:, 0]], P[graph.edges[:, 1]], prune_gaps_m)
     )

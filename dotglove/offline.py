@@ -160,7 +160,12 @@ def run_fingerprint(
             g.weights.tobytes(),
         ),
         "hand": digest(
-            hand.dims.length_m, hand.dims.breadth_m, list(hand.joint_names), hand.lower.tobytes()
+            hand.dims.length_m,
+            hand.dims.breadth_m,
+            list(hand.joint_names),
+            hand.lower.tobytes(),
+            # The left hand has the right's joints and limits; right keeps its digest.
+            *(("side", hand.side) if hand.side != "right" else ()),
         ),
         "software": f"dotglove {dotglove.__version__}",
     }
@@ -192,7 +197,11 @@ def poses_header(
         "fps": fps,
         "n_frames": n_frames,
         "take": source,
-        "hand": hand_document(hand.dims),
+        "hand": {
+            **hand_document(hand.dims),
+            # Only for the left hand: a right hand's header stays as it was.
+            **({"side": hand.side} if hand.side != "right" else {}),
+        },
         "segment_lengths_m": {k: round(v, 9) for k, v in hand.segment_lengths().items()},
         "glove_dots": len(glove),
         "subject": None if subject is None else subject.header(subject_path),
@@ -273,9 +282,9 @@ def track_take(
         if hand is not None or glove is not None:
             raise ResultFileError("track with a subject or with a hand and a glove, not both")
         hand, glove = subject.hand(), subject.glove
-    glove = glove or load_glove()
+    glove = glove or load_glove(side=hand.side if hand is not None else None)
     options = options or PipelineOptions()
-    hand = hand or load_hand(dims=glove.dims)
+    hand = hand or load_hand(dims=glove.dims, side=glove.hand_side)
     out = Path(out_dir)
     with ExitStack() as stack:
         if lock:

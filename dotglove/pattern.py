@@ -322,7 +322,7 @@ def write_pattern(
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
 
-    surface = HandSurface(glove.dims)
+    surface = HandSurface(glove.dims, glove.hand_side)
     flat = flatten(surface, glove.p_rest_m)
     off_skin = np.linalg.norm(unflatten(surface, flat) - glove.p_rest_m, axis=1)
     lay = layout_pattern(surface, paper)

@@ -295,7 +295,8 @@ class Pipeline:
     rig : StereoCameras
         Calibrated stereo pair (e.g. ``capture.StereoRig``).
     hand, glove : optional
-        Default: the committed glove, and the hand the glove was made for.
+        Default: the committed glove (of the hand's side when a hand is given, else the
+        right), and the hand the glove was made for. Both must be for the same hand.
     subject : Subject, optional
         A wearer's calibrated hand and glove (``dotglove subject``), instead of ``hand``
         and ``glove``.
@@ -324,8 +325,13 @@ class Pipeline:
         self.subject = subject
         self.rig = rig
         self.frame_interval_s = 1.0 / float(fps)
-        self.glove = glove or load_glove()
-        self.hand = hand or load_hand(dims=self.glove.dims)
+        self.glove = glove or load_glove(side=hand.side if hand is not None else None)
+        self.hand = hand or load_hand(dims=self.glove.dims, side=self.glove.hand_side)
+        if self.glove.hand_side != self.hand.side:
+            raise DotGloveError(
+                f"the glove is for the {self.glove.hand_side} hand, the hand model is the "
+                f"{self.hand.side} hand"
+            )
         self.options = options or PipelineOptions()
         self.model = model_graph_from_glove(
             self.glove, self.options.model_grouping, self.options.identify.d_th_m

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from handmodel import DIGITS, FINGERS, HandModel
+from handmodel import DIGITS, FINGERS, HandModel, side_mirror
 
 #: Joint names in XrHandJointEXT order (enum value = index).
 XR_JOINTS: tuple[str, ...] = (
@@ -169,7 +169,7 @@ class XrHandMapper:
         # Metacarpal bases in the wrist frame, a metacarpal length back from each MCP.
         self._mc_base = {}
         for f in FINGERS:
-            mcp = dims.base_position(f)
+            mcp = side_mirror(hand.side) @ dims.base_position(f)  # dims are the right hand's
             length = min(dims.segment_lengths(f)[0], 0.95 * float(np.linalg.norm(mcp)))
             self._mc_base[f] = mcp - length * mcp / np.linalg.norm(mcp)
         radius = {"palm": half, "wrist": half}

@@ -1,10 +1,11 @@
-"""A parametric human right hand for Pinocchio, its skin and the dot glove printed on it."""
+"""A parametric human hand (right or left) for Pinocchio, its skin and the dot glove on it."""
 
 from handmodel.errors import DotGloveError, GloveFileError, HandModelError
 from handmodel.glove import (
     GLOVE_VERSION,
     HUES_DEG,
     Glove,
+    default_glove_path,
     generate_glove,
     glove_stats,
     load_glove,
@@ -14,12 +15,17 @@ from handmodel.hand import (
     DIGITS,
     FINGERS,
     JOINT_LIMITS,
+    MIRROR,
     SEGMENTS,
+    SIDES,
     SKIN_LINKS,
     TIP_FRAMES,
     HandDimensions,
     HandShape,
     build_urdf,
+    check_side,
+    mirror_configuration,
+    side_mirror,
 )
 from handmodel.model import HandModel, load_hand
 from handmodel.subject import (
@@ -39,7 +45,9 @@ __all__ = [
     "GLOVE_VERSION",
     "HUES_DEG",
     "JOINT_LIMITS",
+    "MIRROR",
     "SEGMENTS",
+    "SIDES",
     "SKIN_LINKS",
     "TIP_FRAMES",
     "WIDEST_LIMITS_DEG",
@@ -57,13 +65,17 @@ __all__ = [
     "Worn",
     "WornShift",
     "build_urdf",
+    "check_side",
+    "default_glove_path",
     "generate_glove",
     "glove_stats",
     "load_glove",
     "load_hand",
     "load_subject",
+    "mirror_configuration",
     "save_glove",
     "save_subject",
+    "side_mirror",
     "stretch_glove",
     "widen_limits",
 ]

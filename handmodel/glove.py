@@ -9,7 +9,8 @@ rarely share a hue, which is what the identification's neighbour terms feed on.
 File format (JSON, ``models/glove.json``)::
 
     {"format": "dotglove-glove", "version": 1,
-     "hand": {"length_m": …, "breadth_m": …, ["segment_scale": [15], "base_offset_m": [15]]},
+     "hand": {"length_m": …, "breadth_m": …, ["segment_scale": [15], "base_offset_m": [15],]
+              ["side": "left"]},
      "dot_radius_m": 0.0025, "seed": 0,
      "hues_deg": [0, 30, 90, …], "links": ["palm", "thumb_metacarpal", …],
      "dots": {"id": [M], "hue_index": [M], "link": [M], "side": [M],
@@ -21,7 +22,16 @@ the wrist frame of the flat rest pose; ``side`` is 0 on the palmar side (the sid
 link flexes toward), 1 on the dorsal side; ``weights`` are the skinning weights
 (link index into ``links``) that ``synth`` uses to move the dot with the skin. The hand's
 ``segment_scale`` and ``base_offset_m`` (:class:`~handmodel.hand.HandShape`) are written
-only for a hand of other proportions than the parametric one.
+only for a hand of other proportions than the parametric one; ``hand.side`` only for a
+left glove (absent means right, so every right glove file stays as it was), whose
+positions are in the left hand's frames.
+
+The left glove (``models/glove_left.json``) is not the right glove mirrored: eq. (2)
+scores colours and neighbour *distances*, which a reflection keeps, so a mirrored glove
+would be the right glove to the identification. It has its own dots — placed on the left
+skin with another seed (:data:`LEFT_GLOVE_SEED`), so positions and hues differ from the
+right glove's everywhere — and ids from :data:`LEFT_FIRST_ID`, so a label names its
+glove.
 """
 
 from __future__ import annotations
@@ -36,7 +46,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from handmodel.errors import DotGloveError, GloveFileError
-from handmodel.hand import SKIN_LINKS, HandDimensions, HandShape
+from handmodel.hand import SKIN_LINKS, HandDimensions, HandShape, check_side
 from handmodel.surface import HandSurface
 
 GLOVE_FORMAT = "dotglove-glove"
@@ -44,6 +54,11 @@ GLOVE_VERSION = 1
 #: The 11 dot hues [deg, 0..360): every 30° but yellow (method.md §1).
 HUES_DEG: tuple[float, ...] = tuple(float(h) for h in range(0, 360, 30) if h != 60)
 DEFAULT_GLOVE = Path(__file__).resolve().parents[1] / "models" / "glove.json"
+DEFAULT_LEFT_GLOVE = DEFAULT_GLOVE.with_name("glove_left.json")
+#: Seed of the committed left glove's dots (the right glove's is 0).
+LEFT_GLOVE_SEED = 1
+#: First dot id of the committed left glove: its ids are 1000..1999, the right's 0..999.
+LEFT_FIRST_ID = 1000
 _HUE_REPEL_M = 0.012  # neighbours closer than this should not share a hue
 _RELAX_SPACING_M = 0.0068  # about the hexagonal spacing of 1000 dots on the skin
 _RELAX_ITERATIONS = 15
@@ -79,6 +94,8 @@ class Glove:
         Skinning weights over ``SKIN_LINKS``; rows sum to 1.
     seed : int
         The seed it was generated with (-1 if unknown).
+    hand_side : {"right", "left"}
+        The hand it is worn on; positions are in that hand's link and wrist frames.
     """
 
     dims: HandDimensions
@@ -93,8 +110,10 @@ class Glove:
     n_rest: np.ndarray
     weights: np.ndarray
     seed: int = -1
+    hand_side: str = "right"
 
     def __post_init__(self) -> None:
+        check_side(self.hand_side)
         # Frozen all the way down: a glove is shared (caches, fixtures), so its arrays are
         # read-only and a change makes a new glove (dataclasses.replace).
         for name in ("ids", "hue_index", "link", "side", "p_link_m", "n_link", "p_rest_m"):
@@ -220,13 +239,20 @@ def _assign_hues(points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return hue
 
 
+def default_glove_path(side: str = "right") -> Path:
+    """The committed glove of one hand: ``models/glove.json`` or ``models/glove_left.json``."""
+    return DEFAULT_LEFT_GLOVE if check_side(side) == "left" else DEFAULT_GLOVE
+
+
 def generate_glove(
     dims: HandDimensions | None = None,
     n_dots: int = 1000,
     dot_radius_m: float = 0.0025,
     seed: int = 0,
+    side: str = "right",
+    first_id: int = 0,
 ) -> Glove:
-    """Print ``n_dots`` dots on a hand of size ``dims``.
+    """Print ``n_dots`` dots on a hand of size ``dims`` and ``side``.
 
     Parameters
     ----------
@@ -238,16 +264,24 @@ def generate_glove(
         Dot radius [m] (paper: 2.5 mm).
     seed : int
         Seed of the placement and hue assignment; the same seed gives the same glove.
+    side : {"right", "left"}
+        The hand; a left glove's dots are sampled on the left skin (the committed left
+        glove uses :data:`LEFT_GLOVE_SEED`, not the right's seed: see the module docstring).
+    first_id : int
+        Id of the first dot; ids run ``first_id … first_id + n_dots − 1``.
     """
     from handmodel.model import load_hand  # Pinocchio is the truth for the link frames
 
+    check_side(side)
+    if not (isinstance(first_id, int) and 0 <= first_id <= MAX_DOT_ID - n_dots):
+        raise GloveFileError(f"first_id must be an integer in [0, {MAX_DOT_ID - n_dots}]")
     if not (isinstance(n_dots, int) and 1 <= n_dots <= 5000):
         raise GloveFileError(f"n_dots must be an integer in [1, 5000], got {n_dots!r}")
     if not (0.0005 <= dot_radius_m <= 0.01):
         raise GloveFileError(f"dot_radius_m must be in [0.0005, 0.01] m, got {dot_radius_m!r}")
     dims = dims or HandDimensions()
     rng = np.random.default_rng(seed)
-    surface = HandSurface(dims)
+    surface = HandSurface(dims, side)
     cand = surface.sample(120 * n_dots, rng, margin_m=dot_radius_m * 0.5)
     chosen, _ = _poisson_disc(cand.p_wrist_m, n_dots, rng, r0=0.008)
     chosen = _relax(cand.p_wrist_m, chosen, _RELAX_SPACING_M, _RELAX_ITERATIONS)
@@ -260,7 +294,7 @@ def generate_glove(
     link = cand.link[chosen]
     hue = _assign_hues(p, rng)
 
-    hand = load_hand(dims=dims)
+    hand = load_hand(dims=dims, side=side)
     T = hand.placements(hand.rest_q(), SKIN_LINKS)
     p_link = np.empty_like(p)
     n_link = np.empty_like(nrm)
@@ -269,20 +303,21 @@ def generate_glove(
         R, t = T[name].rotation, T[name].translation
         p_link[sel] = (p[sel] - t) @ R
         n_link[sel] = nrm[sel] @ R
-    side = (n_link[:, 2] < 0).astype(np.int64)  # link z points palmar
+    dot_side = (n_link[:, 2] < 0).astype(np.int64)  # link z points palmar
     return Glove(
         dims=dims,
         dot_radius_m=float(dot_radius_m),
-        ids=np.arange(n_dots, dtype=np.int64),
+        ids=np.arange(first_id, first_id + n_dots, dtype=np.int64),
         hue_index=hue.astype(np.int64),
         link=link.astype(np.int64),
-        side=side,
+        side=dot_side,
         p_link_m=np.round(p_link, _ROUND),
         n_link=np.round(n_link, _ROUND),
         p_rest_m=np.round(p, _ROUND),
         n_rest=np.round(nrm, _ROUND),
         weights=np.round(cand.weights[chosen], _ROUND),
         seed=seed,
+        hand_side=side,
     )
 
 
@@ -319,10 +354,13 @@ def save_glove(glove: Glove, path: str | Path) -> Path:
 def glove_document(glove: Glove) -> dict[str, Any]:
     """The JSON document of a glove file (what :func:`save_glove` writes)."""
     sparse = [[[int(k), float(w)] for k, w in enumerate(row) if w > 0.0] for row in glove.weights]
+    hand = hand_document(glove.dims)
+    if glove.hand_side != "right":
+        hand["side"] = glove.hand_side
     return {
         "format": GLOVE_FORMAT,
         "version": GLOVE_VERSION,
-        "hand": hand_document(glove.dims),
+        "hand": hand,
         "dot_radius_m": glove.dot_radius_m,
         "seed": glove.seed,
         "hues_deg": list(HUES_DEG),
@@ -359,20 +397,34 @@ def _array(
     return a
 
 
-def load_glove(path: str | Path | None = None) -> Glove:
-    """Read a glove file (the committed default ``models/glove.json`` if ``path`` is None).
+def load_glove(path: str | Path | None = None, side: str | None = None) -> Glove:
+    """Read a glove file (the committed glove of ``side`` if ``path`` is None).
+
+    Parameters
+    ----------
+    path : path, optional
+        A glove file; default ``models/glove.json`` (right) or ``models/glove_left.json``.
+    side : {"right", "left"}, optional
+        Which hand's committed glove; with a path, the hand the file must be for.
 
     Raises
     ------
     GloveFileError
-        If the file is missing, not JSON, of another format or version, or inconsistent.
+        If the file is missing, not JSON, of another format or version, inconsistent, or
+        for the other hand than ``side``.
     """
     if path is None:
-        if not DEFAULT_GLOVE.is_file():
+        want = check_side("right" if side is None else side)
+        if not default_glove_path(want).is_file():
+            if want == "left":
+                return generate_glove(seed=LEFT_GLOVE_SEED, side="left", first_id=LEFT_FIRST_ID)
             return generate_glove()
-        path = DEFAULT_GLOVE
+        path = default_glove_path(want)
     source = f"glove file {str(path)!r}"
-    return glove_from_document(read_json(path, source, GloveFileError), source)
+    glove = glove_from_document(read_json(path, source, GloveFileError), source)
+    if side is not None and check_side(side) != glove.hand_side:
+        raise GloveFileError(f"{source} is a {glove.hand_side} glove, not a {side} one")
+    return glove
 
 
 def read_json(path: str | Path, source: str, error: type[Exception]) -> Any:
@@ -445,8 +497,11 @@ def glove_from_document(doc: Any, source: str = "glove document") -> Glove:
     dims = hand_from_document(doc.get("hand"), source)
     try:
         radius = float(doc["dot_radius_m"])
-    except (KeyError, TypeError, ValueError) as exc:
+        hand_side = doc["hand"].get("side", "right")
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise GloveFileError(f"{source}: the dot radius is missing: {exc}") from exc
+    if hand_side not in ("right", "left"):
+        raise GloveFileError(f"{source}: hand.side must be 'right' or 'left', got {hand_side!r}")
     if not (math.isfinite(radius) and 0.0005 <= radius <= 0.01):
         raise GloveFileError(f"{source}: dot_radius_m must be in [0.0005, 0.01] m, got {radius}")
     seed = doc.get("seed", -1)
@@ -476,6 +531,7 @@ def glove_from_document(doc: Any, source: str = "glove document") -> Glove:
         side=side,
         weights=W,
         seed=seed,
+        hand_side=hand_side,
         **arrays,
     )
 

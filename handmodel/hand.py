@@ -1,4 +1,4 @@
-"""Parametric right hand: dimensions, joint layout and the URDF that Pinocchio loads.
+"""Parametric hand, right or left: dimensions, joint layout and the URDF Pinocchio loads.
 
 Frames and conventions
 ----------------------
@@ -15,6 +15,18 @@ moves a finger toward the thumb. The thumb has its own base frame at the CMC joi
 Segment lengths come from Buchholz, Armstrong & Goldstein 1992 (fractions of hand
 length); palm joint centres from MyoHand (OpenSim MoBL-ARMS), scaled to the requested
 hand length (``y``) and breadth (``x``, ``z``).
+
+The left hand
+-------------
+The left hand is the right hand reflected in its sagittal plane, ``M = diag(−1, 1, 1)``
+in the wrist frame, with the frames kept right-handed: its wrist frame has the same
+``y`` (distal) and ``z`` (palmar), and its ``x`` points *ulnar* (away from the thumb).
+Reflecting a revolute joint ``R(a, θ)`` gives ``M R(a, θ) M = R(−M a, θ)``, so every joint
+keeps its name, angle and limits; placements become ``(M R M, M t)`` and axes ``−M a``.
+Positive flexion still curls toward the palm and positive abduction still moves toward
+the thumb. A right configuration ``q`` and the left configuration with the same angles
+and the wrist pose ``(M_w R M, M_w p)`` put every point at its mirror image ``M_w x``
+under a world reflection ``M_w`` (:func:`mirror_configuration`).
 """
 
 from __future__ import annotations
@@ -29,6 +41,10 @@ import numpy as np
 from handmodel.errors import HandModelError
 
 FINGERS: tuple[str, ...] = ("index", "middle", "ring", "little")
+#: The two hands; ``"right"`` is the default everywhere.
+SIDES: tuple[str, ...] = ("right", "left")
+#: The sagittal reflection that turns the right hand into the left (wrist frame).
+MIRROR = np.diag([-1.0, 1.0, 1.0])
 DIGITS: tuple[str, ...] = ("thumb", *FINGERS)
 
 # Buchholz 1992, segment length / hand length (method.md §7).
@@ -91,6 +107,18 @@ _THUMB_LIMITS = {
     "mcp": (_D(0.0), _D(50.0)),
     "ip": (_D(-15.0), _D(80.0)),
 }
+
+
+def check_side(side: object) -> str:
+    """Return ``side`` if it names a hand (``"right"`` or ``"left"``), else raise."""
+    if not isinstance(side, str) or side not in SIDES:
+        raise HandModelError(f"hand side must be one of {', '.join(SIDES)}, got {side!r}")
+    return str(side)
+
+
+def side_mirror(side: str) -> np.ndarray:
+    """(3, 3) map from right-hand to ``side``-hand wrist coordinates: ``I`` or :data:`MIRROR`."""
+    return MIRROR.copy() if check_side(side) == "left" else np.eye(3)
 
 
 def finger_joint_names(digit: str) -> tuple[str, ...]:
@@ -342,6 +370,48 @@ def thumb_cmc_abd_axis() -> np.ndarray:
     return axis / np.linalg.norm(axis)
 
 
+def mirror_configuration(q: np.ndarray, M_world: np.ndarray | None = None) -> np.ndarray:
+    """The configuration of the other hand that is the mirror image of ``q``.
+
+    Parameters
+    ----------
+    q : (27,) array
+        A configuration of one hand (wrist pose, then 20 angles [rad]).
+    M_world : (3, 3) array, optional
+        The world reflection (det −1); :data:`MIRROR` (``x → −x``) by default.
+
+    Returns
+    -------
+    (27,) array
+        Same angles, wrist ``(M_w R M, M_w p)``: every point ``x`` of the hand at ``q``
+        lies at ``M_w x`` on the other hand at the result. The map is its own inverse.
+    """
+    import pinocchio as pin  # the quaternion convention is Pinocchio's (scalar last)
+
+    q = np.asarray(q, dtype=float)
+    Mw = MIRROR if M_world is None else np.asarray(M_world, dtype=float)
+    if q.shape != (27,) or Mw.shape != (3, 3) or not np.allclose(Mw @ Mw.T, np.eye(3)):
+        raise HandModelError(
+            f"need q of shape (27,) and an orthogonal (3, 3) reflection, got {q.shape}, {Mw.shape}"
+        )
+    if np.linalg.det(Mw) > 0:
+        raise HandModelError("M_world must be a reflection (determinant -1)")
+    out = q.copy()
+    R = pin.Quaternion(q[6], q[3], q[4], q[5]).normalized().toRotationMatrix()
+    out[:3] = Mw @ q[:3]
+    out[3:7] = pin.Quaternion(Mw @ R @ MIRROR).normalized().coeffs()
+    return out
+
+
+def _mirror_joint(
+    M: np.ndarray, t: np.ndarray, R: np.ndarray, axis: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A joint's placement and axis reflected by ``M`` (``I``: unchanged, bit for bit)."""
+    if np.array_equal(M, np.eye(3)):
+        return t, R, axis
+    return M @ t, M @ R @ M, -(M @ axis)
+
+
 def _rpy(R: np.ndarray) -> tuple[float, float, float]:
     """URDF roll-pitch-yaw (R = Rz(yaw) Ry(pitch) Rx(roll))."""
     pitch = math.asin(-max(-1.0, min(1.0, R[2, 0])))
@@ -442,20 +512,25 @@ def check_limits(limits: Mapping[str, tuple[float, float]]) -> dict[str, tuple[f
 
 def build_urdf(
     dims: HandDimensions | None = None,
-    name: str = "dotglove_right_hand",
+    name: str | None = None,
     limits: Mapping[str, tuple[float, float]] | None = None,
+    side: str = "right",
 ) -> str:
-    """Write the URDF of a right hand of the given size.
+    """Write the URDF of a hand of the given size and side.
 
     Parameters
     ----------
     dims : HandDimensions, optional
         Hand size; the ANSUR II adult male mean (193.3 mm × 88.3 mm) by default.
-    name : str
-        The robot name written into the file.
+    name : str, optional
+        The robot name written into the file; ``dotglove_<side>_hand`` by default.
     limits : mapping of joint name to (lower, upper) [rad], optional
         Joint limits that replace :data:`JOINT_LIMITS` for the named joints (a subject's
         widened ranges, :mod:`handmodel.subject`).
+    side : {"right", "left"}
+        The left hand is the right one mirrored (module docstring): joint placements
+        ``(M R M, M t)``, axes ``−M a``; the shapes lie on the link's ``y`` axis, so they
+        are their own mirror images. Joint limits are the same for both hands.
 
     Returns
     -------
@@ -465,7 +540,8 @@ def build_urdf(
     """
     dims = dims or HandDimensions()
     limit = {**JOINT_LIMITS, **check_limits(limits or {})}
-    u = _Urdf(name)
+    M = side_mirror(side)
+    u = _Urdf(name or f"dotglove_{side}_hand")
     y_mcp = float(np.mean([dims.base_position(f)[1] for f in FINGERS]))
     size = (0.8 * dims.breadth_m, y_mcp, 2.0 * dims.palm_half_thickness_m)
     u.link(
@@ -473,7 +549,7 @@ def build_urdf(
         [("box", {"size": _fmt(size)}, np.array([0.0, y_mcp / 2, 0.0]), np.eye(3))],
         mass_kg=1000.0 * size[0] * size[1] * size[2],
     )
-    x_axis = np.array([1.0, 0.0, 0.0])
+    x_axis = np.array([1.0, 0.0, 0.0])  # −M x = x: the flexion axis is its own mirror
     for digit in DIGITS:
         lengths = dims.phalanx_lengths(digit)
         radii = dims.radii(digit)[::-1]  # base first
@@ -491,9 +567,7 @@ def build_urdf(
             "revolute",
             "palm",
             knuckle,
-            dims.base_position(digit),
-            R0,
-            axis0,
+            *_mirror_joint(M, dims.base_position(digit), R0, axis0),
             limit[joints[0]],
         )
         parents = (knuckle, links[0], links[1])

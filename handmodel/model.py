@@ -33,11 +33,18 @@ from handmodel.hand import (
     TIP_FRAMES,
     HandDimensions,
     build_urdf,
+    check_side,
     digit_links,
 )
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 DEFAULT_URDF = MODELS_DIR / "right_hand.urdf"
+
+
+def default_urdf(side: str = "right") -> Path:
+    """The committed URDF of one hand: ``models/<side>_hand.urdf``."""
+    return MODELS_DIR / f"{check_side(side)}_hand.urdf"
+
 
 # A relaxed hand [deg]: the neutral pose used to start a search.
 _NEUTRAL_DEG: dict[str, float] = {
@@ -53,7 +60,7 @@ _NEUTRAL_DEG: dict[str, float] = {
 
 @dataclass(frozen=True, eq=False)
 class HandModel:
-    """A loaded right hand.
+    """A loaded hand, right or left.
 
     Attributes
     ----------
@@ -63,12 +70,16 @@ class HandModel:
         Capsule-like geometry per phalanx (cylinder + spheres) and a box palm.
     dims : HandDimensions
         The size the model was generated for.
+    side : {"right", "left"}
+        Which hand (the left is the right mirrored, :mod:`handmodel.hand`); read from the
+        kinematics (the side of the wrist frame's ``x`` the thumb sits on).
     """
 
     model: pin.Model
     collision: pin.GeometryModel
     visual: pin.GeometryModel
     dims: HandDimensions
+    side: str = "right"
 
     @cached_property
     def joint_names(self) -> tuple[str, ...]:
@@ -245,8 +256,19 @@ def _check_joints(model: pin.Model, source: str) -> None:
         raise HandModelError(f"{source} has joints a dotglove hand does not have: {extra}")
 
 
-def hand_from_urdf_text(text: str, dims: HandDimensions, source: str = "URDF text") -> HandModel:
-    """Build a :class:`HandModel` from URDF text (the root free-flyer is added here)."""
+def _side_of(model: pin.Model) -> str:
+    """``"right"`` when the thumb's CMC lies on the wrist frame's ``+x``, else ``"left"``."""
+    x = model.jointPlacements[model.getJointId("thumb_cmc_abd")].translation[0]
+    return "right" if x > 0.0 else "left"
+
+
+def hand_from_urdf_text(
+    text: str, dims: HandDimensions, source: str = "URDF text", side: str | None = None
+) -> HandModel:
+    """Build a :class:`HandModel` from URDF text (the root free-flyer is added here).
+
+    ``side``, when given, must be the side the kinematics describe (else an error).
+    """
     try:
         model = pin.buildModelFromXML(text, pin.JointModelFreeFlyer(), ROOT_JOINT)
         collision = pin.buildGeomFromUrdfString(model, text, pin.GeometryType.COLLISION)
@@ -254,13 +276,17 @@ def hand_from_urdf_text(text: str, dims: HandDimensions, source: str = "URDF tex
     except (ValueError, RuntimeError) as exc:
         raise HandModelError(f"{source} is not a valid URDF: {exc}") from exc
     _check_joints(model, source)
-    return HandModel(model=model, collision=collision, visual=visual, dims=dims)
+    found = _side_of(model)
+    if side is not None and check_side(side) != found:
+        raise HandModelError(f"{source} is a {found} hand, not a {side} one")
+    return HandModel(model=model, collision=collision, visual=visual, dims=dims, side=found)
 
 
 def load_hand(
     path: str | Path | None = None,
     dims: HandDimensions | None = None,
     limits: Mapping[str, tuple[float, float]] | None = None,
+    side: str | None = None,
 ) -> HandModel:
     """Load a hand model.
 
@@ -268,32 +294,37 @@ def load_hand(
     ----------
     path : path, optional
         A URDF written by ``python -m handmodel.build``. Without it, the committed default
-        (``models/right_hand.urdf``) is used for the default size and any other size is
+        (``models/<side>_hand.urdf``) is used for the default size and any other size is
         generated in memory from ``dims``.
     dims : HandDimensions, optional
         The size the file was generated for (recorded on the model; the file itself is the
         truth for the kinematics). Default: the ANSUR II adult male mean.
     limits : mapping of joint name to (lower, upper) [rad], optional
         Joint limits other than the anatomical defaults (a generated hand only).
+    side : {"right", "left"}, optional
+        Which hand; without a path the right by default. With a path the file decides,
+        and a ``side`` that disagrees with it is an error.
 
     Raises
     ------
     HandModelError
-        If the file does not exist, is not URDF, or lacks the hand's joints.
+        If the file does not exist, is not URDF, lacks the hand's joints, or is the other
+        hand than ``side``.
     """
     dims = dims or HandDimensions()
     if path is None:
+        side = check_side("right" if side is None else side)
         default = HandDimensions()
         # Files round sizes (0.19330000000000003): that is still the committed hand.
         same = all(
             math.isclose(a, b, abs_tol=1e-12)
             for a, b in ((dims.length_m, default.length_m), (dims.breadth_m, default.breadth_m))
         )
-        if same and dims.shape.is_default and not limits and DEFAULT_URDF.is_file():
-            path = DEFAULT_URDF
+        if same and dims.shape.is_default and not limits and default_urdf(side).is_file():
+            path = default_urdf(side)
         else:
-            text = build_urdf(dims, limits=limits)
-            return hand_from_urdf_text(text, dims, source=f"generated {dims}")
+            text = build_urdf(dims, limits=limits, side=side)
+            return hand_from_urdf_text(text, dims, source=f"generated {side} {dims}", side=side)
     elif limits:
         raise HandModelError("limits apply to a generated hand, not to a URDF file")
     path = Path(path)
@@ -303,4 +334,4 @@ def load_hand(
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise HandModelError(f"cannot read hand model file {str(path)!r}: {exc}") from exc
-    return hand_from_urdf_text(text, dims, source=f"hand model file {str(path)!r}")
+    return hand_from_urdf_text(text, dims, source=f"hand model file {str(path)!r}", side=side)

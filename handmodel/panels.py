@@ -19,6 +19,10 @@ Panel frames are as seen from outside the glove: ``x`` to the right, ``y`` dista
 at the wrist axis ``y = 0`` (palm). :func:`flatten` maps rest-pose points to panel coordinates,
 :func:`unflatten` maps them back; :func:`panel_outline` and :func:`panel_marks` give what
 a printed pattern draws around the dots. Lengths are metres.
+
+A left hand's panels are the right hand's seen in a mirror: points are taken to the
+right hand (:meth:`HandSurface.to_right`), unrolled there, and the panel ``x`` negated,
+so panels stay as seen from outside the glove.
 """
 
 from __future__ import annotations
@@ -169,6 +173,11 @@ class FlatPoints:
     xy_m: np.ndarray
 
 
+def _panel_x(surface: HandSurface) -> np.ndarray:
+    """Panel-coordinate sign: ``x`` negated on a left hand's panels (the mirror image)."""
+    return np.array([-1.0 if surface.side == "left" else 1.0, 1.0])
+
+
 def _part_of(surface: HandSurface, p: np.ndarray) -> np.ndarray:
     """Index of the part each point lies on: 0 the palm, 1 + DIGITS index a digit's tube."""
     t, _ = surface.palm._rho(p)
@@ -196,6 +205,7 @@ def flatten(surface: HandSurface, p_wrist_m: np.ndarray) -> FlatPoints:
         return FlatPoints(np.zeros(0, dtype=np.int64), np.zeros((0, 2)))
     if not np.all(np.isfinite(p)):
         raise DotGloveError("flatten: points must be finite")
+    p = surface.to_right(p)
     part = _part_of(surface, p)
     panel = np.zeros(len(p), dtype=np.int64)
     xy = np.zeros((len(p), 2))
@@ -217,13 +227,13 @@ def flatten(surface: HandSurface, p_wrist_m: np.ndarray) -> FlatPoints:
         for side, f in (("front", front), ("back", ~front)):
             panel[idx[f]] = PANELS.index(f"{d}_{side}")
             xy[idx[f]] = _tube_flat(tube, p[idx[f]], side == "front")
-    return FlatPoints(panel, xy)
+    return FlatPoints(panel, xy * _panel_x(surface))
 
 
 def unflatten(surface: HandSurface, flat: FlatPoints) -> np.ndarray:
     """(N, 3) rest-pose skin points [m] of panel coordinates (inverse of :func:`flatten`)."""
     panel = np.asarray(flat.panel, dtype=np.int64).reshape(-1)
-    xy = np.asarray(flat.xy_m, dtype=float).reshape(-1, 2)
+    xy = np.asarray(flat.xy_m, dtype=float).reshape(-1, 2) * _panel_x(surface)
     if len(panel) != len(xy):
         raise DotGloveError(f"unflatten: {len(panel)} panels for {len(xy)} points")
     if len(panel) and (panel.min() < 0 or panel.max() >= len(PANELS)):
@@ -238,7 +248,7 @@ def unflatten(surface: HandSurface, flat: FlatPoints) -> np.ndarray:
         else:
             digit, side = name.split("_")
             out[sel] = _tube_unflat(surface.tubes[digit], xy[sel], side == "front")
-    return out
+    return surface.to_right(out)
 
 
 def panel_outline(surface: HandSurface, name: str, n: int = 64) -> np.ndarray:
@@ -251,7 +261,7 @@ def panel_outline(surface: HandSurface, name: str, n: int = 64) -> np.ndarray:
         th = np.linspace(c - 0.5 * math.pi, c + 0.5 * math.pi, n)
         t = np.concatenate([np.zeros(n), u, np.ones(n), u[::-1]])
         theta = np.concatenate([th, np.full(n, th[-1]), th[::-1], np.full(n, th[0])])
-        return _palm_flat_params(palm, t, theta, c)
+        return _palm_flat_params(palm, t, theta, c) * _panel_x(surface)
     digit, _side = name.split("_")
     tube = surface.tubes[digit]
     s = np.linspace(tube.s0, tube.s_tip, 4 * n)
@@ -322,6 +332,7 @@ def panel_marks(surface: HandSurface, name: str) -> PanelMarks:
             # the point of this face nearest to the digit's first joint
             k = int(np.argmin(np.linalg.norm(pts - surface.dims.base_position(d), axis=1)))
             x, y = _palm_flat_params(surface.palm, grid_t[k : k + 1], grid_th[k : k + 1], c)[0]
+            x *= _panel_x(surface)[0]
             lines.append((d, (float(x), float(y) - 0.004), (float(x), float(y))))
         return PanelMarks(tuple(lines), tuple(ticks))
     digit = name.split("_")[0]

@@ -7,6 +7,11 @@ The skin is a union of parametric parts in the wrist frame (see :mod:`handmodel.
 * the *palm*, an elliptic tube from the wrist to the row of MCP joints whose distal end
   follows the MCP row, closed by flat caps.
 
+A left hand's skin is the right one reflected by :data:`~handmodel.hand.MIRROR`: the
+parts are built in right-hand coordinates (``palm``, ``tubes``) and every point that goes
+in or out of the public methods is reflected, with the mesh's winding reversed so its
+triangles still face outward.
+
 The glove's dots are sampled on this surface (:mod:`handmodel.glove`) and ``synth``
 renders its mesh with linear blend skinning. Skinning weights blend a link with its
 parent over a band of about one skin radius around each joint, so that, as on a real
@@ -24,6 +29,7 @@ from handmodel.hand import (
     FINGERS,
     SKIN_LINKS,
     HandDimensions,
+    check_side,
     digit_links,
     finger_base_rotation,
     thumb_base_rotation,
@@ -200,13 +206,24 @@ class SurfaceSamples:
 
 
 class HandSurface:
-    """The analytic skin of a hand of size ``dims`` (rest pose, wrist frame)."""
+    """The analytic skin of a hand of size ``dims`` and ``side`` (rest pose, wrist frame).
 
-    def __init__(self, dims: HandDimensions | None = None) -> None:
+    ``palm`` and ``tubes`` are the right hand's parts; :meth:`to_right` takes a point of
+    this hand there (the identity for a right hand, the reflection for a left one).
+    """
+
+    def __init__(self, dims: HandDimensions | None = None, side: str = "right") -> None:
         self.dims = dims or HandDimensions()
+        self.side = check_side(side)
+        self._flip = np.array([-1.0 if self.side == "left" else 1.0, 1.0, 1.0])
         self.palm = _Palm(self.dims)
         self.tubes = {d: _Tube(self.dims, d) for d in DIGITS}
         self._link_index = {name: i for i, name in enumerate(SKIN_LINKS)}
+
+    def to_right(self, p: np.ndarray) -> np.ndarray:
+        """Points or vectors (..., 3) of this hand in right-hand coordinates (self-inverse)."""
+        p = np.asarray(p, dtype=float)
+        return p if self.side == "right" else p * self._flip
 
     # -- parametrisation -------------------------------------------------------------
     def _param_grid(self, part: str, n_u: int, n_theta: int) -> tuple[np.ndarray, np.ndarray]:
@@ -306,10 +323,13 @@ class HandSurface:
         V, F = np.vstack(verts), np.vstack(faces)
         # The tip ring collapses to a point: drop its zero-area triangles.
         area2 = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+        F = F[area2 > 1e-14]
+        if self.side == "left":  # a reflection reverses the winding
+            F = F[:, [0, 2, 1]]
         return SkinMesh(
-            vertices_m=V,
-            normals=np.vstack(norms),
-            faces=F[area2 > 1e-14].astype(np.int32),
+            vertices_m=self.to_right(V),
+            normals=self.to_right(np.vstack(norms)),
+            faces=F.astype(np.int32),
             weights=np.vstack(weights),
         )
 
@@ -356,8 +376,8 @@ class HandSurface:
             owner.append(o)
             wts.append(W)
         return SurfaceSamples(
-            p_wrist_m=np.vstack(pts),
-            normal_wrist=np.vstack(nrm),
+            p_wrist_m=self.to_right(np.vstack(pts)),
+            normal_wrist=self.to_right(np.vstack(nrm)),
             link=np.concatenate(owner).astype(np.int64),
             weights=np.vstack(wts),
         )
@@ -373,7 +393,7 @@ class HandSurface:
 
     def contains(self, p_wrist_m: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
         """(n,) whether rest-pose points lie inside the hand, grown by ``margin_m`` [m]."""
-        p = np.asarray(p_wrist_m, dtype=float).reshape(-1, 3)
+        p = self.to_right(np.asarray(p_wrist_m, dtype=float).reshape(-1, 3))
         inside = self.palm.inside(p, -margin_m)
         for tube in self.tubes.values():
             inside |= tube.inside(p, -margin_m)
@@ -394,7 +414,7 @@ class HandSurface:
 
     def surface_error(self, p_wrist_m: np.ndarray) -> np.ndarray:
         """Distance [m] of rest-pose points from the skin (the nearest part covering them)."""
-        p = np.asarray(p_wrist_m, dtype=float)
+        p = self.to_right(np.asarray(p_wrist_m, dtype=float))
         t, _ = self.palm._rho(p)
         out = np.where((t >= 0) & (t <= 1), self.palm.surface_error(p), np.inf)
         for tube in self.tubes.values():

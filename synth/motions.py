@@ -9,7 +9,8 @@ Transitions use minimum-jerk profiles: a 90° finger flexion over 0.5 s peaks ne
 The hand is placed in the LEFT camera frame (OpenCV axes), its centre about 40 cm in
 front of the pair, midway between the cameras, so both cameras see it. Rotations turn the
 hand about its centre, so it stays in view. Every returned configuration is within the
-joint limits.
+joint limits. A left hand makes the right hand's motion mirrored in the plane midway
+between the cameras (same angles, same seed, same keyframes).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from capture.errors import TakeError
 from capture.rig import StereoRig
-from handmodel import DIGITS, FINGERS, HandModel, load_hand
+from handmodel import DIGITS, FINGERS, MIRROR, HandModel, load_hand
 
 _Pose = Mapping[str, float]
 
@@ -120,6 +121,12 @@ class _Placement:
         self.home = np.array([mid[0], mid[1], mid[2] + _DISTANCE_M])
 
     def q(self, hand: HandModel, angles: np.ndarray, R: np.ndarray, c: np.ndarray) -> np.ndarray:
+        if hand.side == "left":
+            # The right hand's motion mirrored in the plane x = home_x between the cameras
+            # (handmodel.hand: same angles, wrist (M R M, mirrored centre)); c_wrist is the
+            # left hand's own, already mirrored.
+            R = MIRROR @ R @ MIRROR
+            c = self.home + MIRROR @ (c - self.home)
         p = c - R @ self.c_wrist
         return hand.configuration(angles, R_world_wrist=R, p_world_wrist_m=p)
 
@@ -398,7 +405,8 @@ def motion_q(
     seed : int
         Seed of the random parts (sway phases, random keyframes); same seed, same motion.
     hand : HandModel, optional
-        Default: :func:`handmodel.load_hand`.
+        Default: :func:`handmodel.load_hand` (the right hand). A left hand moves as the
+        mirror image of the right one in the plane midway between the cameras.
     rig : StereoRig, optional
         Places the hand in front of both cameras. Default: :meth:`StereoRig.default`.
 

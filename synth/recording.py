@@ -24,7 +24,7 @@ from handmodel import (
     load_hand,
     stretch_glove,
 )
-from handmodel.glove import hand_document
+from handmodel.glove import LEFT_FIRST_ID, LEFT_GLOVE_SEED, hand_document
 from synth.errors import RenderError
 from synth.motions import stereo_motion_q
 from synth.render import RenderedFrame, Renderer, RenderOptions
@@ -59,18 +59,24 @@ def own_glove_dots(dims: HandDimensions, n_default: int = 1000) -> int:
 
 
 @cache
-def _generated_glove(dims: HandDimensions) -> Glove:
+def _generated_glove(dims: HandDimensions, side: str = "right") -> Glove:
     # Generating a glove takes about a second; a Glove is immutable (read-only arrays),
     # so one per hand can be shared.
-    log.info("generating a glove for a %s hand", dims)
-    return generate_glove(dims, n_dots=own_glove_dots(dims))
+    log.info("generating a %s glove for a %s hand", side, dims)
+    n = own_glove_dots(dims)
+    if side == "left":  # as the committed left glove: its own seed and ids
+        return generate_glove(dims, n, seed=LEFT_GLOVE_SEED, side=side, first_id=LEFT_FIRST_ID)
+    return generate_glove(dims, n_dots=n)
 
 
 GLOVE_FITS = ("own", "stretched")
 
 
 def worn_hand(
-    dims: HandDimensions | None = None, glove: str = "own", worn: Worn | None = None
+    dims: HandDimensions | None = None,
+    glove: str = "own",
+    worn: Worn | None = None,
+    side: str = "right",
 ) -> tuple[HandModel, Glove]:
     """A hand of size and shape ``dims`` and the glove it wears.
 
@@ -82,28 +88,34 @@ def worn_hand(
         ``"own"``: a glove printed for this hand (:func:`handmodel.generate_glove`, fewer
         dots on a small hand, :func:`own_glove_dots`); ``"stretched"``: the committed
         glove stretched onto it (:func:`handmodel.stretch_glove`), as one printed glove is
-        worn by many hands.
+        worn by many hands (the right hand only, so far).
     worn : Worn, optional
         With ``"stretched"``: how the glove sits (slid, turned, shifted).
+    side : {"right", "left"}
+        Which hand.
     """
     if glove not in GLOVE_FITS:
         raise RenderError(f"glove must be one of {GLOVE_FITS}, got {glove!r}")
     dims = dims or HandDimensions()
     # A fresh HandModel each time (a few ms): it wraps a mutable Pinocchio model.
-    hand = load_hand(dims=dims)
+    hand = load_hand(dims=dims, side=side)
     if glove == "stretched":
+        if side != "right":
+            raise RenderError("a stretched glove is made for the right hand only, so far")
         return hand, stretch_glove(load_glove(), dims, worn)
     if worn is not None:
         raise RenderError("a worn shift applies to the stretched glove only")
     if dims == HandDimensions():
-        return hand, load_glove()
-    return hand, _generated_glove(dims)
+        return hand, load_glove(side=side)
+    return hand, _generated_glove(dims, side)
 
 
-def _hand_and_glove(length_m: float | None, breadth_m: float | None) -> tuple[HandModel, Glove]:
+def _hand_and_glove(
+    length_m: float | None, breadth_m: float | None, side: str = "right"
+) -> tuple[HandModel, Glove]:
     if length_m is None and breadth_m is None:
-        return load_hand(), load_glove()
-    return worn_hand(_dims(length_m, breadth_m))
+        return load_hand(side=side), load_glove(side=side)
+    return worn_hand(_dims(length_m, breadth_m), side=side)
 
 
 def _setup(
@@ -114,7 +126,9 @@ def _setup(
 ) -> _Setup:
     options = options or RenderOptions()
     if hand is None or glove is None:
-        h, g = _hand_and_glove(options.hand_length_m, options.hand_breadth_m)
+        # The missing one is the other one's side (the right hand when neither is given).
+        side = hand.side if hand is not None else glove.hand_side if glove else "right"
+        h, g = _hand_and_glove(options.hand_length_m, options.hand_breadth_m, side)
         hand, glove = hand or h, glove or g
     return _Setup(hand, glove, rig or StereoRig.default(), options)
 
@@ -147,7 +161,11 @@ def _meta(
         "seed": int(seed),
         # The right camera sees the motion this much later than the left [ms] (truth: left).
         **delay,
-        "hand": hand_document(s.hand.dims),
+        "hand": {
+            **hand_document(s.hand.dims),
+            # Only for the left: right-hand takes keep their bytes.
+            **({"side": s.hand.side} if s.hand.side != "right" else {}),
+        },
         "glove": {"dots": len(s.glove), "seed": s.glove.seed, "dot_radius_m": s.glove.dot_radius_m},
         "options": {
             k: (list(v) if isinstance(v, tuple) else v)
@@ -197,8 +215,9 @@ def record(
     rig : StereoRig, optional
         Default: :meth:`StereoRig.default`.
     hand, glove : optional
-        Default: the committed hand and glove (or ones of ``options``' hand size); see
-        :func:`worn_hand` for other hands and how they wear a glove.
+        Default: the committed hand and glove (or ones of ``options``' hand size), of the
+        other one's side when one is given, else the right hand's; see :func:`worn_hand`
+        for other hands and how they wear a glove.
     right_delay_s : float
         Desynchronised cameras: the right camera sees the motion at ``t + right_delay_s``
         [s] (:func:`synth.motions.stereo_motion_q`); the truth is the left's, and

@@ -423,7 +423,7 @@ class Renderer:
         self.hand, self.glove, self.rig = hand, glove, rig
         self.options = opt = options or RenderOptions()
         self.radius_m = float(opt.dot_radius_m or glove.dot_radius_m)
-        self.mesh = HandSurface(hand.dims).mesh()
+        self.mesh = HandSurface(hand.dims, hand.side).mesh()
         self.cameras = {name: _virtual_camera(rig, name) for name in ("left", "right")}
         rng = np.random.default_rng(opt.seed)
         self._dot_hue = glove.hue_deg + rng.uniform(-0.5, 0.5, len(glove)) * opt.hue_jitter_deg

@@ -139,3 +139,7 @@ def _check_sizes(hand: HandModel, glove: Glove) -> None:
             "the glove was made for a hand of other proportions (HandShape) than the hand "
             "drawn; stretch the glove onto this hand (handmodel.stretch_glove)"
         )
+    if hand.side != glove.hand_side:
+        raise RenderError(
+            f"the glove is for the {glove.hand_side} hand but the hand is the {hand.side} hand"
+        )
