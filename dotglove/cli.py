@@ -73,6 +73,29 @@ nonneg_float = _number(float, 0.0, False, "a number >= 0")
 seed_int = _number(int, 0, False, "a seed (an integer >= 0)")
 
 
+#: What ``--hands`` accepts: one hand, right by default (``both`` is not built yet).
+HANDS = ("right", "left")
+
+
+def add_hands_argument(p: argparse.ArgumentParser, what: str) -> None:
+    """The ``--hands right|left`` option of ``track``, ``synth`` and ``demo``."""
+    p.add_argument(
+        "--hands",
+        choices=HANDS,
+        default="right",
+        help=f"which hand {what}: the right (default) or the left, wearing the left glove "
+        "(models/left_hand.urdf, models/glove_left.json)",
+    )
+
+
+def take_side(take: Any) -> str | None:
+    """The hand a rendered take shows (its ``take.json``), None when it does not say."""
+    if take.meta.get("source") != "synth":
+        return None
+    hand = take.meta.get("hand")
+    return hand.get("side", "right") if isinstance(hand, dict) else None
+
+
 def _out(doc: Any) -> None:
     sys.stdout.write((doc if isinstance(doc, str) else json.dumps(doc, indent=2)) + "\n")
 
@@ -138,15 +161,24 @@ def _cmd_track(args: argparse.Namespace) -> int:
     from handmodel import load_glove, load_hand, load_subject
 
     take = read_take(args.take)
+    shown = take_side(take)
+    if shown is not None and shown != args.hands:
+        raise _user_error(
+            f"the take {args.take} shows a {shown} hand (its take.json); track it with "
+            f"--hands {shown}"
+        )
     subject = glove = None
     if args.subject is not None:
         if args.glove is not None:
             raise _user_error("--subject brings its own glove: give --subject or --glove")
+        if args.hands != "right":
+            raise _user_error("--subject is for the right hand only, so far")
         subject = load_subject(args.subject)
         hand = subject.hand()
     else:
-        glove = load_glove(args.glove)
-        hand = load_hand(dims=glove.dims)  # the hand the glove was made (or enrolled) for
+        glove = load_glove(args.glove, side=args.hands)
+        # the hand the glove was made (or enrolled) for
+        hand = load_hand(dims=glove.dims, side=args.hands)
     options = _pipeline_options(args)
     out = Path(args.out)
     with ExitStack() as stack:
@@ -189,7 +221,9 @@ def _cmd_track(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from dotglove.demo import format_summary, run_demo
 
-    doc = run_demo(args.out, seed=args.seed, live=args.live, progress=not args.quiet)
+    doc = run_demo(
+        args.out, seed=args.seed, live=args.live, progress=not args.quiet, side=args.hands
+    )
     _out(f"dotglove demo: {', '.join(doc['clips'])}")
     _out(format_summary(doc))
     return 0
@@ -198,7 +232,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_view(args: argparse.Namespace) -> int:
     from capture import CaptureError, load_rig, read_take
     from dotglove.evaluate import frame_truth
-    from dotglove.formats import read_poses
+    from dotglove.formats import poses_side, read_poses
     from dotglove.outputs import check_output_file
     from dotglove.present import views_of_records, write_html
     from handmodel import load_glove, load_hand
@@ -207,7 +241,8 @@ def _cmd_view(args: argparse.Namespace) -> int:
     result = Path(args.result)
     poses = result / "poses.jsonl" if result.is_dir() else result
     header, records = read_poses(poses)
-    hand, glove = load_hand(), load_glove()
+    side = poses_side(header)
+    hand, glove = load_hand(side=side), load_glove(side=side)
     rig, truths, q_truth = None, None, None
     if args.take:
         take = read_take(args.take)
@@ -331,6 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     p.add_argument("--seed", type=seed_int, default=0)
     p.add_argument("--live", action="store_true", help="also show it in the live viewer")
+    add_hands_argument(p, "to render and track")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
     p = _add(sub, "track", _cmd_track, "track a take (or a live stereo camera)")
@@ -347,7 +383,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="world frame of the C3D and BVH exports: the left camera's (y down, default) "
         "or y up (x right, z toward the viewer)",
     )
-    p.add_argument("--glove", default=None, help="glove file (default: models/glove.json)")
+    p.add_argument(
+        "--glove",
+        default=None,
+        help="glove file (default: models/glove.json, with --hands left models/glove_left.json)",
+    )
+    add_hands_argument(p, "the take shows")
     p.add_argument(
         "--subject",
         default=None,

@@ -70,11 +70,17 @@ def run_demo(
     seed: int = 0,
     live: bool = False,
     progress: bool = True,
+    side: str = "right",
 ) -> dict[str, Any]:
-    """Render, track, score and write everything; returns the summary (JSON-ready)."""
+    """Render, track, score and write everything; returns the summary (JSON-ready).
+
+    ``side``: the hand rendered and tracked (the left wears the left glove).
+    """
     out = Path(out_dir)
-    hand, glove = load_hand(), load_glove()
-    take = concat_takes([record(m, n, seed=seed + k) for k, (m, n) in enumerate(clips)])
+    hand, glove = load_hand(side=side), load_glove(side=side)
+    take = concat_takes(
+        [record(m, n, seed=seed + k, hand=hand, glove=glove) for k, (m, n) in enumerate(clips)]
+    )
     truth = take.truth
     if truth is None:  # a rendered take always has truth; guard the invariant anyway
         raise DotGloveError("the demo take has no truth")

@@ -434,6 +434,16 @@ def read_poses(path: str | Path) -> tuple[dict[str, Any], list[PoseRecord]]:
     return header, list(records)
 
 
+def poses_side(header: dict[str, Any]) -> str:
+    """The hand a ``poses.jsonl`` was tracked with: its header's ``hand.side`` (absent:
+    right, as every file written before the left hand existed)."""
+    hand = header.get("hand")
+    side = hand.get("side", "right") if isinstance(hand, dict) else "right"
+    if side not in ("right", "left"):
+        raise ResultFileError(f"the poses header names hand side {side!r}: right or left")
+    return str(side)
+
+
 def poses_arrays(records: Sequence[PoseRecord], nq: int) -> dict[str, np.ndarray]:
     """Stack records: ``q`` (F, nq) with NaN where there is no pose, ``status`` (F,)."""
     q = np.full((len(records), nq), np.nan)

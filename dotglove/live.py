@@ -187,12 +187,13 @@ def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
     if not args.rig:
         raise DotGloveError("track --live needs --rig rig.yaml (see `dotglove calibrate`)")
     rig = load_rig(args.rig)
+    side = getattr(args, "hands", "right")
     subject = load_subject(args.subject) if getattr(args, "subject", None) else None
     if subject is not None:
         hand, glove = subject.hand(), subject.glove
     else:
-        glove = load_glove(args.glove)
-        hand = load_hand(dims=glove.dims)
+        glove = load_glove(args.glove, side=side)
+        hand = load_hand(dims=glove.dims, side=side)
     pipeline = Pipeline(rig, hand=hand, glove=glove, options=options)
     out = Path(args.out)
     kp21 = bool(getattr(args, "keypoints21", False))

@@ -36,7 +36,14 @@ from dotglove.evaluate import (
     pose_errors,
 )
 from dotglove.exports import BvhStream, C3dStream, NpzStream, has_tips, pose_exports
-from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, iter_poses, poses_arrays
+from dotglove.formats import (
+    PoseRecord,
+    PosesWriter,
+    ResultFileError,
+    iter_poses,
+    poses_arrays,
+    poses_side,
+)
 from dotglove.keypoints import keypoints21_header, with_keypoints21
 from dotglove.outputs import OutputLock, atomic_path, digest
 from dotglove.pipeline import STAGES, Pipeline, PipelineOptions
@@ -534,10 +541,12 @@ def evaluate_result(
     path = Path(result)
     if path.is_dir():
         path = path / "poses.jsonl"
-    _, stream = iter_poses(path)
+    header, stream = iter_poses(path)
     records = list(stream)
     detected = detected_per_frame(take) if take is not None else None
-    return evaluate_records(records, truth, hand or load_hand(), glove or load_glove(), detected)
+    side = poses_side(header)  # the hand the result was tracked with
+    hand = hand or load_hand(side=side)
+    return evaluate_records(records, truth, hand, glove or load_glove(side=side), detected)
 
 
 def format_summary(summary: dict[str, Any]) -> str:

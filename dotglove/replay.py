@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from dotglove.formats import PoseRecord, read_poses
+from dotglove.formats import PoseRecord, poses_side, read_poses
 from dotglove.offline import stop_on_signals
 from dotglove.stream import Streamer, frame_message
 from dotglove.xrhand import XrHandMapper
@@ -80,7 +80,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         raise DotGloveError(f"--speed must be positive, got {args.speed}")
     result = Path(args.result)
     path = result / "poses.jsonl" if result.is_dir() else result
-    _, records = read_poses(path)
+    header, records = read_poses(path)
+    mapper = XrHandMapper(load_hand(side=poses_side(header)))  # the hand it was tracked with
     with Streamer(list(args.stream)) as streamer:
         for sink in streamer.sinks:
             page = getattr(sink, "page_url", None)
@@ -96,7 +97,12 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             time.sleep(0.05)
         with stop_on_signals() as flag:
             n = replay(
-                records, streamer, speed=args.speed, loop=args.loop, stop=lambda: flag["stop"]
+                records,
+                streamer,
+                speed=args.speed,
+                loop=args.loop,
+                stop=lambda: flag["stop"],
+                mapper=mapper,
             )
     sys.stdout.write(f"replayed {n} frames of {path}\n")
     return 0

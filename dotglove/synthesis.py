@@ -9,7 +9,15 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from dotglove.cli import _out, _user_error, nonneg_float, positive_float, positive_int, seed_int
+from dotglove.cli import (
+    _out,
+    _user_error,
+    add_hands_argument,
+    nonneg_float,
+    positive_float,
+    positive_int,
+    seed_int,
+)
 
 
 def _render_options(args: argparse.Namespace) -> Any:
@@ -72,7 +80,8 @@ def _synth_hand(args: argparse.Namespace) -> tuple[Any, Any, dict[str, Any]]:
         if args.glove_fit != "stretched":
             raise _user_error("--worn-seed needs --glove-fit stretched")
         worn = Worn.random(WornShift(), np.random.default_rng(args.worn_seed))
-    hand, glove = worn_hand(HandDimensions(length, breadth, shape), args.glove_fit, worn)
+    dims = HandDimensions(length, breadth, shape)
+    hand, glove = worn_hand(dims, args.glove_fit, worn, side=args.hands)
     note: dict[str, Any] = {"fit": args.glove_fit}
     if worn is not None:
         note["worn"] = [round(float(v), 9) for v in worn.vector()]
@@ -101,7 +110,7 @@ def _cmd_synth(args: argparse.Namespace) -> int:
         right_delay_s=args.right_delay_ms * 1e-3,
         meta=meta,
     )
-    _out(f"wrote take {path} ({frames} frames of {args.motion!r})")
+    _out(f"wrote take {path} ({frames} frames of {args.motion!r}, {args.hands} hand)")
     return 0
 
 
@@ -191,6 +200,7 @@ def register(sub: Any) -> None:
         default=None,
         help="with --glove-fit stretched: the glove sits shifted as worn (seed of the shift)",
     )
+    add_hands_argument(p, "to render (the left makes the right's motion mirrored)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 

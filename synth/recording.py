@@ -123,11 +123,12 @@ def _setup(
     rig: StereoRig | None,
     hand: HandModel | None,
     glove: Glove | None,
+    side: str | None = None,
 ) -> _Setup:
     options = options or RenderOptions()
     if hand is None or glove is None:
-        # The missing one is the other one's side (the right hand when neither is given).
-        side = hand.side if hand is not None else glove.hand_side if glove else "right"
+        # The missing one is the other one's side (``side``, else the right hand).
+        side = hand.side if hand is not None else glove.hand_side if glove else side or "right"
         h, g = _hand_and_glove(options.hand_length_m, options.hand_breadth_m, side)
         hand, glove = hand or h, glove or g
     return _Setup(hand, glove, rig or StereoRig.default(), options)
@@ -198,6 +199,7 @@ def record(
     glove: Glove | None = None,
     right_delay_s: float = 0.0,
     meta: dict[str, Any] | None = None,
+    side: str | None = None,
 ) -> Take:
     """Render a motion into an in-memory take with ground truth.
 
@@ -224,13 +226,18 @@ def record(
         ``take.meta["right_delay_ms"]`` records the delay.
     meta : dict, optional
         More for ``take.json`` (merged into its objects, e.g. ``{"glove": {"fit": …}}``).
+    side : {"right", "left"}, optional
+        The hand to render when ``hand`` and ``glove`` are not given (default right): the
+        left hand makes the right's motion mirrored (:mod:`synth.motions`), wearing the
+        left glove; ``take.meta["hand"]["side"]`` says so (right-hand takes keep their
+        bytes).
 
     Returns
     -------
     Take
         Frames held as arrays (about 1.8 MB per stereo frame at 640x480) and ``truth``.
     """
-    s = _setup(options, rig, hand, glove)
+    s = _setup(options, rig, hand, glove, side)
     frames = list(_frames(s, motion, n_frames, seed, fps, right_delay_s))
     truth = Truth.stack(_joint_names(s.hand), s.glove.ids, frames)
     return Take.from_arrays(
@@ -258,6 +265,7 @@ def record_to(
     progress: bool = True,
     right_delay_s: float = 0.0,
     meta: dict[str, Any] | None = None,
+    side: str | None = None,
 ) -> Path:
     """Render a motion straight into a take folder, with a progress bar.
 
@@ -265,7 +273,7 @@ def record_to(
     (``"png"``, ``"video"`` or ``"sbs"``) and ``progress`` (show a tqdm bar on stderr).
     Frames are streamed to disk, so long takes need little memory. Returns the folder.
     """
-    s = _setup(options, rig, hand, glove)
+    s = _setup(options, rig, hand, glove, side)
     writer = TakeWriter(path, s.rig, fps, layout, _meta(s, motion, seed, right_delay_s, meta))
     kept: list[tuple[np.ndarray, Any]] = []
     bar = tqdm(total=n_frames, desc=f"synth {motion}", unit="frame", disable=not progress)
