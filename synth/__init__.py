@@ -2,7 +2,8 @@
 
 Renders *into* :mod:`capture`'s formats (the rig, the take and its truth live there).
 Modules: :mod:`synth.skin` (linear blend skinning of dots and skin), :mod:`synth.motions`
-(named motions), :mod:`synth.render` (offscreen OpenGL renderer), :mod:`synth.camera`
+(named motions; :func:`two_hands_q` for both hands), :mod:`synth.render` (offscreen
+OpenGL renderer, one hand or two), :mod:`synth.camera`
 (what a real camera does to the rendered colours), :mod:`synth.chessboard`
 (calibration boards) and :mod:`synth.recording` (motion -> take: :func:`record`,
 :func:`record_to`).
@@ -10,9 +11,9 @@ Modules: :mod:`synth.skin` (linear blend skinning of dots and skin), :mod:`synth
 
 from synth.camera import CAMERA_PRESETS, CameraModel, CameraStream, camera_preset
 from synth.errors import RenderError
-from synth.motions import MOTIONS, POSES, motion_q
+from synth.motions import MOTIONS, POSES, motion_q, two_hands_q
 from synth.recording import GLOVE_FITS, own_glove_dots, record, record_to, worn_hand
-from synth.render import RenderedFrame, Renderer, RenderOptions
+from synth.render import HandTruth, RenderedFrame, Renderer, RenderOptions
 from synth.skin import skin_dots, skin_mesh_vertices, skin_transforms
 
 __all__ = [
@@ -22,6 +23,7 @@ __all__ = [
     "POSES",
     "CameraModel",
     "CameraStream",
+    "HandTruth",
     "RenderError",
     "RenderOptions",
     "RenderedFrame",
@@ -34,5 +36,6 @@ __all__ = [
     "skin_dots",
     "skin_mesh_vertices",
     "skin_transforms",
+    "two_hands_q",
     "worn_hand",
 ]

@@ -211,6 +211,28 @@ class RenderedFrame:
     uv_right_px: np.ndarray
     ids_left: np.ndarray | None = None
     ids_right: np.ndarray | None = None
+    second: HandTruth | None = None
+
+
+@dataclass(frozen=True)
+class HandTruth:
+    """The truth of the second hand of a two-hand render (``Renderer(second=...)``).
+
+    Attributes
+    ----------
+    xyz_cam_m : (M2, 3) float64
+        Its dot centres in the left camera frame [m], its glove's id order.
+    visible_left, visible_right : (M2,) bool
+        Facing the camera and not occluded — by either hand (one depth buffer).
+    uv_left_px, uv_right_px : (M2, 2) float64
+        Projections with lens distortion [px].
+    """
+
+    xyz_cam_m: np.ndarray
+    visible_left: np.ndarray
+    visible_right: np.ndarray
+    uv_left_px: np.ndarray
+    uv_right_px: np.ndarray
 
 
 _VERTEX = """
@@ -252,6 +274,7 @@ uniform float dot_sat;
 uniform float dot_val;
 uniform float jitter_deg;     // within-dot amplitude (half the total)
 uniform float seed;
+uniform float id_offset;      // dots of the gloves drawn before this one
 #ifdef BARE_HAND
 uniform vec3 skin_rgb;        // sRGB albedo of the bare skin
 uniform float skin_mottle;    // relative albedo variation over the skin
@@ -318,7 +341,7 @@ void main() {
     vec3 rgb = albedo * (ambient + (1.0 - ambient) * lambert) * exposure;
     rgb = pow(clamp(rgb, 0.0, 1.0), vec3(1.0 / 2.2));
     out_bgra = vec4(rgb.b, rgb.g, rgb.r, 1.0);
-    out_id = id;
+    out_id = id > 0.0 ? id + id_offset : 0.0;  // a second glove's dots follow the first's
 }
 """
 
@@ -403,6 +426,11 @@ class Renderer:
         Made for the same hand size.
     rig : StereoRig
     options : RenderOptions, optional
+    second : (HandModel, Glove), optional
+        A second hand in the same view (its glove's ids disjoint from the first's): both
+        are drawn into one depth buffer, so each occludes the other, and
+        :meth:`render` (``q_second``) returns its truth as ``RenderedFrame.second``.
+        Without it every render is what it was (same bytes).
 
     One OpenGL context per renderer; call :meth:`close` (or use ``with``) to free it.
 
@@ -418,15 +446,33 @@ class Renderer:
         glove: Glove,
         rig: StereoRig,
         options: RenderOptions | None = None,
+        *,
+        second: tuple[HandModel, Glove] | None = None,
     ) -> None:
         _check_sizes(hand, glove)
+        if second is not None:
+            _check_sizes(*second)
+            if np.intersect1d(glove.ids, second[1].ids).size:
+                raise RenderError(
+                    "the two gloves share dot ids; give the second hand a glove of its own "
+                    "(e.g. the left glove, ids 1000-1999)"
+                )
         self.hand, self.glove, self.rig = hand, glove, rig
+        self.second = second
         self.options = opt = options or RenderOptions()
         self.radius_m = float(opt.dot_radius_m or glove.dot_radius_m)
         self.mesh = HandSurface(hand.dims, hand.side).mesh()
         self.cameras = {name: _virtual_camera(rig, name) for name in ("left", "right")}
         rng = np.random.default_rng(opt.seed)
         self._dot_hue = glove.hue_deg + rng.uniform(-0.5, 0.5, len(glove)) * opt.hue_jitter_deg
+        # (hand, glove, mesh, hues) per drawn hand; the second's jitter has its own stream
+        # so the first hand's render, and the background after it, keep their bytes.
+        self._parts = [(hand, glove, self.mesh, self._dot_hue)]
+        if second is not None:
+            h2, g2 = second
+            jitter = np.random.default_rng([opt.seed, 2]).uniform(-0.5, 0.5, len(g2))
+            mesh2 = HandSurface(h2.dims, h2.side).mesh()
+            self._parts.append((h2, g2, mesh2, g2.hue_deg + jitter * opt.hue_jitter_deg))
         self._backgrounds = _backgrounds(rig, opt, rng)
         self._noise_bank = _noise_bank(rig, rng) if opt.noise_sigma_dn or opt.shot_noise else None
         cam_model = opt.camera
@@ -453,35 +499,46 @@ class Renderer:
     def _setup_gl(self) -> None:
         import moderngl
 
-        ctx, mesh, glove, opt = self.ctx, self.mesh, self.glove, self.options
+        ctx, opt = self.ctx, self.options
         self.prog = ctx.program(
             vertex_shader=_VERTEX, fragment_shader=_fragment_source(opt.bare_hand)
         )
-        order = np.argsort(-mesh.weights, axis=1)[:, :4]
-        w = np.take_along_axis(mesh.weights, order, axis=1)
-        w /= w.sum(axis=1, keepdims=True)
-        attrs = np.hstack([mesh.vertices_m, mesh.normals, order.astype(float), w]).astype("f4")
-        vbo = ctx.buffer(attrs.tobytes())
-        ibo = ctx.buffer(mesh.faces.astype("i4").tobytes())
-        self.vao = ctx.vertex_array(
-            self.prog,
-            [(vbo, "3f 3f 4f 4f", "in_rest", "in_nrest", "in_bone", "in_weight")],
-            index_buffer=ibo,
-        )
-        grid, origin = _dot_grid(glove.p_rest_m, self.radius_m)
-        self.grid_tex = ctx.texture3d(grid.shape[2::-1], 4, grid.tobytes(), dtype="f4")
-        self.grid_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        table = np.zeros((2, len(glove), 4), dtype="f4")
-        table[0, :, :3], table[0, :, 3] = glove.p_rest_m, self._dot_hue
-        table[1, :, :3] = glove.n_rest
-        self.dot_tex = ctx.texture((len(glove), 2), 4, table.tobytes(), dtype="f4")
-        self.dot_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        self.grid_tex.use(0)
-        self.dot_tex.use(1)
+        # One vertex array and one pair of dot textures per hand (texture units 2k, 2k + 1).
+        self._gl = []
+        offset = 0
+        for k, (_hand, glove, mesh, hue) in enumerate(self._parts):
+            order = np.argsort(-mesh.weights, axis=1)[:, :4]
+            w = np.take_along_axis(mesh.weights, order, axis=1)
+            w /= w.sum(axis=1, keepdims=True)
+            attrs = np.hstack([mesh.vertices_m, mesh.normals, order.astype(float), w])
+            vbo = ctx.buffer(attrs.astype("f4").tobytes())
+            ibo = ctx.buffer(mesh.faces.astype("i4").tobytes())
+            vao = ctx.vertex_array(
+                self.prog,
+                [(vbo, "3f 3f 4f 4f", "in_rest", "in_nrest", "in_bone", "in_weight")],
+                index_buffer=ibo,
+            )
+            grid, origin = _dot_grid(glove.p_rest_m, self.radius_m)
+            grid_tex = ctx.texture3d(grid.shape[2::-1], 4, grid.tobytes(), dtype="f4")
+            grid_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            table = np.zeros((2, len(glove), 4), dtype="f4")
+            table[0, :, :3], table[0, :, 3] = glove.p_rest_m, hue
+            table[1, :, :3] = glove.n_rest
+            dot_tex = ctx.texture((len(glove), 2), 4, table.tobytes(), dtype="f4")
+            dot_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            grid_tex.use(2 * k)
+            dot_tex.use(2 * k + 1)
+            per_hand = {
+                "grid": 2 * k,
+                "dots": 2 * k + 1,
+                "grid_origin": tuple(origin),
+                "id_offset": float(offset),
+            }
+            self._gl.append((vao, per_hand))
+            offset += len(glove)
+        self.vao = self._gl[0][0]
         uniforms = {
-            "grid": 0,
-            "dots": 1,
-            "grid_origin": tuple(origin),
+            **self._gl[0][1],
             "grid_cell": _GRID_CELL_M,
             "radius": self.radius_m,
             "ambient": opt.ambient,
@@ -535,6 +592,8 @@ class Renderer:
         ids: bool = False,
         q_right: np.ndarray | None = None,
         q_right_prev: np.ndarray | None = None,
+        q_second: np.ndarray | None = None,
+        q_second_prev: np.ndarray | None = None,
     ) -> RenderedFrame:
         """Render one stereo frame.
 
@@ -555,9 +614,36 @@ class Renderer:
             The pose the right camera sees (and one frame before it), when the cameras are
             not synchronised; default ``q`` and ``q_prev``. The truth's positions stay at
             ``q``; ``visible_right`` and ``uv_right_px`` are those of the right's pose.
+        q_second, q_second_prev : (27,) array, optional
+            The second hand's configuration (and one frame before it): required with a
+            second hand, refused without one. Not with ``q_right`` (not built).
         """
         if self.ctx is None:
             raise RenderError("this renderer was closed")
+        # Another renderer's context may be current (two renderers alive at once).
+        with self.ctx:
+            return self._render(
+                q, q_prev, frame_index, ids, q_right, q_right_prev, q_second, q_second_prev
+            )
+
+    def _render(
+        self,
+        q: np.ndarray,
+        q_prev: np.ndarray | None,
+        frame_index: int,
+        ids: bool,
+        q_right: np.ndarray | None,
+        q_right_prev: np.ndarray | None,
+        q_second: np.ndarray | None,
+        q_second_prev: np.ndarray | None,
+    ) -> RenderedFrame:
+        if (q_second is None) != (self.second is None):
+            raise RenderError(
+                "q_second is needed exactly when the renderer has a second hand"
+                f" (it has {'one' if self.second else 'none'})"
+            )
+        if q_second is not None and q_right is not None:
+            raise RenderError("desynchronised cameras with two hands are not supported")
         opt = self.options
         per_camera = {
             "left": self._poses(q, q_prev),
@@ -565,6 +651,11 @@ class Renderer:
                 q if q_right is None else q_right, q_prev if q_right is None else q_right_prev
             ),
         }
+        second_poses = None
+        if self.second is not None:
+            second_poses = self._poses(q_second, q_second_prev, self.second[0])
+            g2 = self.second[1]
+            xyz2, nrm2 = blend(second_poses[-1], g2.weights, g2.p_rest_m, g2.n_rest)
         transforms = per_camera["left"]
         xyz, nrm = blend(transforms[-1], self.glove.weights, self.glove.p_rest_m, self.glove.n_rest)
         xyz_seen = {"left": (xyz, nrm)}
@@ -576,14 +667,19 @@ class Renderer:
             xyz_seen["right"] = blend(A, self.glove.weights, self.glove.p_rest_m, self.glove.n_rest)
         rng = np.random.default_rng([opt.seed, frame_index])
         out: dict[str, tuple] = {}
+        second_seen: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for name, cam in self.cameras.items():
             transforms = per_camera[name]
             xyz_cam, nrm_cam = xyz_seen[name]
             acc = None
             # The depth buffer (and so the background mask) always comes from the last pose.
-            for A in transforms:
+            for i, A in enumerate(transforms):
                 last = A is transforms[-1]
-                bgr, id_img, depth = self._draw(cam, A, want_depth=last, want_ids=ids and last)
+                # The second hand's exposure samples, aligned on the last (its truth pose).
+                both = [A]
+                if second_poses is not None:
+                    both.append(second_poses[max(0, len(second_poses) - len(transforms) + i)])
+                bgr, id_img, depth = self._draw(cam, both, want_depth=last, want_ids=ids and last)
                 if acc is None:
                     acc = bgr.astype(np.float32) if len(transforms) > 1 else bgr
                 else:
@@ -593,6 +689,11 @@ class Renderer:
             if len(transforms) > 1:
                 acc = np.clip(acc / len(transforms), 0, 255).astype(np.uint8)
             visible = self._visible(cam, xyz_cam, nrm_cam, z_buf)
+            if second_poses is not None:
+                second_seen[name] = (
+                    self._visible(cam, xyz2, nrm2, z_buf),
+                    self.rig.project(xyz2, name),
+                )
             image = self._finish(cam, acc, z_buf, rng)
             if self._streams is not None:
                 image = self._streams[name].process(image, frame_index)
@@ -613,32 +714,50 @@ class Renderer:
             uv_right_px=out["right"][2],
             ids_left=out["left"][3],
             ids_right=out["right"][3],
+            second=None
+            if second_poses is None
+            else HandTruth(
+                xyz_cam_m=xyz2,
+                visible_left=second_seen["left"][0],
+                visible_right=second_seen["right"][0],
+                uv_left_px=second_seen["left"][1],
+                uv_right_px=second_seen["right"][1],
+            ),
         )
 
-    def _poses(self, q: np.ndarray, q_prev: np.ndarray | None) -> list[np.ndarray]:
+    def _poses(
+        self, q: np.ndarray, q_prev: np.ndarray | None, hand: HandModel | None = None
+    ) -> list[np.ndarray]:
         """Skin transforms of the poses one exposure integrates (one without motion blur)."""
-        q = self.hand.check_q(q, enforce_limits=False)
+        hand = hand or self.hand
+        q = hand.check_q(q, enforce_limits=False)
         poses = [q]
         if self.options.motion_blur_samples > 1 and q_prev is not None:
-            q_prev = self.hand.check_q(q_prev, enforce_limits=False)
+            q_prev = hand.check_q(q_prev, enforce_limits=False)
             n = self.options.motion_blur_samples
             s = 1.0 - self.options.shutter_fraction * np.linspace(1.0, 0.0, n)
             poses = [_interpolate(q_prev, q, float(si)) for si in s]
-        return [skin_transforms(self.hand, p) for p in poses]
+        return [skin_transforms(hand, p) for p in poses]
 
     def _draw(
-        self, cam: _Camera, transforms: np.ndarray, want_depth: bool, want_ids: bool
+        self, cam: _Camera, transforms: list[np.ndarray], want_depth: bool, want_ids: bool
     ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-        """Rasterise: BGR image (pinhole, render size), ids + 1 and window depth (1 = empty)."""
+        """Rasterise every hand (skin transforms of each, in ``self._parts`` order) into one
+        depth buffer: BGR image (pinhole, render size), ids + 1 (the second glove's after
+        the first's) and window depth (1 = empty)."""
         fbo, depth_tex = self.fbos[cam.name]
         fbo.use()
         fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)  # the id attachment stores index + 1
-        bones = np.einsum("ij,kjl->kil", cam.view, transforms).astype("f4")
-        self.prog["bones"].write(np.ascontiguousarray(bones.transpose(0, 2, 1)).tobytes())
         self.prog["proj"].write(_projection(cam.K_render, cam.size_render).T.astype("f4").tobytes())
         light = cam.view[:3, :3] @ self._light_world + cam.view[:3, 3]
         self.prog["light_pos"].value = tuple(light)
-        self.vao.render()
+        for (vao, per_hand), A in zip(self._gl, transforms, strict=True):
+            for name, value in per_hand.items():
+                if name in self.prog:
+                    self.prog[name].value = value
+            bones = np.einsum("ij,kjl->kil", cam.view, A).astype("f4")
+            self.prog["bones"].write(np.ascontiguousarray(bones.transpose(0, 2, 1)).tobytes())
+            vao.render()
         w, h = cam.size_render
         bgr = np.empty((h, w, 3), np.uint8)
         fbo.read_into(bgr, components=3, attachment=0, alignment=1)
