@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 import dotglove
 from capture import Take, TakeError, Truth
+from dotglove import formats
 from dotglove.evaluate import (
     count_detected,
     digit_scores,
@@ -36,14 +37,7 @@ from dotglove.evaluate import (
     pose_errors,
 )
 from dotglove.exports import BvhStream, C3dStream, NpzStream, has_tips, pose_exports
-from dotglove.formats import (
-    PoseRecord,
-    PosesWriter,
-    ResultFileError,
-    iter_poses,
-    poses_arrays,
-    poses_side,
-)
+from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, iter_poses, poses_arrays
 from dotglove.keypoints import keypoints21_header, with_keypoints21
 from dotglove.outputs import OutputLock, atomic_path, digest
 from dotglove.pipeline import STAGES, Pipeline, PipelineOptions
@@ -167,15 +161,12 @@ def run_fingerprint(
             g.weights.tobytes(),
         ),
         "hand": digest(
-            hand.dims.length_m,
-            hand.dims.breadth_m,
-            list(hand.joint_names),
-            hand.lower.tobytes(),
-            # The left hand has the right's joints and limits; right keeps its digest.
-            *(("side", hand.side) if hand.side != "right" else ()),
+            hand.dims.length_m, hand.dims.breadth_m, list(hand.joint_names), hand.lower.tobytes()
         ),
         "software": f"dotglove {dotglove.__version__}",
     }
+    if hand.side != "right":  # the left has the right's joints and limits; right keeps its own
+        fp["hand"] = digest(fp["hand"], hand.side)
     # Only beside the default hand's fields, so that runs without a subject keep theirs.
     if not hand.dims.shape.is_default:
         fp["shape"] = digest(hand.dims.shape.segment_scale, hand.dims.shape.base_offset_m)
@@ -204,11 +195,7 @@ def poses_header(
         "fps": fps,
         "n_frames": n_frames,
         "take": source,
-        "hand": {
-            **hand_document(hand.dims),
-            # Only for the left hand: a right hand's header stays as it was.
-            **({"side": hand.side} if hand.side != "right" else {}),
-        },
+        "hand": {**hand_document(hand.dims), **({"side": "left"} if hand.side == "left" else {})},
         "segment_lengths_m": {k: round(v, 9) for k, v in hand.segment_lengths().items()},
         "glove_dots": len(glove),
         "subject": None if subject is None else subject.header(subject_path),
@@ -544,7 +531,7 @@ def evaluate_result(
     header, stream = iter_poses(path)
     records = list(stream)
     detected = detected_per_frame(take) if take is not None else None
-    side = poses_side(header)  # the hand the result was tracked with
+    side = formats.poses_side(header)  # the hand the result was tracked with
     hand = hand or load_hand(side=side)
     return evaluate_records(records, truth, hand, glove or load_glove(side=side), detected)
 
