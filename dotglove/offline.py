@@ -8,6 +8,10 @@ and software (the run fingerprint in the header), smooths the track (:mod:`dotgl
 the causal file is kept as ``poses_causal.jsonl``) and at the end streams the exports (NPZ,
 C3D, BVH, glTF, OpenSim TRC and MOT) from the finished file, each whole or not at all.
 ``evaluate_result`` scores a result against a take's truth.
+
+Why one file: tracking a take, its run fingerprint, its exports and its scores share the
+``poses.jsonl`` header and records; split, one run's bookkeeping would be read across
+modules.
 """
 
 from __future__ import annotations
@@ -28,7 +32,6 @@ from tqdm import tqdm
 
 import dotglove
 from capture import Take, TakeError, Truth
-from dotglove import formats
 from dotglove.evaluate import (
     count_detected,
     digit_scores,
@@ -165,8 +168,7 @@ def run_fingerprint(
         ),
         "software": f"dotglove {dotglove.__version__}",
     }
-    if hand.side != "right":  # the left has the right's joints and limits; right keeps its own
-        fp["hand"] = digest(fp["hand"], hand.side)
+    fp["hand"] = digest(fp["hand"], hand.side) if hand.side == "left" else fp["hand"]
     # Only beside the default hand's fields, so that runs without a subject keep theirs.
     if not hand.dims.shape.is_default:
         fp["shape"] = digest(hand.dims.shape.segment_scale, hand.dims.shape.base_offset_m)
@@ -529,11 +531,10 @@ def evaluate_result(
     if path.is_dir():
         path = path / "poses.jsonl"
     header, stream = iter_poses(path)
-    records = list(stream)
-    detected = detected_per_frame(take) if take is not None else None
-    side = formats.poses_side(header)  # the hand the result was tracked with
-    hand = hand or load_hand(side=side)
-    return evaluate_records(records, truth, hand, glove or load_glove(side=side), detected)
+    records, detected = list(stream), detected_per_frame(take) if take is not None else None
+    side = dotglove.formats.poses_side(header)  # the hand the result was tracked with
+    hand, glove = hand or load_hand(side=side), glove or load_glove(side=side)
+    return evaluate_records(records, truth, hand, glove, detected)
 
 
 def format_summary(summary: dict[str, Any]) -> str:
