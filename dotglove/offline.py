@@ -8,6 +8,10 @@ and software (the run fingerprint in the header), smooths the track (:mod:`dotgl
 the causal file is kept as ``poses_causal.jsonl``) and at the end streams the exports (NPZ,
 C3D, BVH, glTF, OpenSim TRC and MOT) from the finished file, each whole or not at all.
 ``evaluate_result`` scores a result against a take's truth.
+
+Why one file: tracking a take, its run fingerprint, its exports and its scores share the
+``poses.jsonl`` header and records; split, one run's bookkeeping would be read across
+modules.
 """
 
 from __future__ import annotations
@@ -164,6 +168,7 @@ def run_fingerprint(
         ),
         "software": f"dotglove {dotglove.__version__}",
     }
+    fp["hand"] = digest(fp["hand"], hand.side) if hand.side == "left" else fp["hand"]
     # Only beside the default hand's fields, so that runs without a subject keep theirs.
     if not hand.dims.shape.is_default:
         fp["shape"] = digest(hand.dims.shape.segment_scale, hand.dims.shape.base_offset_m)
@@ -192,7 +197,7 @@ def poses_header(
         "fps": fps,
         "n_frames": n_frames,
         "take": source,
-        "hand": hand_document(hand.dims),
+        "hand": {**hand_document(hand.dims), **({"side": "left"} if hand.side == "left" else {})},
         "segment_lengths_m": {k: round(v, 9) for k, v in hand.segment_lengths().items()},
         "glove_dots": len(glove),
         "subject": None if subject is None else subject.header(subject_path),
@@ -273,9 +278,9 @@ def track_take(
         if hand is not None or glove is not None:
             raise ResultFileError("track with a subject or with a hand and a glove, not both")
         hand, glove = subject.hand(), subject.glove
-    glove = glove or load_glove()
+    glove = glove or load_glove(side=hand.side if hand is not None else None)
     options = options or PipelineOptions()
-    hand = hand or load_hand(dims=glove.dims)
+    hand = hand or load_hand(dims=glove.dims, side=glove.hand_side)
     out = Path(out_dir)
     with ExitStack() as stack:
         if lock:
@@ -525,10 +530,11 @@ def evaluate_result(
     path = Path(result)
     if path.is_dir():
         path = path / "poses.jsonl"
-    _, stream = iter_poses(path)
-    records = list(stream)
-    detected = detected_per_frame(take) if take is not None else None
-    return evaluate_records(records, truth, hand or load_hand(), glove or load_glove(), detected)
+    header, stream = iter_poses(path)
+    records, detected = list(stream), detected_per_frame(take) if take is not None else None
+    side = dotglove.formats.poses_side(header)  # the hand the result was tracked with
+    hand, glove = hand or load_hand(side=side), glove or load_glove(side=side)
+    return evaluate_records(records, truth, hand, glove, detected)
 
 
 def format_summary(summary: dict[str, Any]) -> str:

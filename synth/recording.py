@@ -24,7 +24,7 @@ from handmodel import (
     load_hand,
     stretch_glove,
 )
-from handmodel.glove import hand_document
+from handmodel.glove import LEFT_FIRST_ID, LEFT_GLOVE_SEED, hand_document
 from synth.errors import RenderError
 from synth.motions import stereo_motion_q
 from synth.render import RenderedFrame, Renderer, RenderOptions
@@ -59,18 +59,24 @@ def own_glove_dots(dims: HandDimensions, n_default: int = 1000) -> int:
 
 
 @cache
-def _generated_glove(dims: HandDimensions) -> Glove:
+def _generated_glove(dims: HandDimensions, side: str = "right") -> Glove:
     # Generating a glove takes about a second; a Glove is immutable (read-only arrays),
     # so one per hand can be shared.
-    log.info("generating a glove for a %s hand", dims)
-    return generate_glove(dims, n_dots=own_glove_dots(dims))
+    log.info("generating a %s glove for a %s hand", side, dims)
+    n = own_glove_dots(dims)
+    if side == "left":  # as the committed left glove: its own seed and ids
+        return generate_glove(dims, n, seed=LEFT_GLOVE_SEED, side=side, first_id=LEFT_FIRST_ID)
+    return generate_glove(dims, n_dots=n)
 
 
 GLOVE_FITS = ("own", "stretched")
 
 
 def worn_hand(
-    dims: HandDimensions | None = None, glove: str = "own", worn: Worn | None = None
+    dims: HandDimensions | None = None,
+    glove: str = "own",
+    worn: Worn | None = None,
+    side: str = "right",
 ) -> tuple[HandModel, Glove]:
     """A hand of size and shape ``dims`` and the glove it wears.
 
@@ -82,28 +88,34 @@ def worn_hand(
         ``"own"``: a glove printed for this hand (:func:`handmodel.generate_glove`, fewer
         dots on a small hand, :func:`own_glove_dots`); ``"stretched"``: the committed
         glove stretched onto it (:func:`handmodel.stretch_glove`), as one printed glove is
-        worn by many hands.
+        worn by many hands (the right hand only, so far).
     worn : Worn, optional
         With ``"stretched"``: how the glove sits (slid, turned, shifted).
+    side : {"right", "left"}
+        Which hand.
     """
     if glove not in GLOVE_FITS:
         raise RenderError(f"glove must be one of {GLOVE_FITS}, got {glove!r}")
     dims = dims or HandDimensions()
     # A fresh HandModel each time (a few ms): it wraps a mutable Pinocchio model.
-    hand = load_hand(dims=dims)
+    hand = load_hand(dims=dims, side=side)
     if glove == "stretched":
+        if side != "right":
+            raise RenderError("a stretched glove is made for the right hand only, so far")
         return hand, stretch_glove(load_glove(), dims, worn)
     if worn is not None:
         raise RenderError("a worn shift applies to the stretched glove only")
     if dims == HandDimensions():
-        return hand, load_glove()
-    return hand, _generated_glove(dims)
+        return hand, load_glove(side=side)
+    return hand, _generated_glove(dims, side)
 
 
-def _hand_and_glove(length_m: float | None, breadth_m: float | None) -> tuple[HandModel, Glove]:
+def _hand_and_glove(
+    length_m: float | None, breadth_m: float | None, side: str = "right"
+) -> tuple[HandModel, Glove]:
     if length_m is None and breadth_m is None:
-        return load_hand(), load_glove()
-    return worn_hand(_dims(length_m, breadth_m))
+        return load_hand(side=side), load_glove(side=side)
+    return worn_hand(_dims(length_m, breadth_m), side=side)
 
 
 def _setup(
@@ -111,10 +123,13 @@ def _setup(
     rig: StereoRig | None,
     hand: HandModel | None,
     glove: Glove | None,
+    side: str | None = None,
 ) -> _Setup:
     options = options or RenderOptions()
     if hand is None or glove is None:
-        h, g = _hand_and_glove(options.hand_length_m, options.hand_breadth_m)
+        # The missing one is the other one's side (``side``, else the right hand).
+        side = hand.side if hand is not None else glove.hand_side if glove else side or "right"
+        h, g = _hand_and_glove(options.hand_length_m, options.hand_breadth_m, side)
         hand, glove = hand or h, glove or g
     return _Setup(hand, glove, rig or StereoRig.default(), options)
 
@@ -147,7 +162,11 @@ def _meta(
         "seed": int(seed),
         # The right camera sees the motion this much later than the left [ms] (truth: left).
         **delay,
-        "hand": hand_document(s.hand.dims),
+        "hand": {
+            **hand_document(s.hand.dims),
+            # Only for the left: right-hand takes keep their bytes.
+            **({"side": s.hand.side} if s.hand.side != "right" else {}),
+        },
         "glove": {"dots": len(s.glove), "seed": s.glove.seed, "dot_radius_m": s.glove.dot_radius_m},
         "options": {
             k: (list(v) if isinstance(v, tuple) else v)
@@ -180,6 +199,7 @@ def record(
     glove: Glove | None = None,
     right_delay_s: float = 0.0,
     meta: dict[str, Any] | None = None,
+    side: str | None = None,
 ) -> Take:
     """Render a motion into an in-memory take with ground truth.
 
@@ -197,21 +217,27 @@ def record(
     rig : StereoRig, optional
         Default: :meth:`StereoRig.default`.
     hand, glove : optional
-        Default: the committed hand and glove (or ones of ``options``' hand size); see
-        :func:`worn_hand` for other hands and how they wear a glove.
+        Default: the committed hand and glove (or ones of ``options``' hand size), of the
+        other one's side when one is given, else the right hand's; see :func:`worn_hand`
+        for other hands and how they wear a glove.
     right_delay_s : float
         Desynchronised cameras: the right camera sees the motion at ``t + right_delay_s``
         [s] (:func:`synth.motions.stereo_motion_q`); the truth is the left's, and
         ``take.meta["right_delay_ms"]`` records the delay.
     meta : dict, optional
         More for ``take.json`` (merged into its objects, e.g. ``{"glove": {"fit": …}}``).
+    side : {"right", "left"}, optional
+        The hand to render when ``hand`` and ``glove`` are not given (default right): the
+        left hand makes the right's motion mirrored (:mod:`synth.motions`), wearing the
+        left glove; ``take.meta["hand"]["side"]`` says so (right-hand takes keep their
+        bytes).
 
     Returns
     -------
     Take
         Frames held as arrays (about 1.8 MB per stereo frame at 640x480) and ``truth``.
     """
-    s = _setup(options, rig, hand, glove)
+    s = _setup(options, rig, hand, glove, side)
     frames = list(_frames(s, motion, n_frames, seed, fps, right_delay_s))
     truth = Truth.stack(_joint_names(s.hand), s.glove.ids, frames)
     return Take.from_arrays(
@@ -239,6 +265,7 @@ def record_to(
     progress: bool = True,
     right_delay_s: float = 0.0,
     meta: dict[str, Any] | None = None,
+    side: str | None = None,
 ) -> Path:
     """Render a motion straight into a take folder, with a progress bar.
 
@@ -246,7 +273,7 @@ def record_to(
     (``"png"``, ``"video"`` or ``"sbs"``) and ``progress`` (show a tqdm bar on stderr).
     Frames are streamed to disk, so long takes need little memory. Returns the folder.
     """
-    s = _setup(options, rig, hand, glove)
+    s = _setup(options, rig, hand, glove, side)
     writer = TakeWriter(path, s.rig, fps, layout, _meta(s, motion, seed, right_delay_s, meta))
     kept: list[tuple[np.ndarray, Any]] = []
     bar = tqdm(total=n_frames, desc=f"synth {motion}", unit="frame", disable=not progress)
