@@ -7,7 +7,9 @@ need the renderer.
 Modules: :mod:`capture.rig` (the calibrated pair and its YAML), :mod:`capture.take` (the
 recording format and its ground truth), :mod:`capture.devices` (live cameras: threaded
 capture with arrival times), :mod:`capture.boards` and :mod:`capture.calibrate` (stereo
-calibration from chessboards), :mod:`capture.rigcheck` (a take's epipolar health check).
+calibration from chessboards), :mod:`capture.rigcheck` (a take's epipolar health check),
+:mod:`capture.markers` (marker recordings: Qualisys TSV, C3D, TRC, STB keypoints),
+:mod:`capture.calibfiles` (other systems' calibration files into the rig).
 """
 
 from capture.boards import (
@@ -18,9 +20,17 @@ from capture.boards import (
     iter_pairs,
     orient_like,
 )
+from capture.calibfiles import read_calibration, read_dat_calibration, read_stb_camera_params
 from capture.calibrate import Calibration, CalibrationOptions, calibrate_stereo, write_report
 from capture.devices import StereoCamera, StereoCapture, StereoFrame
 from capture.errors import CalibrationError, CameraError, CaptureError, RigError, TakeError
+from capture.markers import (
+    STB_KEYPOINTS,
+    MarkerFileError,
+    MarkerRecording,
+    read_markers,
+    write_markers,
+)
 from capture.rig import StereoRig, load_rig, save_rig
 from capture.rigcheck import (
     DelayEstimate,
@@ -44,6 +54,7 @@ from capture.take import (
 __all__ = [
     "LAYOUTS",
     "ROOT_COORDS",
+    "STB_KEYPOINTS",
     "BoardSpec",
     "Calibration",
     "CalibrationError",
@@ -51,6 +62,8 @@ __all__ = [
     "CameraError",
     "CaptureError",
     "DelayEstimate",
+    "MarkerFileError",
+    "MarkerRecording",
     "RigCheck",
     "RigError",
     "StereoCamera",
@@ -72,9 +85,14 @@ __all__ = [
     "load_rig",
     "load_truth",
     "orient_like",
+    "read_calibration",
+    "read_dat_calibration",
+    "read_markers",
+    "read_stb_camera_params",
     "read_take",
     "save_rig",
     "save_truth",
+    "write_markers",
     "write_report",
     "write_take",
 ]

@@ -447,7 +447,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--color-mode", choices=("hue", "correct", "outlier"), default="hue")
     p.add_argument("--stride", type=positive_int, default=1, help="keep every K-th frame")
 
-    from dotglove import batch, calibration, pattern, replay, study, subject, synthesis
+    from dotglove import batch, calibration, imports, pattern, replay, study, subject, synthesis
 
     synthesis.register(sub)
     calibration.register(sub)
@@ -456,6 +456,7 @@ def build_parser() -> argparse.ArgumentParser:
     replay.register(sub)
     subject.register(sub)
     batch.register(sub)
+    imports.register(sub)
 
     p = _add(sub, "eval", _cmd_eval, "score a result (poses.jsonl) against a take's truth")
     p.add_argument("result", help="poses.jsonl or the folder holding it")
