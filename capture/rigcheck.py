@@ -6,6 +6,19 @@ median error of several pixels, which breaks the stereo matching (its band is 1.
 The dots come from a function the caller gives (the application uses the paper's
 extraction), so this module knows cameras, not gloves.
 
+Chance matches: a scene without the glove (a real room, a printed fabric) also yields
+"dots", and among hundreds of them the nearest epipolar candidate of the same hue is
+often within a pixel by chance, so a small median alone proves nothing. Every frame is
+therefore matched again against decoys of the right image's dots: reflected through the
+image centre, and shifted by ±12 px across their epipolar lines (no true correspondence
+survives either, but the dots' density and hues do). A good or marginal median whose
+matches are neither clearly more numerous nor clearly more exact than the decoy with the
+most matches is reported ``inconclusive``; a bad median stays bad (chance does not
+hide a rig error: it only fakes a good one). Measured (2026-12-15): on the real STB scene
+152 matches at 0.39 px against 130 at 0.48 px by chance, on the real handpose3d room 304
+at 0.94 px against 318 at 0.84 px; on a rendered glove take 2603 at 0.07 px against 934
+at 1.89 px.
+
 ``rig check --delay`` also estimates how much later the right camera exposes than the
 left (:func:`estimate_right_delay`), from the images alone: a right dot seen ``d`` late
 sits ``d · g`` off its left partner's epipolar line, ``g`` its image speed across the
@@ -33,6 +46,12 @@ log = logging.getLogger(__name__)
 GOOD_MEDIAN_PX = 0.5
 MARGINAL_MEDIAN_PX = 1.0
 MIN_CHECK_MATCHES = 20
+#: Real matches are "no better than chance" when fewer than this many times the chance
+#: matches and with a median within this fraction of the chance median.
+CHANCE_COUNT_RATIO = 2.0
+CHANCE_MEDIAN_FRACTION = 0.5
+#: Shift of the decoy right dots across their epipolar lines [px] (half the band).
+CHANCE_SHIFT_PX = 12.0
 
 #: A dot detector for :func:`check_rig`: BGR image -> (uv_px (N, 2), hue_deg (N,)).
 DotDetector = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -55,7 +74,13 @@ class RigCheck:
         Median and 90th percentile of their distance from the epipolar line [px]
         (NaN without matches).
     verdict : str
-        ``"good"``, ``"marginal"``, ``"bad"`` or ``"inconclusive"`` (too few matches).
+        ``"good"``, ``"marginal"``, ``"bad"`` or ``"inconclusive"`` (too few matches, or
+        matches no better than chance).
+    chance_matches : int
+        Matches of the same frames against the decoy right dots with the most matches:
+        what chance alone gives (module docstring).
+    chance_median_px : float
+        Their median epipolar error [px] (NaN without any).
 
     Notes
     -----
@@ -73,6 +98,8 @@ class RigCheck:
     median_px: float
     p90_px: float
     verdict: str
+    chance_matches: int = 0
+    chance_median_px: float = math.nan
 
     @property
     def ok(self) -> bool:
@@ -86,14 +113,20 @@ class RigCheck:
             "marginal": "rig MARGINAL: matching works but a recalibration would help",
             "bad": "rig BAD: the dots miss their epipolar lines; recalibrate "
             "(dotglove calibrate) or check that this rig.yaml belongs to these cameras",
-            "inconclusive": f"rig check INCONCLUSIVE: fewer than {MIN_CHECK_MATCHES} dot "
-            "matches (is the glove in view of both cameras?)",
+            "inconclusive": (
+                f"rig check INCONCLUSIVE: fewer than {MIN_CHECK_MATCHES} dot matches (is "
+                "the glove in view of both cameras?)"
+                if self.n_matches < MIN_CHECK_MATCHES
+                else "rig check INCONCLUSIVE: the dot matches are no better than chance "
+                "(no glove in view? the scene's own spots say nothing about the rig)"
+            ),
         }[self.verdict]
         return (
             f"{head}\nepipolar error: median {self.median_px:.3f} px, 90th percentile "
             f"{self.p90_px:.3f} px over {self.n_matches} matched dots in {self.n_frames} "
             f"frames ({self.n_dots_left} left, {self.n_dots_right} right dots); good below "
-            f"{GOOD_MEDIAN_PX} px, bad above {MARGINAL_MEDIAN_PX} px"
+            f"{GOOD_MEDIAN_PX} px, bad above {MARGINAL_MEDIAN_PX} px\nby chance (decoy right "
+            f"dots): {self.chance_matches} matches, median {self.chance_median_px:.3f} px"
         )
 
 
@@ -185,12 +218,39 @@ def epipolar_matches(
     return il.astype(np.int64), ir.astype(np.int64), epi[il, ir]
 
 
-def _verdict(n: int, median_px: float) -> str:
+def _verdict(n: int, median_px: float, n_chance: int, chance_median_px: float) -> str:
     if n < MIN_CHECK_MATCHES:
         return "inconclusive"
-    if median_px <= GOOD_MEDIAN_PX:
-        return "good"
-    return "marginal" if median_px <= MARGINAL_MEDIAN_PX else "bad"
+    if median_px > MARGINAL_MEDIAN_PX:
+        return "bad"
+    like_chance = n < CHANCE_COUNT_RATIO * n_chance and (
+        abs(median_px - chance_median_px) < CHANCE_MEDIAN_FRACTION * chance_median_px
+    )
+    if like_chance:
+        return "inconclusive"
+    return "good" if median_px <= GOOD_MEDIAN_PX else "marginal"
+
+
+def decoy_dots(uv_right_px: np.ndarray, rig: StereoRig) -> list[np.ndarray]:
+    """Right-image dots moved so that no true correspondence survives (module docstring).
+
+    Returns the dots reflected through the image centre and shifted by
+    ±:data:`CHANCE_SHIFT_PX` across the epipolar line through each (lines meet at the
+    right epipole; distortion is ignored, which a decoy can afford).
+    """
+    uv = np.asarray(uv_right_px, np.float64).reshape(-1, 2)
+    corner = np.array([rig.image_size[0] - 1.0, rig.image_size[1] - 1.0])
+    t = rig.T
+    E = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]]) @ rig.R
+    F = np.linalg.inv(rig.K_right).T @ E @ np.linalg.inv(rig.K_left)
+    e = np.linalg.svd(F.T)[2][-1]  # the right epipole: Fᵀ e = 0
+    if abs(e[2]) > 1e-9 * np.linalg.norm(e):
+        along = uv - e[:2] / e[2]
+    else:  # parallel cameras: the epipole is at infinity, every line has its direction
+        along = np.tile(e[:2], (len(uv), 1))
+    along /= np.maximum(np.linalg.norm(along, axis=1, keepdims=True), 1e-12)
+    across = np.column_stack([-along[:, 1], along[:, 0]]) * CHANCE_SHIFT_PX
+    return [corner - uv, uv + across, uv - across]
 
 
 def check_rig(
@@ -219,17 +279,26 @@ def check_rig(
     n = take.n_frames
     frames = sorted(set(np.rint(np.linspace(0, n - 1, min(max_frames, n))).astype(int).tolist()))
     errors, n_left, n_right = [], 0, 0
+    chance: list[list[np.ndarray]] = [[], [], []]
     for i in frames:
         left_img, right_img = take.frame(i)
         (uvl, hl), (uvr, hr) = detect(left_img), detect(right_img)
         n_left, n_right = n_left + len(uvl), n_right + len(uvr)
         _, _, err = epipolar_matches(uvl, hl, uvr, hr, rig)
         errors.append(err)
+        for k, decoy in enumerate(decoy_dots(uvr, rig)):
+            chance[k].append(epipolar_matches(uvl, hl, decoy, hr, rig)[2])
         log.debug("frame %d: %d/%d dots, %d matches", i, len(uvl), len(uvr), len(err))
     err = np.concatenate(errors) if errors else np.zeros(0)
+    decoys = [np.concatenate(c) if c else np.zeros(0) for c in chance]
+    err_c = max(decoys, key=len)
     med = float(np.median(err)) if err.size else math.nan
     p90 = float(np.percentile(err, 90)) if err.size else math.nan
-    return RigCheck(len(frames), n_left, n_right, int(err.size), med, p90, _verdict(err.size, med))
+    med_c = float(np.median(err_c)) if err_c.size else math.nan
+    verdict = _verdict(err.size, med, err_c.size, med_c)
+    return RigCheck(
+        len(frames), n_left, n_right, int(err.size), med, p90, verdict, int(err_c.size), med_c
+    )
 
 
 @dataclass(frozen=True)
