@@ -47,6 +47,7 @@ from fitting.errors import FitError
 from fitting.initial import ransac_kabsch, robust_kabsch
 from fitting.kinematics import SymbolicKinematics, points_world
 from fitting.markers import MarkerSet
+from fitting.reach import consistent_core, reach_bounds
 from fitting.result import FitResult
 from handmodel import FINGERS, SKIN_LINKS, Glove, HandModel, HandModelError
 
@@ -289,6 +290,8 @@ class HandFitter:
         # frame, and every point on the relaxed and on the flat hand in the wrist frame.
         self._p_neutral = points_world(self.kin.poses(self.hand.neutral_q()), self._link, p)
         self._p_rest = points_world(self.kin.poses(self.hand.rest_q()), self._link, p)
+        # Pose-free reach of each point, for the test before a cold fit (fitting.reach).
+        self._reach, self._base = reach_bounds(self.hand, self._link, p)
 
     # ----------------------------------------------------------------------------- inputs
     def rows(self, model_ids: np.ndarray) -> np.ndarray:
@@ -421,6 +424,17 @@ class HandFitter:
         if q_init is not None or prior is not None:
             starts, anneal = [fallback], opt.anneal_start_warm_m
         else:
+            # Without a start, first ask whether min_dots of the labels could be inliers of
+            # any pose at all (fitting.reach); if not, the fit could only fail: skip it.
+            core = consistent_core(
+                xyz, self._reach[rows], self._base[rows], opt.min_dots - 1, 2 * opt.outlier_m
+            )
+            if core.sum() < opt.min_dots:
+                msg = (
+                    f"no {opt.min_dots} of the {len(ids)} labelled dots can lie on one hand "
+                    "(their distances exceed the hand's reach)"
+                )
+                return self._result(ids, xyz, rows, fallback, "failed", msg, t0=t0)
             starts, anneal = self._initial_candidates(rows, xyz), opt.anneal_start_m
         solutions = [self._solve(q0, link, P, xyz, prior, anneal) for q0 in starts]
         best = min(solutions, key=lambda sol: sol.cost)

@@ -1,0 +1,109 @@
+"""Can these labelled dots lie on one hand at all? A pose-free test before a cold fit.
+
+Any two points on the hand are at most as far apart as the path between them through the
+joint centres: from a dot to its link's joint, joint to joint down its digit to the digit's
+base (finger MCP, thumb CMC, both fixed in the palm), across the palm to the other digit's
+base and up to the other dot. Each leg is rigid, so for every configuration
+
+    |x_i − x_j| ≤ r_i + |b_i − b_j| + r_j,
+
+with ``r_i`` the path length from dot ``i`` to its digit's base ``b_i`` (0 and the dot
+itself for palm dots). Two observations within ``e`` of their model points then satisfy
+the same bound plus ``2 e``. The inliers of a fit (distance ≤ ``outlier_m``) are thus
+pairwise consistent, so a fit with ``min_dots`` inliers needs ``min_dots`` dots that are
+all consistent with each other — every such set lies in the ``(min_dots − 1)``-core of
+the consistency graph (the largest subgraph where each dot has that many consistent
+partners). When that core is smaller than ``min_dots`` no fit can reach the status "ok"
+(nor even "implausible"), and the solver need not run: on a real scene without the glove,
+where the from-scratch labels are scattered over the room, this saves the cold fit's
+several full solves (about 27 ms of CPU a frame on the STB scene, measured 2026-12-15).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from handmodel import DIGITS, SKIN_LINKS, HandModel
+from handmodel.hand import digit_links
+
+
+def reach_bounds(
+    hand: HandModel, link: np.ndarray, p_link_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each point's path length to its digit's base, and that base.
+
+    Parameters
+    ----------
+    hand : HandModel
+    link : (M,) int
+        Index into :data:`~handmodel.hand.SKIN_LINKS` of each point's link.
+    p_link_m : (M, 3) float
+        The points in their link frames [m].
+
+    Returns
+    -------
+    reach_m : (M,) float64
+        Path length from the point through its link's joint and the digit's joints to the
+        digit's base [m]; 0 for palm points.
+    base_m : (M, 3) float64
+        The digit's base (finger MCP, thumb CMC) in the wrist frame [m]; a palm point's
+        own position.
+    """
+    T = hand.placements(hand.rest_q(), SKIN_LINKS)
+    origin = {name: np.asarray(T[name].translation) for name in SKIN_LINKS}
+    to_base = np.zeros(len(SKIN_LINKS))  # link origin to its digit's base, along the digit
+    base_of = np.zeros((len(SKIN_LINKS), 3))
+    for digit in DIGITS:
+        chain = digit_links(digit)
+        base = origin[chain[0]]
+        length = 0.0
+        for k, name in enumerate(chain):
+            if k:
+                length += float(np.linalg.norm(origin[name] - origin[chain[k - 1]]))
+            i = SKIN_LINKS.index(name)
+            to_base[i], base_of[i] = length, base
+    link = np.asarray(link, dtype=np.int64)
+    p = np.asarray(p_link_m, dtype=np.float64).reshape(-1, 3)
+    palm = link == SKIN_LINKS.index("palm")
+    reach = np.where(palm, 0.0, np.linalg.norm(p, axis=1) + to_base[link])
+    base = np.where(palm[:, None], p, base_of[link])  # the palm's frame is the wrist frame
+    return reach, base
+
+
+def consistent_core(
+    xyz_m: np.ndarray, reach_m: np.ndarray, base_m: np.ndarray, k: int, tol_m: float
+) -> np.ndarray:
+    """The ``k``-core of the pairwise consistency graph of observed points (module doc).
+
+    Parameters
+    ----------
+    xyz_m : (N, 3) float
+        Observed positions [m].
+    reach_m, base_m : (N,), (N, 3) float
+        :func:`reach_bounds` of their labels.
+    k : int
+        Consistent partners each kept point needs.
+    tol_m : float
+        Allowance for the observations' distance from their model points, both added [m].
+
+    Returns
+    -------
+    (N,) bool
+        Points in the core (all False when it is empty).
+    """
+    y = np.asarray(xyz_m, dtype=np.float64).reshape(-1, 3)
+    if len(y) == 0:
+        return np.zeros(0, dtype=bool)
+    d = np.linalg.norm(y[:, None] - y[None], axis=2)
+    bound = (
+        reach_m[:, None] + reach_m[None] + np.linalg.norm(base_m[:, None] - base_m[None], axis=2)
+    )
+    ok = d <= bound + tol_m
+    np.fill_diagonal(ok, False)
+    alive = np.ones(len(y), dtype=bool)
+    while True:
+        degree = ok[:, alive].sum(axis=1)
+        drop = alive & (degree < k)
+        if not drop.any():
+            return alive
+        alive &= ~drop
