@@ -19,6 +19,8 @@ def _render_options(args: argparse.Namespace) -> Any:
     kw: dict[str, Any] = {"seed": args.seed}
     if args.background:
         kw["background"] = args.background
+    if args.background_take:
+        kw["background"], kw["background_take"] = "real", str(args.background_take)
     if args.noise is not None:
         kw["noise_sigma_dn"] = args.noise
     camera = _camera_model(args)
@@ -87,6 +89,11 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     if frames is None:
         frames = round(CALIBRATION_SECONDS * args.fps) if args.motion == "calibration" else 60
     hand, glove, meta = _synth_hand(args)
+    rig = None
+    if args.background_take:
+        from capture import read_take
+
+        rig = read_take(args.background_take).rig  # the glove seen by those cameras
     path = record_to(
         args.out,
         args.motion,
@@ -96,6 +103,7 @@ def _cmd_synth(args: argparse.Namespace) -> int:
         options=_render_options(args),
         hand=hand,
         glove=glove,
+        rig=rig,
         layout=args.layout,
         progress=not args.quiet,
         right_delay_s=args.right_delay_ms * 1e-3,
@@ -122,6 +130,12 @@ def register(sub: Any) -> None:
     p.add_argument("--fps", type=positive_float, default=30.0)
     p.add_argument("--layout", choices=("png", "video", "sbs"), default="png")
     p.add_argument("--background", choices=("black", "grey", "clutter"), default=None)
+    p.add_argument(
+        "--background-take",
+        default=None,
+        metavar="TAKE",
+        help="composite a real take's frames behind the glove, rendered through its rig",
+    )
     p.add_argument("--noise", type=nonneg_float, default=None, help="sensor noise std [DN]")
     p.add_argument(
         "--camera",

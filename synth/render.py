@@ -33,7 +33,9 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
+from capture.errors import CaptureError
 from capture.rig import StereoRig
+from capture.take import read_take
 from handmodel import Glove, HandModel, HandSurface
 from synth.camera import CameraModel
 from synth.errors import RenderError
@@ -41,7 +43,7 @@ from synth.skin import _check_sizes, blend, skin_transforms
 
 log = logging.getLogger(__name__)
 
-_BACKGROUNDS = ("black", "grey", "clutter")
+_BACKGROUNDS = ("black", "grey", "clutter", "real")
 _NEAR_M, _FAR_M = 0.02, 5.0
 _GRID_CELL_M = 0.0015
 _SLOTS = 4  # dots a grid cell can list
@@ -64,11 +66,17 @@ class RenderOptions:
 
     Attributes
     ----------
-    background : {"black", "grey", "clutter"}
+    background : {"black", "grey", "clutter", "real"}
         ``"black"``: the paper's black cloth (a dark, slightly noisy level);
         ``"grey"``: a uniform mid grey; ``"clutter"``: a seeded random scene of coloured
         shapes 1.5 m away (seen with the matching disparity in both cameras), which puts
-        saturated, dot-like colours outside the glove.
+        saturated, dot-like colours outside the glove; ``"real"``: the frames of a real
+        recording (``background_take``) behind the glove, frame ``i`` of the render over
+        frame ``i mod N`` of the recording — the false dots a real room produces (render
+        through that recording's rig, so that its scene keeps its own stereo geometry).
+    background_take : str or None
+        With ``background="real"``: the take folder (``capture.read_take``) whose frames
+        are the background; its image size must be the rig's.
     hue_jitter_deg : float
         Hue variation within and between dots [deg, on the paper's 0..360 scale, where
         dot hues are 30 apart]. Each dot gets a fixed offset in ±jitter/2 and a smooth
@@ -119,6 +127,7 @@ class RenderOptions:
     """
 
     background: str = "black"
+    background_take: str | None = None
     hue_jitter_deg: float = 10.0
     dot_saturation: float = 0.8
     dot_value: float = 0.85
@@ -143,6 +152,12 @@ class RenderOptions:
         if self.background not in _BACKGROUNDS:
             raise RenderError(
                 f"background must be one of {', '.join(_BACKGROUNDS)}, got {self.background!r}"
+            )
+        if (self.background == "real") != (self.background_take is not None):
+            raise RenderError(
+                'background="real" and background_take go together (the take of real frames '
+                f"to show behind the glove); got {self.background!r} and "
+                f"{self.background_take!r}"
             )
         ranges = {
             "hue_jitter_deg": (0.0, 15.0),
@@ -428,6 +443,7 @@ class Renderer:
         rng = np.random.default_rng(opt.seed)
         self._dot_hue = glove.hue_deg + rng.uniform(-0.5, 0.5, len(glove)) * opt.hue_jitter_deg
         self._backgrounds = _backgrounds(rig, opt, rng)
+        self._real = _RealBackground(opt.background_take, rig) if opt.background_take else None
         self._noise_bank = _noise_bank(rig, rng) if opt.noise_sigma_dn or opt.shot_noise else None
         cam_model = opt.camera
         self._streams = (
@@ -593,7 +609,7 @@ class Renderer:
             if len(transforms) > 1:
                 acc = np.clip(acc / len(transforms), 0, 255).astype(np.uint8)
             visible = self._visible(cam, xyz_cam, nrm_cam, z_buf)
-            image = self._finish(cam, acc, z_buf, rng)
+            image = self._finish(cam, acc, z_buf, rng, frame_index)
             if self._streams is not None:
                 image = self._streams[name].process(image, frame_index)
             id_out = None
@@ -679,7 +695,12 @@ class Renderer:
         return vis
 
     def _finish(
-        self, cam: _Camera, bgr: np.ndarray, depth: np.ndarray, rng: np.random.Generator
+        self,
+        cam: _Camera,
+        bgr: np.ndarray,
+        depth: np.ndarray,
+        rng: np.random.Generator,
+        frame_index: int = 0,
     ) -> np.ndarray:
         """Background, distortion, defocus and sensor noise: the camera's BGR uint8 image."""
         opt = self.options
@@ -688,7 +709,11 @@ class Renderer:
             bgr = cv2.remap(bgr, *cam.maps, cv2.INTER_LINEAR)
             empty = cv2.remap(empty, *cam.maps, cv2.INTER_NEAREST, borderValue=1)
         # Coverage is binary (no multisampling): where nothing was drawn, the background.
-        cv2.copyTo(self._backgrounds[cam.name], empty, bgr)
+        if self._real is not None:
+            background = self._real.frame(frame_index, cam.name)
+        else:
+            background = self._backgrounds[cam.name]
+        cv2.copyTo(background, empty, bgr)
         if opt.defocus_sigma_px > 0:
             bgr = cv2.GaussianBlur(bgr, (0, 0), opt.defocus_sigma_px)
         if self._noise_bank is not None:
@@ -727,10 +752,34 @@ def _dot_grid(p_rest_m: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.nda
     return ids.reshape(shape[2], shape[1], shape[0], _SLOTS), lo
 
 
+class _RealBackground:
+    """Frames of a real take behind the glove (``background="real"``), read lazily."""
+
+    def __init__(self, path: str, rig: StereoRig) -> None:
+        try:
+            self.take = read_take(path)
+        except CaptureError as exc:
+            raise RenderError(f"background take: {exc}") from exc
+        if self.take.rig.image_size != rig.image_size:
+            raise RenderError(
+                f"background take {path!r} has {self.take.rig.image_size} px frames, the rig "
+                f"renders {rig.image_size}"
+            )
+        self._cached: tuple[int, tuple[np.ndarray, np.ndarray]] | None = None
+
+    def frame(self, frame_index: int, camera: str) -> np.ndarray:
+        i = frame_index % self.take.n_frames
+        if self._cached is None or self._cached[0] != i:
+            self._cached = (i, self.take.frame(i))
+        return self._cached[1][0 if camera == "left" else 1]
+
+
 def _backgrounds(
     rig: StereoRig, opt: RenderOptions, rng: np.random.Generator
 ) -> dict[str, np.ndarray]:
     w, h = rig.image_size
+    if opt.background == "real":
+        return {}
     if opt.background == "black":
         # Black cloth is not zero: a dark, slightly uneven level.
         level = 6.0 + 3.0 * cv2.GaussianBlur(rng.random((h, w)).astype(np.float32), (0, 0), 20)
