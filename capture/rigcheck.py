@@ -131,12 +131,28 @@ class RigCheck:
 
 
 def _triangulate(xl: np.ndarray, xr: np.ndarray, R: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """Linear triangulation (OpenCV) of normalised points, (N, 3) in the left frame [m]."""
+    """Linear (DLT) triangulation of normalised points, (N, 3) in the left frame [m].
+
+    The same system ``cv2.triangulatePoints`` solves, as one batched SVD: on a real
+    scene's thousands of spots the candidate pairs reach ~10⁵, where OpenCV's per-point
+    loop took 12 s a frame (STB's fabric, measured 2026-12-15) and this takes a fraction
+    of a second.
+    """
     P1 = np.hstack([np.eye(3), np.zeros((3, 1))])
     P2 = np.hstack([R, T.reshape(3, 1)])
-    X = cv2.triangulatePoints(P1, P2, xl.T.astype(np.float64), xr.T.astype(np.float64))
+    xl, xr = np.asarray(xl, np.float64), np.asarray(xr, np.float64)
+    A = np.stack(
+        [
+            xl[:, :1] * P1[2] - P1[0],
+            xl[:, 1:2] * P1[2] - P1[1],
+            xr[:, :1] * P2[2] - P2[0],
+            xr[:, 1:2] * P2[2] - P2[1],
+        ],
+        axis=1,
+    )  # (N, 4, 4)
+    X = np.linalg.svd(A)[2][:, -1]  # the right singular vector of the smallest value
     with np.errstate(divide="ignore", invalid="ignore"):
-        return (X[:3] / X[3]).T
+        return X[:, :3] / X[:, 3:]
 
 
 def epipolar_matches(
