@@ -13,10 +13,11 @@ the same bound plus ``2 e``. The inliers of a fit (distance ≤ ``outlier_m``) a
 pairwise consistent, so a fit with ``min_dots`` inliers needs ``min_dots`` dots that are
 all consistent with each other — every such set lies in the ``(min_dots − 1)``-core of
 the consistency graph (the largest subgraph where each dot has that many consistent
-partners). When that core is smaller than ``min_dots`` no fit can reach the status "ok"
-(nor even "implausible"), and the solver need not run: on a real scene without the glove,
-where the from-scratch labels are scattered over the room, this saves the cold fit's
-several full solves (about 27 ms of CPU a frame on the STB scene, measured 2026-12-15).
+partners). "ok" also needs at most ``max_outlier_share`` of the labels to be outliers, so
+at least that share of consistent labels. When the core is smaller, no fit can reach the
+status "ok" and the solver need not run: on a real scene without the glove, where the
+from-scratch labels are scattered over the room (122 of them a frame on the STB fabric),
+this saves the cold fit's several full solves (30–100 ms a frame, measured 2026-12-15).
 """
 
 from __future__ import annotations

@@ -424,22 +424,47 @@ class HandFitter:
         if q_init is not None or prior is not None:
             starts, anneal = [fallback], opt.anneal_start_warm_m
         else:
-            # Without a start, first ask whether min_dots of the labels could be inliers of
-            # any pose at all (fitting.reach); if not, the fit could only fail: skip it.
-            core = consistent_core(
-                xyz, self._reach[rows], self._base[rows], opt.min_dots - 1, 2 * opt.outlier_m
-            )
-            if core.sum() < opt.min_dots:
-                msg = (
-                    f"no {opt.min_dots} of the {len(ids)} labelled dots can lie on one hand "
-                    "(their distances exceed the hand's reach)"
-                )
-                return self._result(ids, xyz, rows, fallback, "failed", msg, t0=t0)
+            # Without a start, first ask whether enough of the labels could be inliers of
+            # any pose at all (fitting.reach): "ok" needs min_dots inliers and at most
+            # max_outlier_share outliers. If not, the fit could only fail: skip it.
+            gate = self._reach_gate(xyz, rows)
+            if gate is not None:
+                return self._result(ids, xyz, rows, fallback, *gate, t0=t0)
             starts, anneal = self._initial_candidates(rows, xyz), opt.anneal_start_m
         solutions = [self._solve(q0, link, P, xyz, prior, anneal) for q0 in starts]
         best = min(solutions, key=lambda sol: sol.cost)
         status, msg = self._judge(best, len(ids))
         return self._result(ids, xyz, rows, best.q, status, msg, sol=best, t0=t0)
+
+    def _reach_gate(self, xyz: np.ndarray, rows: np.ndarray) -> tuple[str, str] | None:
+        """``(status, message)`` when no pose can make the fit "ok", else None.
+
+        An "ok" fit has at least ``need`` inliers (``min_dots``, and no more than
+        ``max_outlier_share`` outliers), pairwise consistent with the hand's reach, so they
+        lie in the ``need − 1``-core of the consistency graph (:mod:`fitting.reach`).
+        Without ``min_dots`` consistent labels the fit would be "failed", with them but not
+        a large enough share at best "implausible".
+        """
+        opt = self.options
+        n = len(rows)
+        need = max(opt.min_dots, math.ceil((1.0 - opt.max_outlier_share) * n - 1e-9))
+        tol = 2 * opt.outlier_m
+        reach, base = self._reach[rows], self._base[rows]
+        if consistent_core(xyz, reach, base, need - 1, tol).sum() >= need:
+            return None
+        if need > opt.min_dots and (
+            consistent_core(xyz, reach, base, opt.min_dots - 1, tol).sum() >= opt.min_dots
+        ):
+            return (
+                "implausible",
+                f"fewer than {need} of the {n} labelled dots can lie on one hand together "
+                "(their distances exceed the hand's reach): most labels would be outliers",
+            )
+        return (
+            "failed",
+            f"no {opt.min_dots} of the {n} labelled dots can lie on one hand "
+            "(their distances exceed the hand's reach)",
+        )
 
     def _judge(self, sol: _Solution, n: int) -> tuple[str, str]:
         opt = self.options

@@ -70,3 +70,17 @@ def test_cold_fit_of_scattered_labels_fails_without_solving(hand, glove, fitter)
     # with a start, the fit runs as before (the test applies to cold fits only)
     q0 = hand.configuration(p_world_wrist_m=[0.0, 0.0, 1.5])
     assert fitter.fit(ids, room, q_init=q0).iterations > 0
+
+
+def test_a_minority_of_consistent_labels_is_implausible_without_solving(hand, glove, fitter):
+    rng = np.random.default_rng(6)
+    q = hand.configuration(p_world_wrist_m=[0.0, 0.0, 0.5])
+    xyz = points_world(fitter.kin.poses(q), glove.link, glove.p_link_m)
+    idx = rng.choice(len(glove), 40, replace=False)
+    good = xyz[idx[:10]]  # 10 right labels, 30 scattered over the room
+    room = rng.uniform([-1.0, -0.6, 0.8], [1.0, 0.6, 3.0], size=(30, 3))
+    res = fitter.fit(glove.ids[idx], np.vstack([good, room]))
+    assert res.status == "implausible" and "outliers" in res.message and res.iterations == 0
+    # the same 10 with only 5 scattered: a majority, so the solver runs (and fits them)
+    res = fitter.fit(glove.ids[idx[:15]], np.vstack([good, room[:5]]))
+    assert res.iterations > 0 and res.ok
