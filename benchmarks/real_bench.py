@@ -55,7 +55,7 @@ import itertools
 from benchmarks.pipeline_bench import Tally, _pr, run
 from benchmarks.seeds import TEST_SEEDS
 from capture import MarkerRecording, check_rig, read_markers, read_take
-from dotglove.cli import _dots_of_image
+from dotglove.calibration import _dots_of_image
 from dotglove.imports import import_take
 from dotglove.markerfit import (
     MarkerFit,

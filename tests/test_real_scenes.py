@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from capture import StereoRig, check_rig, read_take, write_take
-from dotglove.cli import _dots_of_image
+from dotglove.calibration import _dots_of_image
 from dotglove.imports import import_take
 from dotglove.pipeline import Pipeline
 from synth import RenderError, RenderOptions, record
