@@ -22,6 +22,8 @@ this saves the cold fit's several full solves (30–100 ms a frame, measured 202
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from handmodel import DIGITS, SKIN_LINKS, HandModel
@@ -108,3 +110,52 @@ def consistent_core(
         if not drop.any():
             return alive
         alive &= ~drop
+
+
+def reach_gate(
+    xyz_m: np.ndarray,
+    reach_m: np.ndarray,
+    base_m: np.ndarray,
+    min_dots: int,
+    max_outlier_share: float,
+    tol_m: float,
+) -> tuple[str, str] | None:
+    """``(status, message)`` when no pose can make a fit of these labels "ok", else None.
+
+    An "ok" fit has at least ``need`` inliers (``min_dots``, and no more than
+    ``max_outlier_share`` outliers), pairwise consistent with the hand's reach, so they lie
+    in the ``need − 1``-core of the consistency graph (module docstring). Without
+    ``min_dots`` consistent labels the fit would be "failed", with them but not a large
+    enough share at best "implausible".
+
+    Parameters
+    ----------
+    xyz_m, reach_m, base_m, tol_m
+        As for :func:`consistent_core` (``tol_m``: twice the fitter's outlier distance).
+    min_dots : int
+        Inliers an "ok" fit needs.
+    max_outlier_share : float
+        Largest share of outliers an "ok" fit may have.
+
+    Returns
+    -------
+    (str, str) or None
+        ``("failed" | "implausible", message)``, or None when the solver should run.
+    """
+    n = len(reach_m)
+    need = max(min_dots, math.ceil((1.0 - max_outlier_share) * n - 1e-9))
+    if consistent_core(xyz_m, reach_m, base_m, need - 1, tol_m).sum() >= need:
+        return None
+    if need > min_dots and (
+        consistent_core(xyz_m, reach_m, base_m, min_dots - 1, tol_m).sum() >= min_dots
+    ):
+        return (
+            "implausible",
+            f"fewer than {need} of the {n} labelled dots can lie on one hand together "
+            "(their distances exceed the hand's reach): most labels would be outliers",
+        )
+    return (
+        "failed",
+        f"no {min_dots} of the {n} labelled dots can lie on one hand "
+        "(their distances exceed the hand's reach)",
+    )

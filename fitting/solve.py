@@ -47,7 +47,7 @@ from fitting.errors import FitError
 from fitting.initial import ransac_kabsch, robust_kabsch
 from fitting.kinematics import SymbolicKinematics, points_world
 from fitting.markers import MarkerSet
-from fitting.reach import consistent_core, reach_bounds
+from fitting.reach import reach_bounds, reach_gate
 from fitting.result import FitResult
 from handmodel import FINGERS, SKIN_LINKS, Glove, HandModel, HandModelError
 
@@ -427,7 +427,14 @@ class HandFitter:
             # Without a start, first ask whether enough of the labels could be inliers of
             # any pose at all (fitting.reach): "ok" needs min_dots inliers and at most
             # max_outlier_share outliers. If not, the fit could only fail: skip it.
-            gate = self._reach_gate(xyz, rows)
+            gate = reach_gate(
+                xyz,
+                self._reach[rows],
+                self._base[rows],
+                opt.min_dots,
+                opt.max_outlier_share,
+                2 * opt.outlier_m,
+            )
             if gate is not None:
                 return self._result(ids, xyz, rows, fallback, *gate, t0=t0)
             starts, anneal = self._initial_candidates(rows, xyz), opt.anneal_start_m
@@ -435,36 +442,6 @@ class HandFitter:
         best = min(solutions, key=lambda sol: sol.cost)
         status, msg = self._judge(best, len(ids))
         return self._result(ids, xyz, rows, best.q, status, msg, sol=best, t0=t0)
-
-    def _reach_gate(self, xyz: np.ndarray, rows: np.ndarray) -> tuple[str, str] | None:
-        """``(status, message)`` when no pose can make the fit "ok", else None.
-
-        An "ok" fit has at least ``need`` inliers (``min_dots``, and no more than
-        ``max_outlier_share`` outliers), pairwise consistent with the hand's reach, so they
-        lie in the ``need − 1``-core of the consistency graph (:mod:`fitting.reach`).
-        Without ``min_dots`` consistent labels the fit would be "failed", with them but not
-        a large enough share at best "implausible".
-        """
-        opt = self.options
-        n = len(rows)
-        need = max(opt.min_dots, math.ceil((1.0 - opt.max_outlier_share) * n - 1e-9))
-        tol = 2 * opt.outlier_m
-        reach, base = self._reach[rows], self._base[rows]
-        if consistent_core(xyz, reach, base, need - 1, tol).sum() >= need:
-            return None
-        if need > opt.min_dots and (
-            consistent_core(xyz, reach, base, opt.min_dots - 1, tol).sum() >= opt.min_dots
-        ):
-            return (
-                "implausible",
-                f"fewer than {need} of the {n} labelled dots can lie on one hand together "
-                "(their distances exceed the hand's reach): most labels would be outliers",
-            )
-        return (
-            "failed",
-            f"no {opt.min_dots} of the {n} labelled dots can lie on one hand "
-            "(their distances exceed the hand's reach)",
-        )
 
     def _judge(self, sol: _Solution, n: int) -> tuple[str, str]:
         opt = self.options
