@@ -464,3 +464,36 @@ def test_identical_left_and_right_images_do_not_crash(rendered):
     dots = found.dots
     labels = found.labels
     assert np.all(np.isfinite(dots.xyz_cam_m)) and len(labels) == len(dots)
+
+
+def _brute_candidates(lines, xr, hue_l, hue_r, f_right, band_px, gate_deg):
+    """Every (l, r) pair tested, in index order: what stereo_candidates must return."""
+    e = np.abs(lines[:, :1] * xr[:, 0] + lines[:, 1:2] * xr[:, 1] + lines[:, 2:3])
+    d = np.abs(hue_l[:, None] - hue_r[None]) % 360.0
+    d = np.minimum(d, 360.0 - d)
+    il, ir = np.nonzero((e <= band_px / f_right) & (d <= gate_deg))
+    return il, ir, e[il, ir] * f_right, d[il, ir]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_stereo_candidates_window_is_all_pairs(seed):
+    """The bisection window finds exactly the pairs of testing every right dot: rectified
+    (horizontal), tilted and steep lines, many and few dots, duplicates, no dots."""
+    from identify._kernels import stereo_candidates
+
+    rng = np.random.default_rng(seed)
+    nl, nr = (2000, 1800) if seed % 2 else (int(rng.integers(0, 8)), int(rng.integers(0, 8)))
+    xr = rng.uniform(-0.5, 0.5, (nr, 2))
+    if nr > 3:
+        xr[1] = xr[0]  # equal coordinates: ties in the sort
+    angle = {0: 0.0, 1: 0.0, 2: 0.4, 3: 1.2, 4: math.pi / 2, 5: rng.uniform(0, math.pi)}[seed]
+    theta = angle + rng.normal(0.0, 0.01, nl) * (seed not in (0, 1))
+    lines = np.column_stack([-np.sin(theta), np.cos(theta), rng.uniform(-0.5, 0.5, nl)])
+    hue_l, hue_r = rng.uniform(0, 360, nl), rng.uniform(0, 360, nr)
+    args = (lines, xr, hue_l, hue_r, 800.0, 1.5, 30.0)
+    got, want = stereo_candidates(*args), _brute_candidates(*args)
+    assert len(got[0]) == len(want[0])
+    if seed % 2:
+        assert len(got[0]) > 100
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
