@@ -10,9 +10,11 @@ the same process and interleaved with rendered glove frames (``synth``, the defa
 and black background, the ``TEST_SEEDS``), so that both see the same machine. Counted:
 frames reporting a hand (status ``ok`` or ``predicted``: must be none), the dot candidates
 each scene yields (2D per image, triangulated, labelled), ``rig check``'s verdicts, and
-wall and CPU time per frame. Then the same glove motion is rendered through the STB rig
-twice — on black and with the real STB frames behind it (``synth`` ``background="real"``)
-— and both are tracked and scored: what a real background's false dots do.
+wall and CPU time per frame, each scene against the glove frames interleaved with its own
+(``*_ratio_to_glove``). Then the same glove motion is rendered through the STB rig twice —
+on black and with the real STB frames behind it (``synth`` ``background="real"``) — and
+tracked and scored (the real one also without the two-gloves check): what a real
+background's false dots do.
 
 **Hand model**. STB's 21 keypoints (a left hand: fitted mirrored) and the 13 glove markers
 of the Qualisys recording are fitted with the project's tracker after the baseline
@@ -64,7 +66,7 @@ from dotglove.markerfit import (
     glove_marker_set,
     stb_marker_set,
 )
-from dotglove.pipeline import Pipeline
+from dotglove.pipeline import Pipeline, PipelineOptions
 from handmodel import DIGITS, load_glove, load_hand
 from handmodel.hand import digit_links
 from synth import RenderOptions, record
@@ -133,12 +135,13 @@ def run_scenes(takes: dict, glove_takes: list, stb_repeats: int) -> dict:
     ref = Pipeline(glove_takes[0].rig, hand=hand, glove=glove, fps=glove_takes[0].fps)
     glove_frames = [(t, i) for t in glove_takes for i in range(t.n_frames)]
     out: dict[str, dict] = {}
-    ref_wall: list[float] = []
-    ref_cpu: list[float] = []
+    ref_wall: dict[str, list[float]] = {}
+    ref_cpu: dict[str, list[float]] = {}
     g = 0
     for name, take in takes.items():
         n = stb_repeats if take.n_frames == 1 else take.n_frames
         stats = {"status": {}, "wall": [], "cpu": [], "d2": [], "d3": [], "lab": []}
+        ref_wall[name], ref_cpu[name] = [], []
         pipe = pipes[name]
         for i in range(n):
             left, right = take.frame(i % take.n_frames)
@@ -157,8 +160,8 @@ def run_scenes(takes: dict, glove_takes: list, stb_repeats: int) -> dict:
             gl, gr = gt.frame(gi)
             t0, c0 = time.perf_counter(), time.process_time()
             ref.process(gl, gr, frame=gi, time_s=gi / gt.fps)
-            ref_wall.append((time.perf_counter() - t0) * 1e3)
-            ref_cpu.append((time.process_time() - c0) * 1e3)
+            ref_wall[name].append((time.perf_counter() - t0) * 1e3)
+            ref_cpu[name].append((time.process_time() - c0) * 1e3)
             g += 1
         check = check_rig(take, _dots_of_image, max_frames=10)
         out[name] = {
@@ -178,34 +181,42 @@ def run_scenes(takes: dict, glove_takes: list, stb_repeats: int) -> dict:
                 "chance_median_px": _r(check.chance_median_px),
             },
         }
-    ref_stats = {
-        "ms_wall_median": _r(np.median(ref_wall), 2),
-        "ms_cpu_median": _r(np.median(ref_cpu), 2),
-    }
+    # Each scene against the glove frames interleaved with its own frames: the machine is
+    # shared, and a burst of load during the 30 STB frames must not count against them.
     for name in takes:
-        out[name]["wall_ratio_to_glove"] = _r(
-            out[name]["ms_wall_median"] / ref_stats["ms_wall_median"], 2
-        )
-        out[name]["cpu_ratio_to_glove"] = _r(
-            out[name]["ms_cpu_median"] / ref_stats["ms_cpu_median"], 2
-        )
+        ref_w, ref_c = np.median(ref_wall[name]), np.median(ref_cpu[name])
+        out[name]["glove_ms_wall_median"] = _r(ref_w, 2)
+        out[name]["glove_ms_cpu_median"] = _r(ref_c, 2)
+        out[name]["wall_ratio_to_glove"] = _r(out[name]["ms_wall_median"] / ref_w, 2)
+        out[name]["cpu_ratio_to_glove"] = _r(out[name]["ms_cpu_median"] / ref_c, 2)
+    ref_stats = {
+        "ms_wall_median": _r(np.median(np.concatenate(list(ref_wall.values()))), 2),
+        "ms_cpu_median": _r(np.median(np.concatenate(list(ref_cpu.values()))), 2),
+    }
     return {"scenes": out, "rendered_glove": ref_stats}
 
 
 def run_composite(stb_take_path: Path, rig, frames: int, seed: int) -> dict:
-    """One glove motion through the STB rig, on black and over the real STB frames."""
+    """One glove motion through the STB rig, on black and over the real STB frames.
+
+    Over the real frames also without the pipeline's two-gloves check
+    (``max_unexplained_share`` = 1): the fabric's chance dots lie off the fitted hand
+    (about 1 600 of an image's 2 100), so with the check every frame is lost.
+    """
     hand, glove = load_hand(), load_glove()
     out = {}
-    for name, opt in (
-        ("black", RenderOptions(seed=seed)),
-        (
-            "real_stb",
-            RenderOptions(seed=seed, background="real", background_take=str(stb_take_path)),
-        ),
+    real = RenderOptions(seed=seed, background="real", background_take=str(stb_take_path))
+    takes = {}
+    for name, opt, pipe in (
+        ("black", RenderOptions(seed=seed), None),
+        ("real_stb", real, None),
+        ("real_stb_no_two_glove_check", real, PipelineOptions(max_unexplained_share=1.0)),
     ):
-        take = record("grasp_sequence", frames, seed=seed, options=opt, rig=rig)
+        if opt not in takes:
+            takes[opt] = record("grasp_sequence", frames, seed=seed, options=opt, rig=rig)
+        take = takes[opt]
         tally = Tally()
-        run(take, hand, glove, None, tally)
+        run(take, hand, glove, pipe, tally)
         labels = _pr(tally.labels["merged"])
         tips = np.concatenate(tally.tip_err) if tally.tip_err else np.zeros(0)
         out[name] = {
