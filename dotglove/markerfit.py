@@ -5,8 +5,10 @@ where on it (``p_link_m``, the offset in the link frame); :meth:`MarkerSet.as_gl
 it into the point set :class:`fitting.HandFitter` fits, so the project's own fitter and
 Kalman tracker (:class:`fitting.HandTracker`) run unchanged on mocap markers.
 
-Calibration here is a **baseline** until the subject calibration of issue 15 (segment
-lengths, offsets and joint ranges by multi-frame bundle adjustment) lands in ``fitting``:
+Calibration here is a **baseline**, not the subject calibration of issue 15 (segment
+lengths, offsets and joint ranges by multi-frame bundle adjustment,
+:func:`fitting.subject.calibrate_subject`, which reached main after this was measured and
+is not used here yet; it wants 20 labelled markers a frame, the Qualisys glove has 13):
 
 * one global hand size (:class:`handmodel.HandDimensions` length, breadth in proportion),
   chosen on a grid by the calibration frames' residual, and
