@@ -47,6 +47,7 @@ from fitting.errors import FitError
 from fitting.initial import ransac_kabsch, robust_kabsch
 from fitting.kinematics import SymbolicKinematics, points_world
 from fitting.markers import MarkerSet
+from fitting.reach import reach_bounds, reach_gate
 from fitting.result import FitResult
 from handmodel import FINGERS, SKIN_LINKS, Glove, HandModel, HandModelError
 
@@ -289,6 +290,8 @@ class HandFitter:
         # frame, and every point on the relaxed and on the flat hand in the wrist frame.
         self._p_neutral = points_world(self.kin.poses(self.hand.neutral_q()), self._link, p)
         self._p_rest = points_world(self.kin.poses(self.hand.rest_q()), self._link, p)
+        # Pose-free reach of each point, for the test before a cold fit (fitting.reach).
+        self._reach, self._base = reach_bounds(self.hand, self._link, p)
 
     # ----------------------------------------------------------------------------- inputs
     def rows(self, model_ids: np.ndarray) -> np.ndarray:
@@ -421,6 +424,19 @@ class HandFitter:
         if q_init is not None or prior is not None:
             starts, anneal = [fallback], opt.anneal_start_warm_m
         else:
+            # Without a start, first ask whether enough of the labels could be inliers of
+            # any pose at all (fitting.reach): "ok" needs min_dots inliers and at most
+            # max_outlier_share outliers. If not, the fit could only fail: skip it.
+            gate = reach_gate(
+                xyz,
+                self._reach[rows],
+                self._base[rows],
+                opt.min_dots,
+                opt.max_outlier_share,
+                2 * opt.outlier_m,
+            )
+            if gate is not None:
+                return self._result(ids, xyz, rows, fallback, *gate, t0=t0)
             starts, anneal = self._initial_candidates(rows, xyz), opt.anneal_start_m
         solutions = [self._solve(q0, link, P, xyz, prior, anneal) for q0 in starts]
         best = min(solutions, key=lambda sol: sol.cost)
