@@ -54,7 +54,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import itertools
 
-from benchmarks.pipeline_bench import Tally, _pr, run
+from benchmarks.pipeline_bench import Tally, _pr, score, track
 from benchmarks.seeds import TEST_SEEDS
 from capture import MarkerRecording, check_rig, read_markers, read_take
 from dotglove.calibration import _dots_of_image
@@ -216,7 +216,8 @@ def run_composite(stb_take_path: Path, rig, frames: int, seed: int) -> dict:
             takes[opt] = record("grasp_sequence", frames, seed=seed, options=opt, rig=rig)
         take = takes[opt]
         tally = Tally()
-        run(take, hand, glove, pipe, tally)
+        results, _, _ = track(take, hand, glove, pipe)
+        score(take, hand, glove, results, tally, {"merged": "model_id"})
         labels = _pr(tally.labels["merged"])
         tips = np.concatenate(tally.tip_err) if tally.tip_err else np.zeros(0)
         out[name] = {
