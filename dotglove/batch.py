@@ -542,7 +542,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
 def register(sub: Any) -> None:
     """The ``batch`` subcommand."""
-    from dotglove.cli import nonneg_float, positive_float, positive_int
+    from dotglove.cli import add_tracking_flags, nonneg_float, positive_float, positive_int
 
     text = (
         "track many takes, each in its own process (all cores, or a Dask cluster); one "
@@ -571,25 +571,7 @@ def register(sub: Any) -> None:
         "--overlap-s", type=nonneg_float, default=2.0, metavar="S", help="chunk overlap [s]"
     )
     # The tracking flags of ``dotglove track``, passed to every take's child.
-    p.add_argument("--glove", default=None, help="glove file (default: models/glove.json)")
-    p.add_argument("--subject", default=None, help="subject file: the wearer's hand and glove")
-    p.add_argument("--no-kalman", action="store_true", help="fit every frame on its own")
-    p.add_argument("--no-tracking", action="store_true", help="identify every frame from scratch")
-    p.add_argument("--dip-pip-prior", type=positive_float, default=None, metavar="DEG")
-    p.add_argument(
-        "--right-delay-ms",
-        type=float,
-        default=None,
-        metavar="MS",
-        help="unsynchronised cameras: compensate a right camera MS later than the left",
-    )
-    p.add_argument(
-        "--estimate-delay", action="store_true", help="estimate the right camera's delay"
-    )
-    p.add_argument(
-        "--up", choices=("camera", "y"), default="camera", help="world frame of the exports"
-    )
-    p.add_argument("--keypoints21", action="store_true", help="also the 21 hand keypoints")
+    add_tracking_flags(p)
     p.add_argument(
         "--smooth",
         action=argparse.BooleanOptionalAction,

@@ -342,6 +342,58 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_tracking_flags(p: argparse.ArgumentParser) -> None:
+    """The flags that shape how a take is tracked, shared by ``track`` and ``batch``."""
+    p.add_argument(
+        "--up",
+        choices=("camera", "y"),
+        default="camera",
+        help="world frame of the C3D and BVH exports: the left camera's (y down, default) "
+        "or y up (x right, z toward the viewer)",
+    )
+    p.add_argument(
+        "--glove",
+        default=None,
+        help="glove file (default: models/glove.json; models/glove_left.json for a left hand)",
+    )
+    p.add_argument(
+        "--subject",
+        default=None,
+        help="subject file (dotglove subject): the wearer's calibrated hand and glove",
+    )
+    p.add_argument("--no-kalman", action="store_true", help="fit every frame on its own")
+    p.add_argument(
+        "--dip-pip-prior",
+        type=positive_float,
+        default=None,
+        metavar="DEG",
+        help="soft DIP = 2/3 PIP coupling with this spread [deg] (off by default)",
+    )
+    p.add_argument(
+        "--no-tracking",
+        action="store_true",
+        help="identify every frame from scratch (no tracking-by-fitting)",
+    )
+    p.add_argument(
+        "--keypoints21",
+        action="store_true",
+        help="also write each pose as MediaPipe/OpenPose's 21 hand keypoints (keypoints21_m)",
+    )
+    p.add_argument(
+        "--right-delay-ms",
+        type=float,
+        default=None,
+        metavar="MS",
+        help="unsynchronised cameras: compensate a right camera MS later than the left",
+    )
+    p.add_argument(
+        "--estimate-delay",
+        action="store_true",
+        help="estimate the right camera's delay from the dots and compensate it "
+        "(starting from --right-delay-ms)",
+    )
+
+
 def _add(sub: Any, name: str, func: Command, help_text: str) -> argparse.ArgumentParser:
     p = sub.add_parser(name, help=help_text, description=help_text)
     p.set_defaults(func=func)
@@ -376,66 +428,19 @@ def build_parser() -> argparse.ArgumentParser:
         "--resume", action="store_true", help="continue an interrupted run of the same take"
     )
     p.add_argument("--overwrite", action="store_true", help="replace an earlier result in --out")
-    p.add_argument(
-        "--up",
-        choices=("camera", "y"),
-        default="camera",
-        help="world frame of the C3D and BVH exports: the left camera's (y down, default) "
-        "or y up (x right, z toward the viewer)",
-    )
-    p.add_argument(
-        "--glove",
-        default=None,
-        help="glove file (default: models/glove.json, with --hands left models/glove_left.json)",
-    )
+    add_tracking_flags(p)
     add_hands_argument(p, "the take shows")
-    p.add_argument(
-        "--subject",
-        default=None,
-        help="subject file (dotglove subject): the wearer's calibrated hand and glove",
-    )
     p.add_argument(
         "--overlay",
         choices=("video", "png"),
         default=None,
         help="also write the left images with dots, labels and skeleton",
     )
-    p.add_argument("--no-kalman", action="store_true", help="fit every frame on its own")
     p.add_argument(
         "--smooth",
         action=argparse.BooleanOptionalAction,
         default=None,
         help="smooth the finished track and fill short gaps (offline default; not with --live)",
-    )
-    p.add_argument(
-        "--dip-pip-prior",
-        type=positive_float,
-        default=None,
-        metavar="DEG",
-        help="soft DIP = 2/3 PIP coupling with this spread [deg] (off by default)",
-    )
-    p.add_argument(
-        "--no-tracking",
-        action="store_true",
-        help="identify every frame from scratch (no tracking-by-fitting)",
-    )
-    p.add_argument(
-        "--keypoints21",
-        action="store_true",
-        help="also write each pose as MediaPipe/OpenPose's 21 hand keypoints (keypoints21_m)",
-    )
-    p.add_argument(
-        "--right-delay-ms",
-        type=float,
-        default=None,
-        metavar="MS",
-        help="unsynchronised cameras: compensate a right camera MS later than the left",
-    )
-    p.add_argument(
-        "--estimate-delay",
-        action="store_true",
-        help="estimate the right camera's delay from the dots and compensate it "
-        "(starting from --right-delay-ms)",
     )
     p.add_argument("--live", action="store_true", help="track a live stereo camera")
     p.add_argument(
