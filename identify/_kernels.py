@@ -219,6 +219,15 @@ def group_top_two(pj: np.ndarray, s: np.ndarray, n_data: int) -> tuple[np.ndarra
 # --------------------------------------------------------------------------- extraction
 
 
+@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def neighbour_label(dot: np.ndarray, q: int, pw: int) -> int:
+    """The largest label among the 8 neighbours of flat index ``q`` in a label image
+    of row length ``pw`` padded by one pixel (a region-growing round's adoption)."""
+    a = max(dot[q - pw - 1], dot[q - pw], dot[q - pw + 1], dot[q - 1])
+    b = max(dot[q + 1], dot[q + pw - 1], dot[q + pw], dot[q + pw + 1])
+    return max(a, b)
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def dot_regions(
     labels: np.ndarray,
@@ -340,10 +349,7 @@ def dot_regions(
         if pending == 0:
             break
         for t in range(pending):
-            q = edge[t]
-            a = max(dot[q - pw - 1], dot[q - pw], dot[q - pw + 1], dot[q - 1])
-            b = max(dot[q + 1], dot[q + pw - 1], dot[q + pw], dot[q + pw + 1])
-            best[t] = max(a, b)
+            best[t] = neighbour_label(dot, edge[t], pw)
         left = 0
         for t in range(pending):
             if best[t] > 0:

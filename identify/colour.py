@@ -39,6 +39,7 @@ import numpy as np
 
 from ._errors import IdentifyError
 from ._hue import PAPER_HUES_DEG
+from ._kernels import neighbour_label
 
 __all__ = ["HueClasses", "luma_dot_regions", "ringed_by_white", "white_balance_gains"]
 
@@ -201,10 +202,7 @@ def luma_dot_regions(
         if pending == 0:
             break
         for t in range(pending):
-            q = rim[t]
-            a = max(dot[q - pw - 1], dot[q - pw], dot[q - pw + 1], dot[q - 1])
-            b = max(dot[q + 1], dot[q + pw - 1], dot[q + pw], dot[q + pw + 1])
-            best[t] = max(a, b)
+            best[t] = neighbour_label(dot, rim[t], pw)
         left = 0
         for t in range(pending):
             q = rim[t]
