@@ -14,8 +14,10 @@ Many takes (two cores: this part unpins itself). Eight rendered takes on disk
 (``--batch-frames`` each) are tracked one at a time (``dotglove.batch.run_job``: a child
 process per take, as the batch runs it) for the sum of single-take wall times, then all
 eight by ``run_batch`` with two jobs, then through a Dask ``LocalCluster`` of two
-single-threaded workers (its start-up not timed). ``speedup`` = sum of single-take times /
-wall time. Timings on a shared machine are contended: read them as provisional.
+single-threaded workers (its start-up not timed), the two alternating ``--batch-repeats``
+times. ``speedup`` = sum of single-take times / median wall time. The children run one
+thread each in a batch (``Job.two_stage``), two when alone, as ``dotglove track`` does.
+Timings on a shared machine are contended: read them as provisional.
 
 Last line: one JSON object with ``causal``, ``smooth`` (``tip_mm_median``, ``tip_mm_p95``,
 ``joint_deg_median``, ``joint_deg_p95``), ``reduction`` (1 − smooth / causal of the p95s),
@@ -160,20 +162,27 @@ def batch(args: argparse.Namespace, scratch: Path) -> dict:
             raise SystemExit(f"single-take run failed: {row.message}")
         single.append(row.wall_s)
         single_cpu.append(row.cpu_s)
-    t0 = time.perf_counter()
-    rows = run_batch(paths, scratch / "local", jobs=2)
-    wall = time.perf_counter() - t0
     from distributed import LocalCluster
 
-    t0 = time.perf_counter()
-    with LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-    ) as cluster:
-        start_s = time.perf_counter() - t0
+    walls, dask_walls, starts = [], [], []
+    rows: list = []
+    dask_rows: list = []
+    # Local and Dask batches alternate, ``--batch-repeats`` times each, so that a change in
+    # the machine's load touches both alike; the medians are reported.
+    for r in range(args.batch_repeats):
         t0 = time.perf_counter()
-        dask_rows = run_batch(paths, scratch / "dask", scheduler=cluster.scheduler_address)
-        dask_wall = time.perf_counter() - t0
+        rows = run_batch(paths, scratch / f"local_{r}", jobs=2)
+        walls.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        with LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster:
+            starts.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            dask_rows = run_batch(paths, scratch / f"dask_{r}", scheduler=cluster.scheduler_address)
+            dask_walls.append(time.perf_counter() - t0)
     total = sum(single)
+    wall, dask_wall, start_s = (float(np.median(v)) for v in (walls, dask_walls, starts))
     # What two idle cores would give: the children's CPU times put on two lanes in the
     # order the batch submits them (each to the first free lane).
     lanes = [0.0, 0.0]
@@ -186,11 +195,14 @@ def batch(args: argparse.Namespace, scratch: Path) -> dict:
         "jobs": 2,
         "single_take_s": [round(s, 2) for s in single],
         "sum_single_s": round(total, 2),
+        "repeats": args.batch_repeats,
         "wall_s": round(wall, 2),
+        "wall_s_runs": [round(w, 2) for w in walls],
         "speedup": round(total / wall, 3),
         "dask_workers": 2,
         "dask_cluster_start_s": round(start_s, 2),
         "dask_wall_s": round(dask_wall, 2),
+        "dask_wall_s_runs": [round(w, 2) for w in dask_walls],
         "dask_speedup": round(total / dask_wall, 3),
         "all_ok": all(r.result == "ok" for r in rows + dask_rows),
         "single_take_cpu_s": [round(c, 2) for c in single_cpu],
@@ -225,6 +237,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--frames", type=int, default=90)
     ap.add_argument("--batch-frames", type=int, default=90)
+    ap.add_argument("--batch-repeats", type=int, default=3, help="local and Dask batches each")
     ap.add_argument("--motions", default=",".join(TEST_MOTIONS))
     ap.add_argument("--seeds", default=",".join(str(s) for s in TEST_SEEDS))
     ap.add_argument("--skip-batch", action="store_true")

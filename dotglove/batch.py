@@ -70,6 +70,10 @@ class Job:
         The tracking flags of ``dotglove track`` (``glove``, ``subject``, ``no_kalman``,
         ``no_tracking``, ``dip_pip_prior``, ``right_delay_ms``, ``estimate_delay``, ``up``,
         ``keypoints21``, ``smooth``).
+    two_stage : bool
+        Extract frame n+1 in a second thread while frame n is fitted (as ``dotglove
+        track`` does). The batch turns it off when it runs children side by side, whose
+        own threads already keep the cores busy.
     """
 
     take: str
@@ -77,6 +81,7 @@ class Job:
     start: int = 0
     stop: int = -1
     options: dict[str, Any] = field(default_factory=dict)
+    two_stage: bool = True
 
 
 @dataclass
@@ -109,14 +114,15 @@ class Row:
         }
 
 
-def run_job(job: Job) -> Row:
-    """Run one job in a child process and read its result (never raises: a failure is the
-    row's ``result`` and ``message``). Picklable, so Dask workers run it too."""
+def run_job(job: Job, env: dict[str, str] | None = None) -> Row:
+    """Run one job in a child process (with ``env``, default this process's environment)
+    and read its result (never raises: a failure is the row's ``result`` and
+    ``message``)."""
     t0 = time.perf_counter()
     row = Row(take=job.take, out=job.out)
     cmd = [sys.executable, "-m", "dotglove.batch", json.dumps(asdict(job))]
     try:
-        done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        done = subprocess.run(cmd, capture_output=True, text=True, check=False, env=env)
     except OSError as exc:
         row.result, row.message = "failed", f"cannot start a child process: {exc}"
         return row
@@ -155,6 +161,7 @@ def _job_main(doc: str) -> int:
         up=job.options.get("up") or "camera",
         keypoints21=bool(job.options.get("keypoints21")),
         smooth=job.options.get("smooth", True) is not False,
+        two_stage=job.two_stage,
     )
     doc_out = summary.to_json()
     use = resource.getrusage(resource.RUSAGE_SELF)
@@ -328,6 +335,16 @@ def _names(takes: Sequence[str]) -> list[str]:
     return out
 
 
+def _run_job_on_worker(job: Job) -> Row:
+    """:func:`run_job` as a Dask task: the child without the ``MALLOC_TRIM_THRESHOLD_`` a
+    nanny sets for its worker (distributed's ``pre-spawn-environ``, 64 kB): with it glibc
+    hands the frame-sized buffers back to the OS and faults them in again every frame,
+    which cost a tracking child ~20 % more CPU (measured on a 90-frame take: 6.1–6.4 s
+    against 5.1–5.4 s)."""
+    env = {k: v for k, v in os.environ.items() if k != "MALLOC_TRIM_THRESHOLD_"}
+    return run_job(job, env)
+
+
 def _dask_map(address: str, jobs: list[Job]) -> Iterator[tuple[int, Row]]:
     try:
         from distributed import Client
@@ -341,7 +358,7 @@ def _dask_map(address: str, jobs: list[Job]) -> Iterator[tuple[int, Row]]:
     except (OSError, TimeoutError) as exc:
         raise BatchError(f"cannot reach the Dask scheduler at {address!r}: {exc}") from exc
     with client:
-        futures = client.map(run_job, jobs, pure=False)
+        futures = client.map(_run_job_on_worker, jobs, pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         for fut in dask_completed(futures):
             i = index[fut.key]
@@ -412,6 +429,8 @@ def run_batch(
     except OSError as exc:
         raise BatchError(f"cannot create output folder {str(out)!r}: {exc.strerror}") from exc
     opts = dict(options or {})
+    # Children side by side fill the cores; a second thread each would only share them.
+    alone = scheduler is None and n_jobs == 1
     work: list[Job] = []
     owner: list[int] = []  # take index of each job
     split: dict[int, list[tuple[int, int]]] = {}
@@ -428,7 +447,7 @@ def run_batch(
                     split[i] = ranges
         for k, (a, b) in enumerate(ranges):
             folder = out / name if len(ranges) == 1 else out / name / "chunks" / f"{k:03d}"
-            work.append(Job(str(take), str(folder), a, b, opts))
+            work.append(Job(str(take), str(folder), a, b, opts, two_stage=alone))
             owner.append(i)
     rows: list[Row | None] = [None] * len(takes)
     parts: dict[int, list[Row]] = {i: [] for i in split}

@@ -5,10 +5,13 @@ from __future__ import annotations
 
 import csv
 import itertools
+import json
+import subprocess
 
 import pytest
 
-from dotglove.batch import BatchError, _owner, chunks, run_batch
+from dotglove import batch
+from dotglove.batch import BatchError, Job, _owner, _run_job_on_worker, chunks, run_batch
 from dotglove.cli import main
 from dotglove.formats import read_poses
 
@@ -92,6 +95,28 @@ def test_the_same_batch_runs_on_a_dask_cluster(takes, tmp_path):
     assert len(records) == 5
     with pytest.raises(BatchError, match="cannot reach"):
         run_batch([str(takes / "pinch")], tmp_path / "x", scheduler="tcp://127.0.0.1:9")
+
+
+def test_children_side_by_side_run_one_thread_and_dask_children_keep_glibc_defaults(
+    takes, tmp_path, monkeypatch
+):
+    calls = []
+
+    def fake_run(cmd, **kwargs):
+        calls.append((json.loads(cmd[-1]), kwargs.get("env")))
+        return subprocess.CompletedProcess(cmd, 1, "", "stopped by the test")
+
+    monkeypatch.setattr(batch.subprocess, "run", fake_run)
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")  # what a Dask nanny sets
+    for jobs, two_stage in ((2, False), (1, True)):
+        calls.clear()
+        rows = run_batch([str(takes / "pinch")], tmp_path / str(jobs), jobs=jobs)
+        assert rows[0].result == "failed" and rows[0].message == "stopped by the test"
+        assert calls[0][0]["two_stage"] is two_stage and calls[0][1] is None
+    calls.clear()
+    _run_job_on_worker(Job(str(takes / "pinch"), str(tmp_path / "dask")))
+    env = calls[0][1]
+    assert "MALLOC_TRIM_THRESHOLD_" not in env and env["PATH"] == batch.os.environ["PATH"]
 
 
 def test_batch_refuses_a_subject_with_a_glove(takes, tmp_path, capsys):
