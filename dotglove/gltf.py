@@ -93,10 +93,10 @@ def joint_motion(hand: HandModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
     Returns
     -------
-    rotations : (F, J, 4) float
+    rotations : (F, J, 4) float32
         Unit quaternions (x, y, z, w) of each joint node relative to its parent, J = 21 in
         the model's joint order, signs continuous over frames.
-    wrist_m : (F, 3) float
+    wrist_m : (F, 3) float32
         The wrist node's translation (the wrist in the left-camera frame) [m].
     """
     model = hand.model
@@ -104,8 +104,9 @@ def joint_motion(hand: HandModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray
     if Q.ndim != 2 or Q.shape[1] != hand.nq:
         raise ResultFileError(f"q must have shape (F, {hand.nq}), got {Q.shape}")
     data = model.createData()
-    rot = np.empty((len(Q), model.njoints - 1, 4))
-    wrist = np.empty((len(Q), 3))
+    # float32, as the file stores them: a 30 000-frame take's rotations are 10 MB.
+    rot = np.empty((len(Q), model.njoints - 1, 4), dtype=np.float32)
+    wrist = np.empty((len(Q), 3), dtype=np.float32)
     last = hand.rest_q()
     for f, row in enumerate(Q):
         if np.all(np.isfinite(row)):
@@ -114,12 +115,11 @@ def joint_motion(hand: HandModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray
         for j in range(1, model.njoints):
             rot[f, j - 1] = _quat_xyzw(data.liMi[j].rotation)
         wrist[f] = data.liMi[1].translation
-    # q and -q are one rotation: keep neighbours on the same side, so interpolation
-    # between frames takes the short way.
-    flip = np.sum(rot[1:] * rot[:-1], axis=2) < 0
-    sign = np.ones(rot.shape[:2])
-    sign[1:] = np.where(np.cumsum(flip, axis=0) % 2 == 1, -1.0, 1.0)
-    return rot * sign[..., None], wrist
+        # q and -q are one rotation: keep neighbours on the same side, so interpolation
+        # between frames takes the short way.
+        if f:
+            rot[f, np.sum(rot[f] * rot[f - 1], axis=1) < 0] *= -1.0
+    return rot, wrist
 
 
 def export_glb(
@@ -250,13 +250,13 @@ def export_glb(
     times = (np.arange(len(Q)) / float(fps)).astype(np.float32)
     t_in = blob.add(times, gl.SCALAR, gl.FLOAT, with_bounds=True)
     anim = gl.Animation(name="take")
-    out = blob.add(wrist.astype(np.float32), gl.VEC3, gl.FLOAT)
+    out = blob.add(wrist, gl.VEC3, gl.FLOAT)
     anim.samplers.append(gl.AnimationSampler(input=t_in, output=out, interpolation=gl.ANIM_LINEAR))
     anim.channels.append(
         gl.AnimationChannel(sampler=0, target=gl.AnimationChannelTarget(node=0, path="translation"))
     )
     for j in range(n_joints):
-        out = blob.add(rot[:, j].astype(np.float32), gl.VEC4, gl.FLOAT)
+        out = blob.add(rot[:, j], gl.VEC4, gl.FLOAT)
         anim.samplers.append(
             gl.AnimationSampler(input=t_in, output=out, interpolation=gl.ANIM_LINEAR)
         )
@@ -277,7 +277,10 @@ def export_glb(
     doc.scenes.append(gl.Scene(name="take", nodes=[camera, skinned]))
     doc.scene = 0
     doc.buffers.append(gl.Buffer(byteLength=len(blob.data)))
-    doc.set_binary_blob(bytes(blob.data))
+    del rot, wrist
+    # A view, not a copy: pygltflib copies the views into its GLB chunk once more as it
+    # saves, so the file's binary part is held twice at the peak, never more.
+    doc.set_binary_blob(memoryview(blob.data))
 
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
