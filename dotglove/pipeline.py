@@ -477,9 +477,7 @@ class Pipeline:
             ts = time.perf_counter()
             dots_pred = prediction[2]
             seen = facing_cameras(dots_pred, self._camera_centres)
-            index, _ = label_by_prediction(
-                dots.xyz_cam_m, dots.hue_deg, dots_pred, self.glove.hue_deg, seen, params
-            )
+            index = self._track_index(dots, dots_pred, seen)
             track["index"] = index
             track["ms"] = (time.perf_counter() - ts) * 1e3
             return self.focus.nodes(index >= 0)
@@ -488,18 +486,7 @@ class Pipeline:
         if self.desync is not None and self.options.use_kalman:
             shift = self.desync.right_shift(self.tracker, dt)
         try:
-            found = identify_stereo_pair(
-                None,
-                None,
-                self.rig,
-                self.model,
-                self.options.identify,
-                stereo_params=self._stereo,
-                hue_classes=self.hues if self.options.learn_hues else None,
-                right_shift=shift,
-                extracted=extracted,
-                select=select,
-            )
+            found = self._identify_pair(extracted, select, shift)
         except IdentifyError as exc:
             return self.skip(frame=frame, time_s=time_s, status="error", message=str(exc))
         dots, labels, ms = found.dots, found.labels, dict(found.ms)
@@ -510,7 +497,7 @@ class Pipeline:
         merged = self._merge(dots, labels, prediction, track.get("index"))
         if merged.lost and not identified.all():
             # the track looks wrong: a restart needs every dot's from-scratch label
-            labels = identify(found.graph, self.model, self.options.identify)
+            labels = self._identify_all(found)
             identified = np.ones(len(dots), dtype=bool)
             merged = self._merge(dots, labels, prediction, track.get("index"))
         model_id = merged.model_id
@@ -602,6 +589,32 @@ class Pipeline:
             identified=identified,
             filter=self.tracker.pop_step(),
         )
+
+    # The three steps a two-hand pipeline (dotglove.twohands) does once for both hands.
+    def _track_index(self, dots: Dots3D, dots_pred: PredictedDots, seen: np.ndarray) -> np.ndarray:
+        """(N,) glove index of each dot by the prediction (tracking-by-fitting), -1 none."""
+        return label_by_prediction(
+            dots.xyz_cam_m, dots.hue_deg, dots_pred, self.glove.hue_deg, seen, self.options.tracking
+        )[0]
+
+    def _identify_pair(self, extracted: ExtractedPair, select, shift):
+        """§3-§5 of a frame (:func:`identify.identify_stereo_pair`)."""
+        return identify_stereo_pair(
+            None,
+            None,
+            self.rig,
+            self.model,
+            self.options.identify,
+            stereo_params=self._stereo,
+            hue_classes=self.hues if self.options.learn_hues else None,
+            right_shift=shift,
+            extracted=extracted,
+            select=select,
+        )
+
+    def _identify_all(self, found) -> Labels:
+        """eq. (2) on every dot of ``found`` (a restart)."""
+        return identify(found.graph, self.model, self.options.identify)
 
     def _compensate(
         self, dots: Dots3D, model_id: np.ndarray, labelled: np.ndarray, time_s: float

@@ -13,7 +13,13 @@ from ._errors import IdentifyError
 from ._hue import PAPER_HUES_DEG, hue_distance_deg
 from .colour import HueClasses, white_balance_gains
 from .extract import Dots2D, ExtractParams, extract_dots
-from .graph import DataGraph, ModelGraph, build_data_graph, enroll_model_graph
+from .graph import (
+    DataGraph,
+    ModelGraph,
+    build_data_graph,
+    combine_model_graphs,
+    enroll_model_graph,
+)
 from .identification import IdentifyParams, Labels, identify
 from .pipeline import (
     STAGES,
@@ -42,6 +48,7 @@ __all__ = [
     "StereoIdentification",
     "StereoParams",
     "build_data_graph",
+    "combine_model_graphs",
     "enroll_model_graph",
     "extract_dots",
     "extract_pair",

@@ -20,6 +20,7 @@ __all__ = [
     "DataGraph",
     "ModelGraph",
     "build_data_graph",
+    "combine_model_graphs",
     "edges_to_csr",
     "enroll_model_graph",
     "neighbour_edges",
@@ -119,6 +120,32 @@ class DataGraph:
     def degree(self) -> np.ndarray:
         """(N,) number of neighbours of each node."""
         return np.diff(self.indptr)
+
+    def with_edges(self, keep: np.ndarray) -> DataGraph:
+        """The same nodes with only the edges where ``keep`` (E,) bool is True (e.g. the
+        edges between two gloves' dots cut, as the glove mask cuts those between fingers)."""
+        keep = np.asarray(keep, dtype=bool).reshape(-1)
+        if keep.shape != (len(self.edges),):
+            raise IdentifyError(
+                f"with_edges needs one bool per edge ({len(self.edges)}); received {keep.shape}"
+            )
+        edges, d = self.edges[keep], self.d_m[keep]
+        indptr, indices, nbr_d = edges_to_csr(edges, d, len(self))
+        return DataGraph(self.dots, edges, d, indptr, indices, nbr_d, self.d_th_m)
+
+    def subgraph(self, index: np.ndarray) -> DataGraph:
+        """The graph of the nodes at ``index`` ((K,) int, increasing): node ``index[k]``
+        becomes node k, with the edges between two of them."""
+        index = np.asarray(index, dtype=np.int64).reshape(-1)
+        if index.size and (np.any(np.diff(index) <= 0) or index[0] < 0 or index[-1] >= len(self)):
+            raise IdentifyError(f"subgraph needs increasing node indices in [0, {len(self)})")
+        new = np.full(len(self), -1, dtype=np.int64)
+        new[index] = np.arange(index.size)
+        e = new[self.edges] if len(self.edges) else np.zeros((0, 2), dtype=np.int64)
+        keep = (e >= 0).all(axis=1)
+        edges, d = e[keep], self.d_m[keep]
+        indptr, indices, nbr_d = edges_to_csr(edges, d, index.size)
+        return DataGraph(self.dots.take(index), edges, d, indptr, indices, nbr_d, self.d_th_m)
 
 
 def build_data_graph(
@@ -383,6 +410,36 @@ class ModelGraph:
             np.ascontiguousarray(table[:, :, _MAIN_SLOTS:]),
             np.maximum(cnt - _MAIN_SLOTS, 0).astype(np.int64),
         )
+
+
+def combine_model_graphs(graphs: Sequence[ModelGraph]) -> ModelGraph:
+    """One model graph of several (several gloves in view), side by side (§4).
+
+    Each graph keeps its nodes, edges and components; there is no edge between two of
+    them (as between the paper's palm and back graphs), so eq. (1)/(2) scores a data
+    node against every graph's dots at once and each label's id says which graph it
+    came from. The graphs' ids must be disjoint and their ``d_th_m`` equal.
+    """
+    graphs = list(graphs)
+    if not graphs:
+        raise IdentifyError("combine_model_graphs needs at least one model graph")
+    ids = np.concatenate([g.ids for g in graphs])
+    if np.unique(ids).size != ids.size:
+        raise IdentifyError("combine_model_graphs: the graphs share dot ids; ids must differ")
+    d_th = {g.d_th_m for g in graphs}
+    if len(d_th) != 1:
+        raise IdentifyError(f"combine_model_graphs: the graphs' d_th_m differ: {sorted(d_th)}")
+    node0 = np.cumsum([0] + [len(g) for g in graphs])
+    comp0 = np.cumsum([0] + [int(g.component.max()) + 1 if len(g) else 0 for g in graphs])
+    return ModelGraph._from_edges(
+        ids,
+        np.concatenate([g.xyz_m for g in graphs]).reshape(-1, 3),
+        np.concatenate([g.hue_deg for g in graphs]),
+        np.concatenate([g.component + c for g, c in zip(graphs, comp0, strict=False)]),
+        np.concatenate([g.edges + n for g, n in zip(graphs, node0, strict=False)]).reshape(-1, 2),
+        np.concatenate([g.d_m for g in graphs]),
+        d_th.pop(),
+    )
 
 
 def enroll_model_graph(

@@ -106,6 +106,18 @@ class Dots3D:
     def __len__(self) -> int:
         return len(self.hue_deg)
 
+    def take(self, index: np.ndarray) -> Dots3D:
+        """The dots at ``index`` ((K,) int, in that order)."""
+        i = np.asarray(index, dtype=np.int64).reshape(-1)
+        return Dots3D(
+            self.xyz_cam_m[i],
+            self.hue_deg[i],
+            self.uv_left_px[i],
+            self.uv_right_px[i],
+            self.index_left[i],
+            self.index_right[i],
+        )
+
     @staticmethod
     def empty() -> Dots3D:
         """Dots3D with zero dots and correctly shaped arrays."""

@@ -1,0 +1,405 @@
+"""Two hands in one view: the per-image work once, then each hand tracked and fitted.
+
+Not in the paper (one glove, one hand). A :class:`TwoHandPipeline` owns one
+:class:`dotglove.pipeline.Pipeline` per hand (its own tracker, fitter, focus schedule)
+and does once per stereo pair what both would otherwise do twice:
+
+1. **Extraction** in the union of both hands' predicted boxes (the whole images unless
+   both hands are tracked: a hand nobody tracks has to be found), stereo matching,
+   triangulation and the data graph (§2-§3), on one set of learned hue classes.
+2. **Which hand a dot is.** Each hand's prediction labels the dots it explains
+   (tracking-by-fitting, :func:`fitting.tracking.label_by_prediction`); a dot both
+   predictions explain goes to the one whose predicted dot is nearer. Data-graph edges
+   between dots of two different hands are cut, as the glove mask cuts the edges
+   between two fingers (§3), so one glove's dots are never the other's neighbours.
+3. **Identification against both gloves' model graphs at once**
+   (:func:`identify.combine_model_graphs`, eq. (2)): every dot the predictions leave
+   unexplained (and the focus schedule's sample) is scored against both gloves' dots,
+   and the id range of its label says the hand (the left glove's ids are 1000–1999). A
+   dot a prediction explained keeps that hand; a from-scratch label of the other glove
+   on it is dropped.
+4. Each hand's pipeline then merges, tracks and fits its own dots exactly as one hand
+   does (:meth:`Pipeline.process_extracted`), given the shared steps above.
+
+The one-glove check that the fitted hand explains the images' dots
+(``PipelineOptions.max_unexplained_share``) is off inside: two gloves' worth of dots is
+what a two-hand view is.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from dotglove.focus import Box, Focus
+from dotglove.pipeline import FrameResult, Pipeline, PipelineOptions
+from fitting.tracking import facing_cameras, label_by_prediction
+from handmodel import DotGloveError, Glove, HandModel, load_glove, load_hand
+from identify import (
+    Dots3D,
+    ExtractedPair,
+    IdentifyError,
+    Labels,
+    StereoCameras,
+    StereoIdentification,
+    combine_model_graphs,
+    identify,
+    locate_pair,
+)
+
+#: The hands of a two-hand pipeline, in the order of every per-hand mapping.
+SIDES: tuple[str, str] = ("right", "left")
+
+
+class _HandOfTwo(Pipeline):
+    """One hand's pipeline inside a :class:`TwoHandPipeline`: the steps both hands share
+    come from the composer (``shared``, set before each frame) instead of being redone."""
+
+    shared: dict | None = None
+
+    def _track_index(self, dots, dots_pred, seen) -> np.ndarray:
+        return self.shared["index"]
+
+    def _identify_pair(self, extracted, select, shift) -> StereoIdentification:
+        found = self.shared["found"]
+        select(found.dots)  # this hand's tracking labels (shared["index"]) and its timing
+        return found
+
+    def _identify_all(self, found) -> Labels:
+        return self.shared["all"]()
+
+
+@dataclass(frozen=True)
+class TwoHandResult:
+    """What the two-hand pipeline made of one stereo pair.
+
+    Attributes
+    ----------
+    frame : int
+    time_s : float
+        [s]
+    hands : dict
+        ``{"right": FrameResult, "left": FrameResult}``: each hand as a one-hand result,
+        over all the frame's triangulated dots (left-camera frame, [m]), labelled only
+        with that hand's glove ids.
+    owner : (N,) int8
+        Per triangulated dot the hand it went to: 0 right, 1 left, -1 neither.
+    contested : (N,) bool
+        Dots both hands' predictions explained (each went to the nearer prediction).
+    ms : dict
+        Time per stage [ms]: ``extract``, ``stereo``, ``graph``, ``identify`` (shared),
+        ``hands`` (both hands' tracking and fits) and ``total``.
+    rois : (box or None, box or None)
+        The region ``(x0, y0, x1, y1)`` [px] each image was searched in (None: whole).
+    """
+
+    frame: int
+    time_s: float
+    hands: dict[str, FrameResult]
+    owner: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int8))
+    contested: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    ms: dict[str, float] = field(default_factory=dict)
+    rois: tuple[Box | None, Box | None] = (None, None)
+
+
+def _union(boxes: list[tuple[Box | None, Box | None]]) -> tuple[Box | None, Box | None]:
+    """Per image the box around every hand's box; (None, None) if any hand has none."""
+    if any(b[0] is None or b[1] is None for b in boxes):
+        return (None, None)
+    out = []
+    for k in range(2):
+        bs = np.array([b[k] for b in boxes])
+        out.append(
+            (int(bs[:, 0].min()), int(bs[:, 1].min()), int(bs[:, 2].max()), int(bs[:, 3].max()))
+        )
+    return (out[0], out[1])
+
+
+def resolve_contested(
+    index: dict[str, np.ndarray], dist_m: dict[str, np.ndarray]
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Each dot to at most one hand's prediction: where two predictions label the same
+    dot, the nearer predicted dot keeps it (ties: the first hand).
+
+    Parameters
+    ----------
+    index : {side: (N,) int64}
+        Glove index per dot by each hand's prediction, -1 none.
+    dist_m : {side: (N,) float}
+        Distance to that predicted dot [m] (inf where none).
+
+    Returns
+    -------
+    index : {side: (N,) int64}
+        The same with the losing claims set to -1.
+    contested : (N,) bool
+        The dots more than one prediction labelled.
+    """
+    sides = list(index)
+    claims = np.array([index[s] >= 0 for s in sides]).reshape(len(sides), -1)
+    contested = claims.sum(axis=0) > 1
+    if not contested.any():
+        return dict(index), contested
+    d = np.array([np.where(index[s] >= 0, dist_m[s], np.inf) for s in sides])
+    winner = np.argmin(d, axis=0)
+    out = {}
+    for k, s in enumerate(sides):
+        out[s] = np.where(contested & (winner != k), -1, index[s])
+    return out, contested
+
+
+class TwoHandPipeline:
+    """Stereo pair in, both hands' poses out (the right and the left glove).
+
+    Parameters
+    ----------
+    rig : StereoCameras
+    hands : {"right": (HandModel, Glove), "left": (HandModel, Glove)}, optional
+        Default: the committed hands and gloves. The gloves' ids must be disjoint.
+    options : PipelineOptions, optional
+        Both hands' settings (``desync`` is not supported with two hands).
+    fps : float
+        Nominal frame rate [Hz].
+
+    The same two-stage interface as :class:`Pipeline` (:meth:`regions`, :meth:`extract`,
+    :meth:`hue_snapshot`, :meth:`process_extracted`), so :class:`dotglove.stages.Prefetch`
+    drives it unchanged.
+    """
+
+    def __init__(
+        self,
+        rig: StereoCameras,
+        *,
+        hands: dict[str, tuple[HandModel, Glove]] | None = None,
+        options: PipelineOptions | None = None,
+        fps: float = 30.0,
+    ) -> None:
+        if hands is None:
+            gloves = {s: load_glove(side=s) for s in SIDES}
+            hands = {s: (load_hand(dims=g.dims, side=s), g) for s, g in gloves.items()}
+        if set(hands) != set(SIDES):
+            raise DotGloveError(f"hands must map {SIDES} to (hand, glove), got {sorted(hands)}")
+        options = options or PipelineOptions()
+        if options.desync.active:
+            raise DotGloveError("the right camera's delay compensation is for one hand only")
+        self.options = options
+        inner = replace(options, max_unexplained_share=1.0)
+        self.hands: dict[str, _HandOfTwo] = {
+            s: _HandOfTwo(rig, hand=hands[s][0], glove=hands[s][1], options=inner, fps=fps)
+            for s in SIDES
+        }
+        for s, p in self.hands.items():
+            if p.hand.side != s:
+                raise DotGloveError(f"hands[{s!r}] is a {p.hand.side} hand")
+        right, left = self.hands["right"], self.hands["left"]
+        left.hues = right.hues  # one set of learned hue classes: both gloves print the same
+        self.rig = rig
+        self.model = combine_model_graphs([p.model for p in self.hands.values()])
+        for p in self.hands.values():
+            p.model = self.model  # a restart scores every dot against both gloves
+        self._side_of_id = np.full(int(self.model.ids.max()) + 1, -1, dtype=np.int8)
+        for k, p in enumerate(self.hands.values()):
+            self._side_of_id[p.glove.ids] = k
+        self.focus = Focus(options.focus, right.focus.cameras, right.focus.image_size)
+
+    # -- the two-stage interface ---------------------------------------------------------
+    def close(self) -> None:
+        for p in self.hands.values():
+            p.close()
+
+    def reset(self) -> None:
+        """Forget both tracks."""
+        for p in self.hands.values():
+            p.reset()
+
+    def _tracked(self) -> bool:
+        o = self.options
+        return (
+            o.use_kalman and o.tracking is not None and all(p._last_ok for p in self.hands.values())
+        )
+
+    def regions(self, time_s: float, predictions: dict | None = None, ahead: bool = False):
+        """The union of both hands' boxes for a frame at ``time_s`` [s] (see
+        :meth:`Pipeline.regions`); the whole images unless both hands are tracked."""
+        if not self.focus.wants_boxes(self._tracked()):
+            return (lambda: (None, None)) if ahead else (None, None)
+        if predictions is not None and not ahead:
+            return _union(
+                [
+                    p.focus.boxes(None if predictions[s] is None else predictions[s][2])
+                    for s, p in self.hands.items()
+                ]
+            )
+        jobs = [
+            p.focus.boxes_job(p.tracker.frozen_peek(), p._next_dt(time_s), p.hand, p.glove)
+            for p in self.hands.values()
+        ]
+
+        def job() -> tuple[Box | None, Box | None]:
+            return _union([j() for j in jobs])
+
+        return job if ahead else job()
+
+    def extract(self, left_bgr, right_bgr, rois=(None, None), hues=False):
+        """Stage 1, once for both hands (:meth:`Pipeline.extract`)."""
+        return self.hands["right"].extract(left_bgr, right_bgr, rois, hues)
+
+    def hue_snapshot(self):
+        """The shared learned hue classes (a copy)."""
+        return self.hands["right"].hue_snapshot()
+
+    def process(self, left_bgr, right_bgr, *, frame: int, time_s: float) -> TwoHandResult:
+        """Track both hands in one stereo pair (bad images: both hands ``error``)."""
+        t0 = time.perf_counter()
+        preds = self._predictions(time_s)
+        rois = self.regions(time_s, preds)
+        lead_ms = (time.perf_counter() - t0) * 1e3
+        extracted = self.extract(left_bgr, right_bgr, rois)
+        return self.process_extracted(
+            extracted, frame=frame, time_s=time_s, predictions=preds, lead_ms=lead_ms
+        )
+
+    def skip(self, *, frame: int, time_s: float, status: str = "unreadable", message: str = ""):
+        """A frame with no usable images: each hand predicts through it."""
+        hands = {
+            s: p.skip(frame=frame, time_s=time_s, status=status, message=message)
+            for s, p in self.hands.items()
+        }
+        return TwoHandResult(frame, time_s, hands)
+
+    def _predictions(self, time_s: float) -> dict:
+        return {s: p._prediction(p._next_dt(time_s)) for s, p in self.hands.items()}
+
+    # -- stage 2 -------------------------------------------------------------------------
+    def process_extracted(
+        self,
+        extracted: ExtractedPair | str,
+        *,
+        frame: int,
+        time_s: float,
+        predictions: dict | None = None,
+        lead_ms: float = 0.0,
+    ) -> TwoHandResult:
+        """Stage 2 of both hands: the shared stereo, graph and identification, then each
+        hand's tracking and fit (a message gives both hands status ``error``)."""
+        if isinstance(extracted, str):
+            return self.skip(frame=frame, time_s=time_s, status="error", message=extracted)
+        t0 = time.perf_counter() - (extracted.ms + lead_ms) / 1e3
+        preds = predictions if predictions is not None else self._predictions(time_s)
+        right = self.hands["right"]
+        o = self.options
+        try:
+            if not extracted.located:
+                hues = right.hues if o.learn_hues else None
+                extracted = locate_pair(extracted, self.rig, o.identify.d_th_m, right._stereo, hues)
+        except IdentifyError as exc:
+            return self.skip(frame=frame, time_s=time_s, status="error", message=str(exc))
+        dots, graph = extracted.dots, extracted.graph
+        t1 = time.perf_counter()
+        index, contested = self._track_labels(dots, preds)
+        owner = np.full(len(dots), -1, dtype=np.int8)
+        for k, s in enumerate(SIDES):
+            if s in index:
+                owner[index[s] >= 0] = k
+        graph = self._cut_between_hands(graph, owner)
+        nodes = self.focus.nodes(owner >= 0 if index else None)
+        labels = identify(graph, self.model, o.identify, nodes=nodes)
+        t2 = time.perf_counter()
+        located = extracted.ms_located
+        ms_shared = {
+            "extract": extracted.ms + located["hues"],
+            "stereo": located["stereo"],
+            "graph": located["graph"],
+            "identify": (t2 - t1) * 1e3,
+        }
+        identified = np.ones(len(dots), dtype=bool) if nodes is None else np.asarray(nodes, bool)
+        every: dict[str, Labels] = {}
+
+        def all_labels() -> Labels:  # a hand's restart: every dot scored, once a frame
+            if "labels" not in every:
+                every["labels"] = identify(graph, self.model, o.identify)
+            return every["labels"]
+
+        side = self._side(labels)
+        claimed = np.where(owner >= 0, owner, side)  # the prediction's hand, else the label's
+        results: dict[str, FrameResult] = {}
+        final_owner = np.full(len(dots), -1, dtype=np.int8)
+        ms_found = {**ms_shared, "total": sum(ms_shared.values())}
+        for k, (s, p) in enumerate(self.hands.items()):
+            # This hand sees the dots no other hand took: its own and the unclaimed ones.
+            sub = np.flatnonzero((claimed < 0) | (claimed == k))
+            own = self._own_labels(labels, owner, k)
+            found = StereoIdentification(
+                extracted.left,
+                extracted.right,
+                dots.take(sub),
+                graph.subgraph(sub),
+                Labels(own.model_id[sub], own.log_score[sub], own.confidence[sub]),
+                ms_found,
+                identified[sub],
+                extracted.rois,
+            )
+            p.shared = {
+                "index": index[s][sub] if s in index else None,
+                "found": found,
+                "all": lambda k=k, sub=sub: self._own_labels(all_labels(), owner, k, sub),
+            }
+            try:
+                results[s] = p.process_extracted(
+                    extracted, frame=frame, time_s=time_s, prediction=preds[s]
+                )
+            finally:
+                p.shared = None
+            final_owner[sub[results[s].fit_id >= 0]] = k
+        t3 = time.perf_counter()
+        ms = {**ms_shared, "hands": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
+        return TwoHandResult(frame, time_s, results, final_owner, contested, ms, extracted.rois)
+
+    def _track_labels(self, dots: Dots3D, preds: dict) -> tuple[dict, np.ndarray]:
+        """Each tracked hand's prediction labels, contested dots to the nearer one."""
+        index, dist = {}, {}
+        if self.options.tracking is None:
+            return index, np.zeros(len(dots), dtype=bool)
+        for s, p in self.hands.items():
+            if preds[s] is None:
+                continue
+            seen = facing_cameras(preds[s][2], p._camera_centres)
+            index[s], dist[s] = label_by_prediction(
+                dots.xyz_cam_m, dots.hue_deg, preds[s][2], p.glove.hue_deg, seen, p.options.tracking
+            )
+        if not index:
+            return index, np.zeros(len(dots), dtype=bool)
+        return resolve_contested(index, dist)
+
+    @staticmethod
+    def _cut_between_hands(graph, owner: np.ndarray):
+        """The data graph without edges between dots that went to different hands."""
+        e = graph.edges
+        if not len(e):
+            return graph
+        a, b = owner[e[:, 0]], owner[e[:, 1]]
+        cut = (a >= 0) & (b >= 0) & (a != b)
+        return graph.with_edges(~cut) if cut.any() else graph
+
+    def _side(self, labels: Labels) -> np.ndarray:
+        """(N,) the hand each label's id names (0 right, 1 left), -1 unlabelled."""
+        mid = labels.model_id
+        return np.where(mid >= 0, self._side_of_id[np.maximum(mid, 0)], -1).astype(np.int8)
+
+    def _own_labels(
+        self, labels: Labels, owner: np.ndarray, k: int, sub: np.ndarray | None = None
+    ) -> Labels:
+        """Hand ``k``'s from-scratch labels: its glove's ids, on dots no other hand's
+        prediction took (at ``sub`` only, when given)."""
+        keep = (self._side(labels) == k) & ((owner < 0) | (owner == k))
+        out = (
+            np.where(keep, labels.model_id, -1),
+            np.where(keep, labels.log_score, -np.inf),
+            np.where(keep, labels.confidence, 0.0),
+        )
+        return Labels(*(a if sub is None else a[sub] for a in out))
+
+
+__all__ = ["SIDES", "TwoHandPipeline", "TwoHandResult", "resolve_contested"]

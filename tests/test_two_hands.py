@@ -1,0 +1,140 @@
+"""Two hands in one view: both gloves' model graphs at once, one extraction, a track each."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from capture.rig import StereoRig
+from dotglove.enroll import model_graph_from_glove
+from dotglove.evaluate import FrameTruth, true_dot_of_detections
+from dotglove.twohands import SIDES, TwoHandPipeline, resolve_contested
+from handmodel import load_glove, load_hand
+from identify import (
+    Dots3D,
+    IdentifyError,
+    build_data_graph,
+    combine_model_graphs,
+)
+from synth import Renderer, RenderOptions, two_hands_q
+
+
+@pytest.fixture(scope="module")
+def hands():
+    return {s: (load_hand(side=s), load_glove(side=s)) for s in SIDES}
+
+
+def _dots(xyz: np.ndarray) -> Dots3D:
+    n = len(xyz)
+    return Dots3D(
+        xyz,
+        np.linspace(0.0, 330.0, n),
+        xyz[:, :2] * 100,
+        xyz[:, :2] * 100 + 1,
+        np.arange(n),
+        np.arange(n)[::-1].copy(),
+    )
+
+
+def test_combined_model_graph_keeps_each_graph_and_links_none_across(hands):
+    g = {s: model_graph_from_glove(hands[s][1]) for s in SIDES}
+    both = combine_model_graphs([g["right"], g["left"]])
+    n = len(g["right"])
+    assert len(both) == n + len(g["left"])
+    np.testing.assert_array_equal(both.ids, np.r_[g["right"].ids, g["left"].ids])
+    # the two gloves' rest poses overlap in space, yet no edge joins them
+    assert not np.any((both.edges[:, 0] < n) & (both.edges[:, 1] >= n))
+    np.testing.assert_array_equal(both.edges[: len(g["right"].edges)], g["right"].edges)
+    np.testing.assert_array_equal(both.edges[len(g["right"].edges) :] - n, g["left"].edges)
+    assert not set(both.component[:n]) & set(both.component[n:])
+    with pytest.raises(IdentifyError, match="share dot ids"):
+        combine_model_graphs([g["right"], g["right"]])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_subgraph_is_the_graph_of_the_subset(seed):
+    rng = np.random.default_rng(seed)
+    xyz = rng.uniform(0.0, 0.08, (120, 3))
+    full = build_data_graph(_dots(xyz), 0.02)
+    keep = np.flatnonzero(rng.random(120) < 0.6)
+    sub = full.subgraph(keep)
+    direct = build_data_graph(full.dots.take(keep), 0.02)
+    np.testing.assert_array_equal(sub.edges, direct.edges)
+    np.testing.assert_allclose(sub.d_m, direct.d_m)
+    np.testing.assert_array_equal(sub.indptr, direct.indptr)
+    np.testing.assert_array_equal(sub.indices, direct.indices)
+    # cutting edges: the same nodes, the kept edges only
+    cut = full.with_edges(np.arange(len(full.edges)) % 2 == 0)
+    assert len(cut) == len(full) and len(cut.edges) == (len(full.edges) + 1) // 2
+    assert cut.degree().sum() == 2 * len(cut.edges)
+    assert len(full.subgraph(np.zeros(0, dtype=np.int64))) == 0
+
+
+def test_a_contested_dot_goes_to_the_nearer_prediction():
+    index = {"right": np.array([3, -1, 5, 7]), "left": np.array([-1, 2, 4, 9])}
+    dist = {
+        "right": np.array([0.001, np.inf, 0.004, 0.002]),
+        "left": np.array([np.inf, 0.001, 0.003, 0.002]),
+    }
+    out, contested = resolve_contested(index, dist)
+    np.testing.assert_array_equal(contested, [False, False, True, True])
+    np.testing.assert_array_equal(out["right"], [3, -1, -1, 7])  # a tie: the first hand
+    np.testing.assert_array_equal(out["left"], [-1, 2, 4, -1])
+
+
+@pytest.fixture(scope="module")
+def tracked(hands):
+    """Six frames of both hands apart through the two-hand pipeline, with their truth."""
+    rig = StereoRig.default()
+    (R, GR), (L, GL) = hands["right"], hands["left"]
+    qr, ql = two_hands_q("grasp_sequence", 6, seed=1)
+    pipe = TwoHandPipeline(rig, hands=hands)
+    out = []
+    with Renderer(R, GR, rig, RenderOptions(), second=(L, GL)) as r:
+        for i in range(6):
+            f = r.render(qr[i], q_second=ql[i], frame_index=i)
+            res = pipe.process(f.left_bgr, f.right_bgr, frame=i, time_s=i / 30)
+            truth = FrameTruth(
+                np.r_[GR.ids, GL.ids],
+                np.r_[f.xyz_cam_m, f.second.xyz_cam_m],
+                np.r_[
+                    f.visible_left & f.visible_right, f.second.visible_left & f.second.visible_right
+                ],
+            )
+            out.append((res, truth, qr[i], ql[i]))
+    return out
+
+
+def test_no_dot_of_one_glove_gets_the_other_gloves_id(hands, tracked):
+    """Measured by benchmarks/two_hands_bench.py (hands apart): cross_hand_share 0."""
+    cross = labelled = 0
+    for res, truth, _, _ in tracked:
+        for s, (_, glove) in hands.items():
+            r = res.hands[s]
+            lab = r.model_id >= 0
+            assert np.isin(r.model_id[lab], glove.ids).all()  # each hand its own ids
+            true = true_dot_of_detections(r.dots.xyz_cam_m, truth)
+            cross += int(np.count_nonzero(lab & (true >= 0) & ~np.isin(true, glove.ids)))
+            labelled += int(lab.sum())
+    assert labelled > 6 * 2 * 200
+    assert cross <= 0.005 * labelled
+
+
+def test_both_hands_are_fitted_each_to_its_own_pose(hands, tracked):
+    for res, _, q_r, q_l in tracked[1:]:
+        for s, q in (("right", q_r), ("left", q_l)):
+            r = res.hands[s]
+            assert r.status == "ok"
+            err = np.linalg.norm(
+                hands[s][0].tip_positions(r.q) - hands[s][0].tip_positions(q), axis=1
+            )
+            assert np.median(err) < 0.003
+        # a dot goes to one hand at most: the two hands' labelled dots do not overlap
+        own = [
+            set(map(tuple, np.round(res.hands[s].dots.xyz_cam_m[res.hands[s].fit_id >= 0], 9)))
+            for s in SIDES
+        ]
+        assert not own[0] & own[1]
+        assert (res.owner >= 0).sum() == sum((res.hands[s].fit_id >= 0).sum() for s in SIDES)
+    # once both are tracked, one box pair around both hands is searched
+    assert tracked[-1][0].rois[0] is not None
