@@ -73,18 +73,28 @@ nonneg_float = _number(float, 0.0, False, "a number >= 0")
 seed_int = _number(int, 0, False, "a seed (an integer >= 0)")
 
 
-#: What ``--hands`` accepts: one hand, right by default (``both`` is not built yet).
-HANDS = ("right", "left")
+#: What ``--hands`` accepts: one hand, right by default, or both (dotglove.twohands).
+HANDS = ("right", "left", "both")
 
 
 def add_hands_argument(p: argparse.ArgumentParser, what: str) -> None:
-    """The ``--hands right|left`` option of ``track``, ``synth`` and ``demo``."""
+    """The ``--hands right|left|both`` option of ``track``, ``synth`` and ``demo``."""
     p.add_argument(
         "--hands",
         choices=HANDS,
         default="right",
-        help=f"which hand {what}: the right (default) or the left, wearing the left glove "
-        "(models/left_hand.urdf, models/glove_left.json)",
+        help=f"which hand {what}: the right (default), the left, wearing the left glove "
+        "(models/left_hand.urdf, models/glove_left.json), or both",
+    )
+
+
+def add_hand_argument(p: argparse.ArgumentParser) -> None:
+    """``--hand right|left``: which hand of a two-hand result (``track --hands both``)."""
+    p.add_argument(
+        "--hand",
+        choices=("right", "left"),
+        default=None,
+        help="which hand of a two-hand result (tracked with --hands both); required there",
     )
 
 
@@ -163,10 +173,14 @@ def _cmd_track(args: argparse.Namespace) -> int:
     take = read_take(args.take)
     shown = take_side(take)
     if shown is not None and shown != args.hands:
+        what = "both hands" if shown == "both" else f"a {shown} hand"
         raise _user_error(
-            f"the take {args.take} shows a {shown} hand (its take.json); track it with "
-            f"--hands {shown}"
+            f"the take {args.take} shows {what} (its take.json); track it with --hands {shown}"
         )
+    if args.hands == "both":
+        from dotglove.track_both import cli_track_both
+
+        return cli_track_both(args, take, _pipeline_options(args))
     subject = glove = None
     if args.subject is not None:
         if args.glove is not None:
@@ -221,6 +235,9 @@ def _cmd_track(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from dotglove.demo import format_summary, run_demo
 
+    if args.hands == "both":
+        raise _user_error("demo shows one hand so far: --hands right or left")
+
     doc = run_demo(
         args.out, seed=args.seed, live=args.live, progress=not args.quiet, side=args.hands
     )
@@ -240,7 +257,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
     check_output_file(args.html, "--html")
     result = Path(args.result)
     poses = result / "poses.jsonl" if result.is_dir() else result
-    header, records = read_poses(poses)
+    header, records = read_poses(poses, args.hand)
     side = poses_side(header)
     hand, glove = load_hand(side=side), load_glove(side=side)
     rig, truths, q_truth = None, None, None
@@ -255,6 +272,10 @@ def _cmd_view(args: argparse.Namespace) -> int:
                     raise
                 log.warning("showing no truth: %s", exc)
                 t = None
+            if t is not None and side == "left" and take_side(take) == "both":
+                from dotglove.track_both import two_hand_truths
+
+                t = two_hand_truths(take, args.take).get("left")
             if t is not None:
                 truths = [frame_truth(t, f) for f in range(t.n_frames)]
                 q_truth = t.q
@@ -329,10 +350,11 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         from capture import read_take
 
         take = read_take(truth_path)
-        truth_path = truth_path / "truth.npz"
+        left = args.hand == "left" and take_side(take) == "both"
+        truth_path = truth_path / ("truth_left.npz" if left else "truth.npz")
     if not truth_path.is_file():
         raise _user_error(f"truth file {str(truth_path)!r} does not exist")
-    scores = evaluate_result(args.result, load_truth(truth_path), take=take)
+    scores = evaluate_result(args.result, load_truth(truth_path), take=take, side=args.hand)
     _out(format_summary(scores))
     if args.json:
         with atomic_path(args.json) as tmp:
@@ -492,6 +514,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rig", default=None, help="rig YAML, to draw the cameras (without --take)")
     p.add_argument("--color-mode", choices=("hue", "correct", "outlier"), default="hue")
     p.add_argument("--stride", type=positive_int, default=1, help="keep every K-th frame")
+    add_hand_argument(p)
 
     from dotglove import batch, calibration, imports, pattern, replay, study, subject, synthesis
 
@@ -508,6 +531,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("result", help="poses.jsonl or the folder holding it")
     p.add_argument("truth", help="truth.npz or the take folder holding it")
     p.add_argument("--json", default=None, help="write the scores to this JSON file")
+    add_hand_argument(p)
     return parser
 
 

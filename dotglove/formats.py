@@ -27,6 +27,13 @@
     ``"keypoints21": {"names": [21 names], "frames": [21 hand-model frames], ...}`` and
     every frame ``"keypoints21_m": [[x, y, z] × 21] | null``: the fitted hand as MediaPipe's
     / OpenPose's 21 hand keypoints, metres in the left-camera frame, null without a pose.
+
+    Tracked with ``--hands both`` (:mod:`dotglove.twohands`), the header has ``"hands":
+    {"right": {...}, "left": {...}}`` (each hand's own header entries: ``hand``, glove,
+    segment lengths) and every frame is ``{"frame": 12, "time_s": 0.4, "hands": {"right":
+    {a one-hand frame}, "left": {a one-hand frame}}}``; each hand's frame lists the dots
+    that hand labelled. Readers take one hand of such a file (``hand="left"``: its header
+    entries over the shared ones, its frames), so every one-hand reader reads it.
 """
 
 from __future__ import annotations
@@ -151,6 +158,25 @@ class PoseRecord:
             keypoints21_m=None if kp is None else np.asarray(kp, dtype=float).reshape(21, 3),
             tips_m=None if tips is None else np.asarray(tips, dtype=float).reshape(5, 3),
         )
+
+
+@dataclass(frozen=True)
+class TwoHandRecord:
+    """One frame of a two-hand ``poses.jsonl``: each hand's :class:`PoseRecord`."""
+
+    frame: int
+    time_s: float
+    hands: dict[str, PoseRecord]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "frame": int(self.frame),
+            "time_s": round(float(self.time_s), 6),
+            "hands": {side: rec.to_json() for side, rec in self.hands.items()},
+        }
+
+
+HAND_SIDES = ("right", "left")
 
 
 def _r(a: Iterable[float], digits: int = 7) -> list[float]:
@@ -310,9 +336,10 @@ class PosesScan:
 class _PosesReader:
     """Line-by-line reader of ``poses.jsonl``: validates as it streams, never holds it all."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, hand: str | None = None, raw: bool = False) -> None:
         self.path = Path(path)
         self.name = repr(str(self.path))
+        self.hand = hand
         if self.path.is_dir():
             raise ResultFileError(f"{self.name} is a folder, not a poses.jsonl file")
         if not self.path.is_file():
@@ -345,12 +372,31 @@ class _PosesReader:
         if not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
             self.close()
             raise ResultFileError(f"{self.name}: the header's joint_names is not a list of names")
-        self.header: dict[str, Any] = header
+        self.header: dict[str, Any] = header if raw else self._hand_header(header, hand)
         self.nq = 7 + len(names)
         self.end_offset = len(first)
         self.torn_bytes = 0
         self.n_frames = 0
         self.missing_newline = not first.endswith(b"\n")
+
+    def _hand_header(self, header: dict[str, Any], hand: str | None) -> dict[str, Any]:
+        """The header of the hand read: a two-hand file's hand entries over the shared."""
+        hands = header.get("hands")
+        if hands is None:
+            if hand is not None and hand != poses_side(header):
+                self.close()
+                raise ResultFileError(f"{self.name} holds the {poses_side(header)} hand only")
+            self.hand = None
+            return header
+        if not (isinstance(hands, dict) and set(hands) == set(HAND_SIDES)):
+            self.close()
+            raise ResultFileError(f"{self.name}: the header's hands is not right and left")
+        if hand not in HAND_SIDES:
+            self.close()
+            raise ResultFileError(
+                f"{self.name} holds two hands: read one of them (--hand right or left)"
+            )
+        return {**{k: v for k, v in header.items() if k != "hands"}, **hands[hand]}
 
     def records(self, parse: bool = True) -> Iterator[PoseRecord | None]:
         """Each finished frame in order (None for each when ``parse`` is False)."""
@@ -361,6 +407,8 @@ class _PosesReader:
             nxt = fh.readline()
             try:
                 doc = json.loads(line.decode("utf-8"))
+                if self.hand is not None:
+                    doc = doc["hands"][self.hand]
                 rec = PoseRecord.from_json(doc, self.nq)
             except (
                 UnicodeDecodeError,
@@ -391,9 +439,10 @@ class _PosesReader:
         self._fh.close()
 
 
-def scan_poses(path: str | Path) -> PosesScan:
-    """Validate ``poses.jsonl`` line by line without keeping it: header, count, end."""
-    reader = _PosesReader(path)
+def scan_poses(path: str | Path, hand: str | None = None) -> PosesScan:
+    """Validate ``poses.jsonl`` line by line without keeping it: header, count, end
+    (``hand``: one hand of a two-hand file, its header and frames)."""
+    reader = _PosesReader(path, hand)
     try:
         for _ in reader.records(parse=True):
             pass
@@ -408,14 +457,17 @@ def scan_poses(path: str | Path) -> PosesScan:
     )
 
 
-def iter_poses(path: str | Path) -> tuple[dict[str, Any], Iterator[PoseRecord]]:
+def iter_poses(
+    path: str | Path, hand: str | None = None
+) -> tuple[dict[str, Any], Iterator[PoseRecord]]:
     """``(header, records)`` with the records read lazily, one line at a time.
 
     Memory stays flat for any length. Raises :class:`ResultFileError` for a file that is
     not a poses file, a malformed line (the line is named) or frames out of order; a torn
-    last line is dropped with a warning.
+    last line is dropped with a warning. ``hand`` (``"right"``, ``"left"``): the hand
+    to read of a two-hand file (required there; a one-hand file must be that hand).
     """
-    reader = _PosesReader(path)
+    reader = _PosesReader(path, hand)
 
     def gen() -> Iterator[PoseRecord]:
         try:
@@ -428,10 +480,21 @@ def iter_poses(path: str | Path) -> tuple[dict[str, Any], Iterator[PoseRecord]]:
     return reader.header, gen()
 
 
-def read_poses(path: str | Path) -> tuple[dict[str, Any], list[PoseRecord]]:
-    """Read ``poses.jsonl``: (header, records). A torn last line is dropped with a warning."""
-    header, records = iter_poses(path)
+def read_poses(
+    path: str | Path, hand: str | None = None
+) -> tuple[dict[str, Any], list[PoseRecord]]:
+    """Read ``poses.jsonl``: (header, records). A torn last line is dropped with a warning.
+    ``hand``: as for :func:`iter_poses`."""
+    header, records = iter_poses(path, hand)
     return header, list(records)
+
+
+def poses_hands(path: str | Path) -> tuple[str, ...]:
+    """The hands a ``poses.jsonl`` holds: ``("right", "left")`` for a two-hand file, else
+    the one it was tracked with."""
+    reader = _PosesReader(path, raw=True)
+    reader.close()
+    return HAND_SIDES if "hands" in reader.header else (poses_side(reader.header),)
 
 
 def poses_side(header: dict[str, Any]) -> str:

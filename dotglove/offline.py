@@ -429,14 +429,15 @@ def finish_exports(
     n_frames: int,
     exports: bool = True,
     up: str = "camera",
+    side: str | None = None,
 ) -> tuple[dict[str, str], dict[str, int]]:
     """NPZ, C3D, BVH, glTF, TRC and MOT of a finished ``poses.jsonl``, streamed in one pass.
 
     Each is written under a temporary name and renamed when complete. Returns the written
-    paths and the status counts of the whole file.
+    paths and the status counts of the whole file. ``side``: the hand of a two-hand file.
     """
     counts: dict[str, int] = {}
-    header, records = iter_poses(poses_path)
+    header, records = iter_poses(poses_path, side)
     if not exports:
         for rec in records:
             counts[rec.status] = counts.get(rec.status, 0) + 1
@@ -524,13 +525,15 @@ def evaluate_result(
     hand: HandModel | None = None,
     glove: Glove | None = None,
     take: Take | None = None,
+    side: str | None = None,
 ) -> dict[str, Any]:
     """Scores of a ``poses.jsonl`` (or a folder holding one) against a take's truth; with
-    the ``take``'s images, the funnel's detection stage too."""
+    the ``take``'s images, the funnel's detection stage too. ``side``: the hand of a
+    two-hand result."""
     path = Path(result)
     if path.is_dir():
         path = path / "poses.jsonl"
-    header, stream = iter_poses(path)
+    header, stream = iter_poses(path, side)
     records, detected = list(stream), detected_per_frame(take) if take is not None else None
     side = dotglove.formats.poses_side(header)  # the hand the result was tracked with
     hand, glove = hand or load_hand(side=side), glove or load_glove(side=side)

@@ -97,6 +97,8 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     frames = args.frames
     if frames is None:
         frames = round(CALIBRATION_SECONDS * args.fps) if args.motion == "calibration" else 60
+    if args.hands == "both":
+        return _synth_both(args, frames)
     hand, glove, meta = _synth_hand(args)
     rig = None
     if args.background_take:
@@ -119,6 +121,37 @@ def _cmd_synth(args: argparse.Namespace) -> int:
         meta=meta,
     )
     _out(f"wrote take {path} ({frames} frames of {args.motion!r}, {args.hands} hand)")
+    return 0
+
+
+def _synth_both(args: argparse.Namespace, frames: int) -> int:
+    """``synth --hands both``: both hands side by side (synth.record_two_hands_to)."""
+    from synth import record_two_hands_to
+
+    one_hand = {
+        "--hand-length-mm": args.hand_length_mm is not None,
+        "--hand-breadth-mm": args.hand_breadth_mm is not None,
+        "--digit-scale": bool(args.digit_scale),
+        "--glove-fit stretched": args.glove_fit != "own",
+        "--worn-seed": args.worn_seed is not None,
+        "--right-delay-ms": bool(args.right_delay_ms),
+        "--background-take": bool(args.background_take),
+        "--bare-hand": bool(getattr(args, "bare_hand", False)),
+    }
+    for flag, given in one_hand.items():
+        if given:
+            raise _user_error(f"{flag} is not built for --hands both yet")
+    path = record_two_hands_to(
+        args.out,
+        args.motion,
+        frames,
+        seed=args.seed,
+        fps=args.fps,
+        options=_render_options(args),
+        layout=args.layout,
+        progress=not args.quiet,
+    )
+    _out(f"wrote take {path} ({frames} frames of {args.motion!r}, both hands apart)")
     return 0
 
 

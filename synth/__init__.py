@@ -12,13 +12,22 @@ OpenGL renderer, one hand or two), :mod:`synth.camera`
 from synth.camera import CAMERA_PRESETS, CameraModel, CameraStream, camera_preset
 from synth.errors import RenderError
 from synth.motions import MOTIONS, POSES, motion_q, two_hands_q
-from synth.recording import GLOVE_FITS, own_glove_dots, record, record_to, worn_hand
+from synth.recording import (
+    GLOVE_FITS,
+    LEFT_TRUTH_FILE,
+    own_glove_dots,
+    record,
+    record_to,
+    record_two_hands_to,
+    worn_hand,
+)
 from synth.render import HandTruth, RenderedFrame, Renderer, RenderOptions
 from synth.skin import skin_dots, skin_mesh_vertices, skin_transforms
 
 __all__ = [
     "CAMERA_PRESETS",
     "GLOVE_FITS",
+    "LEFT_TRUTH_FILE",
     "MOTIONS",
     "POSES",
     "CameraModel",
@@ -33,6 +42,7 @@ __all__ = [
     "own_glove_dots",
     "record",
     "record_to",
+    "record_two_hands_to",
     "skin_dots",
     "skin_mesh_vertices",
     "skin_transforms",

@@ -13,7 +13,7 @@ import numpy as np
 from tqdm import tqdm
 
 from capture.rig import StereoRig
-from capture.take import ROOT_COORDS, Take, TakeWriter, Truth
+from capture.take import ROOT_COORDS, Take, TakeWriter, Truth, save_truth
 from handmodel import (
     Glove,
     HandDimensions,
@@ -26,7 +26,7 @@ from handmodel import (
 )
 from handmodel.glove import LEFT_FIRST_ID, LEFT_GLOVE_SEED, hand_document
 from synth.errors import RenderError
-from synth.motions import stereo_motion_q
+from synth.motions import stereo_motion_q, two_hands_q
 from synth.render import RenderedFrame, Renderer, RenderOptions
 
 log = logging.getLogger(__name__)
@@ -297,3 +297,67 @@ class _TruthOnly:
         self.xyz_cam_m = f.xyz_cam_m
         self.visible_left, self.visible_right = f.visible_left, f.visible_right
         self.uv_left_px, self.uv_right_px = f.uv_left_px, f.uv_right_px
+
+
+#: The truth of the left hand of a two-hand take, beside ``truth.npz`` (the right's).
+LEFT_TRUTH_FILE = "truth_left.npz"
+
+
+def record_two_hands_to(
+    path: str | Path,
+    motion: str,
+    n_frames: int,
+    *,
+    seed: int = 0,
+    fps: float = 30.0,
+    options: RenderOptions | None = None,
+    rig: StereoRig | None = None,
+    layout: str = "png",
+    progress: bool = True,
+    apart_m: float = 0.16,
+) -> Path:
+    """Render both hands making a motion side by side (:func:`synth.two_hands_q`, "both
+    apart") into a take folder, each hand with its own truth.
+
+    The right hand wears the committed glove, the left the left glove (ids 1000–1999),
+    in one view (one depth buffer: either hand occludes the other's dots). ``truth.npz``
+    holds the right hand's truth, :data:`LEFT_TRUTH_FILE` the left's (same format), and
+    ``take.json``'s ``hand.side`` is ``"both"`` with ``glove_left`` describing the left
+    glove. Other parameters as for :func:`record_to`; ``apart_m`` [m] as for
+    :func:`synth.two_hands_q`.
+    """
+    s = _setup(options, rig, None, None, "right")
+    left = _setup(options, s.rig, None, None, "left")
+    Q = two_hands_q(
+        motion, n_frames, fps=fps, seed=seed, hands=(s.hand, left.hand), rig=s.rig, apart_m=apart_m
+    )
+    meta = _meta(s, motion, seed, extra={"hand": {"side": "both"}})
+    meta["glove_left"] = {
+        "dots": len(left.glove),
+        "seed": left.glove.seed,
+        "dot_radius_m": left.glove.dot_radius_m,
+    }
+    meta["apart_m"] = float(apart_m)
+    writer = TakeWriter(path, s.rig, fps, layout, meta)
+    kept: dict[str, list] = {"right": [], "left": []}
+    bar = tqdm(
+        total=n_frames, desc=f"synth {motion} (two hands)", unit="frame", disable=not progress
+    )
+    try:
+        with Renderer(s.hand, s.glove, s.rig, s.options, second=(left.hand, left.glove)) as r:
+            for i in range(len(Q[0])):
+                prev = (Q[0][i - 1], Q[1][i - 1]) if i else (None, None)
+                f = r.render(
+                    Q[0][i], q_prev=prev[0], q_second=Q[1][i], q_second_prev=prev[1], frame_index=i
+                )
+                writer.add(f.left_bgr, f.right_bgr)
+                kept["right"].append((Q[0][i], _TruthOnly(f)))
+                kept["left"].append((Q[1][i], f.second))
+                bar.update(1)
+    finally:
+        bar.close()
+    root = writer.close(Truth.stack(_joint_names(s.hand), s.glove.ids, kept["right"]))
+    save_truth(
+        Truth.stack(_joint_names(left.hand), left.glove.ids, kept["left"]), root / LEFT_TRUTH_FILE
+    )
+    return root
