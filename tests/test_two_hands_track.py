@@ -1,0 +1,132 @@
+"""``--hands both`` on ``synth`` and ``track``: a two-hand take rendered, tracked into one
+``poses.jsonl`` with both hands, read back by every reader and exported per hand."""
+
+from __future__ import annotations
+
+import json
+
+import ezc3d
+import numpy as np
+import pygltflib
+import pytest
+
+from dotglove.cli import main
+from dotglove.exports import read_bvh
+from dotglove.formats import (
+    PoseRecord,
+    PosesWriter,
+    ResultFileError,
+    TwoHandRecord,
+    poses_hands,
+    read_poses,
+)
+
+FRAMES = 4
+
+
+@pytest.fixture(scope="module")
+def take(tmp_path_factory):
+    path = tmp_path_factory.mktemp("both") / "take"
+    args = ["synth", "--motion", "grasp_sequence", "--frames", str(FRAMES), "--seed", "1"]
+    assert main([*args, "--hands", "both", "--out", str(path), "-q"]) == 0
+    return path
+
+
+@pytest.fixture(scope="module")
+def result(take, tmp_path_factory):
+    out = tmp_path_factory.mktemp("both") / "out"
+    assert main(["track", str(take), "--hands", "both", "--out", str(out), "-q"]) == 0
+    return out
+
+
+def _record(frame: int, rng: np.random.Generator, ids: np.ndarray) -> PoseRecord:
+    dots = np.column_stack([ids, rng.normal(size=(len(ids), 3))])
+    return PoseRecord(frame, frame / 30, "ok", rng.normal(size=27), dots, ids[:1], 1.25, "")
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_two_hand_records_round_trip(tmp_path, seed):
+    rng = np.random.default_rng(seed)
+    header = {"joint_names": [f"j{k}" for k in range(20)], "fps": 30.0}
+    header["hands"] = {s: {"hand": {"side": s}, "glove_dots": 1000} for s in ("right", "left")}
+    ids = {"right": np.arange(5), "left": np.arange(1000, 1007)}
+    written = [
+        TwoHandRecord(f, f / 30, {s: _record(f, rng, ids[s]) for s in ids}) for f in range(3)
+    ]
+    path = tmp_path / "poses.jsonl"
+    with PosesWriter(path, header) as w:
+        for rec in written:
+            w.write(rec)
+    assert poses_hands(path) == ("right", "left")
+    # every line parses as plain JSON (a reader we did not write) with both hands
+    docs = [json.loads(line) for line in path.read_text().splitlines()[1:]]
+    for s in ids:
+        head, records = read_poses(path, s)
+        assert head["hand"]["side"] == s and "hands" not in head
+        # (the wrist is q's first 7 numbers rounded again: not re-derived bit for bit)
+        drop = [{k: v for k, v in d["hands"][s].items() if k != "wrist"} for d in docs]
+        assert [{k: v for k, v in r.to_json().items() if k != "wrist"} for r in records] == drop
+        for r, w in zip(records, written, strict=True):
+            np.testing.assert_allclose(r.q, w.hands[s].q, atol=1e-8)
+            np.testing.assert_allclose(r.dots, w.hands[s].dots, atol=1e-7)
+    with pytest.raises(ResultFileError, match="holds two hands"):
+        read_poses(path)
+
+
+def test_a_one_hand_file_is_read_as_that_hand_only(tmp_path):
+    path = tmp_path / "poses.jsonl"
+    with PosesWriter(path, {"joint_names": [], "hand": {"side": "left"}}):
+        pass
+    assert poses_hands(path) == ("left",)
+    assert read_poses(path, "left")[0]["hand"]["side"] == "left"
+    with pytest.raises(ResultFileError, match="holds the left hand only"):
+        read_poses(path, "right")
+
+
+def test_a_two_hand_take_has_a_truth_per_hand(take):
+    meta = json.loads((take / "take.json").read_text())
+    assert meta["hand"]["side"] == "both"
+    right, left = np.load(take / "truth.npz"), np.load(take / "truth_left.npz")
+    assert right["dot_ids"].max() < 1000 <= left["dot_ids"].min()
+    assert right["q"].shape == left["q"].shape == (FRAMES, 27)
+    # the hands apart: the left on the image's left of the right
+    assert left["xyz_cam_m"][0, :, 0].mean() < right["xyz_cam_m"][0, :, 0].mean() - 0.1
+
+
+def test_both_hands_tracked_end_to_end_and_exported_per_hand(result):
+    summary = json.loads((result / "summary.json").read_text())
+    for s, first, last in (("right", 0, 999), ("left", 1000, 1999)):
+        header, records = read_poses(result / "poses.jsonl", s)
+        assert header["hand"]["side"] == s and len(records) == FRAMES
+        assert all(r.status == "ok" for r in records)
+        labelled = np.concatenate([r.dots[r.dots[:, 0] >= 0, 0] for r in records])
+        assert labelled.min() >= first and labelled.max() <= last  # its own glove's ids
+        doc = summary["hands"][s]
+        assert doc["identification"]["precision"] > 0.97
+        assert doc["pose"]["fingertip_mm"]["median"] < 2.0
+        c3d = ezc3d.c3d(str(result / s / "dots.c3d"))
+        assert c3d["parameters"]["POINT"]["LABELS"]["value"][0] == f"D{first:04d}"
+        assert c3d["data"]["points"].shape[2] == FRAMES
+        bvh = read_bvh(result / s / "hand.bvh")
+        assert len(bvh.motion) == FRAMES
+        glb = pygltflib.GLTF2().load(str(result / s / "hand.glb"))
+        assert glb.animations
+        npz = np.load(result / s / "poses.npz")
+        assert npz["q"].shape == (FRAMES, 27)
+
+
+def test_eval_and_view_read_one_hand(result, take, tmp_path, capsys):
+    capsys.readouterr()
+    assert main(["eval", str(result), str(take), "--hand", "left"]) == 0
+    scores = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert scores["identification"]["precision"] > 0.97  # against the left's truth
+    assert main(["eval", str(result), str(take)]) == 2
+    assert "--hand right or left" in capsys.readouterr().err
+    html = tmp_path / "v.html"
+    assert main(["view", str(result), "--hand", "right", "--html", str(html)]) == 0
+    assert html.stat().st_size > 1000
+    # a two-hand take is tracked with --hands both
+    assert main(["track", str(take), "--out", str(tmp_path / "o"), "-q"]) == 2
+    assert "--hands both" in capsys.readouterr().err
+    args = ["track", str(take), "--hands", "both", "--resume", "--out", str(tmp_path / "r")]
+    assert main(args) == 2
