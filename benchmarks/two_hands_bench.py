@@ -1,27 +1,33 @@
 """Two hands in one view: per hand accuracy against one hand alone, and the speed ratio.
 
 Runs on one core (it pins itself to CPU 0). For each motion of ``TEST_MOTIONS`` and each
-TEST seed (``benchmarks/seeds.py``) the "both apart" motion (``synth.two_hands_q``: the
-right and the left hand side by side, 16 cm apart, each making the motion on its own) is
-rendered twice: both hands in one view (one depth buffer), and each hand alone at the
-same poses (the one-hand baseline). Both-in-view frames go through one
-``dotglove.twohands.TwoHandPipeline`` (one extraction, stereo, graph and identification
-for both hands; each hand tracked and fitted on its own), alone frames through the
-default one-hand ``Pipeline`` of each hand. Both run one thread, frame by frame
-(``process``).
+TEST seed (``benchmarks/seeds.py``):
+
+- **apart**: both hands making the motion side by side, 16 cm apart
+  (``synth.two_hands_q``; each hand moves on its own), rendered twice: both hands in one
+  view (one depth buffer) and each hand alone at the same poses (the one-hand baseline).
+  Both-in-view frames go through one ``dotglove.twohands.TwoHandPipeline`` (one
+  extraction, stereo, graph and identification for both hands; each hand tracked and
+  fitted on its own), alone frames through each hand's default one-hand ``Pipeline``.
+  Both run one thread, frame by frame (``process``).
+- **touching**: the same with the hand centres 8 cm apart, under a hand's breadth: the
+  hands' sides touch and overlap in view (not clapping or interlaced fingers: synth has
+  no such motion yet). Two-hand pipeline only.
 
 Figures per hand: ``precision`` and ``recall_visible`` of the labels against both
 hands' truth, ``cross_hand_share`` (labels on a detection of the other glove's dot, of
-all labels), fingertip median and p95 [mm], ``ok_share``; and the same one-hand figures.
-``speed``: frames per second of the two-hand step against one hand (one hand's frames
-of both hands averaged), wall and CPU time per frame [ms] (provisional on a shared
-machine: wall time is contended, CPU time less so).
+all labels), fingertip median and p95 [mm], ``ok_share``; apart, the same one-hand
+figures; touching, the digit flags: ``uncertain_digit_share`` (digit-frames reported
+uncertain or lost), ``wrong_digit_share`` (fingertip more than 10 mm off) and
+``wrong_tracked_share`` (more than 10 mm off yet reported tracked: confidently wrong).
+``speed`` (apart takes): frames per second of the two-hand step against one hand (one
+hand's frames of both hands averaged), and CPU time per frame [ms] (provisional on a
+shared machine: wall time is contended, CPU time less so).
 
-Last line: one JSON object ``{"apart": {...}, "touching": null, "speed": {...}}`` —
-``touching`` (clapping, interlaced fingers) needs two-hand motions that touch, which
-synth does not have yet.
+Last line: one JSON object ``{"apart": {...}, "touching": {...}, "speed": {...}}``.
 
-Usage: ``python benchmarks/two_hands_bench.py [--frames 30] [--motions a,b] [--seeds ...]``
+Usage: ``python benchmarks/two_hands_bench.py [--frames 30] [--touching-frames 20]
+[--motions a,b] [--seeds ...]``
 """
 
 from __future__ import annotations
@@ -42,12 +48,20 @@ from capture.rig import StereoRig
 from dotglove.evaluate import FrameTruth, LabelCounts, true_dot_of_detections
 from dotglove.pipeline import Pipeline
 from dotglove.twohands import SIDES, TwoHandPipeline
-from handmodel import load_glove, load_hand
+from handmodel import DIGITS, load_glove, load_hand
 from synth import Renderer, RenderOptions, two_hands_q
+
+APART_M = 0.16  # hands apart: centres 16 cm apart (synth.two_hands_q's default)
+#: Hands touching: centres 8 cm apart, less than a hand's breadth (88 mm): the sides of
+#: the hands touch or overlap in view as they sway.
+TOUCHING_APART_M = 0.08
+
+
+_WRONG_MM = 10.0  # a fingertip this far off is a wrong digit
 
 
 class _Hand:
-    """One hand's label and fingertip counts over a benchmark."""
+    """One hand's label, fingertip and digit-flag counts over a benchmark."""
 
     def __init__(self) -> None:
         self.labels = LabelCounts()
@@ -55,6 +69,10 @@ class _Hand:
         self.ok = 0
         self.frames = 0
         self.tips: list[np.ndarray] = []
+        self.digits = 0  # digit-frames with a pose
+        self.wrong = 0  # of those, fingertip more than 10 mm off
+        self.wrong_tracked = 0  # of those, reported tracked (confidently wrong)
+        self.uncertain = 0  # digit-frames reported uncertain or lost
 
     def add(self, res, hand, glove, q_true, truth: FrameTruth, n_visible: int) -> None:
         true = true_dot_of_detections(res.dots.xyz_cam_m, truth)
@@ -64,13 +82,19 @@ class _Hand:
         self.ok += res.status == "ok"
         self.frames += 1
         if res.q is not None:
-            err = hand.tip_positions(res.q) - hand.tip_positions(q_true)
-            self.tips.append(np.linalg.norm(err, axis=1) * 1e3)
+            err = np.linalg.norm(hand.tip_positions(res.q) - hand.tip_positions(q_true), axis=1)
+            self.tips.append(err * 1e3)
+            tracked = np.array([res.digits[d].status == "tracked" for d in DIGITS])
+            wrong = err * 1e3 > _WRONG_MM
+            self.digits += len(DIGITS)
+            self.wrong += int(wrong.sum())
+            self.wrong_tracked += int((wrong & tracked).sum())
+            self.uncertain += int((~tracked).sum())
 
-    def figures(self) -> dict:
+    def figures(self, flags: bool = False) -> dict:
         s = self.labels.scores()
         tips = np.concatenate(self.tips) if self.tips else np.zeros(0)
-        return {
+        out = {
             "precision": s["precision"],
             "recall_visible": s["recall_visible"],
             "cross_hand_share": round(self.cross / max(s["labelled"], 1), 5),
@@ -78,6 +102,12 @@ class _Hand:
             "tip_mm_p95": round(float(np.percentile(tips, 95)), 2) if tips.size else None,
             "ok_share": round(self.ok / max(self.frames, 1), 4),
         }
+        if flags:
+            n = max(self.digits, 1)
+            out["uncertain_digit_share"] = round(self.uncertain / n, 4)
+            out["wrong_digit_share"] = round(self.wrong / n, 4)
+            out["wrong_tracked_share"] = round(self.wrong_tracked / n, 4)
+        return out
 
 
 def _timed(fn):
@@ -86,31 +116,17 @@ def _timed(fn):
     return out, (time.perf_counter() - w) * 1e3, (time.process_time() - c) * 1e3
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--frames", type=int, default=30)
-    ap.add_argument("--motions", default=",".join(TEST_MOTIONS))
-    ap.add_argument("--seeds", default=",".join(str(s) for s in TEST_SEEDS))
-    args = ap.parse_args()
-    if hasattr(os, "sched_setaffinity") and len(os.sched_getaffinity(0)) > 1:
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, unless taskset chose
-    rig = StereoRig.default()
-    hands = {s: (load_hand(side=s), load_glove(side=s)) for s in SIDES}
-    two = {s: _Hand() for s in SIDES}
-    alone = {s: _Hand() for s in SIDES}
-    wall_two, cpu_two, wall_one, cpu_one = [], [], [], []
+def _run(rig, hands, motions, seeds, frames, apart_m, alone_too, times) -> tuple[dict, dict]:
+    """Both hands ``apart_m`` [m] apart through the two-hand pipeline (and, with
+    ``alone_too``, each hand rendered alone through its one-hand pipeline)."""
     options = RenderOptions()
     (R, GR), (L, GL) = hands["right"], hands["left"]
-    # Compile the kernels outside the timing (a throwaway frame through both kinds).
-    qw = two_hands_q("fist", 1, seed=999)
-    with Renderer(R, GR, rig, options, second=(L, GL)) as rw:
-        w = rw.render(qw[0][0], q_second=qw[1][0])
-    TwoHandPipeline(rig, hands=hands).process(w.left_bgr, w.right_bgr, frame=0, time_s=0)
-    Pipeline(rig, hand=R, glove=GR).process(w.left_bgr, w.right_bgr, frame=0, time_s=0)
-    seeds = [int(s) for s in args.seeds.split(",")]
-    for motion in args.motions.split(","):
+    two = {s: _Hand() for s in SIDES}
+    alone = {s: _Hand() for s in SIDES}
+    for motion in motions:
         for seed in seeds:
-            Q = dict(zip(SIDES, two_hands_q(motion, args.frames, seed=seed), strict=True))
+            q_both = two_hands_q(motion, frames, seed=seed, apart_m=apart_m)
+            Q = dict(zip(SIDES, q_both, strict=True))
             p_two = TwoHandPipeline(rig, hands=hands)
             p_one = {s: Pipeline(rig, hand=h, glove=g) for s, (h, g) in hands.items()}
             with (
@@ -118,7 +134,7 @@ def main() -> None:
                 Renderer(R, GR, rig, options) as rr,
                 Renderer(L, GL, rig, options) as rl,
             ):
-                for i in range(args.frames):
+                for i in range(frames):
                     prev = {s: Q[s][i - 1] if i else None for s in SIDES}
                     f = r2.render(
                         Q["right"][i],
@@ -136,45 +152,85 @@ def main() -> None:
                     )
                     n_vis = {"right": int(vis_r.sum()), "left": int(vis_l.sum())}
                     res, w_ms, c_ms = _timed(
-                        lambda f=f, i=i: p_two.process(
+                        lambda f=f, i=i, p=p_two: p.process(
                             f.left_bgr, f.right_bgr, frame=i, time_s=i / 30
                         )
                     )
-                    wall_two.append(w_ms)
-                    cpu_two.append(c_ms)
+                    times["two"].append((w_ms, c_ms))
                     for s, (h, g) in hands.items():
                         two[s].add(res.hands[s], h, g, Q[s][i], truth, n_vis[s])
+                    if not alone_too:
+                        continue
                     for s, ren in (("right", rr), ("left", rl)):
                         h, g = hands[s]
                         a = ren.render(Q[s][i], q_prev=prev[s], frame_index=i)
                         r1, w_ms, c_ms = _timed(
-                            lambda a=a, i=i, s=s: p_one[s].process(
+                            lambda a=a, i=i, p=p_one[s]: p.process(
                                 a.left_bgr, a.right_bgr, frame=i, time_s=i / 30
                             )
                         )
-                        wall_one.append(w_ms)
-                        cpu_one.append(c_ms)
+                        times["one"].append((w_ms, c_ms))
                         vis = a.visible_left & a.visible_right
                         one_truth = FrameTruth(g.ids, a.xyz_cam_m, vis)
                         alone[s].add(r1, h, g, Q[s][i], one_truth, int(vis.sum()))
             figs = {s: two[s].figures() for s in SIDES}
-            print(motion, seed, json.dumps(figs), file=sys.stderr, flush=True)
-    fps_two, fps_one = 1e3 / float(np.mean(wall_two)), 1e3 / float(np.mean(wall_one))
+            print(apart_m, motion, seed, json.dumps(figs), file=sys.stderr, flush=True)
+    return two, alone
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--frames", type=int, default=30)
+    ap.add_argument("--touching-frames", type=int, default=20)
+    ap.add_argument("--motions", default=",".join(TEST_MOTIONS))
+    ap.add_argument("--seeds", default=",".join(str(s) for s in TEST_SEEDS))
+    ap.add_argument("--touching-apart-m", type=float, default=TOUCHING_APART_M)
+    args = ap.parse_args()
+    if hasattr(os, "sched_setaffinity") and len(os.sched_getaffinity(0)) > 1:
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, unless taskset chose
+    rig = StereoRig.default()
+    hands = {s: (load_hand(side=s), load_glove(side=s)) for s in SIDES}
+    (R, GR), (L, GL) = hands["right"], hands["left"]
+    # Compile the kernels outside the timing (a throwaway frame through both kinds).
+    qw = two_hands_q("fist", 1, seed=999)
+    with Renderer(R, GR, rig, RenderOptions(), second=(L, GL)) as rw:
+        w = rw.render(qw[0][0], q_second=qw[1][0])
+    TwoHandPipeline(rig, hands=hands).process(w.left_bgr, w.right_bgr, frame=0, time_s=0)
+    Pipeline(rig, hand=R, glove=GR).process(w.left_bgr, w.right_bgr, frame=0, time_s=0)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    motions = args.motions.split(",")
+    times: dict[str, list] = {"two": [], "one": []}
+    two, alone = _run(rig, hands, motions, seeds, args.frames, APART_M, True, times)
+    wall_two, cpu_two = np.mean(times["two"], axis=0)
+    wall_one, cpu_one = np.mean(times["one"], axis=0)
+    touch = {"two": [], "one": []}  # not timed: speed is the apart takes'
+    close, _ = _run(
+        rig, hands, motions, seeds, args.touching_frames, args.touching_apart_m, False, touch
+    )
+    cross = sum(close[s].cross for s in SIDES) / max(
+        sum(close[s].labels.scores()["labelled"] for s in SIDES), 1
+    )
     out = {
         "apart": {
             "frames_per_take": args.frames,
+            "apart_m": APART_M,
             "seeds": seeds,
-            "motions": args.motions.split(","),
+            "motions": motions,
             **{s: {"two_hands": two[s].figures(), "one_hand": alone[s].figures()} for s in SIDES},
         },
-        "touching": None,
+        "touching": {
+            "frames_per_take": args.touching_frames,
+            "apart_m": args.touching_apart_m,
+            "cross_hand_share": round(cross, 5),
+            **{s: close[s].figures(flags=True) for s in SIDES},
+        },
         "speed": {
-            "fps_two_hands": round(fps_two, 2),
-            "fps_one_hand": round(fps_one, 2),
-            "ratio": round(fps_two / fps_one, 3),
-            "cpu_ms_two_hands": round(float(np.mean(cpu_two)), 1),
-            "cpu_ms_one_hand": round(float(np.mean(cpu_one)), 1),
-            "cpu_ratio": round(float(np.mean(cpu_one)) / float(np.mean(cpu_two)), 3),
+            "fps_two_hands": round(1e3 / wall_two, 2),
+            "fps_one_hand": round(1e3 / wall_one, 2),
+            "ratio": round(wall_one / wall_two, 3),
+            "cpu_ms_two_hands": round(float(cpu_two), 1),
+            "cpu_ms_one_hand": round(float(cpu_one), 1),
+            "cpu_ratio": round(float(cpu_one / cpu_two), 3),
             "note": "provisional: measured on a machine shared by several engineers",
         },
     }

@@ -494,15 +494,16 @@ def two_hands_q(
     hands : (right HandModel, left HandModel), optional
         Default: the committed right and left hands.
     apart_m : float
-        Distance between the two hand centres [m], in [0.12, 0.4] (below 0.12 the hands'
-        random sway can make them touch, which this motion does not model).
+        Distance between the two hand centres [m], in [0.06, 0.4]. Below 0.12 the hands
+        touch or overlap in view as they sway ("touching": the render draws them in one
+        depth buffer, but nothing keeps one hand's skin out of the other's).
 
     Returns
     -------
     q_right, q_left : (F, 27) float64
     """
-    if not (isinstance(apart_m, int | float) and 0.12 <= apart_m <= 0.4):
-        raise TakeError(f"apart_m must be a distance in [0.12, 0.4] m, got {apart_m!r}")
+    if not (isinstance(apart_m, int | float) and 0.06 <= apart_m <= 0.4):
+        raise TakeError(f"apart_m must be a distance in [0.06, 0.4] m, got {apart_m!r}")
     right, left = hands if hands is not None else (_default_hand(), load_hand(side="left"))
     if (right.side, left.side) != ("right", "left"):
         raise TakeError(f"hands must be (right, left), got ({right.side}, {left.side})")
