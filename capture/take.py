@@ -12,6 +12,7 @@ A take is a folder::
       left.mp4, right.mp4                    one video per camera, or
       stereo.mp4                             one side-by-side video (left | right)
       truth.npz         ground truth (below)                                     optional
+      truth_left.npz    a two-hand take's left hand (same format; truth.npz the right's)
 
 ``truth.npz`` holds ``joint_names`` (27 configuration coordinate names: x, y, z, qx, qy,
 qz, qw, then the 20 joints), ``q`` (F, 27), ``dot_ids`` (M,), ``xyz_cam_m`` (F, M, 3)
@@ -45,6 +46,8 @@ log = logging.getLogger(__name__)
 TAKE_FORMAT = "dotglove-take"
 TAKE_VERSION = 1
 LAYOUTS = ("png", "video", "sbs")
+#: The left hand's truth of a two-hand take, beside ``truth.npz`` (the right hand's).
+LEFT_TRUTH_FILE = "truth_left.npz"
 #: Names of the 7 wrist coordinates that precede the joint angles in ``q``.
 ROOT_COORDS = ("x", "y", "z", "qx", "qy", "qz", "qw")
 

@@ -348,10 +348,11 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     if truth_path.is_dir():
         # A take folder: its images also give the funnel's detection stage.
         from capture import read_take
+        from capture.take import LEFT_TRUTH_FILE
 
         take = read_take(truth_path)
         left = args.hand == "left" and take_side(take) == "both"
-        truth_path = truth_path / ("truth_left.npz" if left else "truth.npz")
+        truth_path = truth_path / (LEFT_TRUTH_FILE if left else "truth.npz")
     if not truth_path.is_file():
         raise _user_error(f"truth file {str(truth_path)!r} does not exist")
     scores = evaluate_result(args.result, load_truth(truth_path), take=take, side=args.hand)

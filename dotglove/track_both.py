@@ -29,6 +29,7 @@ from typing import Any
 from tqdm import tqdm
 
 from capture import Take, TakeError, load_truth
+from capture.take import LEFT_TRUTH_FILE
 from dotglove.formats import PosesWriter, ResultFileError, TwoHandRecord, iter_poses
 from dotglove.offline import (
     evaluate_records,
@@ -42,7 +43,6 @@ from dotglove.pipeline import PipelineOptions
 from dotglove.stages import Prefetch
 from dotglove.twohands import SIDES, TwoHandPipeline
 from handmodel import DotGloveError
-from synth import LEFT_TRUTH_FILE
 
 log = logging.getLogger(__name__)
 

@@ -14,7 +14,6 @@ from synth.errors import RenderError
 from synth.motions import MOTIONS, POSES, motion_q, two_hands_q
 from synth.recording import (
     GLOVE_FITS,
-    LEFT_TRUTH_FILE,
     own_glove_dots,
     record,
     record_to,
@@ -27,7 +26,6 @@ from synth.skin import skin_dots, skin_mesh_vertices, skin_transforms
 __all__ = [
     "CAMERA_PRESETS",
     "GLOVE_FITS",
-    "LEFT_TRUTH_FILE",
     "MOTIONS",
     "POSES",
     "CameraModel",

@@ -13,7 +13,7 @@ import numpy as np
 from tqdm import tqdm
 
 from capture.rig import StereoRig
-from capture.take import ROOT_COORDS, Take, TakeWriter, Truth, save_truth
+from capture.take import LEFT_TRUTH_FILE, ROOT_COORDS, Take, TakeWriter, Truth, save_truth
 from handmodel import (
     Glove,
     HandDimensions,
@@ -297,10 +297,6 @@ class _TruthOnly:
         self.xyz_cam_m = f.xyz_cam_m
         self.visible_left, self.visible_right = f.visible_left, f.visible_right
         self.uv_left_px, self.uv_right_px = f.uv_left_px, f.uv_right_px
-
-
-#: The truth of the left hand of a two-hand take, beside ``truth.npz`` (the right's).
-LEFT_TRUTH_FILE = "truth_left.npz"
 
 
 def record_two_hands_to(
