@@ -77,24 +77,14 @@ seed_int = _number(int, 0, False, "a seed (an integer >= 0)")
 HANDS = ("right", "left", "both")
 
 
-def add_hands_argument(p: argparse.ArgumentParser, what: str) -> None:
+def add_hands_argument(p: argparse.ArgumentParser, what: str, hands=HANDS) -> None:
     """The ``--hands right|left|both`` option of ``track``, ``synth`` and ``demo``."""
     p.add_argument(
         "--hands",
-        choices=HANDS,
+        choices=hands,
         default="right",
         help=f"which hand {what}: the right (default), the left, wearing the left glove "
-        "(models/left_hand.urdf, models/glove_left.json), or both",
-    )
-
-
-def add_hand_argument(p: argparse.ArgumentParser) -> None:
-    """``--hand right|left``: which hand of a two-hand result (``track --hands both``)."""
-    p.add_argument(
-        "--hand",
-        choices=("right", "left"),
-        default=None,
-        help="which hand of a two-hand result (tracked with --hands both); required there",
+        f"(models/left_hand.urdf, models/glove_left.json){', or both' * (len(hands) > 2)}",
     )
 
 
@@ -235,9 +225,6 @@ def _cmd_track(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from dotglove.demo import format_summary, run_demo
 
-    if args.hands == "both":
-        raise _user_error("demo shows one hand so far: --hands right or left")
-
     doc = run_demo(
         args.out, seed=args.seed, live=args.live, progress=not args.quiet, side=args.hands
     )
@@ -247,7 +234,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from capture import CaptureError, load_rig, read_take
+    from capture import CaptureError, load_rig, load_truth, read_take
+    from capture.take import LEFT_TRUTH_FILE
     from dotglove.evaluate import frame_truth
     from dotglove.formats import poses_side, read_poses
     from dotglove.outputs import check_output_file
@@ -273,9 +261,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
                 log.warning("showing no truth: %s", exc)
                 t = None
             if t is not None and side == "left" and take_side(take) == "both":
-                from dotglove.track_both import two_hand_truths
-
-                t = two_hand_truths(take, args.take).get("left")
+                t = load_truth(Path(args.take) / LEFT_TRUTH_FILE)
             if t is not None:
                 truths = [frame_truth(t, f) for f in range(t.n_frames)]
                 q_truth = t.q
@@ -441,7 +427,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     p.add_argument("--seed", type=seed_int, default=0)
     p.add_argument("--live", action="store_true", help="also show it in the live viewer")
-    add_hands_argument(p, "to render and track")
+    add_hands_argument(p, "to render and track", HANDS[:2])  # one hand, so far
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
     p = _add(sub, "track", _cmd_track, "track a take (or a live stereo camera)")
@@ -515,7 +501,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rig", default=None, help="rig YAML, to draw the cameras (without --take)")
     p.add_argument("--color-mode", choices=("hue", "correct", "outlier"), default="hue")
     p.add_argument("--stride", type=positive_int, default=1, help="keep every K-th frame")
-    add_hand_argument(p)
+    p.add_argument("--hand", choices=HANDS[:2], help="the hand of a two-hand result to read")
 
     from dotglove import batch, calibration, imports, pattern, replay, study, subject, synthesis
 
@@ -532,7 +518,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("result", help="poses.jsonl or the folder holding it")
     p.add_argument("truth", help="truth.npz or the take folder holding it")
     p.add_argument("--json", default=None, help="write the scores to this JSON file")
-    add_hand_argument(p)
+    p.add_argument("--hand", choices=HANDS[:2], help="the hand of a two-hand result to read")
     return parser
 
 
