@@ -536,10 +536,12 @@ class Pipeline:
             outlier[np.flatnonzero(labelled)[far]] = True
             # A late right camera sees the hand elsewhere: then only the left image tells.
             right_uv = found.right.uv_px if self.desync is None else np.zeros((0, 2))
-            xyz = predict_dots(self.hand, self.glove, fit.q).xyz_cam_m
-            unexplained, n_seen = unexplained_dots(
-                xyz, (found.left.uv_px, right_uv), self.focus.cameras, _FAR_PX
-            )
+            unexplained, n_seen = 0, 0  # a share of 1 can never be exceeded: no check
+            if self.options.max_unexplained_share < 1.0:
+                xyz = predict_dots(self.hand, self.glove, fit.q).xyz_cam_m
+                unexplained, n_seen = unexplained_dots(
+                    xyz, (found.left.uv_px, right_uv), self.focus.cameras, _FAR_PX
+                )
             if unexplained > _MIN_UNEXPLAINED and (
                 unexplained > self.options.max_unexplained_share * n_seen
             ):
