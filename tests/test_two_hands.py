@@ -82,12 +82,13 @@ def test_a_contested_dot_goes_to_the_nearer_prediction():
     np.testing.assert_array_equal(out["left"], [-1, 2, 4, -1])
 
 
-@pytest.fixture(scope="module")
-def tracked(hands):
-    """Six frames of both hands apart through the two-hand pipeline, with their truth."""
+@pytest.fixture(scope="module", params=[0.16, 0.08], ids=["apart", "touching"])
+def tracked(hands, request):
+    """Six frames of both hands apart (16 cm between the hand centres) or touching (8 cm)
+    through the two-hand pipeline, with their truth."""
     rig = StereoRig.default()
     (R, GR), (L, GL) = hands["right"], hands["left"]
-    qr, ql = two_hands_q("grasp_sequence", 6, seed=1)
+    qr, ql = two_hands_q("grasp_sequence", 6, seed=1, apart_m=request.param)
     pipe = TwoHandPipeline(rig, hands=hands)
     out = []
     with Renderer(R, GR, rig, RenderOptions(), second=(L, GL)) as r:
@@ -106,7 +107,8 @@ def tracked(hands):
 
 
 def test_no_dot_of_one_glove_gets_the_other_gloves_id(hands, tracked):
-    """Measured by benchmarks/two_hands_bench.py (hands apart): cross_hand_share 0."""
+    """Measured by benchmarks/two_hands_bench.py on the test seeds: cross_hand_share 0
+    apart, 0.024 % touching; here at most 0.1 % of the labels."""
     cross = labelled = 0
     for res, truth, _, _ in tracked:
         for s, (_, glove) in hands.items():
@@ -117,7 +119,7 @@ def test_no_dot_of_one_glove_gets_the_other_gloves_id(hands, tracked):
             cross += int(np.count_nonzero(lab & (true >= 0) & ~np.isin(true, glove.ids)))
             labelled += int(lab.sum())
     assert labelled > 6 * 2 * 200
-    assert cross <= 0.005 * labelled
+    assert cross <= 0.001 * labelled
 
 
 def test_both_hands_are_fitted_each_to_its_own_pose(hands, tracked):
