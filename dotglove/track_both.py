@@ -173,6 +173,8 @@ def format_two_hands(summary: dict[str, Any]) -> str:
         lines.append(f"[{s} hand]")
         lines.append(format_summary({"frames": summary["frames"], **doc}))
     lines.append(f"poses       {summary['outputs']['poses']}")
+    # One-hand offline takes are smoothed by default: say that these are not.
+    lines.append("smoothing   not built for two hands: the poses are the causal filter's")
     return "\n".join(lines)
 
 
