@@ -238,7 +238,7 @@ def ringed_by_white(
     area: np.ndarray,
     sat: np.ndarray,
     val: np.ndarray,
-    s_th: int,
+    s_ring: int,
     v_ring: int,
     min_share: float,
 ) -> np.ndarray:
@@ -248,10 +248,22 @@ def ringed_by_white(
     scene the glove region (any saturated pixel) and the centre-surround test fire on
     the scene's edges too. A dot printed on the glove has the white fabric around it:
     of 16 pixels on a circle just outside its rim, at least ``min_share`` are
-    unsaturated (s <= ``s_th``) and lit (v > ``v_ring``). Two of 16 (chosen on tuning seed 0:
-    fist, grasp_sequence, random) keep dots at the silhouette and between close
-    neighbours: on a black background 0.2 % of true detections are lost, on a cluttered
-    one the false detections fall from 4490 to 355 over 36 images.
+    nearly unsaturated (s <= ``s_ring``) and lit (v > ``v_ring``). Two of 16 (chosen on
+    tuning seed 0: fist, grasp_sequence, random) keep dots at the silhouette and between
+    close neighbours: on a black background 0.2 % of true detections are lost, on a
+    cluttered one the false detections fall from 4490 to 355 over 36 images.
+
+    White up to s = 45, not the glove's s_th = 30: a camera's chroma bleeds past the
+    rim (a Bayer mosaic demosaiced bilinearly, then 4:2:0 JPEG), so that with s <= 30
+    the test dropped 7.5 % of the true dots of the webcam preset's images of ``random``
+    (tuning seed 0, both cameras, 1 frame in 3; 0.5 % of the uncompressed ones) and
+    kept 92.5 %; s <= 45 keeps 99.2 % (s <= 60: 99.96 %). On a cluttered scene (grasp,
+    6 images) the false detections the ring lets through grow from 242 to 296 at 45
+    (456 at 60). Through the pipeline on the tuning seeds 0-2 (20 frames, webcam
+    preset), recall over the dots visible in both cameras: grasp_sequence 68.8 -> 70.5
+    %, fist 68.0 -> 69.7 %, wrist_rotation 69.2 -> 71.0 %, random 46.7 -> 50.3 %,
+    precision unchanged (99.3-99.6 %); uncompressed within +0.1 point; a clutter fist
+    take (seed 0, 20 frames) keeps all frames ok and 99.8 % precision.
 
     Parameters
     ----------
@@ -261,8 +273,8 @@ def ringed_by_white(
         Dot areas [px²].
     sat, val : (H, W) uint8
         HSV saturation and value.
-    s_th, v_ring : int
-        White is s <= s_th and v > v_ring (0..255).
+    s_ring, v_ring : int
+        White is s <= s_ring and v > v_ring (0..255).
     min_share : float
         Share of the ring's 16 pixels that must be white.
 
@@ -277,7 +289,7 @@ def ringed_by_white(
     y = np.rint(v[:, None] + r[:, None] * _RING_SIN).astype(np.intp)
     inside = (x >= 0) & (x < sat.shape[1]) & (y >= 0) & (y < sat.shape[0])
     x, y = np.clip(x, 0, sat.shape[1] - 1), np.clip(y, 0, sat.shape[0] - 1)
-    white = inside & (sat[y, x] <= s_th) & (val[y, x] > v_ring)
+    white = inside & (sat[y, x] <= s_ring) & (val[y, x] > v_ring)
     return white.mean(axis=1) >= min_share
 
 

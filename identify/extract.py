@@ -102,12 +102,16 @@ class ExtractParams:
         (:func:`identify.colour.white_balance_gains`), before anything else.
     min_white_ring : float
         ``"luma"``, not in the paper (whose background is dark): the share of 16 pixels
-        on a circle 2 px outside a dot's rim that must be glove white (s <= s_th,
+        on a circle 2 px outside a dot's rim that must be glove white (s <= ``s_ring``,
         v > ``v_ring``); it rejects a coloured scene's edges (see
         :func:`identify.colour.ringed_by_white`). 0 turns the test off.
     v_ring : int
         Value (0..255) above which a ring pixel counts as lit glove white; lower than
         ``v_th`` so that white in the shade of a curled finger counts.
+    s_ring : int
+        Saturation (0..255) up to which a ring pixel counts as glove white; above
+        ``s_th`` because a camera's chroma bleeds past the rim (see
+        :func:`identify.colour.ringed_by_white`).
     """
 
     s_th: int = 30
@@ -129,9 +133,10 @@ class ExtractParams:
     white_balance: bool = True
     min_white_ring: float = 0.125
     v_ring: int = 120
+    s_ring: int = 45
 
     def __post_init__(self) -> None:
-        for name in ("s_th", "v_th", "v_min_dot", "v_ring"):
+        for name in ("s_th", "v_th", "v_min_dot", "v_ring", "s_ring"):
             val = getattr(self, name)
             if not 0 <= val <= 255:
                 raise IdentifyError(f"ExtractParams.{name} must be in 0..255; received {val!r}")
@@ -497,7 +502,7 @@ def _luma_regions(
     )
     keep = _not_cut_by_silhouette(u, vv, cnt, m_roi, p.cut_area_frac)
     if p.min_white_ring > 0:
-        keep &= ringed_by_white(u, vv, cnt, s, v, p.s_th, p.v_ring, p.min_white_ring)
+        keep &= ringed_by_white(u, vv, cnt, s, v, p.s_ring, p.v_ring, p.min_white_ring)
     return u[keep], vv[keep], hue[keep], cnt[keep]
 
 

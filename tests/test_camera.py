@@ -226,3 +226,20 @@ def test_the_white_ring_keeps_the_dots_on_a_dark_background(frame, glove):
     off, _ = _recall(extract_dots(frame.left_bgr, ExtractParams(min_white_ring=0.0)), frame, glove)
     on, _ = _recall(extract_dots(frame.left_bgr), frame, glove)
     assert on >= off - 0.005
+
+
+def test_the_white_ring_keeps_the_dots_of_a_webcam_image(hand, glove):
+    """A webcam's chroma (bilinear Bayer, 4:2:0 JPEG) bleeds past a dot's rim: white up
+    to s_ring = 45 keeps the dots that white up to s_th = 30 dropped (measured on this
+    oblique frame of ``random``: 0.659 without the ring, 0.654 with it, 0.608 at 30)."""
+    with Renderer(hand, glove, StereoRig.default(), RenderOptions()) as r:
+        f = r.render(motion_q("random", 8, hand=hand)[5])
+    img = CAMERA_PRESETS["webcam"].stream(0).process(f.left_bgr, 0)
+
+    def found(params):
+        d, _ = cKDTree(extract_dots(img, params).uv_px).query(f.uv_left_px[f.visible_left])
+        return float(np.mean(d < 1.5))
+
+    off = found(ExtractParams(min_white_ring=0.0))
+    assert found(ExtractParams()) >= off - 0.01
+    assert found(ExtractParams(s_ring=30)) < off - 0.03  # white as the glove's s_th
