@@ -17,8 +17,20 @@ deviation, measured by ``benchmarks/realism_bench.py``):
   contours. Luma keeps full resolution in every format, and on the white glove every
   dot hue is darker in luma than the glove (by 27 % for the brightest, 90 deg, up to 73 %
   for blue). A dot pixel is saturated (s > s_th) *and* darker in luma than its surround
-  (a Gaussian of about half a dot radius) by ``dark_rel``: a centre-surround test that
+  (a Gaussian of σ under half a dot radius) by ``dark_rel``: a centre-surround test that
   also cuts the bright gap of a pixel or less between two nearly touching dots.
+  The surround's σ is 1.5 px (was 2): a tighter surround keeps the gap between dots
+  that an oblique view or a camera's demosaicing (which blurs luma) squeezes together.
+  On the tuning seeds 0-2 (20 frames a take), recall over the dots visible in both
+  cameras, uncompressed: grasp_sequence 77.0 -> 78.2 %, fist 76.9 -> 78.4 %,
+  wrist_rotation 77.4 -> 78.7 %, random 59.9 -> 61.6 %; webcam preset 70.5 -> 71.4,
+  69.7 -> 71.1, 71.0 -> 72.0, 50.3 -> 51.8 %; precision within 0.1 point (99.3-99.7
+  %); fingertip median uncompressed 0.37 -> 0.38, 0.42 -> 0.46, 0.29 -> 0.28, 0.84 ->
+  0.80 mm, webcam 0.71 -> 0.66, 0.75 -> 0.75, 0.53 -> 0.49, 1.76 -> 1.33 mm. σ 1.25
+  found more dots uncompressed (random 62.5 %) but fewer on the webcam (51.4 %).
+  Growing the dots by one rim ring instead of two gave the webcam another 1-2 points
+  (random 52.8 %) but cost the uncompressed fingertips 0.05-0.11 mm (the rim completes
+  a dot's shape where its chroma is exact): not taken.
 - **Hue from the interior.** The hue of a dot is the saturation-weighted circular mean
   over its pixels whose luma darkness is at least ``interior_frac`` of the dot's
   darkest: the rim, where chroma is mixed with the glove and the neighbours, is left out.

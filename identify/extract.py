@@ -88,19 +88,8 @@ class ExtractParams:
         test, which also cuts the bright gap between two nearly touching dots (they are
         >= 5.3 mm apart, i.e. often < 1 px of glove between them at 40 cm).
     surround_sigma_px : float
-        ``"luma"``: Gaussian radius of the surround [px], under half a dot's radius.
-        1.5 (was 2): a tighter surround keeps the gap between dots that an oblique view
-        or a camera's demosaicing (which blurs luma) squeezes together. On the tuning
-        seeds 0-2 (20 frames a take), recall over the dots visible in both cameras,
-        uncompressed: grasp_sequence 77.0 -> 78.2 %, fist 76.9 -> 78.4 %,
-        wrist_rotation 77.4 -> 78.7 %, random 59.9 -> 61.6 %; webcam preset: 70.5 ->
-        71.4, 69.7 -> 71.1, 71.0 -> 72.0, 50.3 -> 51.8 %; precision within 0.1 point
-        (99.3-99.7 %); fingertip median uncompressed 0.37 -> 0.38, 0.42 -> 0.46, 0.29 ->
-        0.28, 0.84 -> 0.80 mm, webcam 0.71 -> 0.66, 0.75 -> 0.75, 0.53 -> 0.49, 1.76 ->
-        1.33 mm. 1.25 found more dots uncompressed (random 62.5 %) but fewer on the
-        webcam (51.4 %). Growing the dots by one rim ring instead of two gave the webcam
-        another 1-2 points (random 52.8 %) but cost the uncompressed fingertips 0.05-0.11
-        mm (the rim completes a dot's shape where its chroma is exact): not taken.
+        ``"luma"``: Gaussian radius of the surround [px], under half a dot's radius: 1.5
+        (was 2, measured in :mod:`identify.colour`).
     interior_frac : float
         ``"luma"``: a dot's hue is pooled over its pixels at least this fraction as dark
         as its darkest (the interior, away from the rim mixed with the glove).
@@ -122,8 +111,7 @@ class ExtractParams:
         ``v_th`` so that white in the shade of a curled finger counts.
     s_ring : int
         Saturation (0..255) up to which a ring pixel counts as glove white; above
-        ``s_th`` because a camera's chroma bleeds past the rim (see
-        :func:`identify.colour.ringed_by_white`).
+        ``s_th``: a camera's chroma bleeds past the rim (measured there).
     """
 
     s_th: int = 30
