@@ -24,6 +24,7 @@ import numpy as np
 
 from dotglove.desync import DelayCompensation, DesyncOptions
 from dotglove.enroll import MODEL_GROUPINGS, model_graph_from_glove
+from dotglove.evidence import EvidenceParams, digit_image_evidence
 from dotglove.focus import Box, Focus, FocusOptions, unexplained_dots
 from dotglove.formats import PoseRecord
 from fitting import FitOptions, FitResult
@@ -145,6 +146,10 @@ class PipelineOptions:
         the prediction does not explain, plus a sample (:mod:`dotglove.focus`).
     extract_threads : {1, 2}
         2: the right image is extracted in a second thread beside the left one.
+    evidence : EvidenceParams or None
+        Check every ``ok`` fit's digits against the images (dots expected but not found,
+        fingertips off the glove: :mod:`dotglove.evidence`) for their statuses; None
+        reads the statuses from the fit alone.
     """
 
     identify: IdentifyParams = field(default_factory=IdentifyParams.recommended)
@@ -162,6 +167,7 @@ class PipelineOptions:
     desync: DesyncOptions = field(default_factory=DesyncOptions)
     focus: FocusOptions = field(default_factory=FocusOptions)
     extract_threads: int = 1
+    evidence: EvidenceParams | None = field(default_factory=EvidenceParams)
 
     def __post_init__(self) -> None:
         if self.extract_threads not in (1, 2):
@@ -344,6 +350,14 @@ class Pipeline:
         self._index_of_id = np.full(int(self.glove.ids.max()) + 1, -1, dtype=np.int64)
         self._index_of_id[self.glove.ids] = np.arange(len(self.glove))
         self._digit_of_dot = LINK_DIGIT[self.glove.link]
+        # a digit's image evidence: the dots of its two distal links (a digit's links are
+        # listed proximal to distal)
+        distal = [
+            k
+            for k, d in enumerate(LINK_DIGIT)
+            if d >= 0 and np.count_nonzero(LINK_DIGIT[k + 1 :] == d) < 2
+        ]
+        self._evidence_digit = np.where(np.isin(self.glove.link, distal), self._digit_of_dot, -1)
         # Camera centres in the left-camera frame: the left origin and −Rᵀ T.
         R, T = np.asarray(rig.R, dtype=float), np.asarray(rig.T, dtype=float).reshape(3)
         self._camera_centres = np.stack([np.zeros(3), -R.T @ T])
@@ -537,10 +551,12 @@ class Pipeline:
             # A late right camera sees the hand elsewhere: then only the left image tells.
             right_uv = found.right.uv_px if self.desync is None else np.zeros((0, 2))
             unexplained, n_seen = 0, 0  # a share of 1 can never be exceeded: no check
+            at_fit = None
+            if self.options.max_unexplained_share < 1.0 or self.options.evidence is not None:
+                at_fit = predict_dots(self.hand, self.glove, fit.q)
             if self.options.max_unexplained_share < 1.0:
-                xyz = predict_dots(self.hand, self.glove, fit.q).xyz_cam_m
                 unexplained, n_seen = unexplained_dots(
-                    xyz, (found.left.uv_px, right_uv), self.focus.cameras, _FAR_PX
+                    at_fit.xyz_cam_m, (found.left.uv_px, right_uv), self.focus.cameras, _FAR_PX
                 )
             if unexplained > _MIN_UNEXPLAINED and (
                 unexplained > self.options.max_unexplained_share * n_seen
@@ -554,7 +570,9 @@ class Pipeline:
                 self.tracker.reset()
                 fit = None
                 digits = digit_reports(self.hand, self.glove, None, self.options.digits)
-            elif self.options.learn_hues:
+            elif self.options.evidence is not None:
+                digits = self._with_evidence(fit, at_fit, found)
+            if status == "ok" and self.options.learn_hues:
                 kept = labelled & ~outlier
                 glove_hue = self.glove.hue_deg[self._index_of_id[model_id[kept]]]
                 self.hues.update(self.hues.to_measured(dots.hue_deg[kept]), glove_hue)
@@ -628,6 +646,25 @@ class Pipeline:
             model_id[sel], dots.uv_left_px[sel], dots.uv_right_px[sel], out[sel], time_s
         )
         return replace(dots, xyz_cam_m=out)
+
+    def _with_evidence(self, fit: FitResult, at_fit: PredictedDots, found) -> dict:
+        """The digits' statuses with what the images say of the fitted pose."""
+        images = [(found.left, found.rois[0], self.focus.cameras[0])]
+        if self.desync is None:  # a late right image shows the hand elsewhere
+            images.append((found.right, found.rois[1], self.focus.cameras[1]))
+        evidence = digit_image_evidence(
+            at_fit.xyz_cam_m,
+            at_fit.normal_cam,
+            self._evidence_digit,
+            self.hand.tip_positions(fit.q),
+            [c for _, _, c in images],
+            tuple(self.rig.image_size),
+            [d.uv_px for d, _, _ in images],
+            [d.glove_mask for d, _, _ in images],
+            [b for _, b, _ in images],
+            self.options.evidence,
+        )
+        return digit_reports(self.hand, self.glove, fit, self.options.digits, evidence)
 
     def _tips(self, fit: FitResult | None) -> np.ndarray | None:
         if fit is None or not np.all(np.isfinite(fit.q)):

@@ -87,6 +87,19 @@ class DigitOptions:
         there. Most of the false flags are digits 5–10 mm off: imprecise, if not wrong.
     refit : bool
         Re-fit suspect digits from alternative starts (:func:`refit_suspect_digits`).
+    uncertain_sigma_mm : float
+        With image evidence (:class:`DigitEvidence`), a σ between ``tracked_sigma_mm``
+        and this [mm] makes a digit ``uncertain`` only when the images disagree with its
+        pose (``max_missing_share``); above it, whatever they say.
+    max_missing_share : float
+        ... the images disagree when more than this share of the digit's expected dots
+        were not detected.
+    max_off_glove_px : float
+        A digit whose fingertip projects farther than this [px] from the glove's
+        silhouette in an image is ``uncertain`` whatever its σ. These three chosen on the
+        tuning seeds with the same criterion as ``tracked_sigma_mm``
+        (``benchmarks/pipeline_bench.py`` on them: flag recall 0.91, precision 0.38 →
+        0.50 in an offline replay).
     """
 
     tracked_sigma_mm: float = 6.0
@@ -96,8 +109,24 @@ class DigitOptions:
     max_rms_mm: float = 5.0
     model_sigma_factor: float = 4.0
     refit: bool = True
+    uncertain_sigma_mm: float = 20.0
+    max_missing_share: float = 0.2
+    max_off_glove_px: float = 3.0
 
     def __post_init__(self) -> None:
+        if not (self.tracked_sigma_mm <= self.uncertain_sigma_mm <= self.lost_sigma_mm):
+            raise FitError(
+                "DigitOptions needs tracked_sigma_mm <= uncertain_sigma_mm <= lost_sigma_mm "
+                f"[mm], got {self.uncertain_sigma_mm!r}"
+            )
+        if not 0.0 <= self.max_missing_share <= 1.0:
+            raise FitError(
+                f"DigitOptions.max_missing_share must be in [0, 1], got {self.max_missing_share!r}"
+            )
+        if not self.max_off_glove_px > 0.0:
+            raise FitError(
+                f"DigitOptions.max_off_glove_px must be > 0 [px], got {self.max_off_glove_px!r}"
+            )
         if not (0.0 < self.tracked_sigma_mm <= self.lost_sigma_mm):
             raise FitError(
                 "DigitOptions needs 0 < tracked_sigma_mm <= lost_sigma_mm [mm], got "
@@ -113,6 +142,39 @@ class DigitOptions:
             )
         if not (isinstance(self.min_outliers, int) and self.min_outliers >= 1):
             raise FitError(f"DigitOptions.min_outliers must be >= 1, got {self.min_outliers!r}")
+
+
+@dataclass(frozen=True)
+class DigitEvidence:
+    """What the images say about each digit at a fitted pose (computed by the application,
+    which owns the cameras: :func:`dotglove.evidence.digit_image_evidence`).
+
+    Attributes
+    ----------
+    expected : (5,) int
+        Dots of the digit's two distal links that should be seen at the pose, summed over
+        the images (facing a camera, inside its image, not hidden by nearer glove).
+    missing : (5,) int
+        Of those, how many have no detection near their projection.
+    off_glove_px : (5,) float
+        The fingertip's largest distance from the glove silhouette over the images [px];
+        NaN where no image could tell.
+    """
+
+    expected: np.ndarray
+    missing: np.ndarray
+    off_glove_px: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = len(DIGITS)
+        for name in ("expected", "missing", "off_glove_px"):
+            shape = np.shape(getattr(self, name))
+            if shape != (n,):
+                raise FitError(f"DigitEvidence.{name} must have shape ({n},), got {shape}")
+
+    def disagrees(self, k: int, max_missing_share: float) -> bool:
+        """Whether more than ``max_missing_share`` of digit ``k``'s expected dots are missing."""
+        return bool(self.missing[k] > max_missing_share * max(int(self.expected[k]), 1))
 
 
 @dataclass(frozen=True)
@@ -132,6 +194,11 @@ class DigitReport:
         Labelled dots on the digit's links that the fit rejected.
     rms_mm : float
         RMS distance of the kept dots from their model points [mm]; NaN without any.
+    expected, missing : int
+        Image evidence (:class:`DigitEvidence`): dots of the digit the images should show
+        at the pose, and how many of them were not detected (0 and 0 without evidence).
+    off_glove_px : float
+        The fingertip's distance from the glove silhouette [px]; NaN when unknown.
     """
 
     status: str
@@ -139,6 +206,9 @@ class DigitReport:
     dots: int
     outliers: int
     rms_mm: float = math.nan
+    expected: int = 0
+    missing: int = 0
+    off_glove_px: float = math.nan
 
     def to_json(self) -> dict[str, object]:
         """The ``poses.jsonl`` form (σ rounded to 0.1 mm, null without a pose)."""
@@ -152,6 +222,9 @@ class DigitReport:
             "dots": self.dots,
             "outliers": self.outliers,
             "rms_mm": num(self.rms_mm, 2),
+            "expected": self.expected,
+            "missing": self.missing,
+            "off_glove_px": num(self.off_glove_px, 1),
         }
 
 
@@ -204,8 +277,16 @@ def digit_reports(
     glove: Glove,
     result: FitResult | None,
     options: DigitOptions | None = None,
+    evidence: DigitEvidence | None = None,
 ) -> dict[str, DigitReport]:
     """The :class:`DigitReport` of every digit of a fit, DIGITS order.
+
+    A digit is ``tracked`` when its fingertip σ is at most ``tracked_sigma_mm`` and its
+    dots agree with the fit. With image ``evidence`` a σ up to ``uncertain_sigma_mm``
+    still counts as ``tracked`` when the images confirm the pose (few of its expected dots
+    missing), and a fingertip off the glove silhouette makes the digit ``uncertain``
+    whatever its σ: the σ says how much the fit's dots pin a digit down, the images say
+    whether it is where they show it.
 
     Parameters
     ----------
@@ -214,6 +295,8 @@ def digit_reports(
         The frame's fit (or prediction); None or a result without a finite pose gives
         every digit ``lost``.
     options : DigitOptions, optional
+    evidence : DigitEvidence, optional
+        What the images say about each digit at ``result``'s pose.
 
     Returns
     -------
@@ -244,13 +327,24 @@ def digit_reports(
         )
         off = _disagrees(n_in, n_out, opt) or (n_in > 0 and rms > opt.max_rms_mm)
         s = float(sigma_mm[k])
+        vague = s > opt.tracked_sigma_mm
+        extra: dict[str, float] = {}
+        if evidence is not None:
+            vague &= s > opt.uncertain_sigma_mm or evidence.disagrees(k, opt.max_missing_share)
+            off_glove = float(evidence.off_glove_px[k])
+            off |= off_glove > opt.max_off_glove_px  # NaN: no image could tell
+            extra = {
+                "expected": int(evidence.expected[k]),
+                "missing": int(evidence.missing[k]),
+                "off_glove_px": off_glove,
+            }
         if s > opt.lost_sigma_mm:
             status = "lost"
-        elif s > opt.tracked_sigma_mm or off or result.status != "ok":
+        elif vague or off or result.status != "ok":
             status = "uncertain"
         else:
             status = "tracked"
-        out[name] = DigitReport(status, s, n_in, n_out, rms)
+        out[name] = DigitReport(status, s, n_in, n_out, rms, **extra)
     return out
 
 
@@ -367,6 +461,7 @@ __all__ = [
     "DIGIT_STATUSES",
     "LINK_DIGIT",
     "SIGMA_CAP_MM",
+    "DigitEvidence",
     "DigitOptions",
     "DigitReport",
     "confidence_covariance",
