@@ -173,6 +173,14 @@ class TrackerOptions:
     released_position_variance_rad2 : float
         Variance given to a digit's joints when a re-fit moves them away from the
         prediction, so that the filter takes the new pose [rad²].
+    hidden_velocity_tau_s : float or None
+        A joint that no dot constrains this frame (its data information below
+        ``hidden_information``) keeps its velocity decaying with this time constant [s]
+        instead of constant: a finger flexing as it disappears behind the hand would
+        otherwise flex on until its joint limit (the tip 10 mm and more off within a few
+        frames). Not in the paper. None keeps the constant velocity.
+    hidden_information : float
+        [1/rad²]; one dot 1.5 mm noisy at 1 cm from the joint gives about 40.
     """
 
     accel_wrist_m: float = 0.2
@@ -182,8 +190,13 @@ class TrackerOptions:
     information_floor: float = 1e-2
     max_predicted_frames: int = 10
     released_position_variance_rad2: float = 1.0
+    hidden_velocity_tau_s: float | None = 0.05
+    hidden_information: float = 1.0
 
     def __post_init__(self) -> None:
+        tau = self.hidden_velocity_tau_s
+        if tau is not None and not (isinstance(tau, int | float) and tau > 0):
+            raise FitError(f"TrackerOptions.hidden_velocity_tau_s must be > 0 or None, got {tau!r}")
         positive = (
             "accel_wrist_m",
             "accel_wrist_rad",
@@ -430,6 +443,12 @@ class HandTracker:
         z = d_hat + R @ prior.information @ (d_hat - d_pred)
         q_meas = pin.integrate(model, self._q_ref, z)
         self._kf.update(z.reshape(-1, 1), R=R)
+        tau = self.options.hidden_velocity_tau_s
+        if tau is not None:
+            hidden = np.flatnonzero(
+                np.diag(result.information)[6:] < self.options.hidden_information
+            )
+            self._kf.x[_NV + 6 + hidden] *= math.exp(-dt / tau)
         # Re-centre: the reference moves to the estimate, δ back to zero.
         self._q_ref = self.hand.clamp(pin.integrate(model, self._q_ref, self._kf.x[:_NV, 0]))
         self._kf.x[:_NV] = 0.0

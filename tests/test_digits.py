@@ -182,3 +182,33 @@ def test_overlay_and_viewer_colour_uncertain_digits(hand):
     assert view.digit_status == {"index": "lost"}
     with pytest.raises(ViewerError, match="digit_status"):
         FrameView(q, np.zeros((0, 3)), np.zeros(0), digit_status={"index": "fine"})
+
+
+def test_a_finger_that_hides_while_flexing_stops_instead_of_flexing_on(hand, glove):
+    """The index flexes at 3 rad/s for 8 frames, then its distal links vanish: with the
+    hidden-velocity decay its DIP stays near where it was last seen, with constant
+    velocity it runs on."""
+    from fitting.tracker import TrackerOptions
+
+    dip = hand.q_index("index_dip")
+    distal = np.isin(glove.link, [hand_link("index_middle"), hand_link("index_distal")])
+    out = {}
+    for tau in (None, 0.05):
+        tracker = HandTracker(hand, glove, options=TrackerOptions(hidden_velocity_tau_s=tau))
+        for k in range(20):
+            deg = 10.0 + 5.7 * min(k, 8)  # 3 rad/s at 30 Hz, then still
+            q = _pose(hand, index_pip=1.5 * deg, index_dip=deg)
+            ids, xyz = _dots(tracker.fitter, glove, q)
+            keep = ~distal if k > 8 else np.ones(len(ids), bool)
+            res = tracker.step(ids[keep], xyz[keep], 1.0 / 30.0)
+        out[tau] = math.degrees(abs(res.q[dip] - q[dip]))
+    # one frame of flexing on, then about v·τ: 12° against the joint running to its limit
+    assert out[0.05] < 15.0 and out[None] > 30.0, out
+    with pytest.raises(FitError, match="hidden_velocity_tau_s"):
+        TrackerOptions(hidden_velocity_tau_s=0.0)
+
+
+def hand_link(name: str) -> int:
+    from handmodel import SKIN_LINKS
+
+    return SKIN_LINKS.index(name)

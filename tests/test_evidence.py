@@ -1,0 +1,126 @@
+"""Image evidence per digit (dotglove/evidence.py) and the statuses it gives
+(fitting/digits.py): a right digit explains its images, a wrong one does not."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dotglove.evidence import (
+    EvidenceParams,
+    digit_image_evidence,
+    hidden_dots,
+    off_silhouette_px,
+)
+from dotglove.pipeline import Pipeline
+from fitting import FitError, HandFitter
+from fitting.digits import DigitEvidence, DigitOptions, digit_reports
+from fitting.kinematics import points_world
+from fitting.tracking import predict_dots
+from handmodel import DIGITS, DotGloveError
+from identify import extract_pair
+from synth import record
+
+
+def test_a_nearer_dot_hides_a_farther_one_in_its_cell_only():
+    p = EvidenceParams(occlusion_px=4.0, occlusion_depth_m=0.008)
+    uv = np.array([[100.0, 100.0], [101.0, 100.5], [140.0, 100.0], [104.5, 100.0], [0, np.nan]])
+    z = np.array([0.50, 0.52, 0.52, 0.505, 0.5])
+    hidden = hidden_dots(uv, z, p)
+    # 1 is behind 0 (2 cm, same cell); 2 is far away; 3 is only 5 mm behind; NaN is hidden
+    assert hidden.tolist() == [False, True, False, False, True]
+    assert hidden_dots(np.zeros((0, 2)), np.zeros(0), p).shape == (0,)
+
+
+def test_distance_to_the_silhouette():
+    mask = np.zeros((60, 80), dtype=bool)
+    mask[20:40, 20:40] = True
+    uv = np.array([[30.0, 30.0], [45.0, 30.0], [70.0, 5.0], [-3.0, 10.0], [30.0, 30.0]])
+    d = off_silhouette_px(uv, mask, None, 10.0)
+    np.testing.assert_allclose(d[:2], [0.0, 6.0])
+    assert d[2] == 10.0 and math.isnan(d[3])  # nothing within the cap; outside the image
+    # outside the box the mask was computed in, nothing can be told
+    assert math.isnan(off_silhouette_px(uv[:1], mask, (50, 0, 80, 60), 10.0)[0])
+
+
+@pytest.fixture(scope="module")
+def scene(hand, glove):
+    take = record("open_palm", 1, seed=11)
+    left, right = take.frame(0)
+    pair = extract_pair(left, right, take.rig)
+    pipe = Pipeline(take.rig, hand=hand, glove=glove)
+    return take, pair, pipe
+
+
+def _evidence(hand, glove, scene, q):
+    take, pair, pipe = scene
+    at = predict_dots(hand, glove, q)
+    return digit_image_evidence(
+        at.xyz_cam_m,
+        at.normal_cam,
+        pipe._evidence_digit,
+        hand.tip_positions(q),
+        pipe.focus.cameras,
+        tuple(take.rig.image_size),
+        [pair.left.uv_px, pair.right.uv_px],
+        [pair.left.glove_mask, pair.right.glove_mask],
+        list(pair.rois),
+    )
+
+
+def test_the_true_pose_explains_the_images_and_a_wrong_finger_does_not(hand, glove, scene):
+    take = scene[0]
+    q = take.truth.q[0]
+    ev = _evidence(hand, glove, scene, q)
+    assert np.all(ev.expected >= 10)
+    assert np.all(ev.missing <= 0.3 * ev.expected)  # about 16 % on the tuning seeds
+    assert np.nanmax(ev.off_glove_px) <= 3.0
+    wrong = q.copy()
+    index = DIGITS.index("index")
+    for joint, deg in (("index_mcp_flex", 70.0), ("index_pip", 80.0)):
+        wrong[hand.q_index(joint)] = math.radians(deg)
+    bad = _evidence(hand, glove, scene, wrong)
+    assert bad.missing[index] > 0.5 * bad.expected[index] or bad.off_glove_px[index] > 3.0
+    others = [k for k in range(len(DIGITS)) if k != index]
+    np.testing.assert_array_equal(bad.off_glove_px[others], ev.off_glove_px[others])
+
+
+def test_evidence_sets_the_statuses(hand, glove):
+    fitter = HandFitter(hand, glove)
+    q = hand.configuration({"middle_pip": math.radians(30.0)}, p_world_wrist_m=[0.0, 0.0, 0.4])
+    xyz = points_world(fitter.kin.poses(q), glove.link, glove.p_link_m)
+    res = fitter.fit(glove.ids, xyz)
+    sigma = [r.tip_sigma_mm for r in digit_reports(hand, glove, res).values()]
+    # thresholds around the measured σ: "vague" without evidence, "sure" beyond
+    opt = DigitOptions(tracked_sigma_mm=min(sigma) / 2, uncertain_sigma_mm=max(sigma) * 2)
+    n = len(DIGITS)
+    assert {r.status for r in digit_reports(hand, glove, res, opt).values()} == {"uncertain"}
+    agree = DigitEvidence(np.full(n, 20), np.full(n, 2), np.zeros(n))
+    got = digit_reports(hand, glove, res, opt, agree)
+    assert {r.status for r in got.values()} == {"tracked"}
+    assert got["ring"].to_json()["missing"] == 2 and got["ring"].expected == 20
+    missing = agree.missing.copy()
+    missing[1] = 10
+    off = np.zeros(n)
+    off[3] = 8.0
+    got = digit_reports(hand, glove, res, opt, DigitEvidence(agree.expected, missing, off))
+    assert [got[d].status for d in DIGITS] == [
+        "tracked",
+        "uncertain",
+        "tracked",
+        "uncertain",
+        "tracked",
+    ]
+    # beyond uncertain_sigma_mm the images cannot vouch for a digit
+    opt = DigitOptions(tracked_sigma_mm=min(sigma) / 4, uncertain_sigma_mm=min(sigma) / 2)
+    assert {r.status for r in digit_reports(hand, glove, res, opt, agree).values()} == {
+        "uncertain"
+    }
+    with pytest.raises(FitError, match="shape"):
+        DigitEvidence(np.zeros(3), np.zeros(5), np.zeros(5))
+    with pytest.raises(FitError, match="uncertain_sigma_mm"):
+        DigitOptions(tracked_sigma_mm=6.0, uncertain_sigma_mm=5.0)
+    with pytest.raises(DotGloveError, match="found_px"):
+        EvidenceParams(found_px=0.0)
