@@ -93,13 +93,16 @@ class DigitOptions:
         pose (``max_missing_share``); above it, whatever they say.
     max_missing_share : float
         ... the images disagree when more than this share of the digit's expected dots
-        were not detected.
+        were not detected;
+    min_expected_dots : int
+        ... and cannot confirm a pose at which fewer of its dots should be seen.
     max_off_glove_px : float
         A digit whose fingertip projects farther than this [px] from the glove's
-        silhouette in an image is ``uncertain`` whatever its σ. These three chosen on the
-        tuning seeds with the same criterion as ``tracked_sigma_mm``
-        (``benchmarks/pipeline_bench.py`` on them: flag recall 0.91, precision 0.38 →
-        0.50 in an offline replay).
+        silhouette in an image is ``uncertain`` whatever its σ (the true pose's never
+        was more than 3 px off on the tuning seeds). These four chosen on the tuning
+        seeds (``benchmarks/seeds.py``, 7 motions × 3 seeds × 60 frames, a sweep over
+        the statuses of one run) with the same criterion as ``tracked_sigma_mm``: flag
+        recall 0.92 → 0.91, precision 0.40 → 0.53 there.
     """
 
     tracked_sigma_mm: float = 6.0
@@ -111,7 +114,8 @@ class DigitOptions:
     refit: bool = True
     uncertain_sigma_mm: float = 20.0
     max_missing_share: float = 0.2
-    max_off_glove_px: float = 3.0
+    min_expected_dots: int = 5
+    max_off_glove_px: float = 5.0
 
     def __post_init__(self) -> None:
         if not (self.tracked_sigma_mm <= self.uncertain_sigma_mm <= self.lost_sigma_mm):
@@ -122,6 +126,10 @@ class DigitOptions:
         if not 0.0 <= self.max_missing_share <= 1.0:
             raise FitError(
                 f"DigitOptions.max_missing_share must be in [0, 1], got {self.max_missing_share!r}"
+            )
+        if not (isinstance(self.min_expected_dots, int) and self.min_expected_dots >= 0):
+            raise FitError(
+                f"DigitOptions.min_expected_dots must be >= 0, got {self.min_expected_dots!r}"
             )
         if not self.max_off_glove_px > 0.0:
             raise FitError(
@@ -172,9 +180,11 @@ class DigitEvidence:
             if shape != (n,):
                 raise FitError(f"DigitEvidence.{name} must have shape ({n},), got {shape}")
 
-    def disagrees(self, k: int, max_missing_share: float) -> bool:
-        """Whether more than ``max_missing_share`` of digit ``k``'s expected dots are missing."""
-        return bool(self.missing[k] > max_missing_share * max(int(self.expected[k]), 1))
+    def confirms(self, k: int, max_missing_share: float, min_expected: int) -> bool:
+        """Whether the images confirm digit ``k``'s pose: at least ``min_expected`` of its
+        dots expected, at most ``max_missing_share`` of them missing."""
+        n = int(self.expected[k])
+        return n >= min_expected and int(self.missing[k]) <= max_missing_share * n
 
 
 @dataclass(frozen=True)
@@ -330,7 +340,9 @@ def digit_reports(
         vague = s > opt.tracked_sigma_mm
         extra: dict[str, float] = {}
         if evidence is not None:
-            vague &= s > opt.uncertain_sigma_mm or evidence.disagrees(k, opt.max_missing_share)
+            vague &= s > opt.uncertain_sigma_mm or not evidence.confirms(
+                k, opt.max_missing_share, opt.min_expected_dots
+            )
             off_glove = float(evidence.off_glove_px[k])
             off |= off_glove > opt.max_off_glove_px  # NaN: no image could tell
             extra = {
