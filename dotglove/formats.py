@@ -88,9 +88,12 @@ class PoseRecord:
         Per digit (``thumb`` … ``little``): ``status`` (``tracked``, ``uncertain`` or
         ``lost``, :data:`fitting.digits.DIGIT_STATUSES`), ``tip_sigma_mm`` (posterior σ
         of the fingertip [mm], null without a pose), ``dots`` and ``outliers`` (the
-        digit's labelled dots the fit kept and rejected) and ``rms_mm`` (the RMS distance
-        of the kept ones [mm]). None in files written before
-        per-digit confidence existed.
+        digit's labelled dots the fit kept and rejected), ``rms_mm`` (the RMS distance
+        of the kept ones [mm]), and the image evidence (:mod:`dotglove.evidence`):
+        ``expected`` and ``missing`` (dots of its distal links the images should show
+        at the pose, and of those the undetected), ``off_glove_px`` (the fingertip's
+        distance from the glove silhouette [px], null when unknown). None in files
+        written before per-digit confidence existed.
     keypoints21_m : (21, 3) float64 or None
         The pose as 21 keypoints [m] (:mod:`dotglove.keypoints`), when exported.
     tips_m : (5, 3) float64 or None

@@ -178,7 +178,12 @@ class TrackerOptions:
         ``hidden_information``) keeps its velocity decaying with this time constant [s]
         instead of constant: a finger flexing as it disappears behind the hand would
         otherwise flex on until its joint limit (the tip 10 mm and more off within a few
-        frames). Not in the paper. None keeps the constant velocity.
+        frames). Not in the paper. Off (None: constant velocity) by default: on the
+        tuning seeds (``benchmarks/seeds.py``, 4 motions × 3 seeds × 60 frames) 0.15 s
+        cut the digit-frames more than 10 mm off from 217 to 198 and the fingertip p95
+        from 11.3 to 10.4 mm (0.05 s: 207, 10.9 mm; worse on ``random``), but the wrong
+        fingers it saves are the ones the statuses flag, and no threshold then reached a
+        flag recall of 90 % with a precision of 50 % (best 0.90 / 0.47).
     hidden_information : float
         [1/rad²]; one dot 1.5 mm noisy at 1 cm from the joint gives about 40.
     """
@@ -190,7 +195,7 @@ class TrackerOptions:
     information_floor: float = 1e-2
     max_predicted_frames: int = 10
     released_position_variance_rad2: float = 1.0
-    hidden_velocity_tau_s: float | None = 0.05
+    hidden_velocity_tau_s: float | None = None
     hidden_information: float = 1.0
 
     def __post_init__(self) -> None:

@@ -115,14 +115,10 @@ def test_evidence_sets_the_statuses(hand, glove):
     ]
     # too few dots expected: the images cannot vouch for a digit ...
     few = DigitEvidence(np.full(n, opt.min_expected_dots - 1), np.zeros(n), np.zeros(n))
-    assert {r.status for r in digit_reports(hand, glove, res, opt, few).values()} == {
-        "uncertain"
-    }
+    assert {r.status for r in digit_reports(hand, glove, res, opt, few).values()} == {"uncertain"}
     # ... nor beyond uncertain_sigma_mm
     opt = DigitOptions(tracked_sigma_mm=min(sigma) / 4, uncertain_sigma_mm=min(sigma) / 2)
-    assert {r.status for r in digit_reports(hand, glove, res, opt, agree).values()} == {
-        "uncertain"
-    }
+    assert {r.status for r in digit_reports(hand, glove, res, opt, agree).values()} == {"uncertain"}
     with pytest.raises(FitError, match="shape"):
         DigitEvidence(np.zeros(3), np.zeros(5), np.zeros(5))
     with pytest.raises(FitError, match="uncertain_sigma_mm"):
