@@ -47,8 +47,8 @@ from handmodel import (
     load_glove,
     load_hand,
 )
-from identify import STAGES as IDENTIFY_STAGES
 from identify import (
+    SCREEN_MIN_HUE_CLASSES,
     Dots3D,
     ExtractedPair,
     ExtractParams,
@@ -63,6 +63,7 @@ from identify import (
     identify_stereo_pair,
     locate_pair,
 )
+from identify import STAGES as IDENTIFY_STAGES
 
 log = logging.getLogger(__name__)
 
@@ -93,8 +94,15 @@ class PipelineOptions:
     ----------
     identify : IdentifyParams
         eq. (2) with the σ_d chosen by the identification benchmark.
-    extract, stereo : optional
-        Extraction and stereo parameters (identify's defaults when None).
+    extract : ExtractParams or None
+        Extraction parameters; by default identify's with the glove-presence screen on
+        (``min_hue_classes`` = :data:`identify.SCREEN_MIN_HUE_CLASSES`): a whole-image
+        search of an image without the glove in it stops after the screen (about 1.5 ms
+        at 720 × 720 instead of 11 ms on a real room, where the detector finds hundreds
+        of dot-like spots and everything after it ran on them). None: identify's
+        defaults (no screen).
+    stereo : StereoParams or None
+        Stereo parameters (identify's defaults when None).
     fit : FitOptions
         Stops on a step below 0.1 mm / 0.1 mrad (``step_tol`` 1e-4, FitOptions' 1e-5): on
         tuning seed 0 (fist, random, grasp), 7.2 → 5.9 iterations a frame, labels and
@@ -153,7 +161,9 @@ class PipelineOptions:
     """
 
     identify: IdentifyParams = field(default_factory=IdentifyParams.recommended)
-    extract: ExtractParams | None = None
+    extract: ExtractParams | None = field(
+        default_factory=lambda: ExtractParams(min_hue_classes=SCREEN_MIN_HUE_CLASSES)
+    )
     stereo: StereoParams | None = None
     fit: FitOptions = field(default_factory=lambda: FitOptions(step_tol=1e-4))
     tracker: TrackerOptions = field(default_factory=TrackerOptions)

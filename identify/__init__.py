@@ -12,7 +12,13 @@ from ._cameras import StereoCameras
 from ._errors import IdentifyError
 from ._hue import PAPER_HUES_DEG, hue_distance_deg
 from .colour import HueClasses, white_balance_gains
-from .extract import Dots2D, ExtractParams, extract_dots
+from .extract import (
+    SCREEN_MIN_HUE_CLASSES,
+    Dots2D,
+    ExtractParams,
+    extract_dots,
+    hue_classes_in_view,
+)
 from .graph import (
     DataGraph,
     ModelGraph,
@@ -33,6 +39,7 @@ from .stereo import Dots3D, StereoParams, match_stereo, triangulate
 
 __all__ = [
     "PAPER_HUES_DEG",
+    "SCREEN_MIN_HUE_CLASSES",
     "STAGES",
     "DataGraph",
     "Dots2D",
@@ -52,6 +59,7 @@ __all__ = [
     "enroll_model_graph",
     "extract_dots",
     "extract_pair",
+    "hue_classes_in_view",
     "hue_distance_deg",
     "identify",
     "identify_stereo_pair",

@@ -22,11 +22,13 @@ from dotglove.stages import Prefetch
 from fitting.tracking import predict_dots
 from handmodel import DotGloveError
 from identify import (
+    SCREEN_MIN_HUE_CLASSES,
     ExtractParams,
     IdentifyError,
     IdentifyParams,
     build_data_graph,
     extract_dots,
+    hue_classes_in_view,
     identify,
     match_stereo,
 )
@@ -287,3 +289,43 @@ def test_720p_rig_keeps_the_vertical_field_of_view():
     np.testing.assert_array_equal(StereoRig.default().K_left, vga.K_left)
     with pytest.raises(RigError, match="image_size"):
         StereoRig.default((0, 720))
+
+
+def test_presence_screen_passes_the_glove_and_changes_none_of_its_dots(take):
+    """A rendered glove passes the screen with room to spare, and a screened whole-image
+    extraction gives the detector's dots bit for bit."""
+    screened = ExtractParams(min_hue_classes=SCREEN_MIN_HUE_CLASSES)
+    for frame in (0, 4, 7):
+        for img in take.frame(frame):
+            plain = extract_dots(img)
+            gains = plain.wb_gains_bgr
+            assert hue_classes_in_view(img, gains) >= SCREEN_MIN_HUE_CLASSES + 2
+            _same(plain, extract_dots(img, screened), (0, 0, img.shape[1], img.shape[0]))
+    # the glove alone on black passes; the glove's box shifted and cut to a strip of a
+    # few dot rows still passes (a hand entering the view), grey-scale does not
+    left, _ = take.frame(0)
+    dots = extract_dots(left)
+    x, y, w, h = cv2.boundingRect(dots.glove_mask.astype(np.uint8))
+    blank = np.zeros_like(left)
+    blank[y : y + h, x : x + w] = left[y : y + h, x : x + w]
+    assert hue_classes_in_view(blank, dots.wb_gains_bgr) >= SCREEN_MIN_HUE_CLASSES
+    grey = cv2.cvtColor(cv2.cvtColor(blank, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
+    assert hue_classes_in_view(grey, dots.wb_gains_bgr) == 0
+    assert len(extract_dots(grey, screened)) == 0
+
+
+def test_presence_screen_degenerate_images():
+    black = np.zeros((480, 640, 3), np.uint8)
+    white = np.full((480, 640, 3), 235, np.uint8)
+    screened = ExtractParams(min_hue_classes=SCREEN_MIN_HUE_CLASSES)
+    for img in (black, white):
+        assert hue_classes_in_view(img, np.ones(3)) == 0
+        dots = extract_dots(img, screened)
+        assert len(dots) == 0 and dots.uv_px.shape == (0, 2)
+        assert dots.glove_mask.shape == (480, 640) and not dots.glove_mask.any()
+    # too small to screen: never skipped
+    assert hue_classes_in_view(np.zeros((40, 60, 3), np.uint8), np.ones(3)) == 12
+    with pytest.raises(IdentifyError, match="min_hue_classes"):
+        ExtractParams(min_hue_classes=13)
+    with pytest.raises(IdentifyError, match="uint8"):
+        hue_classes_in_view(black.astype(np.float32), np.ones(3))
