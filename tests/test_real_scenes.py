@@ -8,7 +8,14 @@ import pytest
 from capture import StereoRig, check_rig, read_take, write_take
 from dotglove.calibration import _dots_of_image
 from dotglove.imports import import_take
-from dotglove.pipeline import Pipeline
+from dotglove.pipeline import Pipeline, PipelineOptions
+from identify import (
+    SCREEN_MIN_HUE_CLASSES,
+    ExtractParams,
+    extract_dots,
+    hue_classes_in_view,
+    white_balance_gains,
+)
 from synth import RenderError, RenderOptions, record
 
 HAND_STATUSES = ("ok", "predicted")
@@ -53,19 +60,74 @@ def _statuses(take, frames) -> tuple[dict[str, int], list[float]]:
     return counts, dots
 
 
+def _unscreened_dots(take, frames) -> float:
+    """Mean dot candidates per image of the detector alone (no presence screen)."""
+    return float(np.mean([len(extract_dots(im)) for i in frames for im in take.frame(i)]))
+
+
+def _most_hue_classes(take, frames) -> int:
+    return max(
+        hue_classes_in_view(im, white_balance_gains(im)) for i in frames for im in take.frame(i)
+    )
+
+
 @pytest.mark.slow
 def test_no_hand_in_the_real_room(room_take):
-    counts, dots = _statuses(room_take, range(0, room_take.n_frames, 6))
+    frames = range(0, room_take.n_frames, 6)
+    counts, dots = _statuses(room_take, frames)
     assert not any(counts.get(s) for s in HAND_STATUSES), counts
-    # the room gives false dot candidates all the time (measured: 274 per image)
-    assert np.mean(dots) > 100
+    # the detector alone finds false dot candidates all the time (measured: 274 per
+    # image); the presence screen stops before it: measured at most 7 hue classes
+    assert _unscreened_dots(room_take, frames[::8]) > 100
+    assert _most_hue_classes(room_take, frames) < SCREEN_MIN_HUE_CLASSES
+    assert max(dots) == 0
 
 
 def test_no_hand_on_the_stb_fabric(stb_take):
-    # the same still frame 5 times: a floral print with ~1500 candidates per image
+    # the same still frame 5 times: a floral print with ~1500 candidates per image for
+    # the detector alone, 7 hue classes together for the screen (the glove: 10-12)
     counts, dots = _statuses(stb_take, [0] * 5)
     assert not any(counts.get(s) for s in HAND_STATUSES), counts
-    assert np.mean(dots) > 1000
+    assert _unscreened_dots(stb_take, [0]) > 1000
+    assert _most_hue_classes(stb_take, [0]) < SCREEN_MIN_HUE_CLASSES
+    assert max(dots) == 0
+
+
+@pytest.mark.slow
+def test_a_glove_appearing_from_behind_a_real_scene_is_found_as_without_the_screen(room_take):
+    """The hand entering the view: a rendered glove behind the real room, uncovered from
+    its right edge to its left over 6 frames; the screened pipeline finds it on the
+    same frame as the detector alone does, and finds nothing before the glove shows."""
+    take = record("fist", 9, seed=0, options=RenderOptions(seed=0, background="clutter"))
+    w, h = take.rig.image_size
+    frames = []
+    for i in range(take.n_frames):
+        gl, gr = take.frame(i)
+        xs = np.nonzero(gl.min(axis=2) > 120)[1]
+        lo, hi = np.percentile(xs, 1), np.percentile(xs, 99)
+        edge = w if i < 2 else max(int(hi - (hi - lo) * (i - 2) / 4), 0)
+        pair = []
+        for glove, scene in zip((gl, gr), room_take.frame(i), strict=True):
+            img = glove.copy()
+            img[:, :edge] = scene[:h, :edge]
+            pair.append(img)
+        frames.append(pair)
+    first_ok = {}
+    for name, opts in (
+        ("screen", PipelineOptions()),
+        ("detector alone", PipelineOptions(extract=ExtractParams())),
+    ):
+        pipeline = Pipeline(take.rig, options=opts, fps=take.fps)
+        statuses, dots = [], []
+        for i, (left, right) in enumerate(frames):
+            res = pipeline.process(left, right, frame=i, time_s=i / take.fps)
+            statuses.append(res.status)
+            dots.append(len(res.uv_left_px))
+        first_ok[name] = statuses.index("ok") if "ok" in statuses else None
+        if name == "screen":
+            assert dots[:2] == [0, 0]  # the room alone: screened out
+    assert first_ok["screen"] is not None and first_ok["screen"] < take.n_frames - 1
+    assert first_ok["screen"] == first_ok["detector alone"], first_ok
 
 
 def test_rig_check_says_the_scene_cannot_tell(stb_take):
