@@ -9,7 +9,9 @@ takes with their own calibrations and tracked frame by frame with the full pipel
 the same process and interleaved with rendered glove frames (``synth``, the default rig
 and black background, the ``TEST_SEEDS``), so that both see the same machine. Counted:
 frames reporting a hand (status ``ok`` or ``predicted``: must be none), the dot candidates
-each scene yields (2D per image, triangulated, labelled), ``rig check``'s verdicts, and
+each scene yields (2D per image, triangulated, labelled; after the pipeline's glove-presence
+screen, and of the detector alone on 20 frames with the screen's most hue classes there:
+``dots_2d_per_image_unscreened``, ``screen_hue_classes_max``), ``rig check``'s verdicts, and
 wall and CPU time per frame, each scene against the glove frames interleaved with its own
 (``*_ratio_to_glove``). Then the same glove motion is rendered through the STB rig twice —
 on black and with the real STB frames behind it (``synth`` ``background="real"``) — and
@@ -69,6 +71,13 @@ from dotglove.markerfit import (
 from dotglove.pipeline import Pipeline, PipelineOptions
 from handmodel import DIGITS, load_glove, load_hand
 from handmodel.hand import digit_links
+from identify import (
+    SCREEN_MIN_HUE_CLASSES,
+    ExtractParams,
+    extract_dots,
+    hue_classes_in_view,
+    white_balance_gains,
+)
 from synth import RenderOptions, record
 
 #: The 13 glove markers of the Qualisys recording (the others are on arm, back, object).
@@ -164,6 +173,11 @@ def run_scenes(takes: dict, glove_takes: list, stb_repeats: int) -> dict:
             ref_cpu[name].append((time.process_time() - c0) * 1e3)
             g += 1
         check = check_rig(take, _dots_of_image, max_frames=10)
+        # what the pipeline's presence screen saves: the detector alone on up to 20 frames
+        sample = np.unique(np.linspace(0, take.n_frames - 1, 20).astype(int))
+        images = [im for i in sample for im in take.frame(int(i))]
+        unscreened = [len(extract_dots(im, ExtractParams())) for im in images]
+        classes = [hue_classes_in_view(im, white_balance_gains(im)) for im in images]
         out[name] = {
             "frames": n,
             "statuses": stats["status"],
@@ -173,6 +187,9 @@ def run_scenes(takes: dict, glove_takes: list, stb_repeats: int) -> dict:
             "dots_2d_per_image": _r(np.mean(stats["d2"]), 1),
             "dots_3d_per_frame": _r(np.mean(stats["d3"]), 1),
             "eq2_labels_per_frame": _r(np.mean(stats["lab"]), 2),
+            "dots_2d_per_image_unscreened": _r(np.mean(unscreened), 1),
+            "screen_hue_classes_max": int(max(classes)),
+            "screen_min_hue_classes": SCREEN_MIN_HUE_CLASSES,
             "rig_check": {
                 "verdict": check.verdict,
                 "median_px": _r(check.median_px),
