@@ -351,7 +351,8 @@ def hue_classes_in_view(
     coloured (s > 45, v > ``v_min_dot``) and touches glove white (s <= ``s_th``,
     v > ``v_ring``), in the bin of its hue (12 bins of 30 deg). Returned: the most bins
     in one 13 × 13 window of reduced pixels (52 × 52 px of the image), windows on
-    every second reduced row and column. About 0.6 ms at 720 × 720 (one core).
+    every second reduced row and column. Measured 0.5 ms at 640 × 480 and 0.9 ms at
+    720 × 720 (CPU, one core), against 11 ms for the detector on those real scenes.
 
     Parameters
     ----------
@@ -374,10 +375,13 @@ def hue_classes_in_view(
         if min(hh, ww) < 2 * _SCREEN_WINDOW:
             return 12
         small = cv2.resize(small, (ww // 2, hh // 2), interpolation=cv2.INTER_AREA)
-    gains = np.asarray(gains_bgr, dtype=np.float64).reshape(3)
+    gains = np.asarray(gains_bgr, dtype=np.float64)
+    if gains.shape != (3,) or not np.all(np.isfinite(gains)) or np.any(gains <= 0):
+        raise IdentifyError(
+            f"gains_bgr must be 3 positive finite gains (B, G, R); received {gains_bgr!r}"
+        )
     if np.any(np.abs(gains - 1.0) > 0.01):
-        ramp = np.repeat(np.arange(256, dtype=np.uint8), 3).reshape(1, 256, 3)
-        small = cv2.LUT(small, cv2.multiply(ramp, (*gains, 0.0)))
+        small = cv2.LUT(small, _gain_table(gains))
     hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
     white = cv2.inRange(hsv, (0, 0, p.v_ring + 1), (255, p.s_th, 255))
     coloured = cv2.inRange(hsv, (0, _SCREEN_S_MIN + 1, p.v_min_dot + 1), (255, 255, 255))
@@ -400,6 +404,12 @@ def _check_roi(roi: object, width: int, height: int) -> tuple[int, int, int, int
     return x0, y0, x1, y1
 
 
+def _gain_table(gains: np.ndarray) -> np.ndarray:
+    """(1, 256, 3) uint8 look-up table of ``cv2.multiply(level, gains)`` per channel."""
+    ramp = np.repeat(np.arange(256, dtype=np.uint8), 3).reshape(1, 256, 3)
+    return cv2.multiply(ramp, (*gains, 0.0))
+
+
 def _apply_gains(
     img: np.ndarray, gains: np.ndarray, p: ExtractParams
 ) -> tuple[np.ndarray | None, tuple[int, int]]:
@@ -411,8 +421,7 @@ def _apply_gains(
     (on a 720p image the look-up of the whole image cost 1.5 ms, most of a frame's
     extraction when the glove fills a tenth of it).
     """
-    ramp = np.repeat(np.arange(256, dtype=np.uint8), 3).reshape(1, 256, 3)
-    table = cv2.multiply(ramp, (*gains, 0.0))
+    table = _gain_table(gains)
     # the raw levels each channel maps to at most v_min_dot (the table is monotone)
     raw_max = int(np.count_nonzero(table[0] <= p.v_min_dot, axis=0).min()) - 1
     hh, ww = img.shape[:2]
@@ -457,6 +466,11 @@ def extract_dots(
       circular mean. Small dots that the closing filled are recovered from the map
       closed on V only (see ``ExtractParams.recover_small_dots``); they follow the
       paper's dots in the output.
+
+    With ``ExtractParams.min_hue_classes`` (the application's pipeline sets it), a whole
+    image (no ``roi``) is first screened for the glove (:func:`hue_classes_in_view`):
+    one without it gives no dots, and the glove's image gives the same dots as without
+    the screen.
 
     Speed (same result as running every step on the whole image): the HSV image is
     converted once; everything after the glove mask runs only inside the glove's padded

@@ -329,3 +329,5 @@ def test_presence_screen_degenerate_images():
         ExtractParams(min_hue_classes=13)
     with pytest.raises(IdentifyError, match="uint8"):
         hue_classes_in_view(black.astype(np.float32), np.ones(3))
+    with pytest.raises(IdentifyError, match="gains_bgr"):
+        hue_classes_in_view(black, np.ones(2))
