@@ -12,13 +12,7 @@ from ._cameras import StereoCameras
 from ._errors import IdentifyError
 from ._hue import PAPER_HUES_DEG, hue_distance_deg
 from .colour import HueClasses, white_balance_gains
-from .extract import (
-    SCREEN_MIN_HUE_CLASSES,
-    Dots2D,
-    ExtractParams,
-    extract_dots,
-    hue_classes_in_view,
-)
+from .extract import Dots2D, ExtractParams, extract_dots
 from .graph import (
     DataGraph,
     ModelGraph,
@@ -35,6 +29,7 @@ from .pipeline import (
     identify_stereo_pair,
     locate_pair,
 )
+from .screen import SCREEN_MIN_HUE_CLASSES, hue_classes_in_view
 from .stereo import Dots3D, StereoParams, match_stereo, triangulate
 
 __all__ = [

@@ -382,42 +382,6 @@ def dot_regions(
     return su, sv, hue, cnt, dot
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def most_hue_bins(bins: np.ndarray, win: int, step: int) -> int:
-    """The most distinct hue bins in a ``win`` × ``win`` window of ``bins``.
-
-    ``bins`` (H, W) uint8 holds a hue bin 0..15 per pixel, or 255 for a pixel that counts
-    for none. The windows are centred on every ``step``-th row and column (clipped at the
-    border): each pixel becomes a bit, OR-ed along rows at the centres' columns, then down
-    the columns at the centres' rows.
-    """
-    hh, ww = bins.shape
-    r = win // 2
-    nx = (ww + step - 1) // step
-    rows = np.zeros((hh, nx), np.uint16)
-    for y in range(hh):
-        for j in range(nx):
-            x = j * step
-            m = 0
-            for t in range(max(x - r, 0), min(x + r + 1, ww)):
-                b = bins[y, t]
-                if b < 16:
-                    m |= 1 << b
-            rows[y, j] = m
-    best = 0
-    for y in range(0, hh, step):
-        for j in range(nx):
-            m = 0
-            for t in range(max(y - r, 0), min(y + r + 1, hh)):
-                m |= rows[t, j]
-            c = 0
-            while m:
-                m &= m - 1
-                c += 1
-            best = max(best, c)
-    return best
-
-
 # --------------------------------------------------------------------------- stereo
 
 

@@ -10,6 +10,10 @@ are darker in luma than the glove around them, at full resolution, and pools eac
 hue from its interior — the deviation that keeps dots and hues through chroma
 subsampling, compression and colour casts (:mod:`identify.colour` says why). Both run
 on the image after the white balance from the glove (``ExtractParams.white_balance``).
+
+Why one file: both detectors share the parameters, the glove region and the boxes that
+keep every step to the glove's pixels (and to a region of interest), which is what
+``extract_dots`` composes; the glove-presence screen before them is :mod:`identify.screen`.
 """
 
 from __future__ import annotations
@@ -21,16 +25,11 @@ import cv2
 import numpy as np
 
 from ._errors import IdentifyError
-from ._kernels import dot_regions, most_hue_bins
+from ._kernels import dot_regions
 from .colour import luma_dot_regions, ringed_by_white, white_balance_gains
+from .screen import gain_table, hue_classes_in_view
 
-__all__ = [
-    "SCREEN_MIN_HUE_CLASSES",
-    "Dots2D",
-    "ExtractParams",
-    "extract_dots",
-    "hue_classes_in_view",
-]
+__all__ = ["Dots2D", "ExtractParams", "extract_dots"]
 
 _log = logging.getLogger(__name__)
 _KERNEL3 = np.ones((3, 3), dtype=np.uint8)
@@ -47,21 +46,6 @@ _DETECTORS = ("luma", "edges")
 #: sees exactly the pixels it sees in the whole image.
 ROI_PAD_PX = 32
 _WB_STRIDE = 4
-#: The glove-presence screen (:func:`hue_classes_in_view`): the image is reduced by
-#: ``2 ** _SCREEN_HALVINGS`` (area means), and windows of ``_SCREEN_WINDOW`` reduced
-#: pixels (52 px of the image) on every ``_SCREEN_STEP``-th row and column are visited;
-#: a reduced pixel is coloured with s > ``_SCREEN_S_MIN`` (a dot's colour, diluted by
-#: the white around it, stays above it; a scene's edges between colours mostly not).
-_SCREEN_HALVINGS = 2
-_SCREEN_WINDOW = 13
-_SCREEN_STEP = 2
-_SCREEN_S_MIN = 45
-# OpenCV's 8-bit hue (degrees / 2) -> 12 bins of 30 deg centred on 0, 30, ..., 330 deg
-# (the printed hues' spacing; the 60 deg bin, yellow, is not printed but mixes appear)
-#: ``ExtractParams.min_hue_classes`` of the application's pipeline (chosen on the tuning
-#: seeds: see ``ExtractParams``).
-SCREEN_MIN_HUE_CLASSES = 9
-_HUE_BIN = np.array([((2 * h + 15) % 360) // 30 for h in range(256)], dtype=np.uint8)
 
 
 @dataclass(frozen=True)
@@ -134,18 +118,13 @@ class ExtractParams:
         Saturation (0..255) up to which a ring pixel counts as glove white; above
         ``s_th``: a camera's chroma bleeds past the rim (measured there).
     min_hue_classes : int
-        Not in the paper: a whole image (no ``roi``) is first screened for the glove,
-        which is the one place where dots of many hues sit close together on white
-        (:func:`hue_classes_in_view`); when no 52 px window of it holds coloured pixels
-        next to white of at least this many of the 12 hue bins (30 deg each), it has no
-        dots and the full-resolution pass is skipped. A real scene's dot-like spots are
-        a few hues locally. Chosen on the tuning seeds (0, 1: grasp_sequence, random,
-        fist on black, clutter, the real STB frames, webcam and phone models; 360
-        images) and the two real scenes (42 images): the glove gives 12 (10 with half
-        of it in view, 11 at 0.6x or 2x its size), the room at most 6 (7 over all its
-        756 images) and the STB fabric 7, so :data:`SCREEN_MIN_HUE_CLASSES` = 9, which
-        the application's pipeline uses. 0 (the default here) turns the screen off: the
-        detector alone, for images that are not of the glove (scene features, tests).
+        Not in the paper: a whole image (no ``roi``) is first screened for the glove
+        (:func:`identify.screen.hue_classes_in_view`: the most of 12 hue bins whose
+        coloured pixels touch white in a 52 px window); with fewer than this it has no
+        dots and the full-resolution pass is skipped. The application's pipeline uses
+        :data:`identify.screen.SCREEN_MIN_HUE_CLASSES` (9; the glove gives 10-12, real
+        scenes at most 7). 0 (the default here) turns the screen off: the detector
+        alone, for images that are not of the glove (scene features, tests).
     """
 
     s_th: int = 30
@@ -337,60 +316,6 @@ def _glove_region(
     return mask.view(bool), (x0c, y0c, x1c, y1c), hsv[y0c - oy0 : y1c - oy0, x0c - ox0 : x1c - ox0]
 
 
-def hue_classes_in_view(
-    image_bgr: np.ndarray, gains_bgr: np.ndarray, params: ExtractParams | None = None
-) -> int:
-    """The most hue classes that sit together on white anywhere in the image.
-
-    Not in the paper: the glove-presence screen of :func:`extract_dots`. The glove is
-    the one region of an image where dots of many of the 11 printed hues sit close
-    together on white (nearly all 11 within 20 mm); the spots of a real scene are a few
-    hues in any one place. Cheap because coarse: the image is reduced 4× by area
-    means (a dot of 6-10 px keeps its hue, diluted by the white around it), scaled by
-    the white-balance gains, and converted to HSV; a reduced pixel counts when it is
-    coloured (s > 45, v > ``v_min_dot``) and touches glove white (s <= ``s_th``,
-    v > ``v_ring``), in the bin of its hue (12 bins of 30 deg). Returned: the most bins
-    in one 13 × 13 window of reduced pixels (52 × 52 px of the image), windows on
-    every second reduced row and column. Measured 0.5 ms at 640 × 480 and 0.9 ms at
-    720 × 720 (CPU, one core), against 11 ms for the detector on those real scenes.
-
-    Parameters
-    ----------
-    image_bgr : (H, W, 3) uint8
-    gains_bgr : (3,) float
-        White-balance gains (:func:`identify.colour.white_balance_gains`; ones without).
-    params : ExtractParams, optional
-
-    Returns
-    -------
-    int
-        0..12; 12 for an image too small to screen (fewer than a window of reduced
-        pixels per side), so that it is never skipped.
-    """
-    p = ExtractParams() if params is None else params
-    img = _check_image(image_bgr)
-    small = img
-    for _ in range(_SCREEN_HALVINGS):
-        hh, ww = small.shape[:2]
-        if min(hh, ww) < 2 * _SCREEN_WINDOW:
-            return 12
-        small = cv2.resize(small, (ww // 2, hh // 2), interpolation=cv2.INTER_AREA)
-    gains = np.asarray(gains_bgr, dtype=np.float64)
-    if gains.shape != (3,) or not np.all(np.isfinite(gains)) or np.any(gains <= 0):
-        raise IdentifyError(
-            f"gains_bgr must be 3 positive finite gains (B, G, R); received {gains_bgr!r}"
-        )
-    if np.any(np.abs(gains - 1.0) > 0.01):
-        small = cv2.LUT(small, _gain_table(gains))
-    hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
-    white = cv2.inRange(hsv, (0, 0, p.v_ring + 1), (255, p.s_th, 255))
-    coloured = cv2.inRange(hsv, (0, _SCREEN_S_MIN + 1, p.v_min_dot + 1), (255, 255, 255))
-    coloured &= cv2.dilate(white, _KERNEL3)
-    bins = cv2.LUT(np.ascontiguousarray(hsv[..., 0]), _HUE_BIN)
-    bins[coloured == 0] = 255
-    return int(most_hue_bins(bins, _SCREEN_WINDOW, _SCREEN_STEP))
-
-
 def _check_roi(roi: object, width: int, height: int) -> tuple[int, int, int, int]:
     try:
         x0, y0, x1, y1 = (round(float(c)) for c in roi)  # type: ignore[union-attr]
@@ -404,12 +329,6 @@ def _check_roi(roi: object, width: int, height: int) -> tuple[int, int, int, int
     return x0, y0, x1, y1
 
 
-def _gain_table(gains: np.ndarray) -> np.ndarray:
-    """(1, 256, 3) uint8 look-up table of ``cv2.multiply(level, gains)`` per channel."""
-    ramp = np.repeat(np.arange(256, dtype=np.uint8), 3).reshape(1, 256, 3)
-    return cv2.multiply(ramp, (*gains, 0.0))
-
-
 def _apply_gains(
     img: np.ndarray, gains: np.ndarray, p: ExtractParams
 ) -> tuple[np.ndarray | None, tuple[int, int]]:
@@ -421,7 +340,7 @@ def _apply_gains(
     (on a 720p image the look-up of the whole image cost 1.5 ms, most of a frame's
     extraction when the glove fills a tenth of it).
     """
-    table = _gain_table(gains)
+    table = gain_table(gains)
     # the raw levels each channel maps to at most v_min_dot (the table is monotone)
     raw_max = int(np.count_nonzero(table[0] <= p.v_min_dot, axis=0).min()) - 1
     hh, ww = img.shape[:2]
@@ -468,9 +387,9 @@ def extract_dots(
       paper's dots in the output.
 
     With ``ExtractParams.min_hue_classes`` (the application's pipeline sets it), a whole
-    image (no ``roi``) is first screened for the glove (:func:`hue_classes_in_view`):
-    one without it gives no dots, and the glove's image gives the same dots as without
-    the screen.
+    image (no ``roi``) is first screened for the glove
+    (:func:`identify.screen.hue_classes_in_view`): one without it gives no dots, and
+    the glove's image gives the same dots as without the screen.
 
     Speed (same result as running every step on the whole image): the HSV image is
     converted once; everything after the glove mask runs only inside the glove's padded
@@ -520,7 +439,9 @@ def extract_dots(
         gains = white_balance_gains(
             img[(-cy0) % _WB_STRIDE :, (-cx0) % _WB_STRIDE :], stride=_WB_STRIDE
         )
-    if roi is None and hue_classes_in_view(full, gains, p) < p.min_hue_classes:
+    if roi is None and hue_classes_in_view(full, gains, p.s_th, p.v_ring, p.v_min_dot) < (
+        p.min_hue_classes
+    ):
         _log.debug("extract_dots: no glove in view (presence screen)")
         return _empty_dots(np.zeros((hh, ww), dtype=bool), gains)
     if np.any(np.abs(gains - 1.0) > 0.01):

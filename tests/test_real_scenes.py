@@ -76,8 +76,8 @@ def test_no_hand_in_the_real_room(room_take):
     frames = range(0, room_take.n_frames, 6)
     counts, dots = _statuses(room_take, frames)
     assert not any(counts.get(s) for s in HAND_STATUSES), counts
-    # the detector alone finds false dot candidates all the time (measured: 274 per
-    # image); the presence screen stops before it: measured at most 7 hue classes
+    # the detector alone finds false dot candidates all the time (measured: 125 per
+    # image over 20 frames); the presence screen stops before it (at most 7 hue classes)
     assert _unscreened_dots(room_take, frames[::8]) > 100
     assert _most_hue_classes(room_take, frames) < SCREEN_MIN_HUE_CLASSES
     assert max(dots) == 0
