@@ -164,9 +164,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     shown = take_side(take)
     if shown is not None and shown != args.hands:
         what = "both hands" if shown == "both" else f"a {shown} hand"
-        raise _user_error(
-            f"the take {args.take} shows {what} (its take.json); track it with --hands {shown}"
-        )
+        raise _user_error(f"the take {args.take} shows {what} (its take.json): use --hands {shown}")
     if args.hands == "both":
         from dotglove.track_both import cli_track_both
 
@@ -219,7 +217,9 @@ def _cmd_track(args: argparse.Namespace) -> int:
         with atomic_path(out / "summary.json") as tmp:
             tmp.write_text(json.dumps(doc, indent=2) + "\n")
     _out(format_summary(doc))
-    return EXIT_INTERRUPTED if summary.interrupted else 0
+    if summary.interrupted:  # the finished frames are on disk: one line and 130, as always
+        raise KeyboardInterrupt
+    return 0
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:

@@ -387,7 +387,9 @@ def _track_locked(
                     on_frame(result, left, right)
                 bar.update(1)
                 if flag["stop"]:
-                    summary.interrupted = i + 1 < take.n_frames
+                    # Even after the last frame: the user asked to stop, so the smoothing
+                    # and exports are left to --resume rather than run unasked.
+                    summary.interrupted = True
                     break
         bar.close()
     summary.ms_per_stage = {s: round(m.value(), 3) for s, m in times.items() if m.n}

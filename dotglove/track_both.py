@@ -136,7 +136,7 @@ def track_two_hands(
                 writer.write(TwoHandRecord(i, t_s, hands))
                 bar.update(1)
                 if flag["stop"]:
-                    interrupted = i + 1 < take.n_frames
+                    interrupted = True  # even after the last frame: the user asked to stop
                     break
         bar.close()
     pipeline.close()
@@ -207,6 +207,8 @@ def cli_track_both(args: Any, take: Take, options: PipelineOptions) -> int:
             truths=two_hand_truths(take, args.take),
         )
     sys.stdout.write(format_two_hands(summary) + "\n")
+    if summary["interrupted"]:  # the finished frames are on disk: one line and 130, as always
+        raise KeyboardInterrupt
     return 0
 
 

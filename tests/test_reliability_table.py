@@ -358,6 +358,28 @@ def test_a_signal_during_start_up_exits_130_in_one_line(sig, tmp_path, take_dir)
     assert "Traceback" not in err
 
 
+def test_ctrl_c_during_the_last_frame_stops_before_smoothing_and_resume_finishes(
+    tmp_path, take_dir, finished, capsys, monkeypatch
+):
+    from dotglove.pipeline import Pipeline
+
+    real = Pipeline.process_extracted
+
+    def last_frame_interrupted(self, extracted, **kwargs):
+        if kwargs["frame"] == 3:  # the take's last frame
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(self, extracted, **kwargs)
+
+    monkeypatch.setattr(Pipeline, "process_extracted", last_frame_interrupted)
+    out = tmp_path / "o"
+    code, _, err = run(["track", take_dir, "--out", out, "-q"], capsys)
+    assert code == 130 and err.strip().splitlines()[-1] == "dotglove: interrupted"
+    assert not (out / "poses_causal.jsonl").exists()  # not smoothed unasked
+    monkeypatch.setattr(Pipeline, "process_extracted", real)
+    assert run(["track", take_dir, "--out", out, "--resume", "-q"], capsys)[0] == 0
+    assert poses_bytes(out) == poses_bytes(finished)
+
+
 def test_sigterm_during_the_exports_exits_130_and_resume_finishes(
     tmp_path, take_dir, finished, capsys, monkeypatch
 ):
