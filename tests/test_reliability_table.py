@@ -349,6 +349,9 @@ def test_a_signal_during_start_up_exits_130_in_one_line(sig, tmp_path, take_dir)
         stderr=subprocess.PIPE,
         text=True,
         env={**os.environ, "PYTHONPATH": str(ROOT)},
+        # SIGINT as a terminal gives it: a shell's background job (CI run with `&`)
+        # inherits it ignored, and Python then never raises KeyboardInterrupt.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     _wait_for_start(proc, 30.0)  # importing Pinocchio, CasADi, numba: seconds
     proc.send_signal(sig)
