@@ -307,13 +307,7 @@ class TwoHandPipeline:
         nodes = self.focus.nodes(owner >= 0 if index else None)
         labels = identify(graph, self.model, o.identify, nodes=nodes)
         t2 = time.perf_counter()
-        located = extracted.ms_located
-        ms_shared = {
-            "extract": extracted.ms + located["hues"],
-            "stereo": located["stereo"],
-            "graph": located["graph"],
-            "identify": (t2 - t1) * 1e3,
-        }
+        ms_shared = extracted.stage_ms((t2 - t1) * 1e3)
         identified = np.ones(len(dots), dtype=bool) if nodes is None else np.asarray(nodes, bool)
         every: dict[str, Labels] = {}
 

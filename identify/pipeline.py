@@ -95,6 +95,17 @@ class ExtractedPair:
         ``left``/``right`` hold the hues on the printed scale."""
         return self.dots is not None and self.graph is not None
 
+    def stage_ms(self, identify_ms: float) -> dict[str, float]:
+        """Times per stage [ms] with identification's: ``extract`` (with the hue classes
+        applied), ``stereo``, ``graph``, ``identify``."""
+        m = self.ms_located
+        return {
+            "extract": self.ms + m["hues"],
+            "stereo": m["stereo"],
+            "graph": m["graph"],
+            "identify": identify_ms,
+        }
+
 
 def extract_pair(
     left_bgr: np.ndarray,
@@ -241,14 +252,8 @@ def identify_stereo_pair(
     nodes = select(dots) if select is not None else None
     labels = identify(graph, model, p, nodes=nodes)
     t4 = time.perf_counter()
-    located = extracted.ms_located
-    timings = {
-        "extract": extracted.ms + located["hues"],
-        "stereo": located["stereo"],
-        "graph": located["graph"],
-        "identify": (t4 - t3) * 1e3,
-        "total": extracted.ms + sum(located.values()) + (t4 - t3) * 1e3,
-    }
+    timings = extracted.stage_ms((t4 - t3) * 1e3)
+    timings["total"] = sum(timings.values())
     identified = np.ones(len(dots), dtype=bool) if nodes is None else np.asarray(nodes, bool)
     return StereoIdentification(
         left, right, dots, graph, labels, timings, identified, extracted.rois
