@@ -61,7 +61,8 @@ from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, iter_pose
 from dotglove.keypoints import with_keypoints21
 from dotglove.pipeline import PipelineOptions
 from fitting import FitError, HandFitter
-from fitting.digits import DigitReport, digit_reports
+from fitting.digits import DIGIT_JOINTS, DigitReport, digit_of_dots, digit_reports
+from fitting.refilter import refilter
 from fitting.smooth import (
     FilterLog,
     SmoothedTrack,
@@ -78,6 +79,7 @@ POSES = "poses.jsonl"
 CAUSAL = "poses_causal.jsonl"
 FILTER_LOG = "filter_log.npy"
 _SMOOTHED_TMP = "smoothed.npy"
+_TRUSTED_LOG = "filter_log_trusted.npy"
 
 
 @dataclass
@@ -123,12 +125,37 @@ def open_filter_log(out: Path, n_frames: int, resume: bool) -> FilterLog:
 def digits_seen(records: Iterable[PoseRecord]) -> tuple[np.ndarray, np.ndarray]:
     """Per frame, whether each digit kept dots of its own in an ``ok`` frame, (F, 5), and
     the frame times [s], (F,): one pass over the records, little memory."""
-    seen, times = [], []
+    seen, times, _ = _digit_table(records)
+    return seen, times
+
+
+def _digit_table(records: Iterable[PoseRecord]) -> tuple[np.ndarray, np.ndarray, list[list[str]]]:
+    seen, times, statuses = [], [], []
     for rec in records:
         ok = rec.status == "ok" and bool(rec.digits)
         seen.append([ok and int(rec.digits.get(d, {}).get("dots", 0)) > 0 for d in DIGITS])
+        statuses.append([str((rec.digits or {}).get(d, {}).get("status", "lost")) for d in DIGITS])
         times.append(rec.time_s)
-    return np.array(seen, dtype=bool).reshape(-1, len(DIGITS)), np.array(times, dtype=float)
+    return (
+        np.array(seen, dtype=bool).reshape(-1, len(DIGITS)),
+        np.array(times, dtype=float),
+        statuses,
+    )
+
+
+def measurement_trust(
+    hand: HandModel, statuses: list[list[str]], smooth: SmoothOptions
+) -> np.ndarray:
+    """(F, 26) trust in each frame's measurement per tangent axis (:func:`fitting.refilter.
+    refilter`): the joints of a digit its causal report calls ``uncertain`` or ``lost`` get
+    ``SmoothOptions.uncertain_trust`` or ``lost_trust``, the wrist and the rest 1."""
+    w = np.ones((len(statuses), hand.model.nv))
+    axes = [[hand.q_index(j) - 1 for j in DIGIT_JOINTS[d]] for d in DIGITS]
+    trust = {"uncertain": smooth.uncertain_trust, "lost": smooth.lost_trust}
+    for f, row in enumerate(statuses):
+        for k, status in enumerate(row):
+            w[f, axes[k]] = trust.get(status, 1.0)
+    return w
 
 
 def digit_gaps(
@@ -145,6 +172,13 @@ def digit_gaps(
             if b - a > 1 and t[b] - t[a] <= max_gap_s + 1e-9 and not starts[a + 1 : b + 1].any():
                 out[a + 1 : b, k] = True
     return out
+
+
+def _trusted_dots(glove: Glove, ids: np.ndarray, statuses: list[str]) -> np.ndarray:
+    """(N,) the dots on the palm or on a digit the causal pass tracked (the re-fit's)."""
+    digit = digit_of_dots(glove, ids)
+    tracked = np.array([s == "tracked" for s in statuses] + [True])  # index -1: the palm
+    return tracked[digit]
 
 
 def _digits_json(reports: dict[str, DigitReport], filled: np.ndarray) -> dict[str, dict]:
@@ -181,15 +215,22 @@ def smooth_poses(
     if is_smoothed(header):
         raise ResultFileError(f"{str(out / POSES)!r} is smoothed already")
     # Two passes over the records, none held: what each frame's digits saw, then the rest.
-    seen, times = digits_seen(records)
+    seen, times, statuses = _digit_table(records)
     n = len(times)
     log_path = out / FILTER_LOG
     if not log_path.is_file():
         raise ResultFileError(f"{str(out)!r} has no {FILTER_LOG}: it was tracked without smoothing")
     flog = FilterLog(n, log_path, resume=True) if n else FilterLog(0)
     fitter = HandFitter(hand, glove, options.fit)
+    weighted = refilter(
+        flog,
+        hand,
+        measurement_trust(hand, statuses, smooth),
+        options.tracker,
+        out=FilterLog(n, out / _TRUSTED_LOG) if n else FilterLog(0),
+    )
     track = smooth_track(
-        flog, hand, options.tracker, smooth, out=SmoothedTrack(n, out / _SMOOTHED_TMP)
+        weighted, hand, options.tracker, smooth, out=SmoothedTrack(n, out / _SMOOTHED_TMP)
     )
     starts = np.array([flog.kind(f) == "start" for f in range(n)], dtype=bool)
     fill = digit_gaps(times, seen, starts, smooth.max_gap_s)
@@ -216,7 +257,8 @@ def smooth_poses(
                 labelled = rec.dots[:, 0] >= 0
                 ids = rec.dots[labelled, 0].astype(np.int64)
                 xyz = rec.dots[labelled, 1:]
-                res, refitted = refine_frame(fitter, ids, xyz, frame, rec.q, smooth)
+                trusted = _trusted_dots(glove, ids, statuses[f])
+                res, refitted = refine_frame(fitter, ids, xyz, frame, rec.q, smooth, trusted)
                 summary.refitted += refitted
                 reports = digit_reports(hand, glove, res, options.digits)
                 new = replace(
@@ -249,9 +291,10 @@ def smooth_poses(
             summary.statuses[new.status] = summary.statuses.get(new.status, 0) + 1
             writer.write(new)
     track.close()
+    weighted.close()
     flog.close()
     _replace_causal(out, tmp)
-    for name in (FILTER_LOG, _SMOOTHED_TMP):
+    for name in (FILTER_LOG, _SMOOTHED_TMP, _TRUSTED_LOG):
         (out / name).unlink(missing_ok=True)
     summary.seconds = time.perf_counter() - t0
     return summary

@@ -56,6 +56,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from fitting.digits import digit_of_dots
 from fitting.errors import FitError
 from fitting.result import FitResult
 from fitting.solve import HandFitter, KalmanPrior
@@ -86,18 +87,28 @@ class SmoothOptions:
         this multiple of the causal fit's, and by at least ``refit_margin_m`` ...
     refit_margin_m : float
         [m]
+    uncertain_trust, lost_trust : float
+        Weight in [0, 1] of the measurement of a digit's joints in a frame whose causal
+        digit report calls it ``uncertain`` / ``lost`` (:mod:`fitting.refilter`: the
+        smoother runs on the forward pass re-run with these weights; 1 is the causal one).
     """
 
     max_gap_s: float = 0.5
     refit: bool = True
     refit_rms_ratio: float = 1.25
     refit_margin_m: float = 0.0002
+    uncertain_trust: float = 0.1
+    lost_trust: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("max_gap_s", "refit_rms_ratio", "refit_margin_m"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise FitError(f"SmoothOptions.{name} must be a number >= 0, got {v!r}")
+        for name in ("uncertain_trust", "lost_trust"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and 0 <= v <= 1):
+                raise FitError(f"SmoothOptions.{name} must be a number in [0, 1], got {v!r}")
 
 
 def _sym(packed: np.ndarray, n: int) -> np.ndarray:
@@ -554,6 +565,7 @@ def refine_frame(
     frame: SmoothedFrame,
     q_causal: np.ndarray,
     options: SmoothOptions | None = None,
+    trusted: np.ndarray | None = None,
 ) -> tuple[FitResult, bool]:
     """A measured frame's smoothed pose against its dots; re-fitted where they disagree.
 
@@ -565,30 +577,51 @@ def refine_frame(
     frame : SmoothedFrame
         Its smoothed frame (``kind`` "measured").
     q_causal : (27,) float
-        The causal fit of the frame: the dots disagree with the smoothed pose when their
-        inlier RMS distance from it exceeds ``refit_rms_ratio`` times theirs from this
-        one, and by more than ``refit_margin_m``.
+        The causal fit of the frame: the trusted dots disagree with the smoothed pose when
+        their RMS distance from it exceeds ``refit_rms_ratio`` times theirs from this one,
+        and by more than ``refit_margin_m`` (each distance capped at ``FitOptions.
+        outlier_m``: a dot the smoothed pose moved its digit away from counts, as the
+        inlier RMS alone would not, but a wrong label no more than any outlier).
     options : SmoothOptions, optional
+    trusted : (N,) bool, optional
+        The dots the smoother trusts (default all): the criterion and the re-fit take only
+        these, so that dots of a digit the smoother distrusted (a wrong finger's, wrongly
+        labelled) do not pull the re-fit back where the causal fit had it; the cavity
+        prior holds that digit where the frames around put it.
 
     Returns
     -------
     (FitResult, bool)
         The smoothed pose with its residuals, covariance and the cavity prior as prior
-        information (status "ok"), or the re-fit from it; and whether it was re-fitted.
+        information (status "ok"), or the re-fit from it (residuals over all the dots);
+        and whether it was re-fitted.
     """
     opt = options or SmoothOptions()
     if frame.kind != "measured":
         raise FitError(f"only measured frames are refined, got a {frame.kind!r} frame")
     ev = fitter.evaluate(model_ids, xyz_cam_m, frame.q, status="ok")
-    if opt.refit and len(ev.model_ids):
-        rms = ev.inlier_rms_m
-        causal = fitter.evaluate(model_ids, xyz_cam_m, q_causal, status="ok").inlier_rms_m
-        limit = max(opt.refit_rms_ratio * causal, causal + opt.refit_margin_m)
-        if not rms <= limit:
+    keep = np.ones(len(ev.model_ids), dtype=bool) if trusted is None else np.asarray(trusted)
+    if keep.shape != (len(ev.model_ids),) or keep.dtype != bool:
+        raise FitError(
+            f"trusted must be a bool mask of the {len(ev.model_ids)} dots, got "
+            f"{keep.dtype} of shape {keep.shape}"
+        )
+    if opt.refit and keep.any():
+        causal = fitter.evaluate(model_ids, xyz_cam_m, q_causal, status="ok")
+        if _disagree(fitter, ev, causal, keep, opt):
             prior = KalmanPrior(frame.prior_q, frame.prior_information)
-            refit = fitter.fit(model_ids, xyz_cam_m, prior=prior, q_init=frame.q)
+            ids, xyz = np.asarray(model_ids)[keep], np.asarray(xyz_cam_m)[keep]
+            refit = fitter.fit(ids, xyz, prior=prior, q_init=frame.q)
             if refit.ok:
-                return refit, True
+                if keep.all():
+                    return refit, True
+                full = fitter.evaluate(model_ids, xyz_cam_m, refit.q, status="ok")
+                return replace(
+                    refit,
+                    model_ids=full.model_ids,
+                    residuals_m=full.residuals_m,
+                    outlier=full.outlier,
+                ), True
     return (
         replace(
             ev,
@@ -598,6 +631,23 @@ def refine_frame(
         ),
         False,
     )
+
+
+def _disagree(
+    fitter: HandFitter, ev: FitResult, causal: FitResult, keep: np.ndarray, opt: SmoothOptions
+) -> bool:
+    """Whether the kept dots of the palm or of any one digit sit off ``ev`` (refine_frame):
+    per part, so that one finger moved away is not averaged out by the rest of the hand."""
+    cap = fitter.options.outlier_m
+    part = digit_of_dots(fitter.glove, ev.model_ids)
+    for k in np.unique(part[keep]):
+        mine = keep & (part == k)
+        rms, rms_causal = (
+            float(np.sqrt(np.mean(np.minimum(r.residuals_m[mine], cap) ** 2))) for r in (ev, causal)
+        )
+        if not rms <= max(opt.refit_rms_ratio * rms_causal, rms_causal + opt.refit_margin_m):
+            return True
+    return False
 
 
 def filled_result(fitter: HandFitter, frame: SmoothedFrame) -> FitResult:
