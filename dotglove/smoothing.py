@@ -1,8 +1,12 @@
 """The offline second pass: causal ``poses.jsonl`` + the filter's log → smoothed ``poses.jsonl``.
 
 ``dotglove track`` (offline, ``--smooth`` by default) tracks causally as always, then
-smooths (:mod:`fitting.smooth`: the Rauch–Tung–Striebel backward pass over the filter's
-own states, gap filling, a re-fit where the smoothed pose and the dots disagree).
+smooths (:mod:`fitting.smooth`: the Rauch–Tung–Striebel backward pass, gap filling, a
+re-fit where the smoothed pose and the dots disagree). The backward pass runs on the
+filter's forward pass re-run (:mod:`fitting.refilter`) with each digit's measurement
+weighted by its causal status (``SmoothOptions.uncertain_trust``, ``lost_trust``): a
+finger the causal pass reported as a guess is carried by the frames around it instead
+of spreading its pose over them.
 
 Files of the output folder
 --------------------------
@@ -27,7 +31,8 @@ before the log existed) keep their causal result.
 
 What changes per frame
 ----------------------
-* ``ok`` frames get the smoothed pose (or its re-fit, :func:`fitting.smooth.refine_frame`),
+* ``ok`` frames get the smoothed pose (or its re-fit to the dots of the palm and of the
+  digits the causal pass tracked, :func:`fitting.smooth.refine_frame`),
   the RMS distance of their kept dots from it, and per-digit confidences from the
   smoothed covariance; their dots and labels are the causal ones.
 * Frames without a measurement in a gap of at most ``max_gap_s`` between measured frames

@@ -35,13 +35,16 @@ last measurement, are not filled: extrapolation is not interpolation.
 
 Re-fit
 ------
-The smoothed pose is a linear blend in the tangent space; where it and a frame's dots
-disagree (the dots sit farther off than after the causal fit), the frame is fitted again
-with the *cavity* prior: the smoothed estimate with this frame's own measurement taken
-back out (information form: Λ_c = Λˢ − HᵀMH, η_c = Λˢxˢ − HᵀMz), so that the dots are not
-counted twice. In the linear limit that fit lands on the smoothed estimate itself.
+The smoothed pose is a linear blend in the tangent space; where it and a frame's trusted
+dots disagree (the palm's or one digit's sit farther off than after the causal fit, each
+distance capped at the outlier threshold), the frame is fitted again to those dots with
+the *cavity* prior: the smoothed estimate with this frame's own measurement taken back
+out (information form: Λ_c = Λˢ − HᵀMH, η_c = Λˢxˢ − HᵀMz), so that the dots are not
+counted twice. In the linear limit that fit lands on the smoothed estimate itself. The
+dots of digits the smoother distrusted (:mod:`fitting.refilter`) stay out of it: they
+would pull the finger back where the causal fit had it wrong.
 
-Why one file (~620 lines): the row layouts of the filter log and the smoothed track and the
+Why one file (~680 lines): the row layouts of the filter log and the smoothed track and the
 pass that reads one and writes the other are one contract; split, a change to a layout
 would be a change to files that must agree.
 """
@@ -88,16 +91,23 @@ class SmoothOptions:
     refit_margin_m : float
         [m]
     uncertain_trust, lost_trust : float
-        Weight in [0, 1] of the measurement of a digit's joints in a frame whose causal
-        digit report calls it ``uncertain`` / ``lost`` (:mod:`fitting.refilter`: the
-        smoother runs on the forward pass re-run with these weights; 1 is the causal one).
+        Weight in [0, 1] of the measurement information of a digit's joints in a frame
+        whose causal digit report calls it ``uncertain`` / ``lost`` (:mod:`fitting.
+        refilter`: the smoother runs on the forward pass re-run with these weights; 1 is
+        the causal pass). Chosen on the tuning seeds (``benchmarks/seeds.py``, the 15 takes
+        of ``benchmarks/offline_bench.py --seeds 0,1,2``; fingertip p95 of the smoothed
+        result, causal 25.2 mm): uncertain 1 → 15.0 mm, 0.3 → 13.7, 0.1 → 10.8, 0.03 → 10.3,
+        0.01 → 10.6 (lost 0); lost 0.03 instead of 0: 12.5. Not 0 for ``uncertain``: a digit
+        unseen for seconds then keeps only the information floor, and its velocity runs
+        it to a joint limit (fingertip p95 42 mm). Median and joint figures moved by less
+        than 0.01 mm / 0.3°.
     """
 
     max_gap_s: float = 0.5
     refit: bool = True
     refit_rms_ratio: float = 1.25
     refit_margin_m: float = 0.0002
-    uncertain_trust: float = 0.1
+    uncertain_trust: float = 0.03
     lost_trust: float = 0.0
 
     def __post_init__(self) -> None:

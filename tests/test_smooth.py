@@ -12,7 +12,9 @@ import pytest
 from filterpy.kalman import KalmanFilter, rts_smoother
 
 from fitting import FitError, HandFitter
+from fitting.digits import DIGIT_JOINTS, digit_of_dots
 from fitting.kinematics import points_world
+from fitting.refilter import refilter
 from fitting.smooth import (
     FilterLog,
     SmoothedTrack,
@@ -22,6 +24,7 @@ from fitting.smooth import (
     smooth_track,
 )
 from fitting.tracker import FilterStep, HandTracker, TrackerOptions, constant_velocity
+from handmodel import DIGITS
 
 DT = 1 / 30
 
@@ -224,3 +227,90 @@ def test_filter_log_on_disk_survives_a_resume(hand, glove, tmp_path):
     assert SmoothedTrack(3).read(1).kind == "kept"
     with pytest.raises(FitError, match="max_gap_s"):
         SmoothOptions(max_gap_s=-1.0)
+
+
+def test_refilter_with_full_trust_is_the_causal_filter(hand, glove):
+    qs = [_moving_q(hand, i * DT) for i in range(10)]
+    _, log, _ = _track(hand, glove, qs, blank=(4, 5))
+    again = refilter(log, hand, np.ones((len(qs), hand.nv)))
+    for k in range(len(qs)):
+        a, b = log.read(k), again.read(k)
+        assert a.kind == b.kind
+        np.testing.assert_allclose(b.q_ref, a.q_ref, atol=1e-9)
+        np.testing.assert_allclose(b.x, a.x, atol=1e-9)
+        np.testing.assert_allclose(b.P, a.P, rtol=1e-7, atol=1e-12)
+    with pytest.raises(FitError, match=r"\[0, 1\]"):
+        refilter(log, hand, np.full((len(qs), hand.nv), 2.0))
+    with pytest.raises(FitError, match="shape"):
+        refilter(log, hand, np.ones((3, hand.nv)))
+
+
+def _wrong_ring(hand, glove, qs, stretch, bend_rad):
+    """Track ``qs`` with the ring finger's dots of the frames in ``stretch`` put where a
+    ring bent ``bend_rad`` more at the PIP would have them (a confidently wrong finger)."""
+    tracker = HandTracker(hand, glove)
+    log = FilterLog(len(qs))
+    causal = np.empty((len(qs), hand.nq))
+    ring = DIGITS.index("ring")
+    for i, q in enumerate(qs):
+        ids, xyz = _dots(tracker.fitter, glove, q)
+        if i in stretch:
+            wrong = q.copy()
+            wrong[hand.q_index("ring_pip")] += bend_rad
+            ids_w, xyz_w = _dots(tracker.fitter, glove, wrong)
+            keep = digit_of_dots(glove, ids) != ring
+            take = digit_of_dots(glove, ids_w) == ring
+            ids, xyz = np.r_[ids[keep], ids_w[take]], np.r_[xyz[keep], xyz_w[take]]
+        causal[i] = tracker.step(ids, xyz, DT).q
+        log.write(i, i * DT, tracker.pop_step())
+    return tracker, log, causal
+
+
+def test_distrusted_digit_frames_are_carried_by_the_good_frames_around(hand, glove):
+    """One finger wrong for five frames: smoothing the causal states spreads it over the
+    frames around; with those frames' ring measurement distrusted (as an ``uncertain``
+    status makes it, dotglove.smoothing) the backward pass carries the good frames into
+    them, and the re-fit on the trusted dots keeps it there."""
+    qs = [_moving_q(hand, i * DT) for i in range(24)]
+    stretch = range(10, 15)
+    tracker, log, causal = _wrong_ring(hand, glove, qs, stretch, 0.7)
+    j = hand.q_index("ring_pip")
+    truth = np.array([q[j] for q in qs])
+    frames = list(range(7, 18))
+
+    def err(track):
+        return np.abs(np.array([track.read(k).q[j] for k in frames]) - truth[frames])
+
+    assert np.abs(causal[list(stretch), j] - truth[list(stretch)]).min() > 0.3  # it followed
+    plain = smooth_track(log, hand, tracker.options)
+    w = np.ones((len(qs), hand.nv))
+    w[np.ix_(list(stretch), [hand.q_index(n) - 1 for n in DIGIT_JOINTS["ring"]])] = 0.03
+    robust = smooth_track(refilter(log, hand, w, tracker.options), hand, tracker.options)
+    e_causal, e_plain, e_robust = np.abs(causal[frames, j] - truth[frames]), err(plain), err(robust)
+    assert e_robust.mean() < 0.6 * min(e_plain.mean(), e_causal.mean())
+    assert e_robust.max() < 0.7 * e_plain.max()
+    around = [0, 1, 2, -3, -2, -1]  # the good frames either side: less of the wrong pose
+    assert e_robust[around].sum() < 0.5 * e_plain[around].sum()
+    # The re-fit of a stretch frame against all its dots would follow the wrong ring back;
+    # on the trusted ones (palm and the other fingers) it stays with the smoothed pose.
+    fitter = HandFitter(hand, glove)
+    k = 12
+    ids, xyz = _dots(fitter, glove, qs[k])
+    wrong = qs[k].copy()
+    wrong[j] += 0.7
+    ids_w, xyz_w = _dots(fitter, glove, wrong)
+    ring = DIGITS.index("ring")
+    keep, take = digit_of_dots(glove, ids) != ring, digit_of_dots(glove, ids_w) == ring
+    ids, xyz = np.r_[ids[keep], ids_w[take]], np.r_[xyz[keep], xyz_w[take]]
+    trusted = digit_of_dots(glove, ids) != ring
+    frame = robust.read(k)
+    off = frame.q.copy()
+    off[hand.q_index("index_pip")] += math.radians(25.0)  # a trusted finger off: re-fit
+    res, refitted = refine_frame(fitter, ids, xyz, replace(frame, q=off), causal[k], None, trusted)
+    assert refitted and len(res.model_ids) == len(ids)
+    # the ring where the frames around put it (its cavity prior), not nearer the wrong dots
+    assert abs(res.q[j] - truth[k]) <= abs(frame.q[j] - truth[k]) + 0.01
+    assert abs(res.q[hand.q_index("index_pip")] - qs[k][hand.q_index("index_pip")]) < 0.02
+    # Without the mask the wrong ring's dots (as many as a right one's) pull it back.
+    res_all, _ = refine_frame(fitter, ids, xyz, replace(frame, q=off), causal[k])
+    assert abs(res_all.q[j] - wrong[j]) < 0.05
