@@ -179,7 +179,7 @@ def digit_gaps(
     return out
 
 
-def _trusted_dots(glove: Glove, ids: np.ndarray, statuses: list[str]) -> np.ndarray:
+def trusted_dots(glove: Glove, ids: np.ndarray, statuses: list[str]) -> np.ndarray:
     """(N,) the dots on the palm or on a digit the causal pass tracked (the re-fit's)."""
     digit = digit_of_dots(glove, ids)
     tracked = np.array([s == "tracked" for s in statuses] + [True])  # index -1: the palm
@@ -249,6 +249,8 @@ def smooth_poses(
         "method": "rts",
         "max_gap_s": smooth.max_gap_s,
         "refit": smooth.refit,
+        "uncertain_trust": smooth.uncertain_trust,
+        "lost_trust": smooth.lost_trust,
         "causal": CAUSAL,
     }
     keypoints = bool(header.get("keypoints21"))
@@ -262,7 +264,7 @@ def smooth_poses(
                 labelled = rec.dots[:, 0] >= 0
                 ids = rec.dots[labelled, 0].astype(np.int64)
                 xyz = rec.dots[labelled, 1:]
-                trusted = _trusted_dots(glove, ids, statuses[f])
+                trusted = trusted_dots(glove, ids, statuses[f])
                 res, refitted = refine_frame(fitter, ids, xyz, frame, rec.q, smooth, trusted)
                 summary.refitted += refitted
                 reports = digit_reports(hand, glove, res, options.digits)
@@ -365,7 +367,9 @@ __all__ = [
     "digit_gaps",
     "digits_seen",
     "is_smoothed",
+    "measurement_trust",
     "open_filter_log",
     "prepare_resume",
     "smooth_poses",
+    "trusted_dots",
 ]

@@ -17,8 +17,11 @@ from dotglove.formats import read_poses
 from dotglove.keypoints import keypoints21
 from dotglove.offline import track_take
 from dotglove.replay import replay_messages
+from dotglove.smoothing import measurement_trust, trusted_dots
 from dotglove.stream import SCHEMA_PATH
 from dotglove.xrhand import XrHandMapper
+from fitting.digits import DIGIT_JOINTS, digit_of_dots
+from fitting.smooth import SmoothOptions
 from handmodel import DIGITS
 from synth import record
 
@@ -121,3 +124,19 @@ def test_live_tracking_cannot_smooth(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and err == [err[0]] and err[0].startswith("dotglove: error:")
     assert "--live" in err[0]
+
+
+def test_digits_reported_as_guesses_are_weighted_down_and_kept_out_of_the_refit(hand, glove):
+    statuses = [["tracked"] * 5, ["uncertain", "tracked", "lost", "tracked", "tracked"]]
+    w = measurement_trust(hand, statuses, SmoothOptions(uncertain_trust=0.25, lost_trust=0.0))
+    assert w.shape == (2, hand.nv) and np.all(w[0] == 1.0)
+    thumb = [hand.q_index(j) - 1 for j in DIGIT_JOINTS["thumb"]]
+    middle = [hand.q_index(j) - 1 for j in DIGIT_JOINTS["middle"]]
+    np.testing.assert_array_equal(w[1, thumb], 0.25)
+    np.testing.assert_array_equal(w[1, middle], 0.0)
+    assert np.all(np.delete(w[1], thumb + middle) == 1.0)  # the wrist and the tracked digits
+    ids = glove.ids
+    trusted = trusted_dots(glove, ids, statuses[1])
+    part = digit_of_dots(glove, ids)
+    np.testing.assert_array_equal(trusted, ~np.isin(part, [DIGITS.index("thumb"), 2]))
+    assert trusted[part == -1].all()
