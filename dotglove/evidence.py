@@ -140,6 +140,7 @@ def digit_image_evidence(
     masks: Sequence[np.ndarray],
     boxes: Sequence[Box | None],
     params: EvidenceParams | None = None,
+    tip_dot: np.ndarray | None = None,
 ) -> DigitEvidence:
     """The image evidence of every digit at a fitted pose.
 
@@ -158,6 +159,9 @@ def digit_image_evidence(
     masks : per camera (H, W) bool, the glove silhouette
     boxes : per camera the region searched (x0, y0, x1, y1) [px], or None (whole image)
     params : EvidenceParams, optional
+    tip_dot : (M,) bool, optional
+        The evidence dots on a fingertip's link: counted again alone
+        (``DigitEvidence.tip_expected`` / ``tip_missing``; None: not counted).
 
     Returns
     -------
@@ -179,9 +183,14 @@ def digit_image_evidence(
             f"digit_image_evidence needs xyz and normals (M, 3), dot_digit (M,) and tips "
             f"({len(DIGITS)}, 3); got {xyz.shape}, {nrm.shape}, {digit.shape}, {tips.shape}"
         )
+    tip = np.zeros(len(xyz), dtype=bool) if tip_dot is None else np.asarray(tip_dot, dtype=bool)
+    if tip.shape != digit.shape:
+        raise DotGloveError(f"tip_dot must have shape {digit.shape}, got {tip.shape}")
     w, h = image_size
     expected = np.zeros(len(DIGITS), dtype=np.int64)
     missing = np.zeros(len(DIGITS), dtype=np.int64)
+    tip_expected = np.zeros(len(DIGITS), dtype=np.int64)
+    tip_missing = np.zeros(len(DIGITS), dtype=np.int64)
     off = np.full(len(DIGITS), np.nan)
     for camera, det, mask, box in zip(cameras, detections_px, masks, boxes, strict=True):
         _, _, R, t = camera
@@ -198,10 +207,12 @@ def digit_image_evidence(
             found[exp] = d <= p.found_px
         expected += np.bincount(digit[exp], minlength=len(DIGITS))
         missing += np.bincount(digit[exp & ~found], minlength=len(DIGITS))
+        tip_expected += np.bincount(digit[exp & tip], minlength=len(DIGITS))
+        tip_missing += np.bincount(digit[exp & tip & ~found], minlength=len(DIGITS))
         tip_uv, _ = project(tips, camera)
         d_tip = off_silhouette_px(tip_uv, np.asarray(mask, dtype=bool), box, p.max_off_glove_px)
         off = np.fmax(off, d_tip)
-    return DigitEvidence(expected, missing, off)
+    return DigitEvidence(expected, missing, off, tip_expected, tip_missing)
 
 
 __all__ = [

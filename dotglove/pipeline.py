@@ -368,6 +368,10 @@ class Pipeline:
             if d >= 0 and np.count_nonzero(LINK_DIGIT[k + 1 :] == d) < 2
         ]
         self._evidence_digit = np.where(np.isin(self.glove.link, distal), self._digit_of_dot, -1)
+        tip_links = [
+            k for k in distal if np.count_nonzero(LINK_DIGIT[k + 1 :] == LINK_DIGIT[k]) == 0
+        ]
+        self._tip_dot = np.isin(self.glove.link, tip_links)
         # Camera centres in the left-camera frame: the left origin and −Rᵀ T.
         R, T = np.asarray(rig.R, dtype=float), np.asarray(rig.T, dtype=float).reshape(3)
         self._camera_centres = np.stack([np.zeros(3), -R.T @ T])
@@ -673,6 +677,7 @@ class Pipeline:
             [d.glove_mask for d, _, _ in images],
             [b for _, b, _ in images],
             self.options.evidence,
+            tip_dot=self._tip_dot,
         )
         return digit_reports(self.hand, self.glove, fit, self.options.digits, evidence)
 

@@ -103,6 +103,21 @@ class DigitOptions:
         seeds (``benchmarks/seeds.py``, 7 motions × 3 seeds × 60 frames, a sweep over
         the statuses of one run) with the same criterion as ``tracked_sigma_mm``: flag
         recall 0.92 → 0.91, precision 0.40 → 0.53 there.
+    min_tip_expected : int
+        A digit at least this many of whose fingertip-link dots the images should show
+        (:attr:`DigitEvidence.tip_expected`) is ``uncertain`` whatever its σ when more
+        than ``max_tip_missing_share`` of them were not detected. The finger a track
+        gets wrong is most often a curled one whose distal joint drifted while the
+        fingertip link was hidden against the palm: its middle phalanx still matches the
+        images, so the two distal links' share of missing dots stays near that of a right
+        digit (0.2–0.4 against a 95th percentile of 0.27), while the fingertip link's
+        dots project where the images show none.
+    max_tip_missing_share : float
+        ... These two and ``uncertain_sigma_mm`` chosen on the tuning seeds (7 motions ×
+        3 seeds × 60 frames, a sweep over the statuses of one run) for the best precision
+        at a flag recall above 93 % and above 80 % on ``fist`` and ``grasp_sequence``
+        each: recall 0.89 → 0.95 (fist 0.55 → 0.95, grasp_sequence 0.59 → 0.82),
+        precision 0.64 → 0.57 there.
     """
 
     tracked_sigma_mm: float = 6.0
@@ -112,10 +127,12 @@ class DigitOptions:
     max_rms_mm: float = 5.0
     model_sigma_factor: float = 4.0
     refit: bool = True
-    uncertain_sigma_mm: float = 20.0
+    uncertain_sigma_mm: float = 15.0
     max_missing_share: float = 0.2
     min_expected_dots: int = 5
     max_off_glove_px: float = 5.0
+    min_tip_expected: int = 6
+    max_tip_missing_share: float = 0.5
 
     def __post_init__(self) -> None:
         if not (self.tracked_sigma_mm <= self.uncertain_sigma_mm <= self.lost_sigma_mm):
@@ -126,6 +143,15 @@ class DigitOptions:
         if not 0.0 <= self.max_missing_share <= 1.0:
             raise FitError(
                 f"DigitOptions.max_missing_share must be in [0, 1], got {self.max_missing_share!r}"
+            )
+        if not 0.0 <= self.max_tip_missing_share <= 1.0:
+            raise FitError(
+                "DigitOptions.max_tip_missing_share must be in [0, 1], got "
+                f"{self.max_tip_missing_share!r}"
+            )
+        if not (isinstance(self.min_tip_expected, int) and self.min_tip_expected >= 1):
+            raise FitError(
+                f"DigitOptions.min_tip_expected must be >= 1, got {self.min_tip_expected!r}"
             )
         if not (isinstance(self.min_expected_dots, int) and self.min_expected_dots >= 0):
             raise FitError(
@@ -167,18 +193,32 @@ class DigitEvidence:
     off_glove_px : (5,) float
         The fingertip's largest distance from the glove silhouette over the images [px];
         NaN where no image could tell.
+    tip_expected, tip_missing : (5,) int, optional
+        The same counts as ``expected`` and ``missing`` for the dots of the fingertip's
+        link alone (None: zeros, unknown).
     """
 
     expected: np.ndarray
     missing: np.ndarray
     off_glove_px: np.ndarray
+    tip_expected: np.ndarray | None = None
+    tip_missing: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(DIGITS)
-        for name in ("expected", "missing", "off_glove_px"):
+        for name in ("tip_expected", "tip_missing"):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, np.zeros(n, dtype=np.int64))
+        for name in ("expected", "missing", "off_glove_px", "tip_expected", "tip_missing"):
             shape = np.shape(getattr(self, name))
             if shape != (n,):
                 raise FitError(f"DigitEvidence.{name} must have shape ({n},), got {shape}")
+
+    def tip_disagrees(self, k: int, max_missing_share: float, min_expected: int) -> bool:
+        """Whether the images contradict digit ``k``'s fingertip link: at least
+        ``min_expected`` of its dots expected, more than ``max_missing_share`` missing."""
+        n = int(self.tip_expected[k])
+        return n >= min_expected and int(self.tip_missing[k]) > max_missing_share * n
 
     def confirms(self, k: int, max_missing_share: float, min_expected: int) -> bool:
         """Whether the images confirm digit ``k``'s pose: at least ``min_expected`` of its
@@ -209,6 +249,8 @@ class DigitReport:
         at the pose, and how many of them were not detected (0 and 0 without evidence).
     off_glove_px : float
         The fingertip's distance from the glove silhouette [px]; NaN when unknown.
+    tip_expected, tip_missing : int
+        ``expected`` and ``missing`` for the fingertip's link alone.
     """
 
     status: str
@@ -219,6 +261,8 @@ class DigitReport:
     expected: int = 0
     missing: int = 0
     off_glove_px: float = math.nan
+    tip_expected: int = 0
+    tip_missing: int = 0
 
     def to_json(self) -> dict[str, object]:
         """The ``poses.jsonl`` form (σ rounded to 0.1 mm, null without a pose)."""
@@ -235,6 +279,8 @@ class DigitReport:
             "expected": self.expected,
             "missing": self.missing,
             "off_glove_px": num(self.off_glove_px, 1),
+            "tip_expected": self.tip_expected,
+            "tip_missing": self.tip_missing,
         }
 
 
@@ -296,7 +342,8 @@ def digit_reports(
     still counts as ``tracked`` when the images confirm the pose (few of its expected dots
     missing), and a fingertip off the glove silhouette makes the digit ``uncertain``
     whatever its σ: the σ says how much the fit's dots pin a digit down, the images say
-    whether it is where they show it.
+    whether it is where they show it. Most of the fingertip link's expected dots missing
+    makes a digit ``uncertain`` whatever its σ, too (``DigitOptions.min_tip_expected``).
 
     Parameters
     ----------
@@ -345,10 +392,13 @@ def digit_reports(
             )
             off_glove = float(evidence.off_glove_px[k])
             off |= off_glove > opt.max_off_glove_px  # NaN: no image could tell
+            off |= evidence.tip_disagrees(k, opt.max_tip_missing_share, opt.min_tip_expected)
             extra = {
                 "expected": int(evidence.expected[k]),
                 "missing": int(evidence.missing[k]),
                 "off_glove_px": off_glove,
+                "tip_expected": int(evidence.tip_expected[k]),
+                "tip_missing": int(evidence.tip_missing[k]),
             }
         if s > opt.lost_sigma_mm:
             status = "lost"

@@ -125,3 +125,84 @@ def test_evidence_sets_the_statuses(hand, glove):
         DigitOptions(tracked_sigma_mm=6.0, uncertain_sigma_mm=5.0)
     with pytest.raises(DotGloveError, match="found_px"):
         EvidenceParams(found_px=0.0)
+
+
+def test_a_fingertip_link_the_images_do_not_show_makes_its_digit_uncertain(hand, glove):
+    fitter = HandFitter(hand, glove)
+    q = hand.configuration({"middle_pip": math.radians(30.0)}, p_world_wrist_m=[0.0, 0.0, 0.4])
+    xyz = points_world(fitter.kin.poses(q), glove.link, glove.p_link_m)
+    res = fitter.fit(glove.ids, xyz)
+    opt = DigitOptions(tracked_sigma_mm=50.0, uncertain_sigma_mm=60.0)
+    n = len(DIGITS)
+    k = opt.min_tip_expected
+    tip_missing = np.zeros(n, dtype=int)
+    tip_missing[1] = k // 2 + 1  # more than half of the index's fingertip dots missing
+    tip_missing[2] = k // 2  # half: still tracked
+    tip_expected = np.full(n, k)
+    tip_expected[3] = k - 1  # too few expected to tell
+    tip_missing[3] = k - 1
+    # the two distal links together confirm every digit (2 of 40 missing)
+    ev = DigitEvidence(np.full(n, 40), np.full(n, 2), np.zeros(n), tip_expected, tip_missing)
+    got = digit_reports(hand, glove, res, opt, ev)
+    assert [got[d].status for d in DIGITS] == [
+        "tracked",
+        "uncertain",
+        "tracked",
+        "tracked",
+        "tracked",
+    ]
+    assert got["index"].to_json()["tip_missing"] == k // 2 + 1 and got["index"].tip_expected == k
+    # without fingertip counts nothing changes
+    plain = digit_reports(
+        hand, glove, res, opt, DigitEvidence(ev.expected, ev.missing, ev.off_glove_px)
+    )
+    assert {r.status for r in plain.values()} == {"tracked"}
+    with pytest.raises(FitError, match="max_tip_missing_share"):
+        DigitOptions(max_tip_missing_share=1.5)
+
+
+def test_a_drifted_distal_joint_leaves_its_fingertip_dots_unseen(hand, glove, scene):
+    take, pair, pipe = scene
+    q = take.truth.q[0]
+    at = predict_dots(hand, glove, q)
+    index = DIGITS.index("index")
+
+    def evidence(q):
+        at = predict_dots(hand, glove, q)
+        return digit_image_evidence(
+            at.xyz_cam_m,
+            at.normal_cam,
+            pipe._evidence_digit,
+            hand.tip_positions(q),
+            pipe.focus.cameras,
+            tuple(take.rig.image_size),
+            [pair.left.uv_px, pair.right.uv_px],
+            [pair.left.glove_mask, pair.right.glove_mask],
+            list(pair.rois),
+            tip_dot=pipe._tip_dot,
+        )
+
+    right = evidence(q)
+    assert at.xyz_cam_m.shape[0] == len(pipe._tip_dot)
+    assert np.all(right.tip_expected >= 6)
+    assert np.all(right.tip_missing <= 0.5 * right.tip_expected)
+    assert np.all(right.tip_expected < right.expected)  # the fingertip link is one of two
+    wrong = q.copy()
+    wrong[hand.q_index("index_dip")] = math.radians(60.0)
+    bad = evidence(wrong)
+    assert bad.tip_missing[index] > 0.5 * bad.tip_expected[index]
+    others = [k for k in range(len(DIGITS)) if k != index]
+    np.testing.assert_array_equal(bad.tip_missing[others], right.tip_missing[others])
+    with pytest.raises(DotGloveError, match="tip_dot"):
+        digit_image_evidence(
+            at.xyz_cam_m,
+            at.normal_cam,
+            pipe._evidence_digit,
+            hand.tip_positions(q),
+            pipe.focus.cameras,
+            tuple(take.rig.image_size),
+            [pair.left.uv_px, pair.right.uv_px],
+            [pair.left.glove_mask, pair.right.glove_mask],
+            list(pair.rois),
+            tip_dot=np.zeros(3, dtype=bool),
+        )
