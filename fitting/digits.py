@@ -103,21 +103,31 @@ class DigitOptions:
         seeds (``benchmarks/seeds.py``, 7 motions × 3 seeds × 60 frames, a sweep over
         the statuses of one run) with the same criterion as ``tracked_sigma_mm``: flag
         recall 0.92 → 0.91, precision 0.40 → 0.53 there.
-    min_tip_expected : int
-        A digit at least this many of whose fingertip-link dots the images should show
-        (:attr:`DigitEvidence.tip_expected`) is ``uncertain`` whatever its σ when more
-        than ``max_tip_missing_share`` of them were not detected. The finger a track
-        gets wrong is most often a curled one whose distal joint drifted while the
+    min_tip_expected, min_tip_missing : int
+        A digit at least ``min_tip_expected`` of whose fingertip-link dots the images
+        should show (:attr:`DigitEvidence.tip_expected`) is ``uncertain`` whatever its σ
+        when at least ``min_tip_missing`` and more than ``max_tip_missing_share`` of them
+        were not detected, unless its σ is at most ``tip_min_sigma_mm``. The finger a
+        track gets wrong is most often a curled one whose distal joint drifted while the
         fingertip link was hidden against the palm: its middle phalanx still matches the
         images, so the two distal links' share of missing dots stays near that of a right
-        digit (0.2–0.4 against a 95th percentile of 0.27), while the fingertip link's
-        dots project where the images show none.
+        digit (0.2–0.4 against a 95th percentile of 0.27 on the tuning seeds), while the
+        fingertip link's dots project where the images show none.
     max_tip_missing_share : float
-        ... These two and ``uncertain_sigma_mm`` chosen on the tuning seeds (7 motions ×
-        3 seeds × 60 frames, a sweep over the statuses of one run) for the best precision
-        at a flag recall above 93 % and above 80 % on ``fist`` and ``grasp_sequence``
-        each: recall 0.89 → 0.95 (fist 0.55 → 0.95, grasp_sequence 0.59 → 0.82),
-        precision 0.64 → 0.57 there.
+    tip_min_sigma_mm : float
+        [mm]; a digit its dots pin down this well is not overruled by a few missing
+        fingertip dots (the wrong curled fingers of the tuning seeds had 4.1–5.9 mm).
+    trust_hidden : bool
+        A digit the images cannot see at its pose (fewer than ``min_expected_dots``
+        expected) and without labelled dots of its own is ``tracked`` up to
+        ``uncertain_sigma_mm`` too: nothing contradicts its prediction (on the tuning
+        seeds most such digits with σ of 6–15 mm were within 10 mm: fingers hidden
+        while the wrist turns).
+        These six, ``max_missing_share`` and ``uncertain_sigma_mm`` chosen on the tuning
+        seeds (7 motions × 3 seeds × 60 frames, a sweep over the statuses of one run) for
+        the best precision at a flag recall above 93 % and above 80 % on ``fist`` and
+        ``grasp_sequence`` each: recall 0.89 → 0.94 (fist 0.55 → 0.95, grasp_sequence
+        0.59 → 0.82), precision 0.64 → 0.66 there.
     """
 
     tracked_sigma_mm: float = 6.0
@@ -128,11 +138,14 @@ class DigitOptions:
     model_sigma_factor: float = 4.0
     refit: bool = True
     uncertain_sigma_mm: float = 15.0
-    max_missing_share: float = 0.2
+    max_missing_share: float = 0.3
     min_expected_dots: int = 5
     max_off_glove_px: float = 5.0
     min_tip_expected: int = 6
-    max_tip_missing_share: float = 0.5
+    min_tip_missing: int = 4
+    max_tip_missing_share: float = 0.45
+    tip_min_sigma_mm: float = 4.5
+    trust_hidden: bool = True
 
     def __post_init__(self) -> None:
         if not (self.tracked_sigma_mm <= self.uncertain_sigma_mm <= self.lost_sigma_mm):
@@ -149,9 +162,13 @@ class DigitOptions:
                 "DigitOptions.max_tip_missing_share must be in [0, 1], got "
                 f"{self.max_tip_missing_share!r}"
             )
-        if not (isinstance(self.min_tip_expected, int) and self.min_tip_expected >= 1):
+        for name in ("min_tip_expected", "min_tip_missing"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise FitError(f"DigitOptions.{name} must be an int >= 1, got {v!r}")
+        if not (isinstance(self.tip_min_sigma_mm, int | float) and self.tip_min_sigma_mm >= 0):
             raise FitError(
-                f"DigitOptions.min_tip_expected must be >= 1, got {self.min_tip_expected!r}"
+                f"DigitOptions.tip_min_sigma_mm must be >= 0 [mm], got {self.tip_min_sigma_mm!r}"
             )
         if not (isinstance(self.min_expected_dots, int) and self.min_expected_dots >= 0):
             raise FitError(
@@ -214,11 +231,14 @@ class DigitEvidence:
             if shape != (n,):
                 raise FitError(f"DigitEvidence.{name} must have shape ({n},), got {shape}")
 
-    def tip_disagrees(self, k: int, max_missing_share: float, min_expected: int) -> bool:
+    def tip_disagrees(
+        self, k: int, max_missing_share: float, min_expected: int, min_missing: int
+    ) -> bool:
         """Whether the images contradict digit ``k``'s fingertip link: at least
-        ``min_expected`` of its dots expected, more than ``max_missing_share`` missing."""
-        n = int(self.tip_expected[k])
-        return n >= min_expected and int(self.tip_missing[k]) > max_missing_share * n
+        ``min_expected`` of its dots expected, at least ``min_missing`` and more than
+        ``max_missing_share`` of them missing."""
+        n, m = int(self.tip_expected[k]), int(self.tip_missing[k])
+        return n >= min_expected and m >= min_missing and m > max_missing_share * n
 
     def confirms(self, k: int, max_missing_share: float, min_expected: int) -> bool:
         """Whether the images confirm digit ``k``'s pose: at least ``min_expected`` of its
@@ -343,7 +363,9 @@ def digit_reports(
     missing), and a fingertip off the glove silhouette makes the digit ``uncertain``
     whatever its σ: the σ says how much the fit's dots pin a digit down, the images say
     whether it is where they show it. Most of the fingertip link's expected dots missing
-    makes a digit ``uncertain`` whatever its σ, too (``DigitOptions.min_tip_expected``).
+    makes a digit ``uncertain`` whatever its σ, too (``DigitOptions.min_tip_expected``);
+    a digit the images cannot see and no dot of its own was labelled on keeps ``tracked``
+    up to ``uncertain_sigma_mm`` (``DigitOptions.trust_hidden``).
 
     Parameters
     ----------
@@ -387,12 +409,15 @@ def digit_reports(
         vague = s > opt.tracked_sigma_mm
         extra: dict[str, float] = {}
         if evidence is not None:
-            vague &= s > opt.uncertain_sigma_mm or not evidence.confirms(
-                k, opt.max_missing_share, opt.min_expected_dots
+            hidden = opt.trust_hidden and n_in == 0 and evidence.expected[k] < opt.min_expected_dots
+            vague &= s > opt.uncertain_sigma_mm or not (
+                hidden or evidence.confirms(k, opt.max_missing_share, opt.min_expected_dots)
             )
             off_glove = float(evidence.off_glove_px[k])
             off |= off_glove > opt.max_off_glove_px  # NaN: no image could tell
-            off |= evidence.tip_disagrees(k, opt.max_tip_missing_share, opt.min_tip_expected)
+            off |= s > opt.tip_min_sigma_mm and evidence.tip_disagrees(
+                k, opt.max_tip_missing_share, opt.min_tip_expected, opt.min_tip_missing
+            )
             extra = {
                 "expected": int(evidence.expected[k]),
                 "missing": int(evidence.missing[k]),

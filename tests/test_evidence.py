@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,8 +17,9 @@ from dotglove.evidence import (
 )
 from dotglove.pipeline import Pipeline
 from fitting import FitError, HandFitter
-from fitting.digits import DigitEvidence, DigitOptions, digit_reports
+from fitting.digits import DigitEvidence, DigitOptions, digit_of_dots, digit_reports
 from fitting.kinematics import points_world
+from fitting.solve import KalmanPrior
 from fitting.tracking import predict_dots
 from handmodel import DIGITS, DotGloveError
 from identify import extract_pair
@@ -132,15 +134,20 @@ def test_a_fingertip_link_the_images_do_not_show_makes_its_digit_uncertain(hand,
     q = hand.configuration({"middle_pip": math.radians(30.0)}, p_world_wrist_m=[0.0, 0.0, 0.4])
     xyz = points_world(fitter.kin.poses(q), glove.link, glove.p_link_m)
     res = fitter.fit(glove.ids, xyz)
-    opt = DigitOptions(tracked_sigma_mm=50.0, uncertain_sigma_mm=60.0)
+    sigma = min(r.tip_sigma_mm for r in digit_reports(hand, glove, res).values())
+    opt = DigitOptions(
+        tracked_sigma_mm=50.0,
+        uncertain_sigma_mm=60.0,
+        min_tip_expected=6,
+        min_tip_missing=4,
+        max_tip_missing_share=0.45,
+        tip_min_sigma_mm=sigma / 2,
+    )
     n = len(DIGITS)
-    k = opt.min_tip_expected
-    tip_missing = np.zeros(n, dtype=int)
-    tip_missing[1] = k // 2 + 1  # more than half of the index's fingertip dots missing
-    tip_missing[2] = k // 2  # half: still tracked
-    tip_expected = np.full(n, k)
-    tip_expected[3] = k - 1  # too few expected to tell
-    tip_missing[3] = k - 1
+    # thumb: 0 of 8 missing; index: 5 of 8; middle: 3 of 6 (half, but fewer than 4);
+    # ring: 5 of 5 (too few expected to tell); little: 4 of 8 (half, 4)
+    tip_expected = np.array([8, 8, 6, 5, 8])
+    tip_missing = np.array([0, 5, 3, 5, 4])
     # the two distal links together confirm every digit (2 of 40 missing)
     ev = DigitEvidence(np.full(n, 40), np.full(n, 2), np.zeros(n), tip_expected, tip_missing)
     got = digit_reports(hand, glove, res, opt, ev)
@@ -149,16 +156,43 @@ def test_a_fingertip_link_the_images_do_not_show_makes_its_digit_uncertain(hand,
         "uncertain",
         "tracked",
         "tracked",
-        "tracked",
+        "uncertain",
     ]
-    assert got["index"].to_json()["tip_missing"] == k // 2 + 1 and got["index"].tip_expected == k
-    # without fingertip counts nothing changes
-    plain = digit_reports(
-        hand, glove, res, opt, DigitEvidence(ev.expected, ev.missing, ev.off_glove_px)
-    )
-    assert {r.status for r in plain.values()} == {"tracked"}
+    assert got["index"].to_json()["tip_missing"] == 5 and got["index"].tip_expected == 8
+    # without fingertip counts nothing changes; nor for a digit its dots pin down well
+    plain = DigitEvidence(ev.expected, ev.missing, ev.off_glove_px)
+    assert {r.status for r in digit_reports(hand, glove, res, opt, plain).values()} == {"tracked"}
+    sure = replace(opt, tip_min_sigma_mm=2 * max(r.tip_sigma_mm for r in got.values()))
+    assert {r.status for r in digit_reports(hand, glove, res, sure, ev).values()} == {"tracked"}
     with pytest.raises(FitError, match="max_tip_missing_share"):
         DigitOptions(max_tip_missing_share=1.5)
+    with pytest.raises(FitError, match="min_tip_missing"):
+        DigitOptions(min_tip_missing=0)
+
+
+def test_a_digit_the_images_cannot_see_keeps_its_prediction_up_to_uncertain_sigma(hand, glove):
+    fitter = HandFitter(hand, glove)
+    q = hand.configuration({"middle_pip": math.radians(30.0)}, p_world_wrist_m=[0.0, 0.0, 0.4])
+    xyz = points_world(fitter.kin.poses(q), glove.link, glove.p_link_m)
+    ring = DIGITS.index("ring")
+    keep = np.flatnonzero(digit_of_dots(glove, glove.ids) != ring)  # the ring finger's dots hidden
+    # a prediction holds the hidden finger (0.1 rad on every axis)
+    prior = KalmanPrior(q, np.eye(hand.nv) / 0.1**2)
+    res = fitter.fit(glove.ids[keep], xyz[keep], prior=prior, q_init=q)
+    s = digit_reports(hand, glove, res)["ring"].tip_sigma_mm
+    assert 0 < s < 100
+    opt = DigitOptions(tracked_sigma_mm=s / 2, uncertain_sigma_mm=2 * s, lost_sigma_mm=4 * s)
+    n = len(DIGITS)
+    expected = np.full(n, 40)
+    expected[ring] = opt.min_expected_dots - 1  # the images cannot see it either
+    ev = DigitEvidence(expected, np.full(n, 2), np.zeros(n))
+    got = digit_reports(hand, glove, res, opt, ev)
+    assert got["ring"].dots == 0 and got["ring"].status == "tracked"
+    off = digit_reports(hand, glove, res, replace(opt, trust_hidden=False), ev)
+    assert off["ring"].status == "uncertain"
+    # beyond uncertain_sigma_mm it is a guess
+    vague = replace(opt, uncertain_sigma_mm=s * 0.9, tracked_sigma_mm=s / 2)
+    assert digit_reports(hand, glove, res, vague, ev)["ring"].status == "uncertain"
 
 
 def test_a_drifted_distal_joint_leaves_its_fingertip_dots_unseen(hand, glove, scene):
