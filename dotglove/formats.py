@@ -92,7 +92,8 @@ class PoseRecord:
         of the kept ones [mm]), and the image evidence (:mod:`dotglove.evidence`):
         ``expected`` and ``missing`` (dots of its distal links the images should show
         at the pose, and of those the undetected), ``off_glove_px`` (the fingertip's
-        distance from the glove silhouette [px], null when unknown). None in files
+        distance from the glove silhouette [px], null when unknown), ``tip_expected``
+        and ``tip_missing`` (the same counts for the fingertip's link alone). None in files
         written before per-digit confidence existed.
     keypoints21_m : (21, 3) float64 or None
         The pose as 21 keypoints [m] (:mod:`dotglove.keypoints`), when exported.
