@@ -56,7 +56,7 @@ def scene(hand, glove):
     return take, pair, pipe
 
 
-def _evidence(hand, glove, scene, q):
+def _evidence(hand, glove, scene, q, **kw):
     take, pair, pipe = scene
     at = predict_dots(hand, glove, q)
     return digit_image_evidence(
@@ -69,7 +69,16 @@ def _evidence(hand, glove, scene, q):
         [pair.left.uv_px, pair.right.uv_px],
         [pair.left.glove_mask, pair.right.glove_mask],
         list(pair.rois),
+        **kw,
     )
+
+
+@pytest.fixture(scope="module")
+def posed(hand, glove):
+    """A fitter, a pose with every dot in view, and the glove's dots at it."""
+    fitter = HandFitter(hand, glove)
+    q = hand.configuration({"middle_pip": math.radians(30.0)}, p_world_wrist_m=[0.0, 0.0, 0.4])
+    return fitter, q, points_world(fitter.kin.poses(q), glove.link, glove.p_link_m)
 
 
 def test_the_true_pose_explains_the_images_and_a_wrong_finger_does_not(hand, glove, scene):
@@ -89,10 +98,8 @@ def test_the_true_pose_explains_the_images_and_a_wrong_finger_does_not(hand, glo
     np.testing.assert_array_equal(bad.off_glove_px[others], ev.off_glove_px[others])
 
 
-def test_evidence_sets_the_statuses(hand, glove):
-    fitter = HandFitter(hand, glove)
-    q = hand.configuration({"middle_pip": math.radians(30.0)}, p_world_wrist_m=[0.0, 0.0, 0.4])
-    xyz = points_world(fitter.kin.poses(q), glove.link, glove.p_link_m)
+def test_evidence_sets_the_statuses(hand, glove, posed):
+    fitter, _, xyz = posed
     res = fitter.fit(glove.ids, xyz)
     sigma = [r.tip_sigma_mm for r in digit_reports(hand, glove, res).values()]
     # thresholds around the measured σ: "vague" without evidence, "sure" beyond
@@ -129,10 +136,8 @@ def test_evidence_sets_the_statuses(hand, glove):
         EvidenceParams(found_px=0.0)
 
 
-def test_a_fingertip_link_the_images_do_not_show_makes_its_digit_uncertain(hand, glove):
-    fitter = HandFitter(hand, glove)
-    q = hand.configuration({"middle_pip": math.radians(30.0)}, p_world_wrist_m=[0.0, 0.0, 0.4])
-    xyz = points_world(fitter.kin.poses(q), glove.link, glove.p_link_m)
+def test_a_fingertip_link_the_images_do_not_show_makes_its_digit_uncertain(hand, glove, posed):
+    fitter, _, xyz = posed
     res = fitter.fit(glove.ids, xyz)
     sigma = min(r.tip_sigma_mm for r in digit_reports(hand, glove, res).values())
     opt = DigitOptions(
@@ -170,10 +175,10 @@ def test_a_fingertip_link_the_images_do_not_show_makes_its_digit_uncertain(hand,
         DigitOptions(min_tip_missing=0)
 
 
-def test_a_digit_the_images_cannot_see_keeps_its_prediction_up_to_uncertain_sigma(hand, glove):
-    fitter = HandFitter(hand, glove)
-    q = hand.configuration({"middle_pip": math.radians(30.0)}, p_world_wrist_m=[0.0, 0.0, 0.4])
-    xyz = points_world(fitter.kin.poses(q), glove.link, glove.p_link_m)
+def test_a_digit_the_images_cannot_see_keeps_its_prediction_up_to_uncertain_sigma(
+    hand, glove, posed
+):
+    fitter, q, xyz = posed
     ring = DIGITS.index("ring")
     keep = np.flatnonzero(digit_of_dots(glove, glove.ids) != ring)  # the ring finger's dots hidden
     # a prediction holds the hidden finger (0.1 rad on every axis)
@@ -196,47 +201,20 @@ def test_a_digit_the_images_cannot_see_keeps_its_prediction_up_to_uncertain_sigm
 
 
 def test_a_drifted_distal_joint_leaves_its_fingertip_dots_unseen(hand, glove, scene):
-    take, pair, pipe = scene
+    take, _, pipe = scene
     q = take.truth.q[0]
-    at = predict_dots(hand, glove, q)
     index = DIGITS.index("index")
-
-    def evidence(q):
-        at = predict_dots(hand, glove, q)
-        return digit_image_evidence(
-            at.xyz_cam_m,
-            at.normal_cam,
-            pipe._evidence_digit,
-            hand.tip_positions(q),
-            pipe.focus.cameras,
-            tuple(take.rig.image_size),
-            [pair.left.uv_px, pair.right.uv_px],
-            [pair.left.glove_mask, pair.right.glove_mask],
-            list(pair.rois),
-            tip_dot=pipe._tip_dot,
-        )
-
-    right = evidence(q)
-    assert at.xyz_cam_m.shape[0] == len(pipe._tip_dot)
+    right = _evidence(hand, glove, scene, q, tip_dot=pipe._tip_dot)
     assert np.all(right.tip_expected >= 6)
     assert np.all(right.tip_missing <= 0.5 * right.tip_expected)
     assert np.all(right.tip_expected < right.expected)  # the fingertip link is one of two
     wrong = q.copy()
     wrong[hand.q_index("index_dip")] = math.radians(60.0)
-    bad = evidence(wrong)
+    bad = _evidence(hand, glove, scene, wrong, tip_dot=pipe._tip_dot)
     assert bad.tip_missing[index] > 0.5 * bad.tip_expected[index]
     others = [k for k in range(len(DIGITS)) if k != index]
     np.testing.assert_array_equal(bad.tip_missing[others], right.tip_missing[others])
+    # without the fingertip dots named, nothing is counted for them
+    assert not np.any(_evidence(hand, glove, scene, wrong).tip_expected)
     with pytest.raises(DotGloveError, match="tip_dot"):
-        digit_image_evidence(
-            at.xyz_cam_m,
-            at.normal_cam,
-            pipe._evidence_digit,
-            hand.tip_positions(q),
-            pipe.focus.cameras,
-            tuple(take.rig.image_size),
-            [pair.left.uv_px, pair.right.uv_px],
-            [pair.left.glove_mask, pair.right.glove_mask],
-            list(pair.rois),
-            tip_dot=np.zeros(3, dtype=bool),
-        )
+        _evidence(hand, glove, scene, q, tip_dot=np.zeros(3, dtype=bool))
