@@ -8,7 +8,8 @@ Two detectors: ``"edges"`` is the paper's (Canny on S or V, closed regions), wit
 small-dot recovery below; ``"luma"`` (the default) finds dots as saturated regions that
 are darker in luma than the glove around them, at full resolution, and pools each dot's
 hue from its interior — the deviation that keeps dots and hues through chroma
-subsampling, compression and colour casts (:mod:`identify.colour` says why). Both run
+subsampling, compression and colour casts (:mod:`identify.colour` says why); a region
+that holds two darkness peaks is split between them (:mod:`identify.split`). Both run
 on the image after the white balance from the glove (``ExtractParams.white_balance``).
 
 Why one file: both detectors share the parameters, the glove region and the boxes that
@@ -28,6 +29,7 @@ from ._errors import IdentifyError
 from ._kernels import dot_regions
 from .colour import luma_dot_regions, ringed_by_white, white_balance_gains
 from .screen import gain_table, hue_classes_in_view
+from .split import split_regions
 
 __all__ = ["Dots2D", "ExtractParams", "extract_dots"]
 
@@ -125,6 +127,16 @@ class ExtractParams:
         :data:`identify.screen.SCREEN_MIN_HUE_CLASSES` (9; the glove gives 10-12, real
         scenes at most 7). 0 (the default here) turns the screen off: the detector
         alone, for images that are not of the glove (scene features, tests).
+    split_saddle : float
+        ``"luma"``, not in the paper: a dot region holding two darkness peaks (dots
+        squeezed together by an oblique view, their gap blurred by a camera) is split
+        where the darkness between them dips to at most this fraction of the lesser peak
+        (:func:`identify.split.split_regions`, measured there); 0 turns it off.
+    split_sigma_px : float
+        Gaussian radius [px] of the smoothing of the darkness (the local glove white
+        minus luma) before its peaks are found: compression noise makes false peaks.
+    split_min_sep_px : float
+        Smallest distance [px] between the peaks of two dots of one split region.
     """
 
     s_th: int = 30
@@ -148,6 +160,9 @@ class ExtractParams:
     v_ring: int = 120
     s_ring: int = 45
     min_hue_classes: int = 0
+    split_saddle: float = 0.9
+    split_sigma_px: float = 0.7
+    split_min_sep_px: float = 2.0
 
     def __post_init__(self) -> None:
         for name in ("s_th", "v_th", "v_min_dot", "v_ring", "s_ring"):
@@ -188,6 +203,15 @@ class ExtractParams:
             raise IdentifyError(
                 "ExtractParams.surround_sigma_px must be in [0.3, 20]; received "
                 f"{self.surround_sigma_px!r}"
+            )
+        if not (0.0 <= self.split_saddle <= 1.0 and 0.3 <= self.split_sigma_px <= 5.0):
+            raise IdentifyError(
+                "ExtractParams needs 0 <= split_saddle <= 1 and 0.3 <= split_sigma_px <= 5; "
+                f"received {self.split_saddle!r}, {self.split_sigma_px!r}"
+            )
+        if not self.split_min_sep_px >= 0.0:
+            raise IdentifyError(
+                f"ExtractParams.split_min_sep_px must be >= 0; received {self.split_min_sep_px!r}"
             )
         if not (isinstance(self.min_hue_classes, int) and 0 <= self.min_hue_classes <= 12):
             raise IdentifyError(
@@ -372,7 +396,8 @@ def extract_dots(
 
     - ``detector="luma"`` (default, not in the paper): a dot is a 4-connected region of
       pixels that are saturated (s > s_th, v > v_min_dot), inside the glove region and
-      darker in luma than their surround (:mod:`identify.colour`); its centroid is
+      darker in luma than their surround (:mod:`identify.colour`), split where it holds
+      two darkness peaks (``ExtractParams.split_saddle``); its centroid is
       weighted by how much darker than the local glove white each pixel is, over the
       region grown by its saturated rim; its hue is pooled from its interior; small
       dots cut by the silhouette are dropped.
@@ -511,6 +536,9 @@ def _luma_regions(
     dot &= m_roi * np.uint8(255)
     n_lab, labels = cv2.connectedComponents(dot, connectivity=4, ltype=cv2.CV_32S)
     depth = cv2.subtract(cv2.dilate(y, _KERNEL9), y)  # below the local glove white
+    if p.split_saddle > 0.0:
+        smooth = cv2.GaussianBlur(depth.astype(np.float32), (0, 0), p.split_sigma_px)
+        labels, n_lab = split_regions(labels, n_lab, smooth, p.split_saddle, p.split_min_sep_px)
     u, vv, hue, cnt = luma_dot_regions(
         labels,
         n_lab,

@@ -204,7 +204,9 @@ def test_synth_command_takes_a_camera_preset(tmp_path, capsys):
 
 def test_a_coloured_scene_gives_no_dots_off_the_glove(hand, glove):
     """On a cluttered, saturated background the glove-white ring rejects the scene's
-    edges (without it they outnumbered the glove's dots) and keeps the glove's dots."""
+    edges (without it they outnumbered the glove's dots) and keeps the glove's dots.
+    A false detection is more than 2 px from every dot of the glove: the dots whose
+    centre is hidden (at the silhouette) are the glove's, not the scene's edges."""
     q = motion_q("grasp_sequence", 8, hand=hand)[4]
     with Renderer(hand, glove, StereoRig.default(), RenderOptions(background="clutter")) as r:
         f = r.render(q)
@@ -213,7 +215,8 @@ def test_a_coloured_scene_gives_no_dots_off_the_glove(hand, glove):
     def false_and_found(params):
         dots = extract_dots(f.left_bgr, params)
         d, _ = cKDTree(truth).query(dots.uv_px)
-        return int(np.sum(d > 2.0)), int(np.sum(d <= 2.0))
+        d_any, _ = cKDTree(f.uv_left_px).query(dots.uv_px)
+        return int(np.sum(d_any > 2.0)), int(np.sum(d <= 2.0))
 
     false_off, found_off = false_and_found(ExtractParams(min_white_ring=0.0))
     false_on, found_on = false_and_found(ExtractParams())
@@ -243,3 +246,27 @@ def test_the_white_ring_keeps_the_dots_of_a_webcam_image(hand, glove):
     off = found(ExtractParams(min_white_ring=0.0))
     assert found(ExtractParams()) >= off - 0.01
     assert found(ExtractParams(s_ring=30)) < off - 0.03  # white as the glove's s_th
+
+
+def test_dots_squeezed_together_on_a_webcam_image_are_split(hand, glove):
+    """An oblique view squeezes neighbouring dots together and a webcam (bilinear Bayer,
+    4:2:0 JPEG) blurs the gap between them: split at the luma saddle, more of the visible
+    dots have a detection on their centre (measured on this frame of ``random``: 0.706
+    without the split, 0.755 with it) and fewer detections cover two visible dots (27
+    -> 23)."""
+    with Renderer(hand, glove, StereoRig.default(), RenderOptions()) as r:
+        f = r.render(motion_q("random", 8, hand=hand)[5])
+    img = CAMERA_PRESETS["webcam"].stream(0).process(f.left_bgr, 0)
+    truth = cKDTree(f.uv_left_px[f.visible_left])
+
+    def found_and_merged(params):
+        dots = extract_dots(img, params)
+        d, _ = cKDTree(dots.uv_px).query(truth.data)
+        # visible dot centres inside a detection's disc (of its area)
+        inside = truth.query_ball_point(dots.uv_px, np.sqrt(dots.area_px / np.pi))
+        return float(np.mean(d < 1.5)), sum(len(c) >= 2 for c in inside)
+
+    found_off, merged_off = found_and_merged(ExtractParams(split_saddle=0.0))
+    found_on, merged_on = found_and_merged(ExtractParams())
+    assert found_on > found_off + 0.03
+    assert merged_on < merged_off
