@@ -140,11 +140,19 @@ def luma_dot_regions(
     of ``min_area..max_area`` pixels is a dot. Saturated pixels outside every region
     (``s > s_th``, ``v > v_min_dot``: the dot's rim, which the luma test trims) then join
     the dot among their 8 neighbours (the highest dot number on ties), ``grow_rounds``
-    times. The centroid is weighted by ``depth + 1`` over the grown dot, ``depth`` being
-    how much darker in luma a pixel is than the brightest glove around it (sub-pixel;
-    on the project's renders, median error 0.21 px uncompressed and 0.24 px at JPEG 60,
-    against 0.21 and 0.31 px weighted by ``s - s_th``, whose chroma JPEG quantises, and
-    0.34 px weighted by the centre-surround ``dark``, which neighbouring dots bias); the
+    times. The centroid is weighted by ``depth**2 + 1`` over the grown dot, ``depth``
+    being how much darker in luma a pixel is than the brightest glove around it
+    (sub-pixel; on the project's renders, weighted by ``depth + 1``: median error 0.21 px
+    uncompressed and 0.24 px at JPEG 60, against 0.21 and 0.31 px weighted by
+    ``s - s_th``, whose chroma JPEG quantises, and 0.34 px weighted by the centre-surround
+    ``dark``, which neighbouring dots bias). Squared, the dot's dark core outweighs its
+    rim, where a camera's chroma bleed and the neighbours' rims decide which pixels join:
+    on webcam-preset images (tuning seed 0, grasp_sequence and random, both cameras)
+    median error 0.235 -> 0.217 px, of triangulated true pairs 0.79 -> 0.73 mm
+    (uncompressed 0.205 -> 0.203 px, 0.62 -> 0.60 mm); through the pipeline (tuning seeds
+    0-2, 20 frames) recall over the visible dots +0.5 to +0.7 point on the webcam, within
+    -0.1..+0.7 uncompressed, precision +0.1 point; ``depth - 0.5 max`` (the darker half)
+    lost 0.6 point uncompressed on grasp_sequence. The
     hue is the circular mean of OpenCV hue ``h`` weighted by ``s - s_th`` over the
     region's *interior*: its pixels whose ``dark`` is at least ``interior_frac`` of the
     region's darkest.
@@ -199,7 +207,7 @@ def luma_dot_regions(
             if k == 0:
                 continue
             k -= 1
-            w = float(depth[y, x]) + 1.0
+            w = float(depth[y, x]) ** 2 + 1.0
             wsum[k] += w
             su[k] += w * x
             sv[k] += w * y
@@ -223,7 +231,7 @@ def luma_dot_regions(
                 dot[q] = k
                 y = q // pw - 1
                 x = q - (y + 1) * pw - 1
-                w = float(depth[y, x]) + 1.0
+                w = float(depth[y, x]) ** 2 + 1.0
                 wsum[k - 1] += w
                 su[k - 1] += w * x
                 sv[k - 1] += w * y

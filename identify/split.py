@@ -9,6 +9,17 @@ peak of luma darkness (how far below the local glove white a pixel is), with a d
 between the two. :func:`split_regions` keeps the peaks that a deep enough dip separates
 from every darker peak of their region and gives each pixel of the region to the peak
 its steepest ascent reaches.
+
+Measured on the tuning seeds 0-2 (20 frames a take; ``saddle_frac`` 0.9, darkness
+smoothed by σ = 0.7 px, peaks at least 2 px apart; recall over the dots visible in both
+cameras through the pipeline): webcam preset random 51.8 -> 55.8 %, grasp_sequence 71.4
+-> 73.7 %, fist 71.1 -> 73.7 %; uncompressed 61.6 -> 64.8 %, 78.2 -> 80.5 %, 78.4 ->
+80.8 %; label precision 99.05-99.46 % (was 99.15-99.60 %). Of the visible dots of a
+webcam image of ``random`` (seed 0), 14 % had no detection within 4 px, 10 % now.
+0.95 split single dots (webcam random 55.4 %), 0.8 kept merged ones; σ = 1 px smoothed
+real dips away (webcam random 54.6 %). On a cluttered scene (a ``fist`` take, seed 0)
+every frame stays ``ok``: webcam recall 66.7 -> 69.9 %, precision 99.7 -> 99.5 %;
+uncompressed 72.4 -> 75.6 %, 99.7 -> 99.2 %.
 """
 
 from __future__ import annotations
