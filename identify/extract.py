@@ -14,7 +14,8 @@ on the image after the white balance from the glove (``ExtractParams.white_balan
 
 Why one file: both detectors share the parameters, the glove region and the boxes that
 keep every step to the glove's pixels (and to a region of interest), which is what
-``extract_dots`` composes; the glove-presence screen before them is :mod:`identify.screen`.
+``extract_dots`` composes; the glove-presence screen before them is :mod:`identify.screen`,
+the split of regions that hold two dots :mod:`identify.split`.
 """
 
 from __future__ import annotations
