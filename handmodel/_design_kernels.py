@@ -98,7 +98,8 @@ def _full_true(i, hue, tab, tid, cnt, nb, par, new, k, h0, h, dk, o1, o2):
         for v in range(view.shape[1]):
             if view[q, v]:
                 o1[v] += a1
-                o2[v] += a2
+                # a moved neighbour (view 2: across a bent joint) the true node misses too
+                o2[v] += floor if view[q, v] == 2 else a2
 
 
 @numba.njit(cache=True, nogil=True)
@@ -150,25 +151,43 @@ def _partial_pair(i, r, hue, tab, tid, cnt, nb, par, k, h0, h, dk, u_old, s_old,
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _f(u1, s2, t1, t2, par):
-    """Objective of one pair: sigmoid-counted views in which the rival wins."""
+def _fv(u1, s2, t1, t2, par, sign, row):
+    """Add ``sign`` x one pair's sigmoid-counted wins of the rival to each view's ``row``."""
     floor, w1, w2, temp, margin = par[1], par[3], par[4], par[5], par[6]
-    out = 0.0
     for v in range(t1.size):
-        out += w1 * _sigmoid((floor * u1[v] - t1[v] + margin) / temp)
-        out += w2 * _sigmoid((s2[v] - t2[v] + margin) / temp)
-    return out
+        row[v] += sign * (
+            w1 * _sigmoid((floor * u1[v] - t1[v] + margin) / temp)
+            + w2 * _sigmoid((s2[v] - t2[v] + margin) / temp)
+        )
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _g(x, c):
+    """Loss of one (dot, view) from its soft count x of winning rivals: x, or with c > 0
+    the saturating c log(1 + x / c), so that views lost to many rivals weigh little."""
+    if c <= 0.0:
+        return x
+    return c * math.log1p(max(x, 0.0) / c)
+
+
+@numba.njit(cache=True, nogil=True)
+def _sum_g(S, par):
+    total = 0.0
+    for i in range(S.shape[0]):
+        for v in range(S.shape[1]):
+            total += _g(S[i, v], par[7])
+    return total
 
 
 @numba.njit(cache=True, nogil=True)
 def init_pairs(st, nb, par):
     """Fill the true scores and the sums of every same-hue pair; return the objective."""
-    hue, members, n_members, tab, tid, cnt, t1, t2, u1, s2, dk, _ = st
+    hue, members, n_members, tab, tid, cnt, t1, t2, u1, s2, dk, _, S = st
     o1 = np.zeros(t1.shape[1], dtype=u1.dtype)
     o2 = np.zeros(t1.shape[1], dtype=s2.dtype)
     for i in range(hue.size):
         _full_true(i, hue, tab, tid, cnt, nb, par, False, -1, -1, -1, dk, t1[i], t2[i])
-    total = 0.0
+    S[:] = 0.0
     for i in range(hue.size):
         hi = hue[i]
         for a in range(n_members[hi]):
@@ -178,28 +197,42 @@ def init_pairs(st, nb, par):
             _full_pair(i, r, hue, tab, tid, cnt, nb, par, False, -1, -1, -1, dk, o1, o2)
             u1[i, r] = o1
             s2[i, r] = o2
-            total += _f(u1[i, r], s2[i, r], t1[i], t2[i], par)
-    return total
+            _fv(u1[i, r], s2[i, r], t1[i], t2[i], par, 1.0, S[i])
+    return _sum_g(S, par)
 
 
 @numba.njit(cache=True, nogil=True)
 def objective(st, par):
-    """The objective from the stored sums."""
-    hue, members, n_members, _, _, _, t1, t2, u1, s2, _, _ = st
-    total = 0.0
+    """The objective from the stored pair sums (recounted, not the running view sums)."""
+    hue, members, n_members, _, _, _, t1, t2, u1, s2, _, _, _ = st
+    S = np.zeros(t1.shape)
     for i in range(hue.size):
         hi = hue[i]
         for a in range(n_members[hi]):
             r = members[hi, a]
             if r != i:
-                total += _f(u1[i, r], s2[i, r], t1[i], t2[i], par)
-    return total
+                _fv(u1[i, r], s2[i, r], t1[i], t2[i], par, 1.0, S[i])
+    return _sum_g(S, par)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _touch(i, tflag, touched, n_t):
+    if not tflag[i]:
+        tflag[i] = True
+        touched[n_t] = i
+        n_t += 1
+    return n_t
 
 
 @numba.njit(cache=True, nogil=True)
-def move(k, h, commit, st, nb, par, mark, tn1, tn2):
-    """Change of the objective if dot k took hue h; with ``commit`` also make the move."""
-    hue, members, n_members, tab, tid, cnt, t1, t2, u1, s2, dk, _ = st
+def move(k, h, commit, st, nb, par, mark, tn1, tn2, dS, touched, tflag):
+    """Change of the objective if dot k took hue h; with ``commit`` also make the move.
+
+    The pairs it changes add their change to their true dot's views in ``dS`` (zero on
+    entry and on return); ``touched`` (M,) int lists those dots (``tflag`` marks them).
+    """
+    hue, members, n_members, tab, tid, cnt, t1, t2, u1, s2, dk, _, S = st
+    n_t = 0
     indptr, indices, d_m, model, _ = nb
     h0 = hue[k]
     n_v = t1.shape[1]
@@ -216,11 +249,13 @@ def move(k, h, commit, st, nb, par, mark, tn1, tn2):
     for a in range(n_members[h0]):
         r = members[h0, a]
         if r != k:
-            delta -= _f(u1[k, r], s2[k, r], t1[k], t2[k], par)
+            n_t = _touch(k, tflag, touched, n_t)
+            _fv(u1[k, r], s2[k, r], t1[k], t2[k], par, -1.0, dS[k])
     for a in range(n_members[h]):
         r = members[h, a]
         _full_pair(k, r, hue, tab, tid, cnt, nb, par, True, k, h0, h, dk, o1, o2)
-        delta += _f(o1, o2, t1[k], t2[k], par)
+        n_t = _touch(k, tflag, touched, n_t)
+        _fv(o1, o2, t1[k], t2[k], par, 1.0, dS[k])
         if commit:
             u1[k, r] = o1
             s2[k, r] = o2
@@ -228,12 +263,14 @@ def move(k, h, commit, st, nb, par, mark, tn1, tn2):
     for a in range(n_members[h0]):
         i = members[h0, a]
         if i != k:
-            delta -= _f(u1[i, k], s2[i, k], t1[i], t2[i], par)
+            n_t = _touch(i, tflag, touched, n_t)
+            _fv(u1[i, k], s2[i, k], t1[i], t2[i], par, -1.0, dS[i])
     for a in range(n_members[h]):
         i = members[h, a]
         _full_pair(i, k, hue, tab, tid, cnt, nb, par, True, k, h0, h, dk, o1, o2)
         ti1, ti2 = (tn1[i], tn2[i]) if mark[i] else (t1[i], t2[i])
-        delta += _f(o1, o2, ti1, ti2, par)
+        n_t = _touch(i, tflag, touched, n_t)
+        _fv(o1, o2, ti1, ti2, par, 1.0, dS[i])
         if commit:
             u1[i, k] = o1
             s2[i, k] = o2
@@ -247,7 +284,9 @@ def move(k, h, commit, st, nb, par, mark, tn1, tn2):
                 continue
             _partial_pair(i, r, hue, tab, tid, cnt, nb, par, k, h0, h, dk, u1[i, r],
                           s2[i, r], o1, o2)  # fmt: skip
-            delta += _f(o1, o2, tn1[i], tn2[i], par) - _f(u1[i, r], s2[i, r], t1[i], t2[i], par)
+            n_t = _touch(i, tflag, touched, n_t)
+            _fv(o1, o2, tn1[i], tn2[i], par, 1.0, dS[i])
+            _fv(u1[i, r], s2[i, r], t1[i], t2[i], par, -1.0, dS[i])
             if commit:
                 u1[i, r] = o1
                 s2[i, r] = o2
@@ -263,10 +302,20 @@ def move(k, h, commit, st, nb, par, mark, tn1, tn2):
                 continue
             _partial_pair(i, r, hue, tab, tid, cnt, nb, par, k, h0, h, dk, u1[i, r],
                           s2[i, r], o1, o2)  # fmt: skip
-            delta += _f(o1, o2, t1[i], t2[i], par) - _f(u1[i, r], s2[i, r], t1[i], t2[i], par)
+            n_t = _touch(i, tflag, touched, n_t)
+            _fv(o1, o2, t1[i], t2[i], par, 1.0, dS[i])
+            _fv(u1[i, r], s2[i, r], t1[i], t2[i], par, -1.0, dS[i])
             if commit:
                 u1[i, r] = o1
                 s2[i, r] = o2
+    for a in range(n_t):
+        i = touched[a]
+        for v in range(S.shape[1]):
+            delta += _g(S[i, v] + dS[i, v], par[7]) - _g(S[i, v], par[7])
+            if commit:
+                S[i, v] += dS[i, v]
+            dS[i, v] = 0.0
+        tflag[i] = False
     if commit:
         for q in range(indptr[k], indptr[k + 1]):
             j = indices[q]
@@ -313,10 +362,13 @@ def set_hue(k, h_new, st, nb):
 
 
 @numba.njit(cache=True, nogil=True)
-def sweep(order, st, nb, par, adj_indptr, adj_indices, balance):
-    """One pass of greedy descent: each dot in ``order`` takes its best allowed hue.
+def sweep(order, st, nb, par, adj_indptr, adj_indices, balance, uniform, temp):
+    """One pass of annealed descent: each dot in ``order`` takes its best allowed hue.
 
-    Returns the number of dots that changed hue and the change of the objective.
+    The best other hue is taken when it lowers the objective or, at temperature ``temp``
+    > 0, with probability exp(-delta / temp) (``uniform``: one draw per dot of ``order``);
+    ``temp`` 0 is greedy descent. Returns the number of dots that changed hue and the
+    change of the objective.
     """
     hue, n_members = st[0], st[2]
     n_hues = n_members.size
@@ -324,12 +376,16 @@ def sweep(order, st, nb, par, adj_indptr, adj_indices, balance):
     mark = np.zeros(m, dtype=np.bool_)
     tn1 = np.zeros(st[6].shape)
     tn2 = np.zeros(st[6].shape)
+    dS = np.zeros(st[6].shape)
+    touched = np.zeros(m, dtype=np.int64)
+    tflag = np.zeros(m, dtype=np.bool_)
     moved = 0
     gain = 0.0
-    for k in order:
+    for t in range(order.size):
+        k = order[t]
         h0 = hue[k]
         spread = n_members.max() - n_members.min()
-        best_h, best = h0, 0.0
+        best_h, best = h0, np.inf
         for h in range(n_hues):
             if h == h0:
                 continue
@@ -347,11 +403,13 @@ def sweep(order, st, nb, par, adj_indptr, adj_indices, balance):
             n_members[h0] += 1
             if new_spread > balance and new_spread > spread:
                 continue
-            delta = move(k, h, False, st, nb, par, mark, tn1, tn2)
-            if delta < best - 1e-9:
+            delta = move(k, h, False, st, nb, par, mark, tn1, tn2, dS, touched, tflag)
+            if delta < best:
                 best_h, best = h, delta
-        if best_h != h0:
-            gain += move(k, best_h, True, st, nb, par, mark, tn1, tn2)
+        if best_h == h0:
+            continue
+        if best < -1e-9 or (temp > 0.0 and uniform[t] < math.exp(-best / temp)):
+            gain += move(k, best_h, True, st, nb, par, mark, tn1, tn2, dS, touched, tflag)
             moved += 1
     return moved, gain
 

@@ -85,22 +85,39 @@ class DesignOptions:
         winning from this far below the true node's score.
     balance : int
         Largest allowed difference between the counts of two hues.
+    whole : bool
+        The model graph is the whole rest-pose glove (the pipeline's default
+        ``model_grouping="whole"``: palm and back dots within d_th are neighbours); False:
+        one graph per side (method.md §4).
+    lost_same, lost_cross : float
+        Probability that a seen neighbour on the dot's own link (``lost_same``: a false or
+        misplaced detection) or on another link (``lost_cross``: across a bent joint, skin
+        stretch) is not where the rest pose puts it, so that the true node misses it as
+        well (a floor term). Measured on renders of the tuning seeds: ~2 % and ~30 %.
+    sigma_lost_m : float
+        :func:`score_glove`: error of the distance to such a moved neighbour [m].
     """
 
-    sweeps: int = 6
+    sweeps: int = 5
     d_th_m: float = 0.020
     adjacent_m: float = 0.010
     sigma_d_m: float = 0.0005
     sigma_noise_m: float = 0.0005
     log_floor: float = -8.0
-    views: int = 6
+    views: int = 12
     keep: float = 0.7
     facing_min: float = 0.2
-    weight_eq1: float = 0.3
+    weight_eq1: float = 0.1
     weight_eq2: float = 1.0
     temperature: float = 2.0
     margin: float = 0.0
     balance: int = 6
+    whole: bool = True
+    anneal: float = 0.0
+    saturate: float = 0.15
+    lost_same: float = 0.03
+    lost_cross: float = 0.3
+    sigma_lost_m: float = 0.003
 
     def __post_init__(self) -> None:
         for name in ("d_th_m", "sigma_d_m", "sigma_noise_m", "temperature"):
@@ -115,6 +132,10 @@ class DesignOptions:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= (0 if name == "sweeps" else 1)):
                 raise DotGloveError(f"DesignOptions.{name} must be a positive integer, got {v!r}")
+        for name in ("lost_same", "lost_cross"):
+            v = getattr(self, name)
+            if not 0 <= v < 1:
+                raise DotGloveError(f"DesignOptions.{name} must be in [0, 1), got {v!r}")
         if not 0 < self.keep <= 1:
             raise DotGloveError(f"DesignOptions.keep must be in (0, 1], got {self.keep!r}")
         if not self.log_floor < 0:
@@ -153,12 +174,15 @@ def _neighbourhoods(glove: Glove, opt: DesignOptions, rng: np.random.Generator) 
     indptr = np.searchsorted(both[:, 0], np.arange(m + 1)).astype(np.int64)
     idx = both[:, 1].copy()
     d = np.linalg.norm(p[both[:, 0]] - p[idx], axis=1)
-    model = glove.side[both[:, 0]] == glove.side[idx]
+    model = np.ones(idx.size, bool) if opt.whole else glove.side[both[:, 0]] == glove.side[idx]
     # Views: a direction about the dot's normal; neighbours facing it, each seen at random.
     v = n[:, None, :] + 0.8 * rng.standard_normal((m, opt.views, 3))
     v /= np.linalg.norm(v, axis=2, keepdims=True)
     facing = np.einsum("qd,qvd->qv", n[idx], v[both[:, 0]]) > opt.facing_min
-    view = facing & (rng.random(facing.shape) < opt.keep)
+    seen = facing & (rng.random(facing.shape) < opt.keep)
+    p_lost = np.where(glove.link[both[:, 0]] == glove.link[idx], opt.lost_same, opt.lost_cross)
+    lost = seen & (rng.random(facing.shape) < p_lost[:, None])
+    view = seen.astype(np.int8) + lost.astype(np.int8)
     adj = d < opt.adjacent_m
     a_rows = both[adj]
     adj_indptr = np.searchsorted(a_rows[:, 0], np.arange(m + 1)).astype(np.int64)
@@ -204,6 +228,7 @@ class _State:
             np.zeros((m, m, v), dtype=np.float32),
             np.full(m, -1.0),
             pos,
+            np.zeros((m, v)),
         )
         s2 = opt.sigma_d_m**2 + 2.0 * opt.sigma_noise_m**2
         self.par = np.array(
@@ -215,6 +240,7 @@ class _State:
                 opt.weight_eq2,
                 opt.temperature,
                 opt.margin,
+                opt.saturate,
             ]
         )
         self.objective = float(init_pairs(self.st, self.nb, self.par))
@@ -294,13 +320,17 @@ def design_hues(
     moved: list[int] = []
     for k in range(opt.sweeps):
         order = rng.permutation(len(glove)).astype(np.int64)
+        uniform = rng.random(len(glove))
+        # the annealing temperature falls linearly to 0: the last sweep is greedy
+        temp = opt.anneal * max(0.0, 1.0 - k / max(opt.sweeps - 1, 1))
         n, gain = sweep(
-            order, state.st, state.nb, state.par, nbh.adj_indptr, nbh.adj_indices, opt.balance
-        )
+            order, state.st, state.nb, state.par, nbh.adj_indptr, nbh.adj_indices,
+            opt.balance, uniform, temp,
+        )  # fmt: skip
         moved.append(int(n))
         state.objective += gain
         log.info("design sweep %d: %d dots changed hue, objective %.4f", k, n, state.objective)
-        if n == 0:
+        if n == 0 and temp == 0.0:
             break
     end = float(objective(state.st, state.par))
     per_view = len(glove) * opt.views
@@ -363,6 +393,7 @@ def score_glove(
         idx = np.flatnonzero(hue == h)
         members[h, : idx.size] = idx
     noise = rng.normal(0.0, math.sqrt(2.0) * opt.sigma_noise_m, nbh.view.shape)
+    noise[nbh.view == 2] = rng.normal(0.0, opt.sigma_lost_m, int(np.sum(nbh.view == 2)))
     nb = (nbh.indptr, nbh.indices, nbh.d_m, nbh.model, nbh.view)
     res = score_views(
         hue, tab, cnt, members, n_members, nb, noise, 1.0 / (2 * opt.sigma_d_m**2), opt.log_floor
