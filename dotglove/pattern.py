@@ -407,7 +407,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
         "objective": {
             "greedy_hues": round(report.objective_start, 4),
             "designed": round(report.objective_end, 4),
-            "what": "expected number of same-hue rivals that beat the true dot, per view",
+            "what": "soft count of same-hue rivals that beat the true dot, per view, saturated",
         },
         "dots_recoloured_per_sweep": list(report.moved),
         "designed": score_glove(glove, options, seed=args.seed),

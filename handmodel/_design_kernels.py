@@ -8,9 +8,10 @@ The state of a run: ``hue``; per hue its member dots (``members``, ``n_members``
 per dot and hue the distances and indices of its model neighbours of that hue (``tab``,
 ``tid``, ``cnt``); per dot and view its true scores (``t1``, ``t2``); per ordered pair
 (dot i, rival r) and view the rival's eq. (1) unexplained-neighbour count ``u1`` and
-eq. (2) log-score ``s2``, valid while i and r share a hue. A move of dot k to hue h is
-scored from the pairs it touches (:func:`move`), so a trial costs a few thousand pair
-updates instead of a pass over all ~90 000 pairs.
+eq. (2) log-score ``s2``, valid while i and r share a hue; per dot and view the soft
+count ``S`` of its winning rivals, whose saturating loss is the objective. A move of
+dot k to hue h is scored from the pairs it touches (:func:`move`), so a trial costs a few
+thousand pair updates instead of a pass over all ~90 000 pairs.
 """
 
 from __future__ import annotations

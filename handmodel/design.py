@@ -6,9 +6,10 @@ look alike: 94 % of the committed glove's dots see all 11 hues within d_th = 20 
 eq. (1) ties (it scores only which hues are present), and eq. (2) is beaten where a
 rival happens to have neighbours of the seen hues at the seen distances. Hues are ours
 to choose, so :func:`design_hues` chooses them, in the spirit of coded patterns (De
-Bruijn sequences, M-arrays: every window unique): it minimises the expected number of
-same-hue rivals that score at least as well as the true model node, under eq. (1) and
-eq. (2), for partial views of each dot's neighbourhood with triangulation noise.
+Bruijn sequences, M-arrays: every window unique): it minimises a soft count of the
+views of each dot in which a same-hue rival scores at least as well as the true model
+node, under eq. (1) and eq. (2), for partial views of each dot's neighbourhood with
+triangulation noise and neighbours moved by the pose.
 
 The objective (:class:`DesignOptions` holds its settings). For model dot i and a *view*
 V (a subset of the dots within d_th of i, those facing a random camera direction, each
@@ -17,13 +18,19 @@ kept with probability ``keep``), eq. (2) gives in the log domain
     log p_i'i = Σ_{k ∈ V} max(floor, max_{k' ∈ N(i'), hue k' = hue k}
                                      −(d_i'k' − d_ik)² / (2 σ_d²))
 
-for every rival i' of i's hue (eq. (1): without the distance term). The true node i
-scores −c per seen neighbour of its own side (c = σ_n² / σ_d², the expected distance
-error term of two noisy dots) and as any rival on the others. A rival's terms use the
-noise-widened σ² = σ_d² + 2 σ_n². Each (i, V, i') adds ``sigmoid((log p_i'i − log p_ii
-+ margin) / temperature)`` (one half on a tie at no margin): the sum over rivals bounds
-the chance that the true node loses. Eq. (1) and eq. (2) terms are weighted and added;
-a move (one dot to another hue) is scored exactly by re-summing the pairs it touches.
+for every rival i' of i's hue (eq. (1): without the distance term), N the neighbours of
+the pipeline's model graph (the whole rest-pose glove, ``whole``). The true node i
+scores −c per seen neighbour (c = σ_n² / σ_d², the expected distance error term of two
+noisy dots) except for those a view marks as moved (a neighbour on another link, across
+a bent joint, with probability ``lost_cross``; a false or misplaced one on its own link,
+``lost_same``), which it misses: the floor. A rival's terms use the noise-widened
+σ² = σ_d² + 2 σ_n². Each (i, V, i') adds ``sigmoid((log p_i'i − log p_ii + margin) /
+temperature)`` to the view's soft count S of winning rivals (eq. (1) and eq. (2) terms
+weighted and added), and the objective is Σ_(i, V) g(S) with g(S) = s log(1 + S / s)
+(``saturate`` s): a view already lost to several rivals gains little from losing one,
+so the descent works on the views near the edge, which winner-takes-all decides (s = 0:
+g(S) = S, the expected number of winning rivals). A move (one dot to another hue) is
+scored exactly by re-summing the pairs it touches and their views.
 
 Constraints: no two dots closer than ``adjacent_m`` share a hue (the first ring of
 neighbours, about 1.5 dot spacings); hue counts stay within ``balance`` of each other.
@@ -85,6 +92,12 @@ class DesignOptions:
         winning from this far below the true node's score.
     balance : int
         Largest allowed difference between the counts of two hues.
+    anneal : float
+        Start temperature of simulated annealing (falls linearly to 0 over the sweeps);
+        0: greedy descent. Tried on the tuning seeds, it did not pay.
+    saturate : float
+        s of the per-view loss g(S) = s log(1 + S / s); 0: g(S) = S. Chosen on the
+        tuning seeds 0-2 among 0, 0.5, 0.15, 0.05.
     whole : bool
         The model graph is the whole rest-pose glove (the pipeline's default
         ``model_grouping="whole"``: palm and back dots within d_th are neighbours); False:
@@ -93,7 +106,7 @@ class DesignOptions:
         Probability that a seen neighbour on the dot's own link (``lost_same``: a false or
         misplaced detection) or on another link (``lost_cross``: across a bent joint, skin
         stretch) is not where the rest pose puts it, so that the true node misses it as
-        well (a floor term). Measured on renders of the tuning seeds: ~2 % and ~30 %.
+        well (a floor term). Measured on renders of the tuning seeds: ~2-6 % and ~30 %.
     sigma_lost_m : float
         :func:`score_glove`: error of the distance to such a moved neighbour [m].
     """
@@ -120,7 +133,7 @@ class DesignOptions:
     sigma_lost_m: float = 0.003
 
     def __post_init__(self) -> None:
-        for name in ("d_th_m", "sigma_d_m", "sigma_noise_m", "temperature"):
+        for name in ("d_th_m", "sigma_d_m", "sigma_noise_m", "temperature", "sigma_lost_m"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise DotGloveError(f"DesignOptions.{name} must be > 0, got {v!r}")
@@ -140,6 +153,11 @@ class DesignOptions:
             raise DotGloveError(f"DesignOptions.keep must be in (0, 1], got {self.keep!r}")
         if not self.log_floor < 0:
             raise DotGloveError(f"DesignOptions.log_floor must be < 0, got {self.log_floor!r}")
+        if self.anneal < 0 or self.saturate < 0:
+            raise DotGloveError(
+                f"DesignOptions.anneal and saturate must be >= 0, got {self.anneal!r}, "
+                f"{self.saturate!r}"
+            )
         if self.weight_eq1 < 0 or self.weight_eq2 < 0:
             raise DotGloveError("DesignOptions weights must be >= 0")
 

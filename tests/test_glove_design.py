@@ -60,6 +60,36 @@ def test_incremental_objective_matches_a_fresh_count(small, small_designed):
     assert fresh == pytest.approx(report.objective_end, rel=1e-4)
 
 
+def test_linear_annealed_objective_also_matches_a_fresh_count(small):
+    # the unsaturated loss (expected winning rivals) with annealing: same bookkeeping
+    opt = DesignOptions(sweeps=2, views=4, saturate=0.0, anneal=50.0)
+    hue, report = design_hues(small, opt, seed=2)
+    # the first draws of the design's rng are its views
+    nbh = _neighbourhoods(small, opt, np.random.default_rng(2))
+    fresh = _State(hue, nbh, opt).objective / (len(small) * opt.views)
+    assert fresh == pytest.approx(report.objective_end, rel=1e-4)
+    assert report.objective_end < report.objective_start
+
+
+def test_views_mark_moved_neighbours_among_seen_ones(small):
+    nbh = _neighbourhoods(
+        small, DesignOptions(lost_cross=0.5, lost_same=0.0), np.random.default_rng(0)
+    )
+    assert set(np.unique(nbh.view).tolist()) == {0, 1, 2}
+    assert nbh.model.all()  # the pipeline's whole-glove model graph
+    rows = np.repeat(np.arange(len(small)), np.diff(nbh.indptr))
+    same_link = small.link[rows] == small.link[nbh.indices]
+    assert not np.any(nbh.view[same_link] == 2)
+    moved = np.mean(nbh.view[~same_link] == 2) / np.mean(nbh.view[~same_link] > 0)
+    assert 0.4 < moved < 0.6
+    by_side = _neighbourhoods(small, DesignOptions(whole=False), np.random.default_rng(0))
+    assert not by_side.model.all()
+    none = _neighbourhoods(
+        small, DesignOptions(lost_cross=0.0, lost_same=0.0), np.random.default_rng(0)
+    )
+    assert none.view.max() == 1
+
+
 def test_score_prefers_the_designed_hues(small, small_designed):
     designed = type(small)(**{**small.__dict__, "hue_index": small_designed[0]})
     before, after = score_glove(small, OPT, seed=1), score_glove(designed, OPT, seed=1)
@@ -84,6 +114,10 @@ def test_options_and_sizes_are_checked(small):
         DesignOptions(adjacent_m=0.03)
     with pytest.raises(DotGloveError, match="keep"):
         DesignOptions(keep=0.0)
+    with pytest.raises(DotGloveError, match="lost_cross"):
+        DesignOptions(lost_cross=1.0)
+    with pytest.raises(DotGloveError, match="saturate"):
+        DesignOptions(saturate=-1.0)
 
 
 def test_cli_design_writes_a_loadable_glove(tmp_path, capsys):
