@@ -6,9 +6,10 @@ look alike: 94 % of the committed glove's dots see all 11 hues within d_th = 20 
 eq. (1) ties (it scores only which hues are present), and eq. (2) is beaten where a
 rival happens to have neighbours of the seen hues at the seen distances. Hues are ours
 to choose, so :func:`design_hues` chooses them, in the spirit of coded patterns (De
-Bruijn sequences, M-arrays: every window unique): it minimises the expected number of
-same-hue rivals that score at least as well as the true model node, under eq. (1) and
-eq. (2), for partial views of each dot's neighbourhood with triangulation noise.
+Bruijn sequences, M-arrays: every window unique): it minimises a soft count of the
+views of each dot in which a same-hue rival scores at least as well as the true model
+node, under eq. (1) and eq. (2), for partial views of each dot's neighbourhood with
+triangulation noise and neighbours moved by the pose.
 
 The objective (:class:`DesignOptions` holds its settings). For model dot i and a *view*
 V (a subset of the dots within d_th of i, those facing a random camera direction, each
@@ -17,13 +18,19 @@ kept with probability ``keep``), eq. (2) gives in the log domain
     log p_i'i = Σ_{k ∈ V} max(floor, max_{k' ∈ N(i'), hue k' = hue k}
                                      −(d_i'k' − d_ik)² / (2 σ_d²))
 
-for every rival i' of i's hue (eq. (1): without the distance term). The true node i
-scores −c per seen neighbour of its own side (c = σ_n² / σ_d², the expected distance
-error term of two noisy dots) and as any rival on the others. A rival's terms use the
-noise-widened σ² = σ_d² + 2 σ_n². Each (i, V, i') adds ``sigmoid((log p_i'i − log p_ii
-+ margin) / temperature)`` (one half on a tie at no margin): the sum over rivals bounds
-the chance that the true node loses. Eq. (1) and eq. (2) terms are weighted and added;
-a move (one dot to another hue) is scored exactly by re-summing the pairs it touches.
+for every rival i' of i's hue (eq. (1): without the distance term), N the neighbours of
+the pipeline's model graph (the whole rest-pose glove, ``whole``). The true node i
+scores −c per seen neighbour (c = σ_n² / σ_d², the expected distance error term of two
+noisy dots) except for those a view marks as moved (a neighbour on another link, across
+a bent joint, with probability ``lost_cross``; a false or misplaced one on its own link,
+``lost_same``), which it misses: the floor. A rival's terms use the noise-widened
+σ² = σ_d² + 2 σ_n². Each (i, V, i') adds ``sigmoid((log p_i'i − log p_ii + margin) /
+temperature)`` to the view's soft count S of winning rivals (eq. (1) and eq. (2) terms
+weighted and added), and the objective is Σ_(i, V) g(S) with g(S) = s log(1 + S / s)
+(``saturate`` s): a view already lost to several rivals gains little from losing one,
+so the descent works on the views near the edge, which winner-takes-all decides (s = 0:
+g(S) = S, the expected number of winning rivals). A move (one dot to another hue) is
+scored exactly by re-summing the pairs it touches and their views.
 
 Constraints: no two dots closer than ``adjacent_m`` share a hue (the first ring of
 neighbours, about 1.5 dot spacings); hue counts stay within ``balance`` of each other.
@@ -85,25 +92,48 @@ class DesignOptions:
         winning from this far below the true node's score.
     balance : int
         Largest allowed difference between the counts of two hues.
+    anneal : float
+        Start temperature of simulated annealing (falls linearly to 0 over the sweeps);
+        0: greedy descent. Tried on the tuning seeds, it did not pay.
+    saturate : float
+        s of the per-view loss g(S) = s log(1 + S / s); 0: g(S) = S. Chosen on the
+        tuning seeds 0-2 among 0, 0.5, 0.15, 0.05.
+    whole : bool
+        The model graph is the whole rest-pose glove (the pipeline's default
+        ``model_grouping="whole"``: palm and back dots within d_th are neighbours); False:
+        one graph per side (method.md §4).
+    lost_same, lost_cross : float
+        Probability that a seen neighbour on the dot's own link (``lost_same``: a false or
+        misplaced detection) or on another link (``lost_cross``: across a bent joint, skin
+        stretch) is not where the rest pose puts it, so that the true node misses it as
+        well (a floor term). Measured on renders of the tuning seeds: ~2-6 % and ~30 %.
+    sigma_lost_m : float
+        :func:`score_glove`: error of the distance to such a moved neighbour [m].
     """
 
-    sweeps: int = 6
+    sweeps: int = 5
     d_th_m: float = 0.020
     adjacent_m: float = 0.010
     sigma_d_m: float = 0.0005
     sigma_noise_m: float = 0.0005
     log_floor: float = -8.0
-    views: int = 6
+    views: int = 12
     keep: float = 0.7
     facing_min: float = 0.2
-    weight_eq1: float = 0.3
+    weight_eq1: float = 0.1
     weight_eq2: float = 1.0
     temperature: float = 2.0
     margin: float = 0.0
     balance: int = 6
+    whole: bool = True
+    anneal: float = 0.0
+    saturate: float = 0.15
+    lost_same: float = 0.03
+    lost_cross: float = 0.3
+    sigma_lost_m: float = 0.003
 
     def __post_init__(self) -> None:
-        for name in ("d_th_m", "sigma_d_m", "sigma_noise_m", "temperature"):
+        for name in ("d_th_m", "sigma_d_m", "sigma_noise_m", "temperature", "sigma_lost_m"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise DotGloveError(f"DesignOptions.{name} must be > 0, got {v!r}")
@@ -115,10 +145,19 @@ class DesignOptions:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= (0 if name == "sweeps" else 1)):
                 raise DotGloveError(f"DesignOptions.{name} must be a positive integer, got {v!r}")
+        for name in ("lost_same", "lost_cross"):
+            v = getattr(self, name)
+            if not 0 <= v < 1:
+                raise DotGloveError(f"DesignOptions.{name} must be in [0, 1), got {v!r}")
         if not 0 < self.keep <= 1:
             raise DotGloveError(f"DesignOptions.keep must be in (0, 1], got {self.keep!r}")
         if not self.log_floor < 0:
             raise DotGloveError(f"DesignOptions.log_floor must be < 0, got {self.log_floor!r}")
+        if self.anneal < 0 or self.saturate < 0:
+            raise DotGloveError(
+                f"DesignOptions.anneal and saturate must be >= 0, got {self.anneal!r}, "
+                f"{self.saturate!r}"
+            )
         if self.weight_eq1 < 0 or self.weight_eq2 < 0:
             raise DotGloveError("DesignOptions weights must be >= 0")
 
@@ -153,12 +192,15 @@ def _neighbourhoods(glove: Glove, opt: DesignOptions, rng: np.random.Generator) 
     indptr = np.searchsorted(both[:, 0], np.arange(m + 1)).astype(np.int64)
     idx = both[:, 1].copy()
     d = np.linalg.norm(p[both[:, 0]] - p[idx], axis=1)
-    model = glove.side[both[:, 0]] == glove.side[idx]
+    model = np.ones(idx.size, bool) if opt.whole else glove.side[both[:, 0]] == glove.side[idx]
     # Views: a direction about the dot's normal; neighbours facing it, each seen at random.
     v = n[:, None, :] + 0.8 * rng.standard_normal((m, opt.views, 3))
     v /= np.linalg.norm(v, axis=2, keepdims=True)
     facing = np.einsum("qd,qvd->qv", n[idx], v[both[:, 0]]) > opt.facing_min
-    view = facing & (rng.random(facing.shape) < opt.keep)
+    seen = facing & (rng.random(facing.shape) < opt.keep)
+    p_lost = np.where(glove.link[both[:, 0]] == glove.link[idx], opt.lost_same, opt.lost_cross)
+    lost = seen & (rng.random(facing.shape) < p_lost[:, None])
+    view = seen.astype(np.int8) + lost.astype(np.int8)
     adj = d < opt.adjacent_m
     a_rows = both[adj]
     adj_indptr = np.searchsorted(a_rows[:, 0], np.arange(m + 1)).astype(np.int64)
@@ -204,6 +246,7 @@ class _State:
             np.zeros((m, m, v), dtype=np.float32),
             np.full(m, -1.0),
             pos,
+            np.zeros((m, v)),
         )
         s2 = opt.sigma_d_m**2 + 2.0 * opt.sigma_noise_m**2
         self.par = np.array(
@@ -215,6 +258,7 @@ class _State:
                 opt.weight_eq2,
                 opt.temperature,
                 opt.margin,
+                opt.saturate,
             ]
         )
         self.objective = float(init_pairs(self.st, self.nb, self.par))
@@ -294,13 +338,17 @@ def design_hues(
     moved: list[int] = []
     for k in range(opt.sweeps):
         order = rng.permutation(len(glove)).astype(np.int64)
+        uniform = rng.random(len(glove))
+        # the annealing temperature falls linearly to 0: the last sweep is greedy
+        temp = opt.anneal * max(0.0, 1.0 - k / max(opt.sweeps - 1, 1))
         n, gain = sweep(
-            order, state.st, state.nb, state.par, nbh.adj_indptr, nbh.adj_indices, opt.balance
-        )
+            order, state.st, state.nb, state.par, nbh.adj_indptr, nbh.adj_indices,
+            opt.balance, uniform, temp,
+        )  # fmt: skip
         moved.append(int(n))
         state.objective += gain
         log.info("design sweep %d: %d dots changed hue, objective %.4f", k, n, state.objective)
-        if n == 0:
+        if n == 0 and temp == 0.0:
             break
     end = float(objective(state.st, state.par))
     per_view = len(glove) * opt.views
@@ -363,6 +411,7 @@ def score_glove(
         idx = np.flatnonzero(hue == h)
         members[h, : idx.size] = idx
     noise = rng.normal(0.0, math.sqrt(2.0) * opt.sigma_noise_m, nbh.view.shape)
+    noise[nbh.view == 2] = rng.normal(0.0, opt.sigma_lost_m, int(np.sum(nbh.view == 2)))
     nb = (nbh.indptr, nbh.indices, nbh.d_m, nbh.model, nbh.view)
     res = score_views(
         hue, tab, cnt, members, n_members, nb, noise, 1.0 / (2 * opt.sigma_d_m**2), opt.log_floor
