@@ -18,7 +18,8 @@ with that glove and
 Precision = correct / labelled; ``recall_visible`` = correct / dots both cameras see.
 Pinned to one core. Last line: one JSON object, ``{"designed": {...}, "baseline":
 {...}}`` with ``eq2_wta`` / ``merged`` (``precision``, ``recall_visible``), ``eq1_wta``
-(``precision``) and ``frames_to_recover`` (``mean``, ``resets``, ``not_recovered``).
+(``precision``) and ``frames_to_recover`` (``mean``, ``resets``, ``not_recovered``);
+``eq2_precision_gain_points``, designed minus baseline from the unrounded counts.
 
 Usage: ``python3 benchmarks/glove_design_bench.py [--frames 60] [--seeds 101,102,103]``
 """
@@ -102,6 +103,8 @@ def run_glove(glove: Glove, args: argparse.Namespace) -> dict:
     for k in ("eq2_wta", "merged"):
         s = counts[k].scores()
         out[k] = {"precision": s["precision"], "recall_visible": s["recall_visible"]}
+        # the counts behind the rounded scores: the +5-point bar is judged on them
+        out[k] |= {"correct": counts[k].correct, "labelled": counts[k].labelled}
     out["eq1_wta"] = {"precision": counts["eq1_wta"].scores()["precision"]}
     r = np.asarray(recover)
     out["frames_to_recover"] = {
@@ -133,6 +136,11 @@ def main() -> None:
     result = {
         "designed": run_glove(designed, args),
         "baseline": run_glove(load_glove(), args),
+    }
+    d, b = result["designed"]["eq2_wta"], result["baseline"]["eq2_wta"]
+    gain = d["correct"] / max(d["labelled"], 1) - b["correct"] / max(b["labelled"], 1)
+    result |= {
+        "eq2_precision_gain_points": round(100.0 * gain, 3),
         "seeds": args.seeds,
         "motions": args.motions,
         "frames_per_take": args.frames,
