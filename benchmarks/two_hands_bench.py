@@ -11,8 +11,11 @@ TEST seed (``benchmarks/seeds.py``):
   fitted on its own), alone frames through each hand's default one-hand ``Pipeline``.
   Both run one thread, frame by frame (``process``).
 - **touching**: the same with the hand centres 8 cm apart, under a hand's breadth: the
-  hands' sides touch and overlap in view (not clapping or interlaced fingers: synth has
-  no such motion yet). Two-hand pipeline only.
+  hands' sides touch and overlap in view. Two-hand pipeline only.
+- **contact**: the two-hand motions of :data:`CONTACT_MOTIONS` (``synth.pairs``):
+  ``clapping`` (palms meet and part) and ``interlaced`` (fingers interleaved, palms
+  facing), ``--contact-frames`` frames a take (the contact starts 0.8 s in), per seed.
+  Two-hand pipeline only; figures per motion and over both.
 
 Figures per hand: ``precision`` and ``recall_visible`` of the labels against both
 hands' truth, ``cross_hand_share`` (labels on a detection of the other glove's dot, of
@@ -24,10 +27,12 @@ uncertain or lost), ``wrong_digit_share`` (fingertip more than 10 mm off) and
 hand's frames of both hands averaged), and CPU time per frame [ms] (provisional on a
 shared machine: wall time is contended, CPU time less so).
 
-Last line: one JSON object ``{"apart": {...}, "touching": {...}, "speed": {...}}``.
+Last line: one JSON object ``{"apart": {...}, "touching": {...}, "contact": {...},
+"speed": {...}}`` (the sections ``--sections`` names; speed comes with apart).
 
 Usage: ``python benchmarks/two_hands_bench.py [--frames 30] [--touching-frames 20]
-[--motions a,b] [--seeds ...]``
+[--contact-frames 60] [--motions a,b] [--contact-motions a,b] [--seeds ...]
+[--sections apart,touching,contact]``
 """
 
 from __future__ import annotations
@@ -49,7 +54,7 @@ from dotglove.evaluate import FrameTruth, LabelCounts, true_dot_of_detections
 from dotglove.pipeline import Pipeline
 from dotglove.twohands import SIDES, TwoHandPipeline
 from handmodel import DIGITS, load_glove, load_hand
-from synth import Renderer, RenderOptions, two_hands_q
+from synth import CONTACT_MOTIONS, Renderer, RenderOptions, two_hands_q
 
 APART_M = 0.16  # hands apart: centres 16 cm apart (synth.two_hands_q's default)
 #: Hands touching: centres 8 cm apart, less than a hand's breadth (88 mm): the sides of
@@ -91,6 +96,12 @@ class _Hand:
             self.wrong_tracked += int((wrong & tracked).sum())
             self.uncertain += int((~tracked).sum())
 
+    def merge(self, other: _Hand) -> None:
+        self.labels.merge(other.labels)
+        self.tips += other.tips
+        for k in ("cross", "ok", "frames", "digits", "wrong", "wrong_tracked", "uncertain"):
+            setattr(self, k, getattr(self, k) + getattr(other, k))
+
     def figures(self, flags: bool = False) -> dict:
         s = self.labels.scores()
         tips = np.concatenate(self.tips) if self.tips else np.zeros(0)
@@ -108,6 +119,12 @@ class _Hand:
             out["wrong_digit_share"] = round(self.wrong / n, 4)
             out["wrong_tracked_share"] = round(self.wrong_tracked / n, 4)
         return out
+
+
+def _cross(hands: dict) -> float:
+    """Labels on the other glove's dots, of all labels, over both hands."""
+    n = sum(hands[s].labels.scores()["labelled"] for s in SIDES)
+    return round(sum(hands[s].cross for s in SIDES) / max(n, 1), 5)
 
 
 def _timed(fn):
@@ -185,7 +202,11 @@ def main() -> None:
     ap.add_argument("--motions", default=",".join(TEST_MOTIONS))
     ap.add_argument("--seeds", default=",".join(str(s) for s in TEST_SEEDS))
     ap.add_argument("--touching-apart-m", type=float, default=TOUCHING_APART_M)
+    ap.add_argument("--contact-frames", type=int, default=60)
+    ap.add_argument("--contact-motions", default=",".join(CONTACT_MOTIONS[:2]))
+    ap.add_argument("--sections", default="apart,touching,contact")
     args = ap.parse_args()
+    sections = set(args.sections.split(","))
     if hasattr(os, "sched_setaffinity") and len(os.sched_getaffinity(0)) > 1:
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core, unless taskset chose
     rig = StereoRig.default()
@@ -199,32 +220,48 @@ def main() -> None:
     Pipeline(rig, hand=R, glove=GR).process(w.left_bgr, w.right_bgr, frame=0, time_s=0)
     seeds = [int(s) for s in args.seeds.split(",")]
     motions = args.motions.split(",")
-    times: dict[str, list] = {"two": [], "one": []}
-    two, alone = _run(rig, hands, motions, seeds, args.frames, APART_M, True, times)
-    wall_two, cpu_two = np.mean(times["two"], axis=0)
-    wall_one, cpu_one = np.mean(times["one"], axis=0)
-    touch = {"two": [], "one": []}  # not timed: speed is the apart takes'
-    close, _ = _run(
-        rig, hands, motions, seeds, args.touching_frames, args.touching_apart_m, False, touch
-    )
-    cross = sum(close[s].cross for s in SIDES) / max(
-        sum(close[s].labels.scores()["labelled"] for s in SIDES), 1
-    )
-    out = {
-        "apart": {
+    out: dict = {}
+    if "apart" in sections:
+        times: dict[str, list] = {"two": [], "one": []}
+        two, alone = _run(rig, hands, motions, seeds, args.frames, APART_M, True, times)
+        wall_two, cpu_two = np.mean(times["two"], axis=0)
+        wall_one, cpu_one = np.mean(times["one"], axis=0)
+        out["apart"] = {
             "frames_per_take": args.frames,
             "apart_m": APART_M,
             "seeds": seeds,
             "motions": motions,
             **{s: {"two_hands": two[s].figures(), "one_hand": alone[s].figures()} for s in SIDES},
-        },
-        "touching": {
+        }
+    untimed = {"two": [], "one": []}  # speed is the apart takes'
+    if "touching" in sections:
+        close, _ = _run(
+            rig, hands, motions, seeds, args.touching_frames, args.touching_apart_m, False, untimed
+        )
+        out["touching"] = {
             "frames_per_take": args.touching_frames,
             "apart_m": args.touching_apart_m,
-            "cross_hand_share": round(cross, 5),
+            "cross_hand_share": _cross(close),
             **{s: close[s].figures(flags=True) for s in SIDES},
-        },
-        "speed": {
+        }
+    if "contact" in sections:
+        contact_motions = args.contact_motions.split(",")
+        out["contact"] = {"frames_per_take": args.contact_frames, "seeds": seeds}
+        both = {s: _Hand() for s in SIDES}
+        for motion in contact_motions:
+            per, _ = _run(rig, hands, [motion], seeds, args.contact_frames, APART_M, False, untimed)
+            for s in SIDES:
+                both[s].merge(per[s])
+            out["contact"][motion] = {
+                "cross_hand_share": _cross(per),
+                **{s: per[s].figures(flags=True) for s in SIDES},
+            }
+        out["contact"]["all"] = {
+            "cross_hand_share": _cross(both),
+            **{s: both[s].figures(flags=True) for s in SIDES},
+        }
+    if "apart" in sections:
+        out["speed"] = {
             "fps_two_hands": round(1e3 / wall_two, 2),
             "fps_one_hand": round(1e3 / wall_one, 2),
             "ratio": round(wall_one / wall_two, 3),
@@ -232,8 +269,7 @@ def main() -> None:
             "cpu_ms_one_hand": round(float(cpu_one), 1),
             "cpu_ratio": round(float(cpu_one / cpu_two), 3),
             "note": "provisional: measured on a machine shared by several engineers",
-        },
-    }
+        }
     print(json.dumps(out))
 
 

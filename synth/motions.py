@@ -472,55 +472,6 @@ def stereo_motion_q(
     return (Q[:n], Q[:n].copy()) if right_delay_s == 0 else (Q[:n], Q[n:])
 
 
-def two_hands_q(
-    name: str,
-    n_frames: int,
-    *,
-    fps: float = 30.0,
-    seed: int = 0,
-    hands: tuple[HandModel, HandModel] | None = None,
-    rig: StereoRig | None = None,
-    apart_m: float = 0.16,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Both hands making a named motion side by side ("both apart"): the right hand's
-    centre ``apart_m / 2`` to the camera's right of the one-hand home, the left hand's as
-    far to its left, the left's motion drawn with ``seed + 1`` (the hands move
-    independently) and mirrored about its own home.
-
-    Parameters
-    ----------
-    name, n_frames, fps, seed, rig
-        As for :func:`motion_q`.
-    hands : (right HandModel, left HandModel), optional
-        Default: the committed right and left hands.
-    apart_m : float
-        Distance between the two hand centres [m], in [0.06, 0.4]. Below 0.12 the hands
-        touch or overlap in view as they sway ("touching": the render draws them in one
-        depth buffer, but nothing keeps one hand's skin out of the other's).
-
-    Returns
-    -------
-    q_right, q_left : (F, 27) float64
-    """
-    if not (isinstance(apart_m, int | float) and 0.06 <= apart_m <= 0.4):
-        raise TakeError(f"apart_m must be a distance in [0.06, 0.4] m, got {apart_m!r}")
-    right, left = hands if hands is not None else (_default_hand(), load_hand(side="left"))
-    if (right.side, left.side) != ("right", "left"):
-        raise TakeError(f"hands must be (right, left), got ({right.side}, {left.side})")
-    if not isinstance(n_frames, int | np.integer) or isinstance(n_frames, bool) or n_frames < 1:
-        raise TakeError(f"n_frames must be a positive integer, got {n_frames!r}")
-    rig = rig or StereoRig.default()
-    out = []
-    for hand, k, sign in ((right, 0, 1.0), (left, 1, -1.0)):
-        motion_q(name, 1, fps=fps, seed=seed + k, hand=hand, rig=rig)  # validates the rest
-        ctx = _Context(hand, rig, seed + k)
-        ctx.place.home = ctx.place.home + np.array([sign * 0.5 * apart_m, 0.0, 0.0])
-        t = np.arange(int(n_frames)) / float(fps)
-        ctx.t_end_s = float(t[-1])
-        out.append(_evaluate(name, ctx, hand, t))
-    return out[0], out[1]
-
-
 def _evaluate(name: str, ctx: _Context, hand: HandModel, t: np.ndarray) -> np.ndarray:
     angles, R, centre = _MOTIONS[name](ctx, t)
     R = np.broadcast_to(R, (len(t), 3, 3))

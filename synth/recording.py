@@ -26,7 +26,8 @@ from handmodel import (
 )
 from handmodel.glove import LEFT_FIRST_ID, LEFT_GLOVE_SEED, hand_document
 from synth.errors import RenderError
-from synth.motions import stereo_motion_q, two_hands_q
+from synth.motions import stereo_motion_q
+from synth.pairs import two_hands_q
 from synth.render import RenderedFrame, Renderer, RenderOptions
 
 log = logging.getLogger(__name__)
