@@ -99,6 +99,10 @@ def _cmd_synth(args: argparse.Namespace) -> int:
         frames = round(CALIBRATION_SECONDS * args.fps) if args.motion == "calibration" else 60
     if args.hands == "both":
         return _synth_both(args, frames)
+    from synth import CONTACT_MOTIONS
+
+    if args.motion in CONTACT_MOTIONS:
+        raise _user_error(f"--motion {args.motion} is a two-hand motion: add --hands both")
     hand, glove, meta = _synth_hand(args)
     rig = None
     if args.background_take:
@@ -125,8 +129,9 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
 
 def _synth_both(args: argparse.Namespace, frames: int) -> int:
-    """``synth --hands both``: both hands side by side (synth.record_two_hands_to)."""
-    from synth import record_two_hands_to
+    """``synth --hands both``: both hands side by side or in contact
+    (synth.record_two_hands_to)."""
+    from synth import CONTACT_MOTIONS, record_two_hands_to
 
     one_hand = {
         "--hand-length-mm": args.hand_length_mm is not None,
@@ -151,7 +156,8 @@ def _synth_both(args: argparse.Namespace, frames: int) -> int:
         layout=args.layout,
         progress=not args.quiet,
     )
-    _out(f"wrote take {path} ({frames} frames of {args.motion!r}, both hands apart)")
+    how = "in contact" if args.motion in CONTACT_MOTIONS else "apart"
+    _out(f"wrote take {path} ({frames} frames of {args.motion!r}, both hands {how})")
     return 0
 
 
@@ -160,7 +166,11 @@ def register(sub: Any) -> None:
     text = "render a stereo take of the gloved hand with truth"
     p = sub.add_parser("synth", help=text, description=text)
     p.set_defaults(func=_cmd_synth)
-    p.add_argument("--motion", required=True, help="motion name (see synth.MOTIONS)")
+    p.add_argument(
+        "--motion",
+        required=True,
+        help="motion name (see synth.MOTIONS; with --hands both also clapping, interlaced, pass)",
+    )
     p.add_argument(
         "--frames",
         type=positive_int,

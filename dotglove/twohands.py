@@ -32,11 +32,12 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from dotglove.focus import Box, Focus
 from dotglove.pipeline import FrameResult, Pipeline, PipelineOptions
-from fitting.tracking import facing_cameras, label_by_prediction
-from handmodel import DotGloveError, Glove, HandModel, load_glove, load_hand
+from fitting.tracking import facing_cameras, label_by_prediction, predict_dots
+from handmodel import DIGITS, DotGloveError, Glove, HandModel, load_glove, load_hand
 from identify import (
     Dots3D,
     ExtractedPair,
@@ -51,6 +52,7 @@ from identify import (
 
 #: The hands of a two-hand pipeline, in the order of every per-hand mapping.
 SIDES: tuple[str, str] = ("right", "left")
+_FOREIGN_M = 0.004  # the other hand's dot this near a digit's fitted dot lies on it
 
 
 class _HandOfTwo(Pipeline):
@@ -102,6 +104,33 @@ class TwoHandResult:
     contested: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     ms: dict[str, float] = field(default_factory=dict)
     rois: tuple[Box | None, Box | None] = (None, None)
+    contact: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ContactEvidence:
+    """What says a hand's digits could be the other hand's, one frame (DIGITS order).
+
+    Attributes
+    ----------
+    reach_mm : (5,) float
+        Nearest distance from the digit's fitted dots to the other hand's fitted dots
+        [mm]; inf when either hand has no pose.
+    own : (5,) int
+        Dots labelled on the digit (by this hand, after the fit's outliers).
+    contested : (5,) int
+        Of those, dots both hands' predictions claimed.
+    cut : (5,) int
+        Data-graph edges cut between the digit's dots and the other hand's.
+    foreign : (5,) int
+        The other hand's labelled dots within 4 mm of the digit's fitted dots.
+    """
+
+    reach_mm: np.ndarray
+    own: np.ndarray
+    contested: np.ndarray
+    cut: np.ndarray
+    foreign: np.ndarray
 
 
 def _union(boxes: list[tuple[Box | None, Box | None]]) -> tuple[Box | None, Box | None]:
@@ -303,7 +332,10 @@ class TwoHandPipeline:
         for k, s in enumerate(SIDES):
             if s in index:
                 owner[index[s] >= 0] = k
-        graph = self._cut_between_hands(graph, owner)
+        edges = graph.edges
+        cut_edges = self._between_hands(graph, owner)
+        if cut_edges.any():
+            graph = graph.with_edges(~cut_edges)
         nodes = self.focus.nodes(owner >= 0 if index else None)
         labels = identify(graph, self.model, o.identify, nodes=nodes)
         t2 = time.perf_counter()
@@ -320,6 +352,7 @@ class TwoHandPipeline:
         claimed = np.where(owner >= 0, owner, side)  # the prediction's hand, else the label's
         results: dict[str, FrameResult] = {}
         final_owner = np.full(len(dots), -1, dtype=np.int8)
+        subs: dict[str, np.ndarray] = {}
         ms_found = {**ms_shared, "total": sum(ms_shared.values())}
         for k, (s, p) in enumerate(self.hands.items()):
             # This hand sees the dots no other hand took: its own and the unclaimed ones.
@@ -347,9 +380,67 @@ class TwoHandPipeline:
             finally:
                 p.shared = None
             final_owner[sub[results[s].fit_id >= 0]] = k
+            subs[s] = sub
+        contact = self._contact(dots, results, subs, contested, edges[cut_edges])
         t3 = time.perf_counter()
         ms = {**ms_shared, "hands": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
-        return TwoHandResult(frame, time_s, results, final_owner, contested, ms, extracted.rois)
+        return TwoHandResult(
+            frame, time_s, results, final_owner, contested, ms, extracted.rois, contact
+        )
+
+    def _contact(
+        self,
+        dots: Dots3D,
+        results: dict[str, FrameResult],
+        subs: dict[str, np.ndarray],
+        contested: np.ndarray,
+        cut: np.ndarray,
+    ) -> dict[str, ContactEvidence]:
+        """Each hand's :class:`ContactEvidence`: how near each digit is to the other hand
+        and how ambiguous its dots' hand was."""
+        fitted = {}
+        for s, p in self.hands.items():
+            r = results[s]
+            if r.fit is not None and np.all(np.isfinite(r.fit.q)):
+                fitted[s] = predict_dots(p.hand, p.glove, r.fit.q).xyz_cam_m
+        # Per dot of the frame: the hand and digit it was labelled with (-1 none).
+        hand_of = np.full(len(dots), -1, dtype=np.int8)
+        digit_of = np.full(len(dots), -1, dtype=np.int64)
+        for k, (s, p) in enumerate(self.hands.items()):
+            mid = results[s].model_id
+            lab = mid >= 0
+            idx = subs[s][lab]
+            hand_of[idx] = k
+            digit_of[idx] = p._digit_of_dot[p._index_of_id[mid[lab]]]
+        out = {}
+        n = len(DIGITS)
+        for k, (s, p) in enumerate(self.hands.items()):
+            other = SIDES[1 - k]
+            reach = np.full(n, np.inf)
+            foreign = np.zeros(n, dtype=np.int64)
+            if s in fitted:
+                mine = fitted[s]
+                digit = p._digit_of_dot
+                theirs = hand_of == 1 - k
+                if other in fitted:
+                    d_other, _ = cKDTree(fitted[other]).query(mine)
+                    for j in range(n):
+                        if np.any(digit == j):
+                            reach[j] = float(d_other[digit == j].min()) * 1e3
+                if theirs.any():
+                    d_obs, near = cKDTree(mine).query(dots.xyz_cam_m[theirs])
+                    close = d_obs < _FOREIGN_M
+                    foreign = np.bincount(digit[near[close]][digit[near[close]] >= 0], minlength=n)[
+                        :n
+                    ]
+            here = (hand_of == k) & (digit_of >= 0)
+            own = np.bincount(digit_of[here], minlength=n)[:n]
+            disputed = np.bincount(digit_of[here & contested], minlength=n)[:n]
+            ends = cut.reshape(-1)
+            ends = ends[(hand_of[ends] == k) & (digit_of[ends] >= 0)]
+            n_cut = np.bincount(digit_of[ends], minlength=n)[:n]
+            out[s] = ContactEvidence(reach, own, disputed, n_cut, foreign)
+        return out
 
     def _track_labels(self, dots: Dots3D, preds: dict) -> tuple[dict, np.ndarray]:
         """Each tracked hand's prediction labels, contested dots to the nearer one."""
@@ -368,14 +459,13 @@ class TwoHandPipeline:
         return resolve_contested(index, dist)
 
     @staticmethod
-    def _cut_between_hands(graph, owner: np.ndarray):
-        """The data graph without edges between dots that went to different hands."""
+    def _between_hands(graph, owner: np.ndarray) -> np.ndarray:
+        """(E,) bool: the data-graph edges between dots that went to different hands."""
         e = graph.edges
         if not len(e):
-            return graph
+            return np.zeros(0, dtype=bool)
         a, b = owner[e[:, 0]], owner[e[:, 1]]
-        cut = (a >= 0) & (b >= 0) & (a != b)
-        return graph.with_edges(~cut) if cut.any() else graph
+        return (a >= 0) & (b >= 0) & (a != b)
 
     def _side(self, labels: Labels) -> np.ndarray:
         """(N,) the hand each label's id names (0 right, 1 left), -1 unlabelled."""

@@ -27,7 +27,7 @@ from handmodel import (
 from handmodel.glove import LEFT_FIRST_ID, LEFT_GLOVE_SEED, hand_document
 from synth.errors import RenderError
 from synth.motions import stereo_motion_q
-from synth.pairs import two_hands_q
+from synth.pairs import CONTACT_MOTIONS, two_hands_q
 from synth.render import RenderedFrame, Renderer, RenderOptions
 
 log = logging.getLogger(__name__)
@@ -313,8 +313,9 @@ def record_two_hands_to(
     progress: bool = True,
     apart_m: float = 0.16,
 ) -> Path:
-    """Render both hands making a motion side by side (:func:`synth.two_hands_q`, "both
-    apart") into a take folder, each hand with its own truth.
+    """Render both hands into a take folder, each hand with its own truth: a one-hand
+    motion side by side ("both apart") or a contact motion (``clapping``,
+    ``interlaced``, ``pass``; :func:`synth.two_hands_q`).
 
     The right hand wears the committed glove, the left the left glove (ids 1000–1999),
     in one view (one depth buffer: either hand occludes the other's dots). ``truth.npz``
@@ -334,7 +335,10 @@ def record_two_hands_to(
         "seed": left.glove.seed,
         "dot_radius_m": left.glove.dot_radius_m,
     }
-    meta["apart_m"] = float(apart_m)
+    if motion in CONTACT_MOTIONS:
+        meta["contact"] = True  # the hands move as a pair: apart_m does not apply
+    else:
+        meta["apart_m"] = float(apart_m)
     writer = TakeWriter(path, s.rig, fps, layout, meta)
     kept: dict[str, list] = {"right": [], "left": []}
     bar = tqdm(

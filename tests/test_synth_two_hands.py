@@ -1,13 +1,26 @@
-"""Two hands in one rendered view: both gloves drawn into one depth buffer, a truth each."""
+"""Two hands in one rendered view: both gloves drawn into one depth buffer, a truth each;
+the contact motions (synth.pairs) really touch and interleave."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
+from capture.errors import TakeError
 from capture.rig import StereoRig
 from handmodel import load_glove, load_hand
-from synth import Renderer, RenderError, RenderOptions, motion_q, two_hands_q
+from synth import (
+    CONTACT_MOTIONS,
+    Renderer,
+    RenderError,
+    RenderOptions,
+    motion_q,
+    skin_dots,
+    two_hands_q,
+)
 
 
 @pytest.fixture(scope="module")
@@ -88,3 +101,94 @@ def test_two_hands_q_places_them_apart_and_moves_them_independently():
     gap = qr[:, 0] - ql[:, 0]
     assert gap.min() > 0.05  # the right hand stays to the camera's right
     assert not np.allclose(qr[:, 7:], ql[:, 7:])  # not one motion mirrored
+
+
+# -- contact motions (synth.pairs) ---------------------------------------------------------
+def _gloves_gap_mm(pair, qr, ql) -> float:
+    """Nearest distance between the two gloves' dots [mm] (dots lie on the skin, 5 mm
+    apart: under 3 mm the surfaces touch)."""
+    a, _ = skin_dots(*pair[0], qr)
+    b, _ = skin_dots(*pair[1], ql)
+    return float(cKDTree(b).query(a)[0].min() * 1e3)
+
+
+def _palm_normal(hand, q) -> np.ndarray:
+    return hand.placements(q)["palm"].rotation[:, 2]  # wrist +z is palmar
+
+
+@pytest.mark.parametrize("motion", CONTACT_MOTIONS)
+def test_contact_motions_render_both_hands_each_with_its_truth(pair, renderer, motion):
+    (right, glove_r), (left, glove_l) = pair
+    qr, ql = two_hands_q(motion, 45, seed=3)
+    assert qr.shape == ql.shape == (45, 27)
+    for hand, Q in ((right, qr), (left, ql)):
+        assert np.all(Q[:, 7:] >= hand.lower - 1e-9) and np.all(Q[:, 7:] <= hand.upper + 1e-9)
+    f = renderer.render(qr[-1], q_second=ql[-1], ids=True)
+    # Each hand's truth is its own glove skinned at its own pose.
+    np.testing.assert_allclose(f.xyz_cam_m, skin_dots(right, glove_r, qr[-1])[0], atol=1e-9)
+    np.testing.assert_allclose(f.second.xyz_cam_m, skin_dots(left, glove_l, ql[-1])[0], atol=1e-9)
+    n_r = len(glove_r)
+    seen = np.unique(f.ids_left[f.ids_left >= 0])
+    vis_r, vis_l = f.visible_left, f.second.visible_left
+    assert vis_r.sum() > 100 and vis_l.sum() > 100  # both hands seen, in contact
+    assert np.isin(np.flatnonzero(vis_r), seen[seen < n_r]).mean() > 0.97
+    assert np.isin(np.flatnonzero(vis_l), seen[seen >= n_r] - n_r).mean() > 0.97
+    # Same seed, same motion; another seed, another pair yaw or sway.
+    again = two_hands_q(motion, 45, seed=3)
+    np.testing.assert_array_equal(again[0], qr)
+    assert not np.allclose(two_hands_q(motion, 45, seed=4)[0], qr)
+
+
+def test_clapping_palms_face_each_other_meet_and_part(pair):
+    (right, _), (left, _) = pair
+    qr, ql = two_hands_q("clapping", 60, seed=0)  # claps touching at 1.05-1.2 s, 1.85-2.0 s
+    gaps = np.array([_gloves_gap_mm(pair, qr[i], ql[i]) for i in range(60)])
+    assert gaps[:9].min() > 80  # apart, facing the cameras
+    assert gaps[33:36].max() < 3 and gaps[57:60].max() < 3  # palms touching
+    assert gaps[44:48].min() > 50  # parted between the claps
+    for i in (34, 46):  # palms face each other, touching or not
+        assert _palm_normal(right, qr[i]) @ _palm_normal(left, ql[i]) < -0.99
+    # The palms touch, not the fingertips: the nearest dots are palm dots.
+    assert _palm_normal(right, qr[34]) @ (ql[34, :3] - qr[34, :3]) > 0  # the other is palmar
+
+
+def test_interlaced_fingers_alternate_and_cross_between_the_others(pair):
+    (right, _), (left, _) = pair
+    qr, ql = two_hands_q("interlaced", 60, seed=1)
+    held = range(40, 60)  # the grip is closed 1.3 s in
+    assert max(_gloves_gap_mm(pair, qr[i], ql[i]) for i in held) < 3
+    i = 50
+    P_r, P_l = right.placements(qr[i]), left.placements(ql[i])
+    row = P_r["palm"].rotation[:, 0]  # across the right's fingers (the fingers' row)
+    across = _palm_normal(right, qr[i])  # from the right hand's palm to the left's
+    mid = 0.5 * (P_r["palm"].translation + P_l["palm"].translation)
+
+    def bases(P):  # middle of each proximal phalanx, along the row
+        return {
+            f: 0.5 * (P[f"{f}_proximal"].translation + P[f"{f}_middle"].translation) @ row
+            for f in ("index", "middle", "ring", "little")
+        }
+
+    order = sorted(
+        [(x, "R") for x in bases(P_r).values()] + [(x, "L") for x in bases(P_l).values()]
+    )
+    sides = [s for _, s in order]
+    assert all(a != b for a, b in itertools.pairwise(sides))  # R, L, R, L, ...
+    # The four fingers of each hand reach across the midplane, between the other's.
+    assert np.all((right.tip_positions(qr[i])[1:] - mid) @ across > 0.02)
+    assert np.all((left.tip_positions(ql[i])[1:] - mid) @ across < -0.02)
+    assert _palm_normal(right, qr[i]) @ _palm_normal(left, ql[i]) < -0.99
+
+
+def test_pass_hands_meet_and_part(pair):
+    qr, ql = two_hands_q("pass", 75, seed=2)
+    gaps = np.array([_gloves_gap_mm(pair, qr[i], ql[i]) for i in range(75)])
+    assert gaps[:9].min() > 80 and gaps[-3:].min() > 30
+    assert gaps[40:48].min() < 5  # the right's fingertips at the left's palm
+
+
+def test_unknown_two_hand_motion_names_the_choices():
+    with pytest.raises(TakeError, match="clapping, interlaced, pass"):
+        two_hands_q("juggling", 3)
+    with pytest.raises(TakeError, match="fps"):
+        two_hands_q("clapping", 3, fps=0)

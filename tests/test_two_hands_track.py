@@ -130,3 +130,25 @@ def test_eval_and_view_read_one_hand(result, take, tmp_path, capsys):
     assert "--hands both" in capsys.readouterr().err
     args = ["track", str(take), "--hands", "both", "--resume", "--out", str(tmp_path / "r")]
     assert main(args) == 2
+
+
+def test_synth_renders_a_contact_motion_with_both_truths(tmp_path, capsys):
+    from capture.take import LEFT_TRUTH_FILE, load_truth
+    from synth import two_hands_q
+
+    path = tmp_path / "clap"
+    args = ["synth", "--motion", "clapping", "--frames", "3", "--seed", "2", "--hands", "both"]
+    assert main([*args, "--out", str(path), "-q"]) == 0
+    assert "both hands in contact" in capsys.readouterr().out
+    meta = json.loads((path / "take.json").read_text())
+    assert meta["hand"]["side"] == "both" and meta["contact"] is True and "apart_m" not in meta
+    qr, ql = two_hands_q("clapping", 3, seed=2)
+    right, left = load_truth(path / "truth.npz"), load_truth(path / LEFT_TRUTH_FILE)
+    np.testing.assert_allclose(right.q, qr)
+    np.testing.assert_allclose(left.q, ql)
+    assert right.dot_ids.max() < 1000 <= left.dot_ids.min()
+    # one hand cannot clap
+    assert (
+        main(["synth", "--motion", "clapping", "--frames", "2", "--out", str(tmp_path / "x")]) != 0
+    )
+    assert "--hands both" in capsys.readouterr().err
