@@ -45,6 +45,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -63,6 +64,9 @@ TOUCHING_APART_M = 0.08
 
 
 _WRONG_MM = 10.0  # a fingertip this far off is a wrong digit
+#: Hands in contact: the two gloves' nearest dots within this [mm] (dots lie on the skin
+#: about 5 mm apart, so the skins touch or nearly).
+CONTACT_MM = 10.0
 
 
 class _Hand:
@@ -121,6 +125,20 @@ class _Hand:
         return out
 
 
+def _section(near: dict, whole: dict) -> dict:
+    """The figures of the frames in contact, and the whole takes' beside."""
+    return {
+        "frames_in_contact": near["right"].frames,
+        "cross_hand_share": _cross(near),
+        **{s: near[s].figures(flags=True) for s in SIDES},
+        "whole_takes": {
+            "frames": whole["right"].frames,
+            "cross_hand_share": _cross(whole),
+            **{s: whole[s].figures(flags=True) for s in SIDES},
+        },
+    }
+
+
 def _cross(hands: dict) -> float:
     """Labels on the other glove's dots, of all labels, over both hands."""
     n = sum(hands[s].labels.scores()["labelled"] for s in SIDES)
@@ -133,13 +151,16 @@ def _timed(fn):
     return out, (time.perf_counter() - w) * 1e3, (time.process_time() - c) * 1e3
 
 
-def _run(rig, hands, motions, seeds, frames, apart_m, alone_too, times) -> tuple[dict, dict]:
+def _run(rig, hands, motions, seeds, frames, apart_m, alone_too, times) -> tuple[dict, ...]:
     """Both hands ``apart_m`` [m] apart through the two-hand pipeline (and, with
-    ``alone_too``, each hand rendered alone through its one-hand pipeline)."""
+    ``alone_too``, each hand rendered alone through its one-hand pipeline). Returns the
+    two-hand counts, the one-hand counts and the two-hand counts of the frames in contact
+    (the gloves' nearest dots within ``CONTACT_MM``)."""
     options = RenderOptions()
     (R, GR), (L, GL) = hands["right"], hands["left"]
     two = {s: _Hand() for s in SIDES}
     alone = {s: _Hand() for s in SIDES}
+    near = {s: _Hand() for s in SIDES}
     for motion in motions:
         for seed in seeds:
             q_both = two_hands_q(motion, frames, seed=seed, apart_m=apart_m)
@@ -174,8 +195,11 @@ def _run(rig, hands, motions, seeds, frames, apart_m, alone_too, times) -> tuple
                         )
                     )
                     times["two"].append((w_ms, c_ms))
+                    touch = cKDTree(f.second.xyz_cam_m).query(f.xyz_cam_m)[0].min() * 1e3
                     for s, (h, g) in hands.items():
                         two[s].add(res.hands[s], h, g, Q[s][i], truth, n_vis[s])
+                        if touch <= CONTACT_MM:
+                            near[s].add(res.hands[s], h, g, Q[s][i], truth, n_vis[s])
                     if not alone_too:
                         continue
                     for s, ren in (("right", rr), ("left", rl)):
@@ -192,7 +216,7 @@ def _run(rig, hands, motions, seeds, frames, apart_m, alone_too, times) -> tuple
                         alone[s].add(r1, h, g, Q[s][i], one_truth, int(vis.sum()))
             figs = {s: two[s].figures() for s in SIDES}
             print(apart_m, motion, seed, json.dumps(figs), file=sys.stderr, flush=True)
-    return two, alone
+    return two, alone, near
 
 
 def main() -> None:
@@ -223,7 +247,7 @@ def main() -> None:
     out: dict = {}
     if "apart" in sections:
         times: dict[str, list] = {"two": [], "one": []}
-        two, alone = _run(rig, hands, motions, seeds, args.frames, APART_M, True, times)
+        two, alone, _ = _run(rig, hands, motions, seeds, args.frames, APART_M, True, times)
         wall_two, cpu_two = np.mean(times["two"], axis=0)
         wall_one, cpu_one = np.mean(times["one"], axis=0)
         out["apart"] = {
@@ -235,7 +259,7 @@ def main() -> None:
         }
     untimed = {"two": [], "one": []}  # speed is the apart takes'
     if "touching" in sections:
-        close, _ = _run(
+        close, _, _ = _run(
             rig, hands, motions, seeds, args.touching_frames, args.touching_apart_m, False, untimed
         )
         out["touching"] = {
@@ -246,20 +270,22 @@ def main() -> None:
         }
     if "contact" in sections:
         contact_motions = args.contact_motions.split(",")
-        out["contact"] = {"frames_per_take": args.contact_frames, "seeds": seeds}
+        out["contact"] = {
+            "frames_per_take": args.contact_frames,
+            "contact_mm": CONTACT_MM,
+            "seeds": seeds,
+        }
         both = {s: _Hand() for s in SIDES}
+        both_near = {s: _Hand() for s in SIDES}
         for motion in contact_motions:
-            per, _ = _run(rig, hands, [motion], seeds, args.contact_frames, APART_M, False, untimed)
+            per, _, near = _run(
+                rig, hands, [motion], seeds, args.contact_frames, APART_M, False, untimed
+            )
             for s in SIDES:
                 both[s].merge(per[s])
-            out["contact"][motion] = {
-                "cross_hand_share": _cross(per),
-                **{s: per[s].figures(flags=True) for s in SIDES},
-            }
-        out["contact"]["all"] = {
-            "cross_hand_share": _cross(both),
-            **{s: both[s].figures(flags=True) for s in SIDES},
-        }
+                both_near[s].merge(near[s])
+            out["contact"][motion] = _section(near, per)
+        out["contact"]["all"] = _section(both_near, both)
     if "apart" in sections:
         out["speed"] = {
             "fps_two_hands": round(1e3 / wall_two, 2),

@@ -21,6 +21,14 @@ and does once per stereo pair what both would otherwise do twice:
 4. Each hand's pipeline then merges, tracks and fits its own dots exactly as one hand
    does (:meth:`Pipeline.process_extracted`), given the shared steps above.
 
+5. **Where the hands cannot be separated** (:class:`ContactOptions`): each hand's
+   digits are checked against the other fitted hand (:class:`ContactEvidence`); a digit
+   touching it whose dots' hand is ambiguous (edges to the other's dots cut, dots both
+   predictions claimed, too few own dots) and that its fit pins down less than a free
+   digit is reported ``uncertain`` rather than ``tracked``: the one-hand evidence
+   (:mod:`dotglove.evidence`) cannot tell, since the other glove's dots and silhouette
+   lie where a misplaced finger would be.
+
 The one-glove check that the fitted hand explains the images' dots
 (``PipelineOptions.max_unexplained_share``) is off inside: two gloves' worth of dots is
 what a two-hand view is.
@@ -36,6 +44,7 @@ from scipy.spatial import cKDTree
 
 from dotglove.focus import Box, Focus
 from dotglove.pipeline import FrameResult, Pipeline, PipelineOptions
+from fitting.digits import DigitReport
 from fitting.tracking import facing_cameras, label_by_prediction, predict_dots
 from handmodel import DIGITS, DotGloveError, Glove, HandModel, load_glove, load_hand
 from identify import (
@@ -95,6 +104,8 @@ class TwoHandResult:
         ``hands`` (both hands' tracking and fits) and ``total``.
     rois : (box or None, box or None)
         The region ``(x0, y0, x1, y1)`` [px] each image was searched in (None: whole).
+    contact : dict
+        ``{side: ContactEvidence}`` for the hands with labelled dots or a pose.
     """
 
     frame: int
@@ -131,6 +142,72 @@ class ContactEvidence:
     contested: np.ndarray
     cut: np.ndarray
     foreign: np.ndarray
+
+
+@dataclass(frozen=True)
+class ContactOptions:
+    """When a digit the fit calls ``tracked`` is reported ``uncertain`` because the hands
+    cannot be separated there: its fitted dots are within ``reach_mm`` of the other
+    hand's fitted dots, its fingertip σ exceeds ``sigma_mm`` (the one-hand threshold is
+    ``DigitOptions.tracked_sigma_mm``, 6 mm), and which hand its dots belong to is
+    ambiguous: ``min_cut`` or more data-graph edges to the other hand's dots cut,
+    ``min_contested`` or more of its dots claimed by both predictions, or fewer own dots
+    than ``own_share`` of those the images should show (``DigitReport.expected``).
+
+    Chosen on the tuning seeds 0-2 (clapping and interlaced, 60 frames, and the one-hand
+    motions 8 cm apart, 20 frames): every digit-frame more than 10 mm off yet ``tracked``
+    but one (a clapping digit 10.0 mm off with the hands 11 cm apart) is caught, at 1.6 %
+    of the digit-frames flagged.
+
+    Attributes
+    ----------
+    reach_mm : float
+        [mm]
+    sigma_mm : float
+        [mm]
+    min_cut, min_contested : int
+    own_share : float
+        In [0, 1].
+    """
+
+    reach_mm: float = 5.0
+    sigma_mm: float = 4.0
+    min_cut: int = 20
+    min_contested: int = 2
+    own_share: float = 0.25
+
+    def __post_init__(self) -> None:
+        for name in ("reach_mm", "sigma_mm"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and v >= 0 and np.isfinite(v)):
+                raise DotGloveError(f"ContactOptions.{name} must be a distance >= 0, got {v!r}")
+        for name in ("min_cut", "min_contested"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise DotGloveError(f"ContactOptions.{name} must be an integer >= 1, got {v!r}")
+        if not (isinstance(self.own_share, int | float) and 0 <= self.own_share <= 1):
+            raise DotGloveError(
+                f"ContactOptions.own_share must be in [0, 1], got {self.own_share!r}"
+            )
+
+
+_DEFAULT_CONTACT = ContactOptions()
+
+
+def inseparable(
+    contact: ContactEvidence, digits: dict[str, DigitReport], options: ContactOptions
+) -> np.ndarray:
+    """(5,) bool: the digits (DIGITS order) reported ``tracked`` that the other hand makes
+    ambiguous (:class:`ContactOptions`)."""
+    tracked = np.array([digits[d].status == "tracked" for d in DIGITS])
+    sigma = np.array([digits[d].tip_sigma_mm for d in DIGITS])
+    expected = np.array([digits[d].expected for d in DIGITS])
+    ambiguous = (
+        (contact.cut >= options.min_cut)
+        | (contact.contested >= options.min_contested)
+        | (contact.own < options.own_share * expected)
+    )
+    return tracked & (contact.reach_mm < options.reach_mm) & (sigma > options.sigma_mm) & ambiguous
 
 
 def _union(boxes: list[tuple[Box | None, Box | None]]) -> tuple[Box | None, Box | None]:
@@ -191,6 +268,9 @@ class TwoHandPipeline:
         Both hands' settings (``desync`` is not supported with two hands).
     fps : float
         Nominal frame rate [Hz].
+    contact : ContactOptions or None
+        Where the hands cannot be separated a ``tracked`` digit is reported
+        ``uncertain`` (:func:`inseparable`); None: each hand's one-hand statuses as they are.
 
     The same two-stage interface as :class:`Pipeline` (:meth:`regions`, :meth:`extract`,
     :meth:`hue_snapshot`, :meth:`process_extracted`), so :class:`dotglove.stages.Prefetch`
@@ -204,7 +284,11 @@ class TwoHandPipeline:
         hands: dict[str, tuple[HandModel, Glove]] | None = None,
         options: PipelineOptions | None = None,
         fps: float = 30.0,
+        contact: ContactOptions | None = _DEFAULT_CONTACT,
     ) -> None:
+        if contact is not None and not isinstance(contact, ContactOptions):
+            raise DotGloveError(f"contact must be ContactOptions or None, got {contact!r}")
+        self.contact_options = contact
         if hands is None:
             gloves = {s: load_glove(side=s) for s in SIDES}
             hands = {s: (load_hand(dims=g.dims, side=s), g) for s, g in gloves.items()}
@@ -382,6 +466,14 @@ class TwoHandPipeline:
             final_owner[sub[results[s].fit_id >= 0]] = k
             subs[s] = sub
         contact = self._contact(dots, results, subs, contested, edges[cut_edges])
+        if self.contact_options is not None:
+            for s in contact:
+                flag = inseparable(contact[s], results[s].digits, self.contact_options)
+                if flag.any():
+                    digits = dict(results[s].digits)
+                    for j in np.flatnonzero(flag):
+                        digits[DIGITS[j]] = replace(digits[DIGITS[j]], status="uncertain")
+                    results[s] = replace(results[s], digits=digits)
         t3 = time.perf_counter()
         ms = {**ms_shared, "hands": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
         return TwoHandResult(
@@ -486,4 +578,12 @@ class TwoHandPipeline:
         return Labels(*(a if sub is None else a[sub] for a in out))
 
 
-__all__ = ["SIDES", "TwoHandPipeline", "TwoHandResult", "resolve_contested"]
+__all__ = [
+    "SIDES",
+    "ContactEvidence",
+    "ContactOptions",
+    "TwoHandPipeline",
+    "TwoHandResult",
+    "inseparable",
+    "resolve_contested",
+]
