@@ -20,9 +20,12 @@ TEST seed (``benchmarks/seeds.py``):
 Figures per hand: ``precision`` and ``recall_visible`` of the labels against both
 hands' truth, ``cross_hand_share`` (labels on a detection of the other glove's dot, of
 all labels), fingertip median and p95 [mm], ``ok_share``; apart, the same one-hand
-figures; touching, the digit flags: ``uncertain_digit_share`` (digit-frames reported
-uncertain or lost), ``wrong_digit_share`` (fingertip more than 10 mm off) and
-``wrong_tracked_share`` (more than 10 mm off yet reported tracked: confidently wrong).
+figures; touching and contact, the digit flags: ``uncertain_digit_share`` (digit-frames
+reported uncertain or lost), ``wrong_digit_share`` (fingertip more than 10 mm off) and
+``wrong_tracked_share`` (more than 10 mm off yet reported tracked: confidently wrong),
+and ``tip_mm_median_seen``, the fingertip median of the digits the cameras see (5 or
+more of their dots in both; ``seen_digit_share`` of the digit-frames): the fingers one
+hand hides behind the other are not there to be tracked.
 ``speed`` (apart takes): frames per second of the two-hand step against one hand (one
 hand's frames of both hands averaged), and CPU time per frame [ms] (provisional on a
 shared machine: wall time is contended, CPU time less so).
@@ -54,6 +57,7 @@ from capture.rig import StereoRig
 from dotglove.evaluate import FrameTruth, LabelCounts, true_dot_of_detections
 from dotglove.pipeline import Pipeline
 from dotglove.twohands import SIDES, TwoHandPipeline
+from fitting.digits import LINK_DIGIT
 from handmodel import DIGITS, load_glove, load_hand
 from synth import CONTACT_MOTIONS, Renderer, RenderOptions, two_hands_q
 
@@ -64,6 +68,7 @@ TOUCHING_APART_M = 0.08
 
 
 _WRONG_MM = 10.0  # a fingertip this far off is a wrong digit
+_SEEN_DOTS = 5  # a digit with this many dots seen by both cameras is in view
 #: Hands in contact: the two gloves' nearest dots within this [mm] (dots lie on the skin
 #: about 5 mm apart, so the skins touch or nearly).
 CONTACT_MM = 10.0
@@ -82,8 +87,13 @@ class _Hand:
         self.wrong = 0  # of those, fingertip more than 10 mm off
         self.wrong_tracked = 0  # of those, reported tracked (confidently wrong)
         self.uncertain = 0  # digit-frames reported uncertain or lost
+        self.tips_seen: list[np.ndarray] = []  # of the digits the cameras see
 
-    def add(self, res, hand, glove, q_true, truth: FrameTruth, n_visible: int) -> None:
+    def add(
+        self, res, hand, glove, q_true, truth: FrameTruth, n_visible: int, seen: np.ndarray
+    ) -> None:
+        """One frame of one hand; ``seen`` (5,) bool: the digits with at least
+        ``_SEEN_DOTS`` dots both cameras see."""
         true = true_dot_of_detections(res.dots.xyz_cam_m, truth)
         self.labels.add(res.model_id, true, n_visible=n_visible)
         lab = res.model_id >= 0
@@ -93,6 +103,7 @@ class _Hand:
         if res.q is not None:
             err = np.linalg.norm(hand.tip_positions(res.q) - hand.tip_positions(q_true), axis=1)
             self.tips.append(err * 1e3)
+            self.tips_seen.append(err[seen] * 1e3)
             tracked = np.array([res.digits[d].status == "tracked" for d in DIGITS])
             wrong = err * 1e3 > _WRONG_MM
             self.digits += len(DIGITS)
@@ -103,6 +114,7 @@ class _Hand:
     def merge(self, other: _Hand) -> None:
         self.labels.merge(other.labels)
         self.tips += other.tips
+        self.tips_seen += other.tips_seen
         for k in ("cross", "ok", "frames", "digits", "wrong", "wrong_tracked", "uncertain"):
             setattr(self, k, getattr(self, k) + getattr(other, k))
 
@@ -118,6 +130,9 @@ class _Hand:
             "ok_share": round(self.ok / max(self.frames, 1), 4),
         }
         if flags:
+            seen = np.concatenate(self.tips_seen) if self.tips_seen else np.zeros(0)
+            out["tip_mm_median_seen"] = round(float(np.median(seen)), 3) if seen.size else None
+            out["seen_digit_share"] = round(seen.size / max(tips.size, 1), 4)
             n = max(self.digits, 1)
             out["uncertain_digit_share"] = round(self.uncertain / n, 4)
             out["wrong_digit_share"] = round(self.wrong / n, 4)
@@ -161,6 +176,7 @@ def _run(rig, hands, motions, seeds, frames, apart_m, alone_too, times) -> tuple
     two = {s: _Hand() for s in SIDES}
     alone = {s: _Hand() for s in SIDES}
     near = {s: _Hand() for s in SIDES}
+    digit = {s: LINK_DIGIT[g.link] for s, (_, g) in hands.items()}
     for motion in motions:
         for seed in seeds:
             q_both = two_hands_q(motion, frames, seed=seed, apart_m=apart_m)
@@ -189,6 +205,10 @@ def _run(rig, hands, motions, seeds, frames, apart_m, alone_too, times) -> tuple
                         np.r_[vis_r, vis_l],
                     )
                     n_vis = {"right": int(vis_r.sum()), "left": int(vis_l.sum())}
+                    seen = {
+                        s: np.bincount(digit[s][v & (digit[s] >= 0)], minlength=5)[:5] >= _SEEN_DOTS
+                        for s, v in (("right", vis_r), ("left", vis_l))
+                    }
                     res, w_ms, c_ms = _timed(
                         lambda f=f, i=i, p=p_two: p.process(
                             f.left_bgr, f.right_bgr, frame=i, time_s=i / 30
@@ -197,9 +217,9 @@ def _run(rig, hands, motions, seeds, frames, apart_m, alone_too, times) -> tuple
                     times["two"].append((w_ms, c_ms))
                     touch = cKDTree(f.second.xyz_cam_m).query(f.xyz_cam_m)[0].min() * 1e3
                     for s, (h, g) in hands.items():
-                        two[s].add(res.hands[s], h, g, Q[s][i], truth, n_vis[s])
+                        two[s].add(res.hands[s], h, g, Q[s][i], truth, n_vis[s], seen[s])
                         if touch <= CONTACT_MM:
-                            near[s].add(res.hands[s], h, g, Q[s][i], truth, n_vis[s])
+                            near[s].add(res.hands[s], h, g, Q[s][i], truth, n_vis[s], seen[s])
                     if not alone_too:
                         continue
                     for s, ren in (("right", rr), ("left", rl)):
@@ -213,7 +233,10 @@ def _run(rig, hands, motions, seeds, frames, apart_m, alone_too, times) -> tuple
                         times["one"].append((w_ms, c_ms))
                         vis = a.visible_left & a.visible_right
                         one_truth = FrameTruth(g.ids, a.xyz_cam_m, vis)
-                        alone[s].add(r1, h, g, Q[s][i], one_truth, int(vis.sum()))
+                        one_seen = np.bincount(digit[s][vis & (digit[s] >= 0)], minlength=5)[:5]
+                        alone[s].add(
+                            r1, h, g, Q[s][i], one_truth, int(vis.sum()), one_seen >= _SEEN_DOTS
+                        )
             figs = {s: two[s].figures() for s in SIDES}
             print(apart_m, motion, seed, json.dumps(figs), file=sys.stderr, flush=True)
     return two, alone, near

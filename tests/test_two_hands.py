@@ -8,8 +8,16 @@ import pytest
 from capture.rig import StereoRig
 from dotglove.enroll import model_graph_from_glove
 from dotglove.evaluate import FrameTruth, true_dot_of_detections
-from dotglove.twohands import SIDES, TwoHandPipeline, resolve_contested
-from handmodel import load_glove, load_hand
+from dotglove.twohands import (
+    SIDES,
+    ContactEvidence,
+    ContactOptions,
+    TwoHandPipeline,
+    inseparable,
+    resolve_contested,
+)
+from fitting.digits import DigitReport
+from handmodel import DIGITS, DotGloveError, load_glove, load_hand
 from identify import (
     Dots3D,
     IdentifyError,
@@ -140,3 +148,95 @@ def test_both_hands_are_fitted_each_to_its_own_pose(hands, tracked):
         assert (res.owner >= 0).sum() == sum((res.hands[s].fit_id >= 0).sum() for s in SIDES)
     # once both are tracked, one box pair around both hands is searched
     assert tracked[-1][0].rois[0] is not None
+
+
+# -- hands in contact: inseparable digits reported uncertain ---------------------------------
+def _report(status="tracked", sigma=5.0, expected=20):
+    return DigitReport(status, sigma, 10, 0, 1.0, expected, 2)
+
+
+def _evidence(**over):
+    n = len(DIGITS)
+    base = {
+        "reach_mm": np.full(n, 1.0),
+        "own": np.full(n, 20),
+        "contested": np.zeros(n, dtype=int),
+        "cut": np.zeros(n, dtype=int),
+        "foreign": np.zeros(n, dtype=int),
+    }
+    return ContactEvidence(**{**base, **{k: np.asarray(v) for k, v in over.items()}})
+
+
+def test_a_digit_is_inseparable_only_touching_ambiguous_and_loosely_pinned():
+    o = ContactOptions()
+    digits = {d: _report() for d in DIGITS}
+    # touching, sigma 5 mm > 4, but unambiguous: its own dots, none cut or contested
+    assert not inseparable(_evidence(), digits, o).any()
+    # each sign of ambiguity alone flags: cut edges, contested dots, too few own dots
+    np.testing.assert_array_equal(
+        inseparable(_evidence(cut=[20, 19, 0, 0, 0]), digits, o), [1, 0, 0, 0, 0]
+    )
+    np.testing.assert_array_equal(
+        inseparable(_evidence(contested=[0, 2, 1, 0, 0]), digits, o), [0, 1, 0, 0, 0]
+    )
+    np.testing.assert_array_equal(
+        inseparable(_evidence(own=[20, 20, 4, 5, 20]), digits, o), [0, 0, 1, 0, 0]
+    )
+    amb = _evidence(cut=np.full(5, 50), reach_mm=[1.0, 4.9, 5.0, np.inf, 1.0])
+    np.testing.assert_array_equal(inseparable(amb, digits, o), [1, 1, 0, 0, 1])
+    # a digit the fit pins down (sigma <= 4 mm), or already uncertain, is left as it is
+    digits["thumb"] = _report(sigma=3.9)
+    digits["little"] = _report(status="uncertain")
+    np.testing.assert_array_equal(inseparable(amb, digits, o), [0, 1, 0, 0, 0])
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("reach_mm", -1.0), ("sigma_mm", float("nan")), ("min_cut", 0), ("own_share", 1.5)],
+)
+def test_contact_options_are_checked(field, value):
+    with pytest.raises(DotGloveError, match=f"ContactOptions.{field}"):
+        ContactOptions(**{field: value})
+    with pytest.raises(DotGloveError, match="contact must be"):
+        TwoHandPipeline(StereoRig.default(), contact={"reach_mm": 5.0})
+
+
+@pytest.fixture(scope="module")
+def interlaced(hands):
+    """Interlaced fingers through the two-hand pipeline: 0.8 s apart and turning, then
+    closing into the grip (closed 1.3 s in), 45 frames."""
+    rig = StereoRig.default()
+    (R, GR), (L, GL) = hands["right"], hands["left"]
+    qr, ql = two_hands_q("interlaced", 45, seed=2)
+    pipe = TwoHandPipeline(rig, hands=hands)
+    out = []
+    with Renderer(R, GR, rig, RenderOptions(), second=(L, GL)) as r:
+        for i in range(45):
+            f = r.render(qr[i], q_second=ql[i], frame_index=i)
+            res = pipe.process(f.left_bgr, f.right_bgr, frame=i, time_s=i / 30)
+            out.append((res, qr[i], ql[i]))
+    return out
+
+
+def test_interlaced_hands_are_told_apart_and_inseparable_digits_are_uncertain(hands, interlaced):
+    o = ContactOptions()
+    flagged, errs = 0, []
+    for i, (res, q_r, q_l) in enumerate(interlaced):
+        for s, q in (("right", q_r), ("left", q_l)):
+            r, c = res.hands[s], res.contact[s]
+            assert r.status == "ok"
+            if i < 9:  # apart, facing the cameras: no digit near the other hand
+                assert np.all(c.reach_mm > 50)
+            if i >= 40:  # the fingers interleaved: the other hand within a few mm
+                assert c.reach_mm.min() < 3
+            # the statuses the pipeline reports already carry the flags
+            assert not inseparable(c, r.digits, o).any()
+            hand = hands[s][0]
+            err = np.linalg.norm(hand.tip_positions(r.q) - hand.tip_positions(q), axis=1)
+            tracked = np.array([r.digits[d].status == "tracked" for d in DIGITS])
+            # never confidently wrong: a fingertip 10 mm off is not reported tracked
+            assert not np.any(tracked & (err > 0.010)), (i, s, err, tracked)
+            flagged += int((~tracked).sum())
+            errs.append(err)
+    assert flagged > 0
+    assert np.median(errs) < 0.003
