@@ -13,8 +13,8 @@ TEST seed (``benchmarks/seeds.py``):
 - **touching**: the same with the hand centres 8 cm apart, under a hand's breadth: the
   hands' sides touch and overlap in view. Two-hand pipeline only.
 - **contact**: the two-hand motions of :data:`CONTACT_MOTIONS` (``synth.pairs``):
-  ``clapping`` (palms meet and part) and ``interlaced`` (fingers interleaved, palms
-  facing), ``--contact-frames`` frames a take (the contact starts 0.8 s in), per seed.
+  ``clapping`` (palms meet and part), ``interlaced`` (fingers interleaved, palms
+  facing) and ``pass`` (the hands meet and part, no object drawn), ``--contact-frames`` frames a take (the contact starts 0.8 s in), per seed.
   Two-hand pipeline only; figures per motion and over both.
 
 Figures per hand: ``precision`` and ``recall_visible`` of the labels against both
@@ -250,7 +250,7 @@ def main() -> None:
     ap.add_argument("--seeds", default=",".join(str(s) for s in TEST_SEEDS))
     ap.add_argument("--touching-apart-m", type=float, default=TOUCHING_APART_M)
     ap.add_argument("--contact-frames", type=int, default=60)
-    ap.add_argument("--contact-motions", default=",".join(CONTACT_MOTIONS[:2]))
+    ap.add_argument("--contact-motions", default=",".join(CONTACT_MOTIONS))
     ap.add_argument("--sections", default="apart,touching,contact")
     args = ap.parse_args()
     sections = set(args.sections.split(","))
