@@ -24,10 +24,12 @@ in the left camera frame:
   cameras see one hand's back and the other's palm side) and sways the pair gently.
 
 Where the hands touch is computed from the skin mesh (the palm's palmar extent), so the
-palms of ``clapping`` touch exactly (gap 0); nothing keeps one hand's skin out of the
-other's, so interlaced fingers overlap a few millimetres (tests/test_synth_two_hands.py
-measures it). The renderer draws both into one depth buffer, so each hand's truth
-visibility is what the cameras see.
+palms of ``clapping`` touch exactly (gap 0). Nothing keeps one hand's skin out of the
+other's: held interlaced, about a tenth of the right glove's dots lie inside the left's
+skin, up to 9 mm deep (the fingers are thicker than the gaps they cross), and ``pass``
+presses the fingertips up to 7 mm into the palm (tests/test_synth_two_hands.py measures
+it). The renderer draws both into one depth buffer, so each hand's truth visibility is
+what the cameras see.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ from scipy.spatial import cKDTree
 
 from capture.errors import TakeError
 from capture.rig import StereoRig
-from handmodel import load_glove, load_hand
+from handmodel import HandSurface, load_glove, load_hand
 from synth import (
     CONTACT_MOTIONS,
     Renderer,
@@ -19,6 +19,7 @@ from synth import (
     RenderOptions,
     motion_q,
     skin_dots,
+    skin_mesh_vertices,
     two_hands_q,
 )
 
@@ -192,3 +193,26 @@ def test_unknown_two_hand_motion_names_the_choices():
         two_hands_q("juggling", 3)
     with pytest.raises(TakeError, match="fps"):
         two_hands_q("clapping", 3, fps=0)
+
+
+def _depth_inside_mm(pair, qr, ql) -> np.ndarray:
+    """How deep each of the right glove's dots lies inside the left hand's skin [mm]
+    (0 outside), by the nearest skin vertex's normal."""
+    (right, glove_r), (left, _) = pair
+    p, _ = skin_dots(right, glove_r, qr)
+    v, n = skin_mesh_vertices(left, HandSurface(left.dims, left.side).mesh(), ql)
+    d, k = cKDTree(v).query(p)
+    depth = -np.einsum("ij,ij->i", p - v[k], n[k])
+    return np.where((depth > 0) & (d < 0.03), depth * 1e3, 0.0)
+
+
+@pytest.mark.parametrize(
+    ("motion", "frame", "max_mm", "max_share"),
+    [("clapping", 34, 1.0, 0.01), ("interlaced", 55, 10.0, 0.15), ("pass", 45, 8.0, 0.03)],
+)
+def test_contact_motions_overlap_the_skins_little(pair, motion, frame, max_mm, max_share):
+    """Nothing keeps the skins apart; the overlap the module docstring states, bounded."""
+    qr, ql = two_hands_q(motion, 60, seed=0)
+    depth = _depth_inside_mm(pair, qr[frame], ql[frame])
+    assert depth.max() < max_mm
+    assert np.count_nonzero(depth) < max_share * len(depth)
