@@ -62,6 +62,19 @@ from identify import (
 #: The hands of a two-hand pipeline, in the order of every per-hand mapping.
 SIDES: tuple[str, str] = ("right", "left")
 _FOREIGN_M = 0.004  # the other hand's dot this near a digit's fitted dot lies on it
+# Hands whose labelled dots' boxes are this far apart touch nowhere: a fitted digit the
+# cameras do not see reaches a few cm past its hand's seen dots, at most.
+_NEAR_M = 0.05
+
+
+def _boxes_gap_m(xyz: np.ndarray, hand_of: np.ndarray) -> float:
+    """Distance between the boxes around the two hands' labelled dots [m] (inf: a hand
+    has none)."""
+    a, b = xyz[hand_of == 0], xyz[hand_of == 1]
+    if not len(a) or not len(b):
+        return np.inf
+    gap = np.maximum(np.maximum(a.min(0) - b.max(0), b.min(0) - a.max(0)), 0.0)
+    return float(np.linalg.norm(gap))
 
 
 class _HandOfTwo(Pipeline):
@@ -126,7 +139,8 @@ class ContactEvidence:
     ----------
     reach_mm : (5,) float
         Nearest distance from the digit's fitted dots to the other hand's fitted dots
-        [mm]; inf when either hand has no pose.
+        [mm]; inf when either hand has no pose or the boxes around the two hands'
+        labelled dots are 5 cm apart or more (then ``foreign`` is 0 too).
     own : (5,) int
         Dots labelled on the digit (by this hand, after the fit's outliers).
     contested : (5,) int
@@ -490,11 +504,6 @@ class TwoHandPipeline:
     ) -> dict[str, ContactEvidence]:
         """Each hand's :class:`ContactEvidence`: how near each digit is to the other hand
         and how ambiguous its dots' hand was."""
-        fitted = {}
-        for s, p in self.hands.items():
-            r = results[s]
-            if r.fit is not None and np.all(np.isfinite(r.fit.q)):
-                fitted[s] = predict_dots(p.hand, p.glove, r.fit.q).xyz_cam_m
         # Per dot of the frame: the hand and digit it was labelled with (-1 none).
         hand_of = np.full(len(dots), -1, dtype=np.int8)
         digit_of = np.full(len(dots), -1, dtype=np.int64)
@@ -504,6 +513,12 @@ class TwoHandPipeline:
             idx = subs[s][lab]
             hand_of[idx] = k
             digit_of[idx] = p._digit_of_dot[p._index_of_id[mid[lab]]]
+        fitted = {}
+        if _boxes_gap_m(dots.xyz_cam_m, hand_of) < _NEAR_M:  # else nothing is within reach
+            for s, p in self.hands.items():
+                r = results[s]
+                if r.fit is not None and np.all(np.isfinite(r.fit.q)):
+                    fitted[s] = predict_dots(p.hand, p.glove, r.fit.q).xyz_cam_m
         out = {}
         n = len(DIGITS)
         for k, (s, p) in enumerate(self.hands.items()):

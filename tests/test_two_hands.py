@@ -94,24 +94,28 @@ def test_a_contested_dot_goes_to_the_nearer_prediction():
 def tracked(hands, request):
     """Six frames of both hands apart (16 cm between the hand centres) or touching (8 cm)
     through the two-hand pipeline, with their truth."""
-    rig = StereoRig.default()
-    (R, GR), (L, GL) = hands["right"], hands["left"]
     qr, ql = two_hands_q("grasp_sequence", 6, seed=1, apart_m=request.param)
-    pipe = TwoHandPipeline(rig, hands=hands)
+    ids = np.r_[hands["right"][1].ids, hands["left"][1].ids]
     out = []
-    with Renderer(R, GR, rig, RenderOptions(), second=(L, GL)) as r:
-        for i in range(6):
-            f = r.render(qr[i], q_second=ql[i], frame_index=i)
-            res = pipe.process(f.left_bgr, f.right_bgr, frame=i, time_s=i / 30)
-            truth = FrameTruth(
-                np.r_[GR.ids, GL.ids],
-                np.r_[f.xyz_cam_m, f.second.xyz_cam_m],
-                np.r_[
-                    f.visible_left & f.visible_right, f.second.visible_left & f.second.visible_right
-                ],
-            )
-            out.append((res, truth, qr[i], ql[i]))
+    for i, (res, f) in enumerate(_track(hands, qr, ql)):
+        truth = FrameTruth(
+            ids,
+            np.r_[f.xyz_cam_m, f.second.xyz_cam_m],
+            np.r_[f.visible_left & f.visible_right, f.second.visible_left & f.second.visible_right],
+        )
+        out.append((res, truth, qr[i], ql[i]))
     return out
+
+
+def _track(hands, qr: np.ndarray, ql: np.ndarray):
+    """Each frame of both hands at ``qr``, ``ql`` rendered and through one two-hand
+    pipeline: ``(TwoHandResult, RenderedFrame)`` per frame."""
+    rig = StereoRig.default()
+    pipe = TwoHandPipeline(rig, hands=hands)
+    with Renderer(*hands["right"], rig, RenderOptions(), second=hands["left"]) as r:
+        for i in range(len(qr)):
+            f = r.render(qr[i], q_second=ql[i], frame_index=i)
+            yield pipe.process(f.left_bgr, f.right_bgr, frame=i, time_s=i / 30), f
 
 
 def test_no_dot_of_one_glove_gets_the_other_gloves_id(hands, tracked):
@@ -205,17 +209,8 @@ def test_contact_options_are_checked(field, value):
 def interlaced(hands):
     """Interlaced fingers through the two-hand pipeline: 0.8 s apart and turning, then
     closing into the grip (closed 1.3 s in), 45 frames."""
-    rig = StereoRig.default()
-    (R, GR), (L, GL) = hands["right"], hands["left"]
     qr, ql = two_hands_q("interlaced", 45, seed=2)
-    pipe = TwoHandPipeline(rig, hands=hands)
-    out = []
-    with Renderer(R, GR, rig, RenderOptions(), second=(L, GL)) as r:
-        for i in range(45):
-            f = r.render(qr[i], q_second=ql[i], frame_index=i)
-            res = pipe.process(f.left_bgr, f.right_bgr, frame=i, time_s=i / 30)
-            out.append((res, qr[i], ql[i]))
-    return out
+    return [(res, qr[i], ql[i]) for i, (res, _) in enumerate(_track(hands, qr, ql))]
 
 
 def test_interlaced_hands_are_told_apart_and_inseparable_digits_are_uncertain(hands, interlaced):
