@@ -29,6 +29,10 @@ and does once per stereo pair what both would otherwise do twice:
    (:mod:`dotglove.evidence`) cannot tell, since the other glove's dots and silhouette
    lie where a misplaced finger would be.
 
+Why one file: the composition (shared steps, the hand each dot goes to, the contact
+checks on both fits) is one frame's two-hand logic, each part reading the others'
+per-dot arrays; split, each module would pass the same half-dozen arrays back and forth.
+
 The one-glove check that the fitted hand explains the images' dots
 (``PipelineOptions.max_unexplained_share``) is off inside: two gloves' worth of dots is
 what a two-hand view is.
@@ -65,6 +69,23 @@ _FOREIGN_M = 0.004  # the other hand's dot this near a digit's fitted dot lies o
 # Hands whose labelled dots' boxes are this far apart touch nowhere: a fitted digit the
 # cameras do not see reaches a few cm past its hand's seen dots, at most.
 _NEAR_M = 0.05
+
+
+def _in_sight_mm(
+    mine: np.ndarray, digit: np.ndarray, theirs: np.ndarray, centres: np.ndarray
+) -> np.ndarray:
+    """(5,) per digit the least distance across either camera's line of sight, at the
+    digit's depth, between its fitted dots ``mine`` (M, 3) and the other hand's dots
+    ``theirs`` (K, 3) [mm]."""
+    out = np.full(len(DIGITS), np.inf)
+    on = digit >= 0
+    for c in centres:
+        a, b = mine[on] - c, theirs - c
+        depth = np.linalg.norm(a, axis=1)
+        chord, _ = cKDTree(b / np.linalg.norm(b, axis=1)[:, None]).query(a / depth[:, None])
+        across = chord * depth * 1e3  # a chord is the angle, at these small angles
+        np.minimum.at(out, digit[on], across)
+    return out
 
 
 def _boxes_gap_m(xyz: np.ndarray, hand_of: np.ndarray) -> float:
@@ -149,6 +170,11 @@ class ContactEvidence:
         Data-graph edges cut between the digit's dots and the other hand's.
     foreign : (5,) int
         The other hand's labelled dots within 4 mm of the digit's fitted dots.
+    sight_mm : (5,) float or None
+        How near the other hand's labelled dots come to the digit's fitted dots in either
+        camera's view, as a distance across the line of sight at the digit's depth [mm]
+        (inf as ``reach_mm``): under a dot spacing, the images' evidence for the digit
+        (dots found where expected, fingertip on a glove) may be the other glove's.
     """
 
     reach_mm: np.ndarray
@@ -156,32 +182,42 @@ class ContactEvidence:
     contested: np.ndarray
     cut: np.ndarray
     foreign: np.ndarray
+    sight_mm: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
 class ContactOptions:
-    """When a digit the fit calls ``tracked`` is reported ``uncertain`` because the hands
-    cannot be separated there: its fitted dots are within ``reach_mm`` of the other
-    hand's fitted dots, its fingertip σ exceeds ``sigma_mm`` (the one-hand threshold is
-    ``DigitOptions.tracked_sigma_mm``, 6 mm), and which hand its dots belong to is
-    ambiguous: ``min_cut`` or more data-graph edges to the other hand's dots cut,
-    ``min_contested`` or more of its dots claimed by both predictions, or fewer own dots
-    than ``own_share`` of those the images should show (``DigitReport.expected``).
+    """When a digit the fit calls ``tracked`` is reported ``uncertain`` because of the
+    other hand (:func:`inseparable`).
 
-    Chosen on the tuning seeds 0-2 (clapping and interlaced, 60 frames, and the one-hand
-    motions 8 cm apart, 20 frames): every digit-frame more than 10 mm off yet ``tracked``
-    but one (a clapping digit 10.0 mm off with the hands 11 cm apart) is caught, at 1.6 %
-    of the digit-frames flagged.
+    - **Inseparable**: its fitted dots within ``reach_mm`` of the other hand's fitted
+      dots, its fingertip σ over ``sigma_mm``, and which hand its dots belong to
+      ambiguous: ``min_cut`` or more data-graph edges to the other hand's dots cut,
+      ``min_contested`` or more of its dots claimed by both predictions, or fewer own
+      dots than ``own_share`` of those the images should show (``DigitReport.expected``).
+    - **Near the other hand** (the boxes around the two hands' labelled dots within 5 cm)
+      a σ over ``near_sigma_mm``: a lone hand's σ up to 20 mm counts as ``tracked`` when
+      the images confirm the pose (``DigitOptions.uncertain_sigma_mm``), but beside
+      another glove its dots and silhouette confirm a misplaced finger as well.
+
+    Chosen on the tuning seeds 0-2 (clapping and interlaced, and the one-hand motions
+    with the hands 8 cm apart, 60 frames a take): the digit-frames more than 10 mm off
+    yet ``tracked`` fall from 0.75 % to 0.07 % of all digit-frames (touching 0.96 % to
+    0.10 %, interlaced 0.61 % to 0; clapping keeps its one, a digit 10.0 mm off with the
+    hands 11 cm apart), for 5.0 % of the touching digit-frames flagged though within
+    5 mm of the truth (clapping 1.5 %, interlaced 3.8 %).
 
     Attributes
     ----------
     reach_mm : float
         [mm]
     sigma_mm : float
-        [mm]
+        [mm] (the one-hand threshold, ``DigitOptions.tracked_sigma_mm``, is 6 mm)
     min_cut, min_contested : int
     own_share : float
         In [0, 1].
+    near_sigma_mm : float
+        [mm]
     """
 
     reach_mm: float = 5.0
@@ -189,9 +225,10 @@ class ContactOptions:
     min_cut: int = 20
     min_contested: int = 2
     own_share: float = 0.25
+    near_sigma_mm: float = 4.5
 
     def __post_init__(self) -> None:
-        for name in ("reach_mm", "sigma_mm"):
+        for name in ("reach_mm", "sigma_mm", "near_sigma_mm"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v >= 0 and np.isfinite(v)):
                 raise DotGloveError(f"ContactOptions.{name} must be a distance >= 0, got {v!r}")
@@ -212,7 +249,8 @@ def inseparable(
     contact: ContactEvidence, digits: dict[str, DigitReport], options: ContactOptions
 ) -> np.ndarray:
     """(5,) bool: the digits (DIGITS order) reported ``tracked`` that the other hand makes
-    ambiguous (:class:`ContactOptions`)."""
+    ambiguous (:class:`ContactOptions`); ``contact.reach_mm`` finite says the hands are
+    near (both fitted, their dots' boxes within 5 cm)."""
     tracked = np.array([digits[d].status == "tracked" for d in DIGITS])
     sigma = np.array([digits[d].tip_sigma_mm for d in DIGITS])
     expected = np.array([digits[d].expected for d in DIGITS])
@@ -221,7 +259,9 @@ def inseparable(
         | (contact.contested >= options.min_contested)
         | (contact.own < options.own_share * expected)
     )
-    return tracked & (contact.reach_mm < options.reach_mm) & (sigma > options.sigma_mm) & ambiguous
+    touching = (contact.reach_mm < options.reach_mm) & (sigma > options.sigma_mm) & ambiguous
+    near = np.isfinite(contact.reach_mm) & (sigma > options.near_sigma_mm)
+    return tracked & (touching | near)
 
 
 def _union(boxes: list[tuple[Box | None, Box | None]]) -> tuple[Box | None, Box | None]:
@@ -524,11 +564,14 @@ class TwoHandPipeline:
         for k, (s, p) in enumerate(self.hands.items()):
             other = SIDES[1 - k]
             reach = np.full(n, np.inf)
+            sight = np.full(n, np.inf)
             foreign = np.zeros(n, dtype=np.int64)
             if s in fitted:
                 mine = fitted[s]
                 digit = p._digit_of_dot
                 theirs = hand_of == 1 - k
+                if theirs.any():
+                    sight = _in_sight_mm(mine, digit, dots.xyz_cam_m[theirs], p._camera_centres)
                 if other in fitted:
                     d_other, _ = cKDTree(fitted[other]).query(mine)
                     for j in range(n):
@@ -546,7 +589,7 @@ class TwoHandPipeline:
             ends = cut.reshape(-1)
             ends = ends[(hand_of[ends] == k) & (digit_of[ends] >= 0)]
             n_cut = np.bincount(digit_of[ends], minlength=n)[:n]
-            out[s] = ContactEvidence(reach, own, disputed, n_cut, foreign)
+            out[s] = ContactEvidence(reach, own, disputed, n_cut, foreign, sight)
         return out
 
     def _track_labels(self, dots: Dots3D, preds: dict) -> tuple[dict, np.ndarray]:

@@ -155,7 +155,7 @@ def test_both_hands_are_fitted_each_to_its_own_pose(hands, tracked):
 
 
 # -- hands in contact: inseparable digits reported uncertain ---------------------------------
-def _report(status="tracked", sigma=5.0, expected=20):
+def _report(status="tracked", sigma=4.3, expected=20):
     return DigitReport(status, sigma, 10, 0, 1.0, expected, 2)
 
 
@@ -174,7 +174,7 @@ def _evidence(**over):
 def test_a_digit_is_inseparable_only_touching_ambiguous_and_loosely_pinned():
     o = ContactOptions()
     digits = {d: _report() for d in DIGITS}
-    # touching, sigma 5 mm > 4, but unambiguous: its own dots, none cut or contested
+    # touching, sigma 4.3 mm > 4, but unambiguous: its own dots, none cut or contested
     assert not inseparable(_evidence(), digits, o).any()
     # each sign of ambiguity alone flags: cut edges, contested dots, too few own dots
     np.testing.assert_array_equal(
@@ -192,6 +192,11 @@ def test_a_digit_is_inseparable_only_touching_ambiguous_and_loosely_pinned():
     digits["thumb"] = _report(sigma=3.9)
     digits["little"] = _report(status="uncertain")
     np.testing.assert_array_equal(inseparable(amb, digits, o), [0, 1, 0, 0, 0])
+    # near the other hand at all (reach finite) a sigma over 4.5 mm is enough; apart
+    # (reach inf) the one-hand status stands
+    loose = {d: _report(sigma=s) for d, s in zip(DIGITS, [4.6, 4.4, 9.0, 9.0, 4.6], strict=True)}
+    far = _evidence(reach_mm=[30.0, 30.0, 80.0, np.inf, 1.0])
+    np.testing.assert_array_equal(inseparable(far, loose, o), [1, 0, 1, 0, 1])
 
 
 @pytest.mark.parametrize(
