@@ -14,8 +14,10 @@ TEST seed (``benchmarks/seeds.py``):
   hands' sides touch and overlap in view. Two-hand pipeline only.
 - **contact**: the two-hand motions of :data:`CONTACT_MOTIONS` (``synth.pairs``):
   ``clapping`` (palms meet and part), ``interlaced`` (fingers interleaved, palms
-  facing) and ``pass`` (the hands meet and part, no object drawn), ``--contact-frames`` frames a take (the contact starts 0.8 s in), per seed.
-  Two-hand pipeline only; figures per motion and over both.
+  facing) and ``pass`` (the hands meet and part, no object drawn), ``--contact-frames``
+  frames a take (the contact starts 0.8 s in), per seed. Two-hand pipeline only; figures
+  per motion and over all, of the frames in contact (the two gloves' nearest dots
+  within ``CONTACT_MM``) and, beside, of the whole takes (``whole_takes``).
 
 Figures per hand: ``precision`` and ``recall_visible`` of the labels against both
 hands' truth, ``cross_hand_share`` (labels on a detection of the other glove's dot, of
