@@ -196,16 +196,18 @@ class ContactOptions:
       ``min_contested`` or more of its dots claimed by both predictions, or fewer own
       dots than ``own_share`` of those the images should show (``DigitReport.expected``).
     - **Near the other hand** (the boxes around the two hands' labelled dots within 5 cm)
-      a σ over ``near_sigma_mm``: a lone hand's σ up to 20 mm counts as ``tracked`` when
-      the images confirm the pose (``DigitOptions.uncertain_sigma_mm``), but beside
+      a σ over ``near_sigma_mm``: a lone hand's σ up to 15 mm counts as ``tracked`` when
+      the images confirm the pose or cannot see the digit
+      (``DigitOptions.uncertain_sigma_mm``, ``trust_hidden``), but beside
       another glove its dots and silhouette confirm a misplaced finger as well.
 
     Chosen on the tuning seeds 0-2 (clapping and interlaced, and the one-hand motions
-    with the hands 8 cm apart, 60 frames a take): the digit-frames more than 10 mm off
-    yet ``tracked`` fall from 0.75 % to 0.07 % of all digit-frames (touching 0.96 % to
-    0.10 %, interlaced 0.61 % to 0; clapping keeps its one, a digit 10.0 mm off with the
-    hands 11 cm apart), for 5.0 % of the touching digit-frames flagged though within
-    5 mm of the truth (clapping 1.5 %, interlaced 3.8 %).
+    with the hands 8 cm apart, 60 frames a take; the digit statuses of main on
+    2026-12-22): the digit-frames more than 10 mm off yet ``tracked`` fall from 0.75 %
+    to 0.09 % of all digit-frames (touching 0.89 % to 0.12 %, interlaced 0.89 % to 0;
+    clapping keeps its one, a digit 10.0 mm off with the hands 11 cm apart), for 5.1 % of
+    the touching digit-frames flagged though within 5 mm of the truth (clapping 1.7 %,
+    interlaced 3.6 %).
 
     Attributes
     ----------
