@@ -21,6 +21,18 @@ and does once per stereo pair what both would otherwise do twice:
 4. Each hand's pipeline then merges, tracks and fits its own dots exactly as one hand
    does (:meth:`Pipeline.process_extracted`), given the shared steps above.
 
+5. **Where the hands cannot be separated** (:class:`ContactOptions`): each hand's
+   digits are checked against the other fitted hand (:class:`ContactEvidence`); a digit
+   touching it whose dots' hand is ambiguous (edges to the other's dots cut, dots both
+   predictions claimed, too few own dots) and that its fit pins down less than a free
+   digit is reported ``uncertain`` rather than ``tracked``: the one-hand evidence
+   (:mod:`dotglove.evidence`) cannot tell, since the other glove's dots and silhouette
+   lie where a misplaced finger would be.
+
+Why one file: the composition (shared steps, the hand each dot goes to, the contact
+checks on both fits) is one frame's two-hand logic, each part reading the others'
+per-dot arrays; split, each module would pass the same half-dozen arrays back and forth.
+
 The one-glove check that the fitted hand explains the images' dots
 (``PipelineOptions.max_unexplained_share``) is off inside: two gloves' worth of dots is
 what a two-hand view is.
@@ -32,11 +44,13 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from dotglove.focus import Box, Focus
 from dotglove.pipeline import FrameResult, Pipeline, PipelineOptions
-from fitting.tracking import facing_cameras, label_by_prediction
-from handmodel import DotGloveError, Glove, HandModel, load_glove, load_hand
+from fitting.digits import DigitReport
+from fitting.tracking import facing_cameras, label_by_prediction, predict_dots
+from handmodel import DIGITS, DotGloveError, Glove, HandModel, load_glove, load_hand
 from identify import (
     Dots3D,
     ExtractedPair,
@@ -51,6 +65,37 @@ from identify import (
 
 #: The hands of a two-hand pipeline, in the order of every per-hand mapping.
 SIDES: tuple[str, str] = ("right", "left")
+_FOREIGN_M = 0.004  # the other hand's dot this near a digit's fitted dot lies on it
+# Hands whose labelled dots' boxes are this far apart touch nowhere: a fitted digit the
+# cameras do not see reaches a few cm past its hand's seen dots, at most.
+_NEAR_M = 0.05
+
+
+def _in_sight_mm(
+    mine: np.ndarray, digit: np.ndarray, theirs: np.ndarray, centres: np.ndarray
+) -> np.ndarray:
+    """(5,) per digit the least distance across either camera's line of sight, at the
+    digit's depth, between its fitted dots ``mine`` (M, 3) and the other hand's dots
+    ``theirs`` (K, 3) [mm]."""
+    out = np.full(len(DIGITS), np.inf)
+    on = digit >= 0
+    for c in centres:
+        a, b = mine[on] - c, theirs - c
+        depth = np.linalg.norm(a, axis=1)
+        chord, _ = cKDTree(b / np.linalg.norm(b, axis=1)[:, None]).query(a / depth[:, None])
+        across = chord * depth * 1e3  # a chord is the angle, at these small angles
+        np.minimum.at(out, digit[on], across)
+    return out
+
+
+def _boxes_gap_m(xyz: np.ndarray, hand_of: np.ndarray) -> float:
+    """Distance between the boxes around the two hands' labelled dots [m] (inf: a hand
+    has none)."""
+    a, b = xyz[hand_of == 0], xyz[hand_of == 1]
+    if not len(a) or not len(b):
+        return np.inf
+    gap = np.maximum(np.maximum(a.min(0) - b.max(0), b.min(0) - a.max(0)), 0.0)
+    return float(np.linalg.norm(gap))
 
 
 class _HandOfTwo(Pipeline):
@@ -93,6 +138,8 @@ class TwoHandResult:
         ``hands`` (both hands' tracking and fits) and ``total``.
     rois : (box or None, box or None)
         The region ``(x0, y0, x1, y1)`` [px] each image was searched in (None: whole).
+    contact : dict
+        ``{side: ContactEvidence}`` for the hands with labelled dots or a pose.
     """
 
     frame: int
@@ -102,6 +149,121 @@ class TwoHandResult:
     contested: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     ms: dict[str, float] = field(default_factory=dict)
     rois: tuple[Box | None, Box | None] = (None, None)
+    contact: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ContactEvidence:
+    """What says a hand's digits could be the other hand's, one frame (DIGITS order).
+
+    Attributes
+    ----------
+    reach_mm : (5,) float
+        Nearest distance from the digit's fitted dots to the other hand's fitted dots
+        [mm]; inf when either hand has no pose or the boxes around the two hands'
+        labelled dots are 5 cm apart or more (then ``foreign`` is 0 too).
+    own : (5,) int
+        Dots labelled on the digit (by this hand, after the fit's outliers).
+    contested : (5,) int
+        Of those, dots both hands' predictions claimed.
+    cut : (5,) int
+        Data-graph edges cut between the digit's dots and the other hand's.
+    foreign : (5,) int
+        The other hand's labelled dots within 4 mm of the digit's fitted dots.
+    sight_mm : (5,) float or None
+        How near the other hand's labelled dots come to the digit's fitted dots in either
+        camera's view, as a distance across the line of sight at the digit's depth [mm]
+        (inf as ``reach_mm``): under a dot spacing, the images' evidence for the digit
+        (dots found where expected, fingertip on a glove) may be the other glove's.
+    """
+
+    reach_mm: np.ndarray
+    own: np.ndarray
+    contested: np.ndarray
+    cut: np.ndarray
+    foreign: np.ndarray
+    sight_mm: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ContactOptions:
+    """When a digit the fit calls ``tracked`` is reported ``uncertain`` because of the
+    other hand (:func:`inseparable`).
+
+    - **Inseparable**: its fitted dots within ``reach_mm`` of the other hand's fitted
+      dots, its fingertip σ over ``sigma_mm``, and which hand its dots belong to
+      ambiguous: ``min_cut`` or more data-graph edges to the other hand's dots cut,
+      ``min_contested`` or more of its dots claimed by both predictions, or fewer own
+      dots than ``own_share`` of those the images should show (``DigitReport.expected``).
+    - **Near the other hand** (the boxes around the two hands' labelled dots within 5 cm)
+      a σ over ``near_sigma_mm``: a lone hand's σ up to 15 mm counts as ``tracked`` when
+      the images confirm the pose or cannot see the digit
+      (``DigitOptions.uncertain_sigma_mm``, ``trust_hidden``), but beside
+      another glove its dots and silhouette confirm a misplaced finger as well.
+
+    Chosen on the tuning seeds 0-2 (clapping and interlaced, and the one-hand motions
+    with the hands 8 cm apart, 60 frames a take; the digit statuses of main on
+    2026-12-22): the digit-frames more than 10 mm off yet ``tracked`` fall from 0.75 %
+    to 0.09 % of all digit-frames (touching 0.89 % to 0.12 %, interlaced 0.89 % to 0;
+    clapping keeps its one, a digit 10.0 mm off with the hands 11 cm apart), for 5.1 % of
+    the touching digit-frames flagged though within 5 mm of the truth (clapping 1.7 %,
+    interlaced 3.6 %).
+
+    Attributes
+    ----------
+    reach_mm : float
+        [mm]
+    sigma_mm : float
+        [mm] (the one-hand threshold, ``DigitOptions.tracked_sigma_mm``, is 6 mm)
+    min_cut, min_contested : int
+    own_share : float
+        In [0, 1].
+    near_sigma_mm : float
+        [mm]
+    """
+
+    reach_mm: float = 5.0
+    sigma_mm: float = 4.0
+    min_cut: int = 20
+    min_contested: int = 2
+    own_share: float = 0.25
+    near_sigma_mm: float = 4.5
+
+    def __post_init__(self) -> None:
+        for name in ("reach_mm", "sigma_mm", "near_sigma_mm"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and v >= 0 and np.isfinite(v)):
+                raise DotGloveError(f"ContactOptions.{name} must be a distance >= 0, got {v!r}")
+        for name in ("min_cut", "min_contested"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise DotGloveError(f"ContactOptions.{name} must be an integer >= 1, got {v!r}")
+        if not (isinstance(self.own_share, int | float) and 0 <= self.own_share <= 1):
+            raise DotGloveError(
+                f"ContactOptions.own_share must be in [0, 1], got {self.own_share!r}"
+            )
+
+
+_DEFAULT_CONTACT = ContactOptions()
+
+
+def inseparable(
+    contact: ContactEvidence, digits: dict[str, DigitReport], options: ContactOptions
+) -> np.ndarray:
+    """(5,) bool: the digits (DIGITS order) reported ``tracked`` that the other hand makes
+    ambiguous (:class:`ContactOptions`); ``contact.reach_mm`` finite says the hands are
+    near (both fitted, their dots' boxes within 5 cm)."""
+    tracked = np.array([digits[d].status == "tracked" for d in DIGITS])
+    sigma = np.array([digits[d].tip_sigma_mm for d in DIGITS])
+    expected = np.array([digits[d].expected for d in DIGITS])
+    ambiguous = (
+        (contact.cut >= options.min_cut)
+        | (contact.contested >= options.min_contested)
+        | (contact.own < options.own_share * expected)
+    )
+    touching = (contact.reach_mm < options.reach_mm) & (sigma > options.sigma_mm) & ambiguous
+    near = np.isfinite(contact.reach_mm) & (sigma > options.near_sigma_mm)
+    return tracked & (touching | near)
 
 
 def _union(boxes: list[tuple[Box | None, Box | None]]) -> tuple[Box | None, Box | None]:
@@ -162,6 +324,9 @@ class TwoHandPipeline:
         Both hands' settings (``desync`` is not supported with two hands).
     fps : float
         Nominal frame rate [Hz].
+    contact : ContactOptions or None
+        Where the hands cannot be separated a ``tracked`` digit is reported
+        ``uncertain`` (:func:`inseparable`); None: each hand's one-hand statuses as they are.
 
     The same two-stage interface as :class:`Pipeline` (:meth:`regions`, :meth:`extract`,
     :meth:`hue_snapshot`, :meth:`process_extracted`), so :class:`dotglove.stages.Prefetch`
@@ -175,7 +340,11 @@ class TwoHandPipeline:
         hands: dict[str, tuple[HandModel, Glove]] | None = None,
         options: PipelineOptions | None = None,
         fps: float = 30.0,
+        contact: ContactOptions | None = _DEFAULT_CONTACT,
     ) -> None:
+        if contact is not None and not isinstance(contact, ContactOptions):
+            raise DotGloveError(f"contact must be ContactOptions or None, got {contact!r}")
+        self.contact_options = contact
         if hands is None:
             gloves = {s: load_glove(side=s) for s in SIDES}
             hands = {s: (load_hand(dims=g.dims, side=s), g) for s, g in gloves.items()}
@@ -303,7 +472,10 @@ class TwoHandPipeline:
         for k, s in enumerate(SIDES):
             if s in index:
                 owner[index[s] >= 0] = k
-        graph = self._cut_between_hands(graph, owner)
+        edges = graph.edges
+        cut_edges = self._between_hands(graph, owner)
+        if cut_edges.any():
+            graph = graph.with_edges(~cut_edges)
         nodes = self.focus.nodes(owner >= 0 if index else None)
         labels = identify(graph, self.model, o.identify, nodes=nodes)
         t2 = time.perf_counter()
@@ -320,6 +492,7 @@ class TwoHandPipeline:
         claimed = np.where(owner >= 0, owner, side)  # the prediction's hand, else the label's
         results: dict[str, FrameResult] = {}
         final_owner = np.full(len(dots), -1, dtype=np.int8)
+        subs: dict[str, np.ndarray] = {}
         ms_found = {**ms_shared, "total": sum(ms_shared.values())}
         for k, (s, p) in enumerate(self.hands.items()):
             # This hand sees the dots no other hand took: its own and the unclaimed ones.
@@ -347,9 +520,79 @@ class TwoHandPipeline:
             finally:
                 p.shared = None
             final_owner[sub[results[s].fit_id >= 0]] = k
+            subs[s] = sub
+        contact = self._contact(dots, results, subs, contested, edges[cut_edges])
+        if self.contact_options is not None:
+            for s in contact:
+                flag = inseparable(contact[s], results[s].digits, self.contact_options)
+                if flag.any():
+                    digits = dict(results[s].digits)
+                    for j in np.flatnonzero(flag):
+                        digits[DIGITS[j]] = replace(digits[DIGITS[j]], status="uncertain")
+                    results[s] = replace(results[s], digits=digits)
         t3 = time.perf_counter()
         ms = {**ms_shared, "hands": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
-        return TwoHandResult(frame, time_s, results, final_owner, contested, ms, extracted.rois)
+        return TwoHandResult(
+            frame, time_s, results, final_owner, contested, ms, extracted.rois, contact
+        )
+
+    def _contact(
+        self,
+        dots: Dots3D,
+        results: dict[str, FrameResult],
+        subs: dict[str, np.ndarray],
+        contested: np.ndarray,
+        cut: np.ndarray,
+    ) -> dict[str, ContactEvidence]:
+        """Each hand's :class:`ContactEvidence`: how near each digit is to the other hand
+        and how ambiguous its dots' hand was."""
+        # Per dot of the frame: the hand and digit it was labelled with (-1 none).
+        hand_of = np.full(len(dots), -1, dtype=np.int8)
+        digit_of = np.full(len(dots), -1, dtype=np.int64)
+        for k, (s, p) in enumerate(self.hands.items()):
+            mid = results[s].model_id
+            lab = mid >= 0
+            idx = subs[s][lab]
+            hand_of[idx] = k
+            digit_of[idx] = p._digit_of_dot[p._index_of_id[mid[lab]]]
+        fitted = {}
+        if _boxes_gap_m(dots.xyz_cam_m, hand_of) < _NEAR_M:  # else nothing is within reach
+            for s, p in self.hands.items():
+                r = results[s]
+                if r.fit is not None and np.all(np.isfinite(r.fit.q)):
+                    fitted[s] = predict_dots(p.hand, p.glove, r.fit.q).xyz_cam_m
+        out = {}
+        n = len(DIGITS)
+        for k, (s, p) in enumerate(self.hands.items()):
+            other = SIDES[1 - k]
+            reach = np.full(n, np.inf)
+            sight = np.full(n, np.inf)
+            foreign = np.zeros(n, dtype=np.int64)
+            if s in fitted:
+                mine = fitted[s]
+                digit = p._digit_of_dot
+                theirs = hand_of == 1 - k
+                if theirs.any():
+                    sight = _in_sight_mm(mine, digit, dots.xyz_cam_m[theirs], p._camera_centres)
+                if other in fitted:
+                    d_other, _ = cKDTree(fitted[other]).query(mine)
+                    for j in range(n):
+                        if np.any(digit == j):
+                            reach[j] = float(d_other[digit == j].min()) * 1e3
+                if theirs.any():
+                    d_obs, near = cKDTree(mine).query(dots.xyz_cam_m[theirs])
+                    close = d_obs < _FOREIGN_M
+                    foreign = np.bincount(digit[near[close]][digit[near[close]] >= 0], minlength=n)[
+                        :n
+                    ]
+            here = (hand_of == k) & (digit_of >= 0)
+            own = np.bincount(digit_of[here], minlength=n)[:n]
+            disputed = np.bincount(digit_of[here & contested], minlength=n)[:n]
+            ends = cut.reshape(-1)
+            ends = ends[(hand_of[ends] == k) & (digit_of[ends] >= 0)]
+            n_cut = np.bincount(digit_of[ends], minlength=n)[:n]
+            out[s] = ContactEvidence(reach, own, disputed, n_cut, foreign, sight)
+        return out
 
     def _track_labels(self, dots: Dots3D, preds: dict) -> tuple[dict, np.ndarray]:
         """Each tracked hand's prediction labels, contested dots to the nearer one."""
@@ -368,14 +611,13 @@ class TwoHandPipeline:
         return resolve_contested(index, dist)
 
     @staticmethod
-    def _cut_between_hands(graph, owner: np.ndarray):
-        """The data graph without edges between dots that went to different hands."""
+    def _between_hands(graph, owner: np.ndarray) -> np.ndarray:
+        """(E,) bool: the data-graph edges between dots that went to different hands."""
         e = graph.edges
         if not len(e):
-            return graph
+            return np.zeros(0, dtype=bool)
         a, b = owner[e[:, 0]], owner[e[:, 1]]
-        cut = (a >= 0) & (b >= 0) & (a != b)
-        return graph.with_edges(~cut) if cut.any() else graph
+        return (a >= 0) & (b >= 0) & (a != b)
 
     def _side(self, labels: Labels) -> np.ndarray:
         """(N,) the hand each label's id names (0 right, 1 left), -1 unlabelled."""
@@ -396,4 +638,12 @@ class TwoHandPipeline:
         return Labels(*(a if sub is None else a[sub] for a in out))
 
 
-__all__ = ["SIDES", "TwoHandPipeline", "TwoHandResult", "resolve_contested"]
+__all__ = [
+    "SIDES",
+    "ContactEvidence",
+    "ContactOptions",
+    "TwoHandPipeline",
+    "TwoHandResult",
+    "inseparable",
+    "resolve_contested",
+]
