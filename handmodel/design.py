@@ -65,7 +65,8 @@ class DesignOptions:
     Attributes
     ----------
     sweeps : int
-        Passes over all dots (each dot tries every other hue once per pass).
+        Passes over all dots (each dot tries every other hue once per pass). A 6th pass
+        moved the tuning surrogate by +0.2 points only (2026-12-22): kept at 5.
     d_th_m : float
         Neighbour threshold of the identification (method.md §6: 20 mm).
     adjacent_m : float
@@ -97,7 +98,7 @@ class DesignOptions:
         0: greedy descent. Tried on the tuning seeds, it did not pay.
     saturate : float
         s of the per-view loss g(S) = s log(1 + S / s); 0: g(S) = S. Chosen on the
-        tuning seeds 0-2 among 0, 0.5, 0.15, 0.05.
+        tuning seeds 0-2 among 0, 0.5, 0.25, 0.15, 0.1, 0.05.
     whole : bool
         The model graph is the whole rest-pose glove (the pipeline's default
         ``model_grouping="whole"``: palm and back dots within d_th are neighbours); False:
@@ -106,7 +107,8 @@ class DesignOptions:
         Probability that a seen neighbour on the dot's own link (``lost_same``: a false or
         misplaced detection) or on another link (``lost_cross``: across a bent joint, skin
         stretch) is not where the rest pose puts it, so that the true node misses it as
-        well (a floor term). Measured on renders of the tuning seeds: ~2-6 % and ~30 %.
+        well (a floor term). Measured on renders of the tuning seeds: ~2-6 % and ~30 %;
+        of 0.03 / 0.06 and 0.2 / 0.3 / 0.4, 0.03 and 0.3 score best on them.
     sigma_lost_m : float
         :func:`score_glove`: error of the distance to such a moved neighbour [m].
     """
