@@ -248,11 +248,20 @@ _DEFAULT_CONTACT = ContactOptions()
 
 
 def inseparable(
-    contact: ContactEvidence, digits: dict[str, DigitReport], options: ContactOptions
+    contact: ContactEvidence,
+    digits: dict[str, DigitReport],
+    options: ContactOptions,
+    held: np.ndarray | None = None,
 ) -> np.ndarray:
     """(5,) bool: the digits (DIGITS order) reported ``tracked`` that the other hand makes
     ambiguous (:class:`ContactOptions`); ``contact.reach_mm`` finite says the hands are
-    near (both fitted, their dots' boxes within 5 cm)."""
+    near (both fitted, their dots' boxes within 5 cm).
+
+    ``held`` (5,) bool: the digits not reported ``tracked`` in the hand's previous frame. A
+    held digit still within reach and ambiguous stays uncertain whatever its σ: the σ of
+    a digit among the other hand's dots wavers around ``sigma_mm`` from frame to frame
+    while its fingertip stays where the other glove's dots pulled it.
+    """
     tracked = np.array([digits[d].status == "tracked" for d in DIGITS])
     sigma = np.array([digits[d].tip_sigma_mm for d in DIGITS])
     expected = np.array([digits[d].expected for d in DIGITS])
@@ -261,7 +270,13 @@ def inseparable(
         | (contact.contested >= options.min_contested)
         | (contact.own < options.own_share * expected)
     )
-    touching = (contact.reach_mm < options.reach_mm) & (sigma > options.sigma_mm) & ambiguous
+    unsure = sigma > options.sigma_mm
+    if held is not None:
+        held = np.asarray(held, dtype=bool)
+        if held.shape != (len(DIGITS),):
+            raise DotGloveError(f"held must be ({len(DIGITS)},) bool, got shape {held.shape}")
+        unsure = unsure | held
+    touching = (contact.reach_mm < options.reach_mm) & unsure & ambiguous
     near = np.isfinite(contact.reach_mm) & (sigma > options.near_sigma_mm)
     return tracked & (touching | near)
 
@@ -372,6 +387,8 @@ class TwoHandPipeline:
         for k, p in enumerate(self.hands.values()):
             self._side_of_id[p.glove.ids] = k
         self.focus = Focus(options.focus, right.focus.cameras, right.focus.image_size)
+        # per hand, the digits its last frame did not report tracked (inseparable's held)
+        self._held = {s: np.zeros(len(DIGITS), dtype=bool) for s in SIDES}
 
     # -- the two-stage interface ---------------------------------------------------------
     def close(self) -> None:
@@ -382,6 +399,7 @@ class TwoHandPipeline:
         """Forget both tracks."""
         for p in self.hands.values():
             p.reset()
+        self._held = {s: np.zeros(len(DIGITS), dtype=bool) for s in SIDES}
 
     def _tracked(self) -> bool:
         o = self.options
@@ -524,12 +542,18 @@ class TwoHandPipeline:
         contact = self._contact(dots, results, subs, contested, edges[cut_edges])
         if self.contact_options is not None:
             for s in contact:
-                flag = inseparable(contact[s], results[s].digits, self.contact_options)
+                flag = inseparable(
+                    contact[s], results[s].digits, self.contact_options, self._held[s]
+                )
                 if flag.any():
                     digits = dict(results[s].digits)
                     for j in np.flatnonzero(flag):
                         digits[DIGITS[j]] = replace(digits[DIGITS[j]], status="uncertain")
                     results[s] = replace(results[s], digits=digits)
+        for s, r in results.items():
+            self._held[s] = np.array(
+                [r.digits.get(d) is not None and r.digits[d].status != "tracked" for d in DIGITS]
+            )
         t3 = time.perf_counter()
         ms = {**ms_shared, "hands": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
         return TwoHandResult(

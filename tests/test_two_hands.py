@@ -199,6 +199,21 @@ def test_a_digit_is_inseparable_only_touching_ambiguous_and_loosely_pinned():
     np.testing.assert_array_equal(inseparable(far, loose, o), [1, 0, 1, 0, 1])
 
 
+def test_a_digit_held_uncertain_stays_so_while_touching_and_ambiguous():
+    o = ContactOptions()
+    pinned = {d: _report(sigma=3.6) for d in DIGITS}  # below sigma_mm: alone, not flagged
+    amb = _evidence(cut=np.full(5, 50), reach_mm=[1.0, 1.0, 1.0, 30.0, 1.0])
+    held = np.array([1, 1, 0, 1, 0], dtype=bool)
+    assert not inseparable(amb, pinned, o).any()
+    # held and still touching and ambiguous: uncertain whatever the sigma; not touching
+    # (ring, 30 mm away) or not held: the fit's status stands
+    np.testing.assert_array_equal(inseparable(amb, pinned, o, held), [1, 1, 0, 0, 0])
+    # the ambiguity gone (no cut edges), a held digit is tracked again
+    assert not inseparable(_evidence(reach_mm=np.full(5, 1.0)), pinned, o, held).any()
+    with pytest.raises(DotGloveError, match="held must be"):
+        inseparable(amb, pinned, o, np.ones(4, dtype=bool))
+
+
 @pytest.mark.parametrize(
     ("field", "value"),
     [("reach_mm", -1.0), ("sigma_mm", float("nan")), ("min_cut", 0), ("own_share", 1.5)],
