@@ -14,9 +14,10 @@ Many takes (two cores: this part unpins itself). Eight rendered takes on disk
 (``--batch-frames`` each) are tracked one at a time (``dotglove.batch.run_job``: a child
 process per take, as the batch runs it) for the sum of single-take wall times, then all
 eight by ``run_batch`` with two jobs, then through a Dask ``LocalCluster`` of two
-single-threaded workers (its start-up not timed), the two alternating ``--batch-repeats``
-times. ``speedup`` = sum of single-take times / median wall time. The children run one
-thread each in a batch (``Job.two_stage``), two when alone, as ``dotglove track`` does.
+single-threaded workers (its start-up not timed), each ``--batch-repeats`` times
+(local first: a closed cluster slows the batches after it). ``speedup`` = sum of
+single-take times / median wall time. The children run one thread each in a batch
+(``Job.two_stage``), two when alone, as ``dotglove track`` does.
 Timings on a shared machine are contended: read them as provisional.
 
 Last line: one JSON object with ``causal``, ``smooth`` (``tip_mm_median``, ``tip_mm_p95``,
@@ -167,12 +168,15 @@ def batch(args: argparse.Namespace, scratch: Path) -> dict:
     walls, dask_walls, starts = [], [], []
     rows: list = []
     dask_rows: list = []
-    # Local and Dask batches alternate, ``--batch-repeats`` times each, so that a change in
-    # the machine's load touches both alike; the medians are reported.
+    # The local batches first, then the Dask ones, ``--batch-repeats`` times each; the
+    # medians are reported. Not alternated: after a LocalCluster in this process has
+    # closed, the next local batch took 36 s instead of 27-29 s (2026-12-22, quiet
+    # machine; three local batches in a row without a cluster: 28.9, 27.8, 26.7 s).
     for r in range(args.batch_repeats):
         t0 = time.perf_counter()
         rows = run_batch(paths, scratch / f"local_{r}", jobs=2)
         walls.append(time.perf_counter() - t0)
+    for r in range(args.batch_repeats):
         t0 = time.perf_counter()
         with LocalCluster(
             n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
