@@ -31,9 +31,11 @@ import csv
 import json
 import logging
 import os
+import queue
 import resource
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
@@ -41,6 +43,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from dotglove.lanes import Lane
 from handmodel import DotGloveError
 
 log = logging.getLogger(__name__)
@@ -114,30 +117,42 @@ class Row:
         }
 
 
-def run_job(job: Job, env: dict[str, str] | None = None) -> Row:
-    """Run one job in a child process (with ``env``, default this process's environment)
-    and read its result (never raises: a failure is the row's ``result`` and
-    ``message``)."""
+def run_job(job: Job, env: dict[str, str] | None = None, lane: Lane | None = None) -> Row:
+    """Run one job in a child process and read its result (never raises: a failure is the
+    row's ``result`` and ``message``).
+
+    The child is started cold (``python -m dotglove.batch JOB``, with ``env``, default this
+    process's environment) as ``dotglove track`` starts, or forked by ``lane``, a warm
+    process with the tracking code already imported (:mod:`dotglove.lanes`; the batch's
+    way: ~2 s of start-up CPU saved per take)."""
     t0 = time.perf_counter()
     row = Row(take=job.take, out=job.out)
-    cmd = [sys.executable, "-m", "dotglove.batch", json.dumps(asdict(job))]
-    try:
-        done = subprocess.run(cmd, capture_output=True, text=True, check=False, env=env)
-    except OSError as exc:
-        row.result, row.message = "failed", f"cannot start a child process: {exc}"
-        return row
+    doc = json.dumps(asdict(job))
+    if lane is not None:
+        done = lane.run([doc])
+        code, stderr = done.returncode, done.stderr
+    else:
+        cmd = [sys.executable, "-m", "dotglove.batch", doc]
+        try:
+            cold = subprocess.run(cmd, capture_output=True, text=True, check=False, env=env)
+        except OSError as exc:
+            row.result, row.message = "failed", f"cannot start a child process: {exc}"
+            return row
+        code, stderr = cold.returncode, cold.stderr
     row.wall_s = time.perf_counter() - t0
     summary = Path(job.out) / "summary.json"
-    if done.returncode == 0 and summary.is_file():
-        doc = json.loads(summary.read_text(encoding="utf-8"))
-        row.frames = int(doc.get("frames", 0))
-        row.statuses = dict(doc.get("statuses", {}))
-        row.fps = float(doc.get("fps", 0.0))
-        row.cpu_s = float(doc.get("cpu_s", 0.0))
+    if code == 0 and summary.is_file():
+        doc_out = json.loads(summary.read_text(encoding="utf-8"))
+        row.frames = int(doc_out.get("frames", 0))
+        row.statuses = dict(doc_out.get("statuses", {}))
+        row.fps = float(doc_out.get("fps", 0.0))
+        row.cpu_s = float(doc_out.get("cpu_s", 0.0))
         return row
-    row.result = "interrupted" if done.returncode == 130 else "failed"
-    lines = [ln for ln in done.stderr.strip().splitlines() if ln.strip()]
-    row.message = (lines[-1] if lines else f"exit status {done.returncode}")[-_ERROR_TAIL:]
+    row.result = "interrupted" if code == 130 else "failed"
+    lines = [ln for ln in stderr.strip().splitlines() if ln.strip()]
+    if code < 0:
+        lines.append(f"killed by signal {-code}")
+    row.message = (lines[-1] if lines else f"exit status {code}")[-_ERROR_TAIL:]
     return row
 
 
@@ -165,7 +180,8 @@ def _job_main(doc: str) -> int:
     )
     doc_out = summary.to_json()
     use = resource.getrusage(resource.RUSAGE_SELF)
-    doc_out["cpu_s"] = round(use.ru_utime + use.ru_stime, 3)  # the whole child, start-up too
+    # The whole child: its start-up too when cold; from the fork when a lane started it.
+    doc_out["cpu_s"] = round(use.ru_utime + use.ru_stime, 3)
     (Path(job.out) / "summary.json").write_text(json.dumps(doc_out, indent=2) + "\n")
     return EXIT_INTERRUPTED if summary.interrupted else 0
 
@@ -335,14 +351,35 @@ def _names(takes: Sequence[str]) -> list[str]:
     return out
 
 
+#: What a lane runs per job, and its warm-up (:mod:`dotglove.lanes`).
+_ENTRY, _WARM = "dotglove.batch:_child", "dotglove.batch:_warm"
+_worker_lanes: dict[int, Lane] = {}  # a Dask worker's lanes, one per worker thread
+_worker_lock = threading.Lock()
+
+
 def _run_job_on_worker(job: Job) -> Row:
-    """:func:`run_job` as a Dask task: the child without the ``MALLOC_TRIM_THRESHOLD_`` a
-    nanny sets for its worker (distributed's ``pre-spawn-environ``, 64 kB): with it glibc
-    hands the frame-sized buffers back to the OS and faults them in again every frame,
-    which cost a tracking child ~20 % more CPU (measured on a 90-frame take: 6.1–6.4 s
-    against 5.1–5.4 s)."""
-    env = {k: v for k, v in os.environ.items() if k != "MALLOC_TRIM_THRESHOLD_"}
-    return run_job(job, env)
+    """:func:`run_job` as a Dask task, in a lane of this worker thread's own (kept for
+    the rest of the batch). The lane runs without the ``MALLOC_TRIM_THRESHOLD_`` a nanny
+    sets for its worker (distributed's ``pre-spawn-environ``, 64 kB): with it glibc hands
+    the frame-sized buffers back to the OS and faults them in again every frame, which
+    cost a tracking child ~20 % more CPU (measured on a 90-frame take: 6.1–6.4 s against
+    5.1–5.4 s)."""
+    with _worker_lock:
+        lane = _worker_lanes.get(threading.get_ident())
+        if lane is None:
+            env = {k: v for k, v in os.environ.items() if k != "MALLOC_TRIM_THRESHOLD_"}
+            lane = _worker_lanes[threading.get_ident()] = Lane(_ENTRY, _WARM, env)
+    return run_job(job, lane=lane)
+
+
+def _close_worker_lanes() -> int:
+    """Stop this Dask worker's lanes (``Client.run`` at the end of a batch)."""
+    with _worker_lock:
+        lanes = list(_worker_lanes.values())
+        _worker_lanes.clear()
+    for lane in lanes:
+        lane.close()
+    return len(lanes)
 
 
 def _dask_map(address: str, jobs: list[Job]) -> Iterator[tuple[int, Row]]:
@@ -358,25 +395,45 @@ def _dask_map(address: str, jobs: list[Job]) -> Iterator[tuple[int, Row]]:
     except (OSError, TimeoutError) as exc:
         raise BatchError(f"cannot reach the Dask scheduler at {address!r}: {exc}") from exc
     with client:
-        futures = client.map(_run_job_on_worker, jobs, pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
-        for fut in dask_completed(futures):
-            i = index[fut.key]
+        try:
+            futures = client.map(_run_job_on_worker, jobs, pure=False)
+            index = {f.key: i for i, f in enumerate(futures)}
+            for fut in dask_completed(futures):
+                i = index[fut.key]
+                try:
+                    yield i, fut.result()
+                except Exception as exc:  # a lost worker (KilledWorker, …) fails that take only
+                    yield i, Row(jobs[i].take, jobs[i].out, "failed", message=f"dask: {exc!r}")
+        finally:
             try:
-                yield i, fut.result()
-            except Exception as exc:  # a lost worker (KilledWorker, …) fails that take only
-                yield i, Row(jobs[i].take, jobs[i].out, "failed", message=f"dask: {exc!r}")
+                client.run(_close_worker_lanes)
+            except Exception as exc:  # a worker gone by now: its lanes went with it
+                log.warning("could not stop the workers' lanes: %r", exc)
 
 
 def _local_map(n_jobs: int, jobs: list[Job]) -> Iterator[tuple[int, Row]]:
+    lanes = [Lane(_ENTRY, _WARM) for _ in range(min(n_jobs, len(jobs)))]
+    free: queue.SimpleQueue[Lane] = queue.SimpleQueue()
+    for lane in lanes:
+        free.put(lane)
+
+    def one(job: Job) -> Row:
+        lane = free.get()
+        try:
+            return run_job(job, lane=lane)
+        finally:
+            free.put(lane)
+
     pool = ThreadPoolExecutor(max_workers=n_jobs)
     try:
-        futures = {pool.submit(run_job, j): i for i, j in enumerate(jobs)}
+        futures = {pool.submit(one, j): i for i, j in enumerate(jobs)}
         for fut in as_completed(futures):
             yield futures[fut], fut.result()
     finally:
         # Ctrl-C: the running children stop on the same signal; start no new ones.
         pool.shutdown(wait=True, cancel_futures=True)
+        for lane in lanes:
+            lane.close()
 
 
 def default_jobs() -> int:
@@ -598,6 +655,20 @@ def register(sub: Any) -> None:
         help="smooth each track and fill short gaps (default)",
     )
     p.set_defaults(func=_cmd_batch)
+
+
+def _warm() -> None:
+    """A lane's warm-up: what every child would import, and Numba's type registries (the
+    first kernel call of a process loads them: ~0.9 s), so a forked child starts at its
+    take."""
+    import numpy as np
+
+    import capture  # noqa: F401
+    import dotglove.cli
+    import dotglove.offline  # noqa: F401
+    from identify.graph import edges_to_csr
+
+    edges_to_csr(np.array([[0, 1]]), np.array([0.01]), 2)
 
 
 def _child(argv: list[str]) -> int:

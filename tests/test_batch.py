@@ -6,7 +6,6 @@ from __future__ import annotations
 import csv
 import itertools
 import json
-import subprocess
 
 import pytest
 
@@ -14,6 +13,7 @@ from dotglove import batch
 from dotglove.batch import BatchError, Job, _owner, _run_job_on_worker, chunks, run_batch
 from dotglove.cli import main
 from dotglove.formats import read_poses
+from dotglove.lanes import Done
 
 
 @pytest.fixture(scope="module")
@@ -102,11 +102,11 @@ def test_children_side_by_side_run_one_thread_and_dask_children_keep_glibc_defau
 ):
     calls = []
 
-    def fake_run(cmd, **kwargs):
-        calls.append((json.loads(cmd[-1]), kwargs.get("env")))
-        return subprocess.CompletedProcess(cmd, 1, "", "stopped by the test")
+    def fake_run(self, argv):
+        calls.append((json.loads(argv[-1]), self.env))
+        return Done(1, "stopped by the test")
 
-    monkeypatch.setattr(batch.subprocess, "run", fake_run)
+    monkeypatch.setattr(batch.Lane, "run", fake_run)
     monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")  # what a Dask nanny sets
     for jobs, two_stage in ((2, False), (1, True)):
         calls.clear()
@@ -115,8 +115,25 @@ def test_children_side_by_side_run_one_thread_and_dask_children_keep_glibc_defau
         assert calls[0][0]["two_stage"] is two_stage and calls[0][1] is None
     calls.clear()
     _run_job_on_worker(Job(str(takes / "pinch"), str(tmp_path / "dask")))
+    assert batch._close_worker_lanes() == 1
     env = calls[0][1]
     assert "MALLOC_TRIM_THRESHOLD_" not in env and env["PATH"] == batch.os.environ["PATH"]
+
+
+def test_a_batch_forks_its_children_from_warm_lanes_and_a_single_take_starts_cold(
+    takes, tmp_path
+):
+    # Three takes on one lane: each child its own process, forked by the same lane, which
+    # paid the imports once (a forked child's CPU starts at the fork).
+    out = tmp_path / "warm"
+    rows = run_batch([str(takes / "pinch")] * 3, out, jobs=1)
+    assert [r.result for r in rows] == ["ok"] * 3
+    cold = batch.run_job(Job(str(takes / "pinch"), str(tmp_path / "cold"), options={}))
+    assert cold.result == "ok" and cold.frames == 5
+    assert max(r.cpu_s for r in rows) < cold.cpu_s
+    _, warm_records = read_poses(out / "pinch_3" / "poses.jsonl")
+    _, cold_records = read_poses(tmp_path / "cold" / "poses.jsonl")
+    assert all((a.q == b.q).all() for a, b in zip(warm_records, cold_records, strict=True))
 
 
 def test_batch_refuses_a_subject_with_a_glove(takes, tmp_path, capsys):
