@@ -66,7 +66,7 @@ from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, iter_pose
 from dotglove.keypoints import with_keypoints21
 from dotglove.pipeline import PipelineOptions
 from fitting import FitError, HandFitter
-from fitting.digits import DIGIT_JOINTS, DigitReport, digit_of_dots, digit_reports
+from fitting.digits import DigitReport, digit_of_dots, digit_reports
 from fitting.refilter import refilter
 from fitting.smooth import (
     FilterLog,
@@ -76,6 +76,7 @@ from fitting.smooth import (
     refine_frame,
     smooth_track,
 )
+from fitting.tracker import digit_axes
 from handmodel import DIGITS, Glove, HandModel
 
 log = logging.getLogger(__name__)
@@ -155,7 +156,7 @@ def measurement_trust(
     refilter`): the joints of a digit its causal report calls ``uncertain`` or ``lost`` get
     ``SmoothOptions.uncertain_trust`` or ``lost_trust``, the wrist and the rest 1."""
     w = np.ones((len(statuses), hand.model.nv))
-    axes = [[hand.q_index(j) - 1 for j in DIGIT_JOINTS[d]] for d in DIGITS]
+    axes = [digit_axes(hand, [k]) for k in range(len(DIGITS))]
     trust = {"uncertain": smooth.uncertain_trust, "lost": smooth.lost_trust}
     for f, row in enumerate(statuses):
         for k, status in enumerate(row):

@@ -29,14 +29,19 @@ q'_ref``, which differs from the causal one only where the weights changed the t
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pinocchio as pin
+from filterpy.kalman import update as kalman_update
 
 from fitting.errors import FitError
 from fitting.smooth import FilterLog
-from fitting.tracker import FilterStep, TrackerOptions, constant_velocity, forget_axes
+from fitting.tracker import (
+    FilterStep,
+    TrackerOptions,
+    constant_velocity,
+    decay_hidden_velocity,
+    forget_axes,
+)
 from handmodel import HandModel
 
 _NV = 26
@@ -124,15 +129,8 @@ def refilter(
         Mw = weighted_information(M, w_all[k], floor)
         R = np.linalg.inv(Mw)
         z = pin.difference(model, q_ref, st.measurement_q)
-        S = P[:_NV, :_NV] + R
-        K = np.linalg.solve(S, P[:_NV, :]).T
-        x = x + K @ (z - x[:_NV])
-        IKH = np.eye(2 * _NV) - K @ H
-        P = IKH @ P @ IKH.T + K @ R @ K.T  # Joseph form, as filterpy's update
-        tau = opt.hidden_velocity_tau_s
-        if tau is not None:
-            hidden = np.flatnonzero(np.diag(M)[6:] - floor < opt.hidden_information)
-            x[_NV + 6 + hidden] *= math.exp(-st.dt / tau)
+        x, P = kalman_update(x, P, z, R, H)  # the causal filter's update (Joseph form)
+        decay_hidden_velocity(x, np.diag(M) - floor, st.dt, opt)
         q_ref = hand.clamp(pin.integrate(model, q_ref, x[:_NV]))
         x[:_NV] = 0.0
         out.write(k, t, _step("update", st.dt, q_ref, x, P, st.released, Mw, st.measurement_q))

@@ -150,6 +150,27 @@ def forget_axes(
     x[v + n] = 0.0
 
 
+def digit_axes(hand: HandModel, digits: list[int]) -> np.ndarray:
+    """(k,) int tangent axes of the joints of ``digits`` (indices into ``DIGITS``)."""
+    return np.array(
+        [hand.q_index(j) - 1 for d in digits for j in DIGIT_JOINTS[DIGITS[d]]], dtype=np.int64
+    )
+
+
+def decay_hidden_velocity(
+    x: np.ndarray, information_diag: np.ndarray, dt: float, options: TrackerOptions
+) -> None:
+    """Let the velocity of the joints a fit did not see decay (in place) over ``dt`` [s] with
+    ``options.hidden_velocity_tau_s``: a joint whose information ``information_diag`` (26,)
+    [1/rad²] (the fit's, without the floor) is below ``options.hidden_information`` keeps
+    moving only for a while on what it did before it was hidden."""
+    tau = options.hidden_velocity_tau_s
+    if tau is None:
+        return
+    hidden = np.flatnonzero(np.asarray(information_diag)[6:] < options.hidden_information)
+    x[_NV + 6 + hidden] *= math.exp(-dt / tau)
+
+
 @dataclass(frozen=True)
 class TrackerOptions:
     """Noise levels and recovery rules of :class:`HandTracker`.
@@ -430,7 +451,7 @@ class HandTracker:
 
     def _release(self, digits: list[int]) -> None:
         """Drop what the filter knows of these digits' joints (after a re-fit moved them)."""
-        v = np.array([self.hand.q_index(j) - 1 for k in digits for j in DIGIT_JOINTS[DIGITS[k]]])
+        v = digit_axes(self.hand, digits)
         x = self._kf.x[:, 0].copy()
         P = np.array(self._kf.P, dtype=float)
         opt = self.options
@@ -448,12 +469,7 @@ class HandTracker:
         z = d_hat + R @ prior.information @ (d_hat - d_pred)
         q_meas = pin.integrate(model, self._q_ref, z)
         self._kf.update(z.reshape(-1, 1), R=R)
-        tau = self.options.hidden_velocity_tau_s
-        if tau is not None:
-            hidden = np.flatnonzero(
-                np.diag(result.information)[6:] < self.options.hidden_information
-            )
-            self._kf.x[_NV + 6 + hidden] *= math.exp(-dt / tau)
+        decay_hidden_velocity(self._kf.x, np.diag(result.information), dt, self.options)
         # Re-centre: the reference moves to the estimate, δ back to zero.
         self._q_ref = self.hand.clamp(pin.integrate(model, self._q_ref, self._kf.x[:_NV, 0]))
         self._kf.x[:_NV] = 0.0
