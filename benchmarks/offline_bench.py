@@ -11,13 +11,16 @@ errors over frames × 20 joints [deg]); ``filled`` over the frames the smoother 
 with the causal result of the same frames beside it (its prediction, where it had one).
 
 Many takes (two cores: this part unpins itself). Eight rendered takes on disk
-(``--batch-frames`` each) are tracked one at a time (``dotglove.batch.run_job``: a child
-process per take, as the batch runs it) for the sum of single-take wall times, then all
-eight by ``run_batch`` with two jobs, then through a Dask ``LocalCluster`` of two
-single-threaded workers (its start-up not timed), each ``--batch-repeats`` times
-(local first: a closed cluster slows the batches after it). ``speedup`` = sum of
-single-take times / median wall time. The children run one thread each in a batch
-(``Job.two_stage``), two when alone, as ``dotglove track`` does.
+(``--batch-frames`` each) are tracked one at a time (``dotglove.batch.run_job`` without a
+lane: a cold child process per take, start-up included, as ``dotglove track`` runs) for
+the sum of single-take wall times, then all eight by ``run_batch`` with two jobs, then
+through a Dask ``LocalCluster`` of two single-threaded workers (its start-up not timed),
+each ``--batch-repeats`` times (local first: a closed cluster slows the batches after it).
+``speedup`` = sum of single-take times / median wall time. In a batch each take's child
+is forked from a warm lane (``dotglove.lanes``: the imports paid once per lane, inside the
+batch's wall time) and runs one thread (``Job.two_stage``); alone it runs two, as
+``dotglove track`` does. ``cpu_projected_speedup`` puts the batch children's CPU times
+(from their fork) on two lanes: what two idle cores would give, lane start-up aside.
 Timings on a shared machine are contended: read them as provisional.
 
 Last line: one JSON object with ``causal``, ``smooth`` (``tip_mm_median``, ``tip_mm_p95``,

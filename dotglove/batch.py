@@ -1,11 +1,13 @@
 """Many takes at once: ``dotglove batch TAKES… --out DIR``.
 
 Every take is tracked (and smoothed, and exported) exactly as ``dotglove track`` would, in
-its own process: a child ``python -m dotglove.batch JOB`` per take, so a take that crashes
-its process costs that take only. Locally up to ``--jobs`` children run at once (all
-cores by default); with ``--scheduler ADDRESS`` the same jobs go to an existing Dask
-distributed cluster instead (each task starts the child on its worker, which must see the
-takes and the output folder at the same paths). One result folder per take,
+its own process, so a take that crashes its process costs that take only. The children
+are forked from warm *lanes* (:mod:`dotglove.lanes`: a process per job slot that has
+imported the tracking code once; a cold child spends ~2 s of CPU on that per take).
+Locally up to ``--jobs`` lanes run at once (all cores by default); with ``--scheduler
+ADDRESS`` the same jobs go to an existing Dask distributed cluster instead (each worker
+thread runs its tasks through a lane of its own, stopped at the end of the batch; the
+workers must see the takes and the output folder at the same paths). One result folder per take,
 ``DIR/NAME/`` (the take folder's name, ``_2``, ``_3`` … for repeats), and a summary table
 of frames, statuses, frame rate, wall time and errors, printed and written as
 ``DIR/batch.csv``. A failed take is reported and the others go on.
@@ -18,7 +20,7 @@ switch falls in the middle of each overlap, where both chunks have half the over
 context), into ``DIR/NAME/poses.jsonl`` (and ``poses_causal.jsonl``), with the exports
 and scores of the stitched result.
 
-Why one file (~610 lines): the parent and its child are one protocol — the job the parent
+Why one file (~670 lines): the parent and its child are one protocol — the job the parent
 sends is what the child reads, the ``summary.json`` the child leaves is what the parent's
 row and the stitching read; split, each side of it would live in a file that must agree
 with another.
