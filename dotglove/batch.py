@@ -488,8 +488,6 @@ def run_batch(
     except OSError as exc:
         raise BatchError(f"cannot create output folder {str(out)!r}: {exc.strerror}") from exc
     opts = dict(options or {})
-    # Children side by side fill the cores; a second thread each would only share them.
-    alone = scheduler is None and n_jobs == 1
     work: list[Job] = []
     owner: list[int] = []  # take index of each job
     split: dict[int, list[tuple[int, int]]] = {}
@@ -506,8 +504,12 @@ def run_batch(
                     split[i] = ranges
         for k, (a, b) in enumerate(ranges):
             folder = out / name if len(ranges) == 1 else out / name / "chunks" / f"{k:03d}"
-            work.append(Job(str(take), str(folder), a, b, opts, two_stage=alone))
+            work.append(Job(str(take), str(folder), a, b, opts))
             owner.append(i)
+    # Children side by side fill the cores; a second thread each would only share them. A
+    # child that runs alone (one job slot, or one job) extracts ahead as ``track`` does.
+    alone = scheduler is None and min(n_jobs, len(work)) == 1
+    work = [replace(j, two_stage=alone) for j in work]
     rows: list[Row | None] = [None] * len(takes)
     parts: dict[int, list[Row]] = {i: [] for i in split}
     started = {i: time.perf_counter() for i in range(len(takes))}

@@ -108,9 +108,9 @@ def test_children_side_by_side_run_one_thread_and_dask_children_keep_glibc_defau
 
     monkeypatch.setattr(batch.Lane, "run", fake_run)
     monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")  # what a Dask nanny sets
-    for jobs, two_stage in ((2, False), (1, True)):
+    for jobs, n, two_stage in ((2, 2, False), (1, 2, True), (2, 1, True)):
         calls.clear()
-        rows = run_batch([str(takes / "pinch")], tmp_path / str(jobs), jobs=jobs)
+        rows = run_batch([str(takes / "pinch")] * n, tmp_path / f"{jobs}_{n}", jobs=jobs)
         assert rows[0].result == "failed" and rows[0].message == "stopped by the test"
         assert calls[0][0]["two_stage"] is two_stage and calls[0][1] is None
     calls.clear()
@@ -120,9 +120,7 @@ def test_children_side_by_side_run_one_thread_and_dask_children_keep_glibc_defau
     assert "MALLOC_TRIM_THRESHOLD_" not in env and env["PATH"] == batch.os.environ["PATH"]
 
 
-def test_a_batch_forks_its_children_from_warm_lanes_and_a_single_take_starts_cold(
-    takes, tmp_path
-):
+def test_a_batch_forks_its_children_from_warm_lanes_and_a_single_take_starts_cold(takes, tmp_path):
     # Three takes on one lane: each child its own process, forked by the same lane, which
     # paid the imports once (a forked child's CPU starts at the fork).
     out = tmp_path / "warm"
