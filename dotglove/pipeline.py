@@ -28,7 +28,16 @@ from dotglove.evidence import EvidenceParams, digit_image_evidence
 from dotglove.focus import Box, Focus, FocusOptions, unexplained_dots
 from dotglove.formats import PoseRecord
 from fitting import FitOptions, FitResult
-from fitting.digits import LINK_DIGIT, DigitOptions, DigitReport, digit_reports
+from fitting.digits import (
+    LINK_DIGIT,
+    DigitEvidence,
+    DigitOptions,
+    DigitReport,
+    coupled_alternative,
+    digit_data_costs,
+    digit_reports,
+    explained_alternative_mm,
+)
 from fitting.tracker import FilterStep, HandTracker, TrackerOptions
 from fitting.tracking import (
     MergedLabels,
@@ -585,7 +594,7 @@ class Pipeline:
                 fit = None
                 digits = digit_reports(self.hand, self.glove, None, self.options.digits)
             elif self.options.evidence is not None:
-                digits = self._with_evidence(fit, at_fit, found)
+                digits = self._with_evidence(fit, at_fit, found, dots.xyz_cam_m[labelled])
             if status == "ok" and self.options.learn_hues:
                 kept = labelled & ~outlier
                 glove_hue = self.glove.hue_deg[self._index_of_id[model_id[kept]]]
@@ -661,16 +670,30 @@ class Pipeline:
         )
         return replace(dots, xyz_cam_m=out)
 
-    def _with_evidence(self, fit: FitResult, at_fit: PredictedDots, found) -> dict:
-        """The digits' statuses with what the images say of the fitted pose."""
+    def _with_evidence(
+        self, fit: FitResult, at_fit: PredictedDots, found, xyz_cam_m: np.ndarray
+    ) -> dict:
+        """The digits' statuses with what the images say of the fitted pose (and of the
+        alternative a digit's evidence may not rule out); ``xyz_cam_m`` (N, 3) [m]: the
+        labelled dots the fit was given."""
+        tips = self.hand.tip_positions(fit.q)
+        evidence = self._image_evidence(at_fit, tips, found)
+        opt = self.options.digits
+        if opt.max_alternative_tip_mm is not None:
+            evidence = self._alternative(fit, tips, evidence, found, xyz_cam_m)
+        return digit_reports(self.hand, self.glove, fit, opt, evidence)
+
+    def _image_evidence(self, at: PredictedDots, tips_m: np.ndarray, found) -> DigitEvidence:
+        """:func:`digit_image_evidence` of a pose (its glove dots ``at``, fingertips
+        ``tips_m`` (5, 3) [m]) in the images."""
         images = [(found.left, found.rois[0], self.focus.cameras[0])]
         if self.desync is None:  # a late right image shows the hand elsewhere
             images.append((found.right, found.rois[1], self.focus.cameras[1]))
-        evidence = digit_image_evidence(
-            at_fit.xyz_cam_m,
-            at_fit.normal_cam,
+        return digit_image_evidence(
+            at.xyz_cam_m,
+            at.normal_cam,
             self._evidence_digit,
-            self.hand.tip_positions(fit.q),
+            tips_m,
             [c for _, _, c in images],
             tuple(self.rig.image_size),
             [d.uv_px for d, _, _ in images],
@@ -679,7 +702,46 @@ class Pipeline:
             self.options.evidence,
             tip_dot=self._tip_dot,
         )
-        return digit_reports(self.hand, self.glove, fit, self.options.digits, evidence)
+
+    def _alternative(
+        self,
+        fit: FitResult,
+        tips: np.ndarray,
+        evidence: DigitEvidence,
+        found,
+        xyz_cam_m: np.ndarray,
+    ) -> DigitEvidence:
+        """``evidence`` with :attr:`DigitEvidence.alternative_tip_mm`: the coupled distal
+        joints (:func:`fitting.digits.coupled_alternative`) of the digits where they move
+        the fingertip far enough to matter, tested against the dots and the images."""
+        opt = self.options.digits
+        ratio = self.options.fit.dip_pip_ratio
+        q_alt, moved = coupled_alternative(self.hand, fit.q, ratio)
+        tips_alt = self.hand.tip_positions(q_alt)
+        far = moved & (np.linalg.norm(tips_alt - tips, axis=1) * 1e3 > opt.max_alternative_tip_mm)
+        if not far.any():
+            return evidence
+        # Only the far digits move, so that each one's images are read beside the others
+        # as fitted (the digits rarely hide one another's fingertip links); a digit's
+        # fingertip depends on its own joints only, so tips_alt stays right for them.
+        q_alt, moved = coupled_alternative(self.hand, fit.q, ratio, far)
+        tips_alt = np.where(moved[:, None], tips_alt, tips)
+        at_alt = predict_dots(self.hand, self.glove, q_alt)
+        evidence_alt = self._image_evidence(at_alt, tips_alt, found)
+        alt = self.fitter.evaluate(fit.model_ids, xyz_cam_m, q_alt, status="ok")
+        cost = digit_data_costs(self.fitter, self.glove, fit.model_ids, fit.residuals_m)
+        cost_alt = digit_data_costs(self.fitter, self.glove, fit.model_ids, alt.residuals_m)
+        mm = explained_alternative_mm(
+            tips,
+            tips_alt,
+            moved,
+            cost,
+            cost_alt,
+            evidence,
+            evidence_alt,
+            opt,
+        )
+        return replace(evidence, alternative_tip_mm=mm)
 
     def _tips(self, fit: FitResult | None) -> np.ndarray | None:
         if fit is None or not np.all(np.isfinite(fit.q)):

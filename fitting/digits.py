@@ -24,6 +24,21 @@ local minimum (flexed where it is straight, abducted the wrong way), which a war
 solve never leaves. :func:`refit_suspect_digits` re-fits such a digit from a few
 alternative starts (open, half flexed, curled, the mirrored abduction) with the prior
 released on its joints, and keeps the best by the robust cost.
+
+A pose the evidence does not determine: a curled finger whose fingertip link is hidden
+against the palm is held by the track alone, and the track's distal joint drifts while
+the few dots the images show (on the middle phalanx) still fit. Its σ stays small (the
+prior is confident) and its residuals are fine. :func:`coupled_alternative` proposes the
+pose anatomy prefers, the distal joint at ``FitOptions.dip_pip_ratio`` × PIP (method.md
+§7); when that puts the fingertip more than ``DigitOptions.max_alternative_tip_mm`` away
+and explains the digit's labelled dots and its images about as well as the fit
+(:func:`explained_alternative_mm`), the pose is not determined by the evidence, and the
+digit is ``uncertain``.
+
+Why one file: the statuses, the numbers behind them and the two ways a digit is doubted
+(its dots rejected → re-fit; its pose not determined → an alternative explains it as
+well) read the same options and the same per-digit bookkeeping; the images' side lives
+in :mod:`dotglove.evidence`.
 """
 
 from __future__ import annotations
@@ -128,6 +143,20 @@ class DigitOptions:
         the best precision at a flag recall above 93 % and above 80 % on ``fist`` and
         ``grasp_sequence`` each: recall 0.89 → 0.94 (fist 0.55 → 0.95, grasp_sequence
         0.59 → 0.82), precision 0.64 → 0.66 there.
+    max_alternative_tip_mm : float or None
+        A digit with an alternative pose (:func:`coupled_alternative`) whose fingertip
+        lies farther than this [mm] from the fit's, and that explains the digit's dots
+        and images about as well (:func:`explained_alternative_mm`), is ``uncertain``
+        whatever its σ: the evidence does not tell the two apart (None: not tested).
+        10 mm, a wrong finger's definition in the benchmarks.
+    alternative_cost_margin : float
+        ... "about as well": the alternative's robust data cost over the digit's labelled
+        dots (the fit's units, ½ Σ ρ/σ², :meth:`fitting.solve.HandFitter.data_terms`)
+        exceeds the fit's by at most this. 8 is one dot one effective σ off
+        (½ · ``model_sigma_factor``²); chosen among 1, 2, 4, 8, 16 on the tuning seeds
+        (``benchmarks/seeds.py``, 7 motions × 3 seeds × 60 frames, the statuses of one
+        run): flag recall 0.88 → 0.96 (fist 0.75 → 0.83, grasp_sequence 0.52 → 0.93),
+        precision 0.63 → 0.60 there (16: 0.97 / 0.60; 4: 0.92 / 0.62).
     """
 
     tracked_sigma_mm: float = 6.0
@@ -141,6 +170,8 @@ class DigitOptions:
     max_missing_share: float = 0.3
     min_expected_dots: int = 5
     max_off_glove_px: float = 5.0
+    max_alternative_tip_mm: float | None = 10.0
+    alternative_cost_margin: float = 8.0
     min_tip_expected: int = 6
     min_tip_missing: int = 4
     max_tip_missing_share: float = 0.45
@@ -173,6 +204,19 @@ class DigitOptions:
         if not (isinstance(self.min_expected_dots, int) and self.min_expected_dots >= 0):
             raise FitError(
                 f"DigitOptions.min_expected_dots must be >= 0, got {self.min_expected_dots!r}"
+            )
+        mx = self.max_alternative_tip_mm
+        if mx is not None and not (isinstance(mx, int | float) and mx > 0):
+            raise FitError(
+                f"DigitOptions.max_alternative_tip_mm must be > 0 [mm] or None, got {mx!r}"
+            )
+        if not (
+            isinstance(self.alternative_cost_margin, int | float)
+            and self.alternative_cost_margin >= 0
+        ):
+            raise FitError(
+                "DigitOptions.alternative_cost_margin must be >= 0, got "
+                f"{self.alternative_cost_margin!r}"
             )
         if not self.max_off_glove_px > 0.0:
             raise FitError(
@@ -213,6 +257,11 @@ class DigitEvidence:
     tip_expected, tip_missing : (5,) int, optional
         The same counts as ``expected`` and ``missing`` for the dots of the fingertip's
         link alone (None: zeros, unknown).
+    alternative_tip_mm : (5,) float, optional
+        How far [mm] the fingertip of an alternative pose lies from the fit's, where that
+        alternative explains the digit's dots and images about as well
+        (:func:`explained_alternative_mm`); 0 where none does or none was tried (None:
+        zeros).
     """
 
     expected: np.ndarray
@@ -220,13 +269,17 @@ class DigitEvidence:
     off_glove_px: np.ndarray
     tip_expected: np.ndarray | None = None
     tip_missing: np.ndarray | None = None
+    alternative_tip_mm: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(DIGITS)
         for name in ("tip_expected", "tip_missing"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, np.zeros(n, dtype=np.int64))
-        for name in ("expected", "missing", "off_glove_px", "tip_expected", "tip_missing"):
+        if self.alternative_tip_mm is None:
+            object.__setattr__(self, "alternative_tip_mm", np.zeros(n))
+        names = ("expected", "missing", "off_glove_px", "tip_expected", "tip_missing")
+        for name in (*names, "alternative_tip_mm"):
             shape = np.shape(getattr(self, name))
             if shape != (n,):
                 raise FitError(f"DigitEvidence.{name} must have shape ({n},), got {shape}")
@@ -271,6 +324,9 @@ class DigitReport:
         The fingertip's distance from the glove silhouette [px]; NaN when unknown.
     tip_expected, tip_missing : int
         ``expected`` and ``missing`` for the fingertip's link alone.
+    alternative_tip_mm : float
+        :attr:`DigitEvidence.alternative_tip_mm` [mm]: how far an alternative pose that
+        explains the evidence about as well puts the fingertip (0: none does).
     """
 
     status: str
@@ -283,6 +339,7 @@ class DigitReport:
     off_glove_px: float = math.nan
     tip_expected: int = 0
     tip_missing: int = 0
+    alternative_tip_mm: float = 0.0
 
     def to_json(self) -> dict[str, object]:
         """The ``poses.jsonl`` form (σ rounded to 0.1 mm, null without a pose)."""
@@ -301,6 +358,7 @@ class DigitReport:
             "off_glove_px": num(self.off_glove_px, 1),
             "tip_expected": self.tip_expected,
             "tip_missing": self.tip_missing,
+            "alternative_tip_mm": num(self.alternative_tip_mm, 1),
         }
 
 
@@ -365,7 +423,9 @@ def digit_reports(
     whether it is where they show it. Most of the fingertip link's expected dots missing
     makes a digit ``uncertain`` whatever its σ, too (``DigitOptions.min_tip_expected``);
     a digit the images cannot see and no dot of its own was labelled on keeps ``tracked``
-    up to ``uncertain_sigma_mm`` (``DigitOptions.trust_hidden``).
+    up to ``uncertain_sigma_mm`` (``DigitOptions.trust_hidden``). An alternative pose
+    that explains the evidence about as well with the fingertip more than
+    ``DigitOptions.max_alternative_tip_mm`` away makes it ``uncertain`` whatever its σ.
 
     Parameters
     ----------
@@ -418,7 +478,11 @@ def digit_reports(
             off |= s > opt.tip_min_sigma_mm and evidence.tip_disagrees(
                 k, opt.max_tip_missing_share, opt.min_tip_expected, opt.min_tip_missing
             )
+            alt_mm = float(evidence.alternative_tip_mm[k])
+            if opt.max_alternative_tip_mm is not None:
+                off |= alt_mm > opt.max_alternative_tip_mm
             extra = {
+                "alternative_tip_mm": alt_mm,
                 "expected": int(evidence.expected[k]),
                 "missing": int(evidence.missing[k]),
                 "off_glove_px": off_glove,
@@ -442,6 +506,95 @@ DIGIT_JOINTS: dict[str, tuple[str, ...]] = {
 }
 #: Flexion of each alternative start as a share of the joint's range above 0.
 _FLEX_SHARES = {"open": 0.0, "half": 0.45, "curled": 0.85}
+
+
+def coupled_alternative(
+    hand: HandModel, q: np.ndarray, ratio: float, digits: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """``q`` with each finger's distal joint at ``ratio`` × its PIP flexion (clamped to
+    the limits): the pose anatomy prefers when the distal phalanx is not seen (method.md
+    §7; ``FitOptions.dip_pip_ratio``).
+
+    Parameters
+    ----------
+    hand : HandModel
+    q : (27,) configuration.
+    ratio : float
+    digits : (5,) bool, optional
+        The digits to move (default every finger); the thumb has no such coupling.
+
+    Returns
+    -------
+    q_alt : (27,) the alternative configuration.
+    moved : (5,) bool
+        The digits whose distal joint it changed.
+    """
+    q_alt = np.array(q, dtype=float)
+    want = np.ones(len(DIGITS), dtype=bool) if digits is None else np.asarray(digits, bool)
+    if want.shape != (len(DIGITS),):
+        raise FitError(f"digits must be a ({len(DIGITS)},) bool mask, got {want.shape}")
+    moved = np.zeros(len(DIGITS), dtype=bool)
+    for k, name in enumerate(DIGITS):
+        if name == "thumb" or not want[k]:
+            continue
+        i, ip = hand.q_index(f"{name}_dip"), hand.q_index(f"{name}_pip")
+        target = float(np.clip(ratio * q[ip], hand.lower[i - 7], hand.upper[i - 7]))
+        moved[k] = target != q_alt[i]
+        q_alt[i] = target
+    return q_alt, moved
+
+
+def digit_data_costs(
+    fitter: HandFitter, glove: Glove, model_ids: np.ndarray, residuals_m: np.ndarray
+) -> np.ndarray:
+    """(5,) the robust data cost (:meth:`HandFitter.data_terms`) of each digit's labelled
+    dots at their distances ``residuals_m`` (N,) [m]; ``model_ids`` (N,) their ids."""
+    digit = digit_of_dots(glove, model_ids)
+    terms = fitter.data_terms(residuals_m)
+    mine = digit >= 0
+    return np.bincount(digit[mine], weights=terms[mine], minlength=len(DIGITS))
+
+
+def explained_alternative_mm(
+    tips_m: np.ndarray,
+    tips_alt_m: np.ndarray,
+    moved: np.ndarray,
+    cost: np.ndarray,
+    cost_alt: np.ndarray,
+    evidence: DigitEvidence,
+    evidence_alt: DigitEvidence,
+    options: DigitOptions | None = None,
+) -> np.ndarray:
+    """(5,) how far [mm] an alternative pose moves each fingertip, where the alternative
+    explains the digit's evidence about as well as the fit; 0 elsewhere.
+
+    About as well: its labelled dots' robust cost exceeds the fit's by at most
+    ``DigitOptions.alternative_cost_margin``, the images show no more of its fingertip
+    link's expected dots missing than at the fit, and its fingertip projects onto the
+    glove's silhouette (within ``DigitOptions.max_off_glove_px``, or no image can tell).
+
+    Parameters
+    ----------
+    tips_m, tips_alt_m : (5, 3)
+        Fingertips at the fit and at the alternative [m].
+    moved : (5,) bool
+        The digits the alternative changes (the others get 0).
+    cost, cost_alt : (5,)
+        Each digit's data cost at the fit and at the alternative
+        (:func:`digit_data_costs`).
+    evidence, evidence_alt : DigitEvidence
+        What the images say at the fit and at the alternative.
+    options : DigitOptions, optional
+    """
+    opt = options or DigitOptions()
+    d_mm = np.linalg.norm(np.asarray(tips_alt_m) - np.asarray(tips_m), axis=1) * 1e3
+    explains = (
+        np.asarray(moved, dtype=bool)
+        & (np.asarray(cost_alt) - np.asarray(cost) <= opt.alternative_cost_margin)
+        & (evidence_alt.tip_missing <= evidence.tip_missing)
+        & ~(evidence_alt.off_glove_px > opt.max_off_glove_px)  # NaN: no image can tell
+    )
+    return np.where(explains, d_mm, 0.0)
 
 
 def _disagrees(n_in: int, n_out: int, opt: DigitOptions) -> bool:
@@ -552,9 +705,12 @@ __all__ = [
     "DigitOptions",
     "DigitReport",
     "confidence_covariance",
+    "coupled_alternative",
+    "digit_data_costs",
     "digit_of_dots",
     "digit_reports",
     "digit_starts",
+    "explained_alternative_mm",
     "refit_suspect_digits",
     "release_prior",
     "suspect_digits",

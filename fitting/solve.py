@@ -332,6 +332,13 @@ class HandFitter:
         return ids, xyz, self.rows(ids)
 
     # --------------------------------------------------------------------------- results
+    def data_terms(self, residuals_m: np.ndarray) -> np.ndarray:
+        """(N,) each dot's share ½ ρ(e²)/σ² of the fit's objective (the robust data term
+        at the final scale) from its distances ``residuals_m`` (N,) [m]."""
+        e = np.asarray(residuals_m, dtype=float).reshape(-1)
+        opt = self.options
+        return 0.5 * _rho(e * e, opt.robust_scale_m, opt.loss) / opt.sigma_m**2
+
     def evaluate(
         self,
         model_ids: np.ndarray,

@@ -17,7 +17,15 @@ from dotglove.evidence import (
 )
 from dotglove.pipeline import Pipeline
 from fitting import FitError, HandFitter
-from fitting.digits import DigitEvidence, DigitOptions, digit_of_dots, digit_reports
+from fitting.digits import (
+    DigitEvidence,
+    DigitOptions,
+    coupled_alternative,
+    digit_data_costs,
+    digit_of_dots,
+    digit_reports,
+    explained_alternative_mm,
+)
 from fitting.kinematics import points_world
 from fitting.solve import KalmanPrior
 from fitting.tracking import predict_dots
@@ -218,3 +226,166 @@ def test_a_drifted_distal_joint_leaves_its_fingertip_dots_unseen(hand, glove, sc
     assert not np.any(_evidence(hand, glove, scene, wrong).tip_expected)
     with pytest.raises(DotGloveError, match="tip_dot"):
         _evidence(hand, glove, scene, q, tip_dot=np.zeros(3, dtype=bool))
+
+
+# -- an alternative pose the evidence cannot rule out (fitting.digits.coupled_alternative) --
+
+
+def _held_fit(pipe, take, f, q):
+    """A fit to frame ``f``'s truly visible dots, held at ``q`` by a confident prediction
+    (as a track holds a finger whose distal phalanx is hidden)."""
+    vis = take.truth.visible_left[f] & take.truth.visible_right[f]
+    ids, xyz = take.truth.dot_ids[vis], take.truth.xyz_cam_m[f][vis]
+    prior = KalmanPrior(q, np.eye(pipe.hand.nv) / 0.02**2)
+    return pipe.fitter.fit(ids, xyz, prior=prior, q_init=q), xyz
+
+
+def _statuses(pipe, fit, xyz, pair, alternative: bool):
+    pipe.options = replace(
+        pipe.options,
+        digits=replace(pipe.options.digits, max_alternative_tip_mm=10.0 if alternative else None),
+    )
+    at = predict_dots(pipe.hand, pipe.glove, fit.q)
+    return pipe._with_evidence(fit, at, pair, xyz)
+
+
+@pytest.fixture(scope="module")
+def curled(hand, glove):
+    """A fist (seed 11, frame 33): the fingers' distal phalanges hidden against the palm."""
+    take = record("fist", 34, seed=11)
+    left, right = take.frame(33)
+    return take, extract_pair(left, right, take.rig), Pipeline(take.rig, hand=hand, glove=glove)
+
+
+def test_a_distal_joint_the_evidence_leaves_open_makes_its_digit_uncertain(hand, curled):
+    take, pair, pipe = curled
+    f, index = 33, DIGITS.index("index")
+    q_true = take.truth.q[f]
+    # the distal joint drifted 40° open while hidden (the true pose: PIP 100°, DIP 60°)
+    q = q_true.copy()
+    q[hand.q_index("index_dip")] = math.radians(20.0)
+    fit, xyz = _held_fit(pipe, take, f, q)
+    assert fit.ok and abs(math.degrees(fit.q[hand.q_index("index_dip")]) - 20.0) < 2.0
+    tip_err_mm = np.linalg.norm(hand.tip_positions(fit.q) - hand.tip_positions(q_true), axis=1)
+    assert tip_err_mm[index] * 1e3 > 10.0  # a wrong finger
+    plain = _statuses(pipe, fit, xyz, pair, alternative=False)
+    assert plain["index"].status == "tracked"  # σ, residuals and images all look fine
+    got = _statuses(pipe, fit, xyz, pair, alternative=True)
+    # DIP = ⅔ PIP (67°) explains the dots and images as well, the fingertip 10+ mm away
+    assert got["index"].status == "uncertain"
+    assert got["index"].alternative_tip_mm > 10.0
+    assert got["index"].to_json()["alternative_tip_mm"] == round(got["index"].alternative_tip_mm, 1)
+    others = [d for d in DIGITS if d != "index"]
+    assert [got[d].status for d in others] == [plain[d].status for d in others]
+    # at the true pose the coupled alternative is within a few mm: nothing to doubt
+    fit, xyz = _held_fit(pipe, take, f, q_true)
+    got = _statuses(pipe, fit, xyz, pair, alternative=True)
+    assert all(got[d].alternative_tip_mm == 0.0 for d in DIGITS)
+    assert [got[d].status for d in DIGITS] == [
+        r.status for r in _statuses(pipe, fit, xyz, pair, alternative=False).values()
+    ]
+
+
+def test_an_alternative_its_dots_rule_out_leaves_the_digit_tracked(hand, glove):
+    # random seed 11, frame 15: the ring finger's DIP 56°, its PIP 21°, its distal
+    # phalanx in view
+    take = record("random", 16, seed=11)
+    left, right = take.frame(15)
+    pair = extract_pair(left, right, take.rig)
+    pipe = Pipeline(take.rig, hand=hand, glove=glove)
+    q = take.truth.q[15]
+    q_alt, moved = coupled_alternative(hand, q, pipe.options.fit.dip_pip_ratio)
+    shift_mm = np.linalg.norm(hand.tip_positions(q_alt) - hand.tip_positions(q), axis=1) * 1e3
+    far = [DIGITS.index("ring")]
+    assert np.all(shift_mm[far] > 10.0) and moved[far].all()
+    fit, xyz = _held_fit(pipe, take, 15, q)
+    got = _statuses(pipe, fit, xyz, pair, alternative=True)
+    assert all(got[DIGITS[k]].alternative_tip_mm == 0.0 for k in far)
+    plain = _statuses(pipe, fit, xyz, pair, alternative=False)
+    assert [got[d].status for d in DIGITS] == [plain[d].status for d in DIGITS]
+    # what rules it out: its few labelled dots would not, the images do (dots the
+    # alternative's fingertip link shows where the images have none)
+    alt = pipe.fitter.evaluate(fit.model_ids, xyz, q_alt, status="ok")
+    cost = digit_data_costs(pipe.fitter, glove, fit.model_ids, fit.residuals_m)
+    cost_alt = digit_data_costs(pipe.fitter, glove, fit.model_ids, alt.residuals_m)
+    assert np.all(cost_alt[far] - cost[far] <= pipe.options.digits.alternative_cost_margin)
+    at, at_alt = predict_dots(hand, glove, q), predict_dots(hand, glove, q_alt)
+    ev = pipe._image_evidence(at, hand.tip_positions(q), pair)
+    ev_alt = pipe._image_evidence(at_alt, hand.tip_positions(q_alt), pair)
+    assert np.all(ev_alt.tip_missing[far] > ev.tip_missing[far])
+
+
+def test_which_alternatives_explain_the_evidence(hand, glove):
+    n = len(DIGITS)
+    q = hand.configuration(
+        {"index_pip": math.radians(90.0), "index_dip": 0.0, "thumb_mcp": math.radians(40.0)},
+        p_world_wrist_m=[0.0, 0.0, 0.4],
+    )
+    q_alt, moved = coupled_alternative(hand, q, 2.0 / 3.0)
+    assert math.isclose(q_alt[hand.q_index("index_dip")], math.radians(60.0))
+    assert moved.tolist() == [False, True, False, False, False]  # the others: 0 = ⅔ · 0
+    assert np.array_equal(
+        np.delete(q_alt, hand.q_index("index_dip")), np.delete(q, hand.q_index("index_dip"))
+    )
+    q_far, _ = coupled_alternative(hand, q, 5.0)  # clamped to the joint's upper limit
+    assert math.isclose(q_far[hand.q_index("index_dip")], hand.upper[hand.q_index("index_dip") - 7])
+    only, m = coupled_alternative(hand, q, 2.0 / 3.0, np.zeros(n, dtype=bool))
+    assert not m.any() and np.array_equal(only, q)
+    with pytest.raises(FitError, match="digits"):
+        coupled_alternative(hand, q, 2.0 / 3.0, np.ones(3, dtype=bool))
+    # five digits, each alternative 20 mm away: the cost, missing dots and silhouette decide
+    tips = np.zeros((n, 3))
+    tips_alt = tips + np.array([0.02, 0.0, 0.0])
+    opt = DigitOptions(alternative_cost_margin=8.0, max_off_glove_px=5.0)
+    ev = DigitEvidence(np.full(n, 20), np.full(n, 2), np.zeros(n), np.full(n, 8), np.full(n, 2))
+    ev_alt = DigitEvidence(
+        np.full(n, 20),
+        np.full(n, 2),
+        np.array([0.0, 0.0, 0.0, 9.0, np.nan]),  # ring's tip off the glove; little: unknown
+        np.full(n, 8),
+        np.array([2, 2, 3, 2, 2]),  # middle: one more fingertip dot missing
+    )
+    cost = np.zeros(n)
+    cost_alt = np.array([8.0, 8.5, 0.0, 0.0, 0.0])  # index: worse by more than the margin
+    every = np.ones(n, dtype=bool)
+    mm = explained_alternative_mm(tips, tips_alt, every, cost, cost_alt, ev, ev_alt, opt)
+    np.testing.assert_allclose(mm, [20.0, 0.0, 0.0, 0.0, 20.0])
+    mm = explained_alternative_mm(tips, tips_alt, ~every, cost, cost_alt, ev, ev_alt, opt)
+    assert not mm.any()  # nothing moved, nothing to doubt
+    # statuses: more than max_alternative_tip_mm away makes a digit uncertain
+    posed_fit = HandFitter(hand, glove)
+    xyz = points_world(posed_fit.kin.poses(q), glove.link, glove.p_link_m)
+    res = posed_fit.fit(glove.ids, xyz)
+    loose = DigitOptions(tracked_sigma_mm=50.0, uncertain_sigma_mm=60.0)
+    alt_mm = np.array([0.0, 12.0, 9.0, 0.0, 0.0])
+    with_alt = DigitEvidence(ev.expected, ev.missing, ev.off_glove_px, alternative_tip_mm=alt_mm)
+    got = digit_reports(hand, glove, res, loose, with_alt)
+    assert [got[d].status for d in DIGITS] == [
+        "tracked",
+        "uncertain",
+        "tracked",
+        "tracked",
+        "tracked",
+    ]
+    assert got["index"].alternative_tip_mm == 12.0
+    off = replace(loose, max_alternative_tip_mm=None)
+    assert {r.status for r in digit_reports(hand, glove, res, off, with_alt).values()} == {
+        "tracked"
+    }
+    with pytest.raises(FitError, match="max_alternative_tip_mm"):
+        DigitOptions(max_alternative_tip_mm=0.0)
+    with pytest.raises(FitError, match="alternative_cost_margin"):
+        DigitOptions(alternative_cost_margin=-1.0)
+    with pytest.raises(FitError, match="alternative_tip_mm"):
+        DigitEvidence(np.zeros(n), np.zeros(n), np.zeros(n), alternative_tip_mm=np.zeros(3))
+
+
+def test_data_terms_are_the_fits_robust_cost(hand, glove):
+    fitter = HandFitter(hand, glove)
+    o = fitter.options
+    e = np.array([0.0, 1e-5, o.robust_scale_m, 10 * o.robust_scale_m])
+    t = fitter.data_terms(e)
+    assert t[0] == 0.0
+    assert math.isclose(t[1], 0.5 * e[1] ** 2 / o.sigma_m**2, rel_tol=1e-5)  # ρ ≈ e² near 0
+    assert math.isclose(t[2], 0.5 * o.robust_scale_m**2 * math.log(2.0) / o.sigma_m**2)
+    assert t[3] < 0.5 * e[3] ** 2 / o.sigma_m**2 / 10  # far dots lose their pull
