@@ -31,6 +31,9 @@ but 10–60 s of gcc per build). Reasons:
 * Joint limits are boxes on the tangent step, handled exactly by an active-set solve of
   the damped normal equations and a final projection, so every returned ``q`` respects
   the limits.
+
+Why one file: the objective, its solver and the evaluation of a given pose share the
+robust loss, the moment matrices and the kinematics' buffers.
 """
 
 from __future__ import annotations
@@ -333,11 +336,9 @@ class HandFitter:
 
     # --------------------------------------------------------------------------- results
     def data_terms(self, residuals_m: np.ndarray) -> np.ndarray:
-        """(N,) each dot's share ½ ρ(e²)/σ² of the fit's objective (the robust data term
-        at the final scale) from its distances ``residuals_m`` (N,) [m]."""
-        e = np.asarray(residuals_m, dtype=float).reshape(-1)
-        opt = self.options
-        return 0.5 * _rho(e * e, opt.robust_scale_m, opt.loss) / opt.sigma_m**2
+        """(N,) each dot's ½ ρ(e²)/σ² in the objective, from its distances (N,) [m]."""
+        e2, opt = np.square(np.asarray(residuals_m, dtype=float).reshape(-1)), self.options
+        return 0.5 * _rho(e2, opt.robust_scale_m, opt.loss) / opt.sigma_m**2
 
     def evaluate(
         self,
