@@ -315,7 +315,7 @@ def test_an_alternative_its_dots_rule_out_leaves_the_digit_tracked(hand, glove):
     assert np.all(ev_alt.tip_missing[far] > ev.tip_missing[far])
 
 
-def test_which_alternatives_explain_the_evidence(hand, glove):
+def test_which_alternatives_explain_the_evidence(hand, glove, posed):
     n = len(DIGITS)
     q = hand.configuration(
         {"index_pip": math.radians(90.0), "index_dip": 0.0, "thumb_mcp": math.radians(40.0)},
@@ -353,20 +353,13 @@ def test_which_alternatives_explain_the_evidence(hand, glove):
     mm = explained_alternative_mm(tips, tips_alt, ~every, cost, cost_alt, ev, ev_alt, opt)
     assert not mm.any()  # nothing moved, nothing to doubt
     # statuses: more than max_alternative_tip_mm away makes a digit uncertain
-    posed_fit = HandFitter(hand, glove)
-    xyz = points_world(posed_fit.kin.poses(q), glove.link, glove.p_link_m)
-    res = posed_fit.fit(glove.ids, xyz)
+    fitter, _, xyz = posed
+    res = fitter.fit(glove.ids, xyz)
     loose = DigitOptions(tracked_sigma_mm=50.0, uncertain_sigma_mm=60.0)
     alt_mm = np.array([0.0, 12.0, 9.0, 0.0, 0.0])
     with_alt = DigitEvidence(ev.expected, ev.missing, ev.off_glove_px, alternative_tip_mm=alt_mm)
     got = digit_reports(hand, glove, res, loose, with_alt)
-    assert [got[d].status for d in DIGITS] == [
-        "tracked",
-        "uncertain",
-        "tracked",
-        "tracked",
-        "tracked",
-    ]
+    assert [d for d in DIGITS if got[d].status != "tracked"] == ["index"]
     assert got["index"].alternative_tip_mm == 12.0
     off = replace(loose, max_alternative_tip_mm=None)
     assert {r.status for r in digit_reports(hand, glove, res, off, with_alt).values()} == {
