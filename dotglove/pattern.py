@@ -31,7 +31,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from handmodel import HUES_DEG, DotGloveError, Glove, HandDimensions, HandSurface, load_glove
-from handmodel.design import DesignOptions, design_hues, score_glove
+from handmodel.design import DesignOptions, Observations, design_hues, score_glove
 from handmodel.panels import PANELS, FlatPoints, flatten, panel_marks, panel_outline, unflatten
 
 #: Paper sizes [mm] (portrait width, height).
@@ -375,6 +375,38 @@ def write_pattern(
 
 # --------------------------------------------------------------------------- CLI
 
+#: Where ``glove design`` draws its views: the ``random`` motion (the one whose poses the
+#: seed draws) on the tuning seeds (``benchmarks/seeds.py``), never a test seed.
+OBSERVE_MOTION = "random"
+OBSERVE_SEEDS: tuple[int, ...] = (0, 1, 2)
+
+
+def rendered_observations(
+    glove: Glove,
+    dims: HandDimensions | None = None,
+    seeds: tuple[int, ...] = OBSERVE_SEEDS,
+    frames: int = 120,
+    motion: str = OBSERVE_MOTION,
+) -> Observations:
+    """Render ``motion`` with ``glove`` on a hand of ``dims`` and keep only the truth.
+
+    The design's views then come from the neighbourhoods the cameras really see (which
+    neighbours are visible, which a bent joint moved). Hue-free: any colouring of the
+    same dots gives the same observations.
+    """
+    from handmodel import load_hand
+    from synth import record
+
+    if frames < 1 or not seeds:
+        raise DotGloveError(f"rendered_observations needs frames >= 1 and seeds, got {frames}")
+    hand = None if dims is None else load_hand(dims=dims)
+    xyz, seen = [], []
+    for seed in seeds:
+        truth = record(motion, frames, seed=seed, hand=hand, glove=glove).truth
+        xyz.append(truth.xyz_cam_m)
+        seen.append(truth.visible_left & truth.visible_right)
+    return Observations(np.concatenate(xyz), np.concatenate(seen))
+
 
 def _out(doc: Any) -> None:
     sys.stdout.write(json.dumps(doc, indent=2) + "\n")
@@ -396,13 +428,17 @@ def _cmd_design(args: argparse.Namespace) -> int:
     start = generate_glove(
         dims, n_dots=args.dots, dot_radius_m=args.dot_radius_mm * 1e-3, seed=args.seed
     )
-    hue, report = design_hues(start, options, seed=args.seed)
+    observed = None
+    if args.observe_frames > 0:
+        observed = rendered_observations(start, dims, frames=args.observe_frames)
+    hue, report = design_hues(start, options, seed=args.seed, observed=observed)
     glove = replace(start, hue_index=hue)
     save_glove(glove, out)
     summary = {
         "glove": str(out),
         "seed": args.seed,
         "dots": len(glove),
+        "views_from_frames": 0 if observed is None else int(observed.seen.shape[0]),
         "hand_mm": [round(dims.length_m * 1e3, 1), round(dims.breadth_m * 1e3, 1)],
         "objective": {
             "greedy_hues": round(report.objective_start, 4),
@@ -460,6 +496,13 @@ def register(sub: Any) -> argparse.ArgumentParser:
         type=int,
         default=DesignOptions.sweeps,
         help=f"design passes over all dots ({DesignOptions.sweeps})",
+    )
+    d.add_argument(
+        "--observe-frames",
+        type=int,
+        default=120,
+        help="frames of the rendered random motion per tuning seed the views come from "
+        "(120; 0: drawn views only)",
     )
     d.set_defaults(func=_cmd_design)
     q = gsub.add_parser("print", help="draw the glove's dots on flat panels at 1:1 (PDF/SVG)")
