@@ -375,9 +375,9 @@ def write_pattern(
 
 # --------------------------------------------------------------------------- CLI
 
-#: Where ``glove design`` draws its views: the ``random`` motion (the one whose poses the
-#: seed draws) on the tuning seeds (``benchmarks/seeds.py``), never a test seed.
-OBSERVE_MOTION = "random"
+#: Where ``glove design`` looks at its glove: the benchmarks' motions (``random`` among
+#: them) on the tuning seeds (``benchmarks/seeds.py``), never a test seed.
+OBSERVE_MOTIONS: tuple[str, ...] = ("grasp_sequence", "fist", "wrist_rotation", "random")
 OBSERVE_SEEDS: tuple[int, ...] = (0, 1, 2)
 
 
@@ -385,27 +385,50 @@ def rendered_observations(
     glove: Glove,
     dims: HandDimensions | None = None,
     seeds: tuple[int, ...] = OBSERVE_SEEDS,
-    frames: int = 120,
-    motion: str = OBSERVE_MOTION,
+    frames: int = 60,
+    motions: tuple[str, ...] = OBSERVE_MOTIONS,
+    confusions: bool = False,
 ) -> Observations:
-    """Render ``motion`` with ``glove`` on a hand of ``dims`` and keep only the truth.
+    """Render ``motions`` with ``glove`` on a hand of ``dims``: the truth, and the errors.
 
-    The design's views then come from the neighbourhoods the cameras really see (which
-    neighbours are visible, which a bent joint moved). Hue-free: any colouring of the
-    same dots gives the same observations.
+    The truth (positions, visibility) does not depend on the hues. With ``confusions``
+    every frame is also identified from scratch as the pipeline does it (eq. (2) +
+    winner-takes-all on every dot) and each label that names another dot than the
+    detection's true one is counted (true dot, label): :attr:`Observations.confused`.
     """
+    from dotglove.evaluate import frame_truth, true_dot_of_detections
+    from dotglove.focus import FocusOptions
+    from dotglove.pipeline import Pipeline, PipelineOptions
     from handmodel import load_hand
     from synth import record
 
-    if frames < 1 or not seeds:
-        raise DotGloveError(f"rendered_observations needs frames >= 1 and seeds, got {frames}")
-    hand = None if dims is None else load_hand(dims=dims)
+    if frames < 1 or not seeds or not motions:
+        raise DotGloveError(
+            f"rendered_observations needs frames >= 1, seeds and motions, got {frames}, "
+            f"{seeds!r}, {motions!r}"
+        )
+    hand = load_hand() if dims is None else load_hand(dims=dims)
+    row = {int(k): r for r, k in enumerate(glove.ids)}
+    m = len(glove)
+    confused = np.zeros((m, m)) if confusions else None
     xyz, seen = [], []
+    options = PipelineOptions(focus=FocusOptions(identify_subset=False))
     for seed in seeds:
-        truth = record(motion, frames, seed=seed, hand=hand, glove=glove).truth
-        xyz.append(truth.xyz_cam_m)
-        seen.append(truth.visible_left & truth.visible_right)
-    return Observations(np.concatenate(xyz), np.concatenate(seen))
+        for motion in motions:
+            take = record(motion, frames, seed=seed, hand=hand, glove=glove)
+            xyz.append(take.truth.xyz_cam_m)
+            seen.append(take.truth.visible_left & take.truth.visible_right)
+            if confused is None:
+                continue
+            pipeline = Pipeline(take.rig, hand=hand, glove=glove, options=options)
+            for f in range(take.n_frames):
+                res = pipeline.process(*take.frame(f), frame=f, time_s=f / take.fps)
+                true = true_dot_of_detections(res.dots.xyz_cam_m, frame_truth(take.truth, f))
+                label = np.asarray(res.scratch_id)
+                for t, lab in zip(true.tolist(), label.tolist(), strict=True):
+                    if t >= 0 and lab >= 0 and t != lab:
+                        confused[row[t], row[lab]] += 1
+    return Observations(np.concatenate(xyz), np.concatenate(seen), confused)
 
 
 def _out(doc: Any) -> None:

@@ -138,6 +138,9 @@ class DesignOptions:
         With :class:`Observations`: weight of a rival pair when the rival is seen in the
         same frame as the true dot (it then usually keeps its own node in winner-takes-
         all, so it steals the label less often); pairs with an unseen rival weigh 1.
+    confused_weight : float
+        With :attr:`Observations.confused`: a pair's weight is multiplied by 1 + this x
+        the share of the frames seeing the dot in which it was labelled as the rival.
     """
 
     sweeps: int = 5
@@ -165,6 +168,7 @@ class DesignOptions:
     moved_m: float = 0.002
     weight_seen: bool = False
     covisible: float = 1.0
+    confused_weight: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("d_th_m", "sigma_d_m", "sigma_noise_m", "temperature", "sigma_lost_m"):
@@ -220,10 +224,15 @@ class Observations:
         rows in the glove's order.
     seen : (F, M) bool
         Dots both cameras see per frame.
+    confused : (M, M) float, optional
+        How often the identification labelled dot i (row) as dot r (column) in these
+        frames, with some colouring (unlike the rest, it depends on the hues): with
+        ``confused_weight`` the pairs that were confused weigh more.
     """
 
     xyz_m: np.ndarray
     seen: np.ndarray
+    confused: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         xyz, seen = np.asarray(self.xyz_m), np.asarray(self.seen)
@@ -374,6 +383,9 @@ def _weights(m: int, obs: Observations | None, opt: DesignOptions) -> tuple[np.n
         both = seen.T @ seen  # frames that see i and r
         p = both / np.maximum(n[:, None], 1.0)
         pw = (1.0 - (1.0 - opt.covisible) * p).astype(np.float32)
+    if obs.confused is not None and opt.confused_weight > 0:
+        rate = np.asarray(obs.confused, dtype=float) / np.maximum(n[:, None], 1.0)
+        pw = (pw * (1.0 + opt.confused_weight * rate)).astype(np.float32)
     return dw, pw
 
 
