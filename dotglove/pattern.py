@@ -31,7 +31,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from handmodel import HUES_DEG, DotGloveError, Glove, HandDimensions, HandSurface, load_glove
-from handmodel.design import DesignOptions, Observations, design_hues, score_glove
+from handmodel.design import DesignOptions, design_hues, score_glove
 from handmodel.panels import PANELS, FlatPoints, flatten, panel_marks, panel_outline, unflatten
 
 #: Paper sizes [mm] (portrait width, height).
@@ -375,61 +375,6 @@ def write_pattern(
 
 # --------------------------------------------------------------------------- CLI
 
-#: Where ``glove design`` looks at its glove: the benchmarks' motions (``random`` among
-#: them) on the tuning seeds (``benchmarks/seeds.py``), never a test seed.
-OBSERVE_MOTIONS: tuple[str, ...] = ("grasp_sequence", "fist", "wrist_rotation", "random")
-OBSERVE_SEEDS: tuple[int, ...] = (0, 1, 2)
-
-
-def rendered_observations(
-    glove: Glove,
-    dims: HandDimensions | None = None,
-    seeds: tuple[int, ...] = OBSERVE_SEEDS,
-    frames: int = 60,
-    motions: tuple[str, ...] = OBSERVE_MOTIONS,
-    confusions: bool = False,
-) -> Observations:
-    """Render ``motions`` with ``glove`` on a hand of ``dims``: the truth, and the errors.
-
-    The truth (positions, visibility) does not depend on the hues. With ``confusions``
-    every frame is also identified from scratch as the pipeline does it (eq. (2) +
-    winner-takes-all on every dot) and each label that names another dot than the
-    detection's true one is counted (true dot, label): :attr:`Observations.confused`.
-    """
-    from dotglove.evaluate import frame_truth, true_dot_of_detections
-    from dotglove.focus import FocusOptions
-    from dotglove.pipeline import Pipeline, PipelineOptions
-    from handmodel import load_hand
-    from synth import record
-
-    if frames < 1 or not seeds or not motions:
-        raise DotGloveError(
-            f"rendered_observations needs frames >= 1, seeds and motions, got {frames}, "
-            f"{seeds!r}, {motions!r}"
-        )
-    hand = load_hand() if dims is None else load_hand(dims=dims)
-    row = {int(k): r for r, k in enumerate(glove.ids)}
-    m = len(glove)
-    confused = np.zeros((m, m)) if confusions else None
-    xyz, seen = [], []
-    options = PipelineOptions(focus=FocusOptions(identify_subset=False))
-    for seed in seeds:
-        for motion in motions:
-            take = record(motion, frames, seed=seed, hand=hand, glove=glove)
-            xyz.append(take.truth.xyz_cam_m)
-            seen.append(take.truth.visible_left & take.truth.visible_right)
-            if confused is None:
-                continue
-            pipeline = Pipeline(take.rig, hand=hand, glove=glove, options=options)
-            for f in range(take.n_frames):
-                res = pipeline.process(*take.frame(f), frame=f, time_s=f / take.fps)
-                true = true_dot_of_detections(res.dots.xyz_cam_m, frame_truth(take.truth, f))
-                label = np.asarray(res.scratch_id)
-                for t, lab in zip(true.tolist(), label.tolist(), strict=True):
-                    if t >= 0 and lab >= 0 and t != lab:
-                        confused[row[t], row[lab]] += 1
-    return Observations(np.concatenate(xyz), np.concatenate(seen), confused)
-
 
 def _out(doc: Any) -> None:
     sys.stdout.write(json.dumps(doc, indent=2) + "\n")
@@ -451,17 +396,13 @@ def _cmd_design(args: argparse.Namespace) -> int:
     start = generate_glove(
         dims, n_dots=args.dots, dot_radius_m=args.dot_radius_mm * 1e-3, seed=args.seed
     )
-    observed = None
-    if args.observe_frames > 0:
-        observed = rendered_observations(start, dims, frames=args.observe_frames)
-    hue, report = design_hues(start, options, seed=args.seed, observed=observed)
+    hue, report = design_hues(start, options, seed=args.seed)
     glove = replace(start, hue_index=hue)
     save_glove(glove, out)
     summary = {
         "glove": str(out),
         "seed": args.seed,
         "dots": len(glove),
-        "views_from_frames": 0 if observed is None else int(observed.seen.shape[0]),
         "hand_mm": [round(dims.length_m * 1e3, 1), round(dims.breadth_m * 1e3, 1)],
         "objective": {
             "greedy_hues": round(report.objective_start, 4),
@@ -519,13 +460,6 @@ def register(sub: Any) -> argparse.ArgumentParser:
         type=int,
         default=DesignOptions.sweeps,
         help=f"design passes over all dots ({DesignOptions.sweeps})",
-    )
-    d.add_argument(
-        "--observe-frames",
-        type=int,
-        default=120,
-        help="frames of the rendered random motion per tuning seed the views come from "
-        "(120; 0: drawn views only)",
     )
     d.set_defaults(func=_cmd_design)
     q = gsub.add_parser("print", help="draw the glove's dots on flat panels at 1:1 (PDF/SVG)")

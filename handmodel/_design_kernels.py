@@ -9,8 +9,7 @@ per dot and hue the distances and indices of its model neighbours of that hue (`
 ``tid``, ``cnt``); per dot and view its true scores (``t1``, ``t2``); per ordered pair
 (dot i, rival r) and view the rival's eq. (1) unexplained-neighbour count ``u1`` and
 eq. (2) log-score ``s2``, valid while i and r share a hue; per dot and view the soft
-count ``S`` of its winning rivals, whose saturating loss, weighted per dot (``dw``), is
-the objective; each pair's wins are weighted by ``pw`` (dot, rival). A move of
+count ``S`` of its winning rivals, whose saturating loss is the objective. A move of
 dot k to hue h is scored from the pairs it touches (:func:`move`), so a trial costs a few
 thousand pair updates instead of a pass over all ~90 000 pairs.
 """
@@ -154,8 +153,7 @@ def _partial_pair(i, r, hue, tab, tid, cnt, nb, par, k, h0, h, dk, u_old, s_old,
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _fv(u1, s2, t1, t2, par, sign, row):
-    """Add ``sign`` x one pair's sigmoid-counted wins of the rival to each view's ``row``
-    (``sign``: ±1 times the pair's weight)."""
+    """Add ``sign`` x one pair's sigmoid-counted wins of the rival to each view's ``row``."""
     floor, w1, w2, temp, margin = par[1], par[3], par[4], par[5], par[6]
     for v in range(t1.size):
         row[v] += sign * (
@@ -174,18 +172,18 @@ def _g(x, c):
 
 
 @numba.njit(cache=True, nogil=True)
-def _sum_g(S, par, dw):
+def _sum_g(S, par):
     total = 0.0
     for i in range(S.shape[0]):
         for v in range(S.shape[1]):
-            total += dw[i] * _g(S[i, v], par[7])
+            total += _g(S[i, v], par[7])
     return total
 
 
 @numba.njit(cache=True, nogil=True)
 def init_pairs(st, nb, par):
     """Fill the true scores and the sums of every same-hue pair; return the objective."""
-    hue, members, n_members, tab, tid, cnt, t1, t2, u1, s2, dk, _, S, dw, pw = st
+    hue, members, n_members, tab, tid, cnt, t1, t2, u1, s2, dk, _, S = st
     o1 = np.zeros(t1.shape[1], dtype=u1.dtype)
     o2 = np.zeros(t1.shape[1], dtype=s2.dtype)
     for i in range(hue.size):
@@ -200,22 +198,22 @@ def init_pairs(st, nb, par):
             _full_pair(i, r, hue, tab, tid, cnt, nb, par, False, -1, -1, -1, dk, o1, o2)
             u1[i, r] = o1
             s2[i, r] = o2
-            _fv(u1[i, r], s2[i, r], t1[i], t2[i], par, pw[i, r], S[i])
-    return _sum_g(S, par, dw)
+            _fv(u1[i, r], s2[i, r], t1[i], t2[i], par, 1.0, S[i])
+    return _sum_g(S, par)
 
 
 @numba.njit(cache=True, nogil=True)
 def objective(st, par):
     """The objective from the stored pair sums (recounted, not the running view sums)."""
-    hue, members, n_members, _, _, _, t1, t2, u1, s2, _, _, _, dw, pw = st
+    hue, members, n_members, _, _, _, t1, t2, u1, s2, _, _, _ = st
     S = np.zeros(t1.shape)
     for i in range(hue.size):
         hi = hue[i]
         for a in range(n_members[hi]):
             r = members[hi, a]
             if r != i:
-                _fv(u1[i, r], s2[i, r], t1[i], t2[i], par, pw[i, r], S[i])
-    return _sum_g(S, par, dw)
+                _fv(u1[i, r], s2[i, r], t1[i], t2[i], par, 1.0, S[i])
+    return _sum_g(S, par)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -234,7 +232,7 @@ def move(k, h, commit, st, nb, par, mark, tn1, tn2, dS, touched, tflag):
     The pairs it changes add their change to their true dot's views in ``dS`` (zero on
     entry and on return); ``touched`` (M,) int lists those dots (``tflag`` marks them).
     """
-    hue, members, n_members, tab, tid, cnt, t1, t2, u1, s2, dk, _, S, dw, pw = st
+    hue, members, n_members, tab, tid, cnt, t1, t2, u1, s2, dk, _, S = st
     n_t = 0
     indptr, indices, d_m, model, _ = nb
     h0 = hue[k]
@@ -253,12 +251,12 @@ def move(k, h, commit, st, nb, par, mark, tn1, tn2, dS, touched, tflag):
         r = members[h0, a]
         if r != k:
             n_t = _touch(k, tflag, touched, n_t)
-            _fv(u1[k, r], s2[k, r], t1[k], t2[k], par, -pw[k, r], dS[k])
+            _fv(u1[k, r], s2[k, r], t1[k], t2[k], par, -1.0, dS[k])
     for a in range(n_members[h]):
         r = members[h, a]
         _full_pair(k, r, hue, tab, tid, cnt, nb, par, True, k, h0, h, dk, o1, o2)
         n_t = _touch(k, tflag, touched, n_t)
-        _fv(o1, o2, t1[k], t2[k], par, pw[k, r], dS[k])
+        _fv(o1, o2, t1[k], t2[k], par, 1.0, dS[k])
         if commit:
             u1[k, r] = o1
             s2[k, r] = o2
@@ -267,13 +265,13 @@ def move(k, h, commit, st, nb, par, mark, tn1, tn2, dS, touched, tflag):
         i = members[h0, a]
         if i != k:
             n_t = _touch(i, tflag, touched, n_t)
-            _fv(u1[i, k], s2[i, k], t1[i], t2[i], par, -pw[i, k], dS[i])
+            _fv(u1[i, k], s2[i, k], t1[i], t2[i], par, -1.0, dS[i])
     for a in range(n_members[h]):
         i = members[h, a]
         _full_pair(i, k, hue, tab, tid, cnt, nb, par, True, k, h0, h, dk, o1, o2)
         ti1, ti2 = (tn1[i], tn2[i]) if mark[i] else (t1[i], t2[i])
         n_t = _touch(i, tflag, touched, n_t)
-        _fv(o1, o2, ti1, ti2, par, pw[i, k], dS[i])
+        _fv(o1, o2, ti1, ti2, par, 1.0, dS[i])
         if commit:
             u1[i, k] = o1
             s2[i, k] = o2
@@ -288,8 +286,8 @@ def move(k, h, commit, st, nb, par, mark, tn1, tn2, dS, touched, tflag):
             _partial_pair(i, r, hue, tab, tid, cnt, nb, par, k, h0, h, dk, u1[i, r],
                           s2[i, r], o1, o2)  # fmt: skip
             n_t = _touch(i, tflag, touched, n_t)
-            _fv(o1, o2, tn1[i], tn2[i], par, pw[i, r], dS[i])
-            _fv(u1[i, r], s2[i, r], t1[i], t2[i], par, -pw[i, r], dS[i])
+            _fv(o1, o2, tn1[i], tn2[i], par, 1.0, dS[i])
+            _fv(u1[i, r], s2[i, r], t1[i], t2[i], par, -1.0, dS[i])
             if commit:
                 u1[i, r] = o1
                 s2[i, r] = o2
@@ -306,15 +304,15 @@ def move(k, h, commit, st, nb, par, mark, tn1, tn2, dS, touched, tflag):
             _partial_pair(i, r, hue, tab, tid, cnt, nb, par, k, h0, h, dk, u1[i, r],
                           s2[i, r], o1, o2)  # fmt: skip
             n_t = _touch(i, tflag, touched, n_t)
-            _fv(o1, o2, t1[i], t2[i], par, pw[i, r], dS[i])
-            _fv(u1[i, r], s2[i, r], t1[i], t2[i], par, -pw[i, r], dS[i])
+            _fv(o1, o2, t1[i], t2[i], par, 1.0, dS[i])
+            _fv(u1[i, r], s2[i, r], t1[i], t2[i], par, -1.0, dS[i])
             if commit:
                 u1[i, r] = o1
                 s2[i, r] = o2
     for a in range(n_t):
         i = touched[a]
         for v in range(S.shape[1]):
-            delta += dw[i] * (_g(S[i, v] + dS[i, v], par[7]) - _g(S[i, v], par[7]))
+            delta += _g(S[i, v] + dS[i, v], par[7]) - _g(S[i, v], par[7])
             if commit:
                 S[i, v] += dS[i, v]
             dS[i, v] = 0.0

@@ -32,17 +32,6 @@ so the descent works on the views near the edge, which winner-takes-all decides 
 g(S) = S, the expected number of winning rivals). A move (one dot to another hue) is
 scored exactly by re-summing the pairs it touches and their views.
 
-Views from renders (``observed``, :class:`Observations`: dot positions and visibility
-over rendered frames of the tuning seeds, which do not depend on the hues): a view of dot
-i is then a frame that sees i, its rest-pose neighbours seen there (``detect``), moved
-where the frame's distance is off by more than ``moved_m``, and its *intruders*, dots a
-bent hand brings within d_th that are no rest-pose neighbours (a curled fingertip's
-beside the palm): they cost the true node a floor term unless it explains them by
-chance, and a rival whose neighbours happen to lie at those distances gains. Dots are
-weighted by how often they are seen (``weight_seen``: the benchmark counts labels) and
-a rival seen in the same frame as the true dot by ``covisible`` (winner-takes-all then
-usually gives it its own node first).
-
 Constraints: no two dots closer than ``adjacent_m`` share a hue (the first ring of
 neighbours, about 1.5 dot spacings); hue counts stay within ``balance`` of each other.
 
@@ -122,25 +111,6 @@ class DesignOptions:
         of 0.03 / 0.06 and 0.2 / 0.3 / 0.4, 0.03 and 0.3 score best on them.
     sigma_lost_m : float
         :func:`score_glove`: error of the distance to such a moved neighbour [m].
-    observed_views : bool
-        With :class:`Observations`: draw the views from them (else they only weigh).
-    detect : float
-        With :class:`Observations`: probability that a neighbour both cameras see is
-        detected and triangulated (its view entry kept).
-    moved_m : float
-        With :class:`Observations`: a seen neighbour whose distance in the frame differs
-        from the rest pose's by more than this [m] is moved (the true node misses it).
-        2 mm: where −e² / (2 σ_d²) reaches the floor.
-    weight_seen : bool
-        With :class:`Observations`: weight each dot's views by how often the dot is seen
-        (the benchmark's precision counts labels, so often-seen dots count more).
-    covisible : float
-        With :class:`Observations`: weight of a rival pair when the rival is seen in the
-        same frame as the true dot (it then usually keeps its own node in winner-takes-
-        all, so it steals the label less often); pairs with an unseen rival weigh 1.
-    confused_weight : float
-        With :attr:`Observations.confused`: a pair's weight is multiplied by 1 + this x
-        the share of the frames seeing the dot in which it was labelled as the rival.
     """
 
     sweeps: int = 5
@@ -163,12 +133,6 @@ class DesignOptions:
     lost_same: float = 0.03
     lost_cross: float = 0.3
     sigma_lost_m: float = 0.003
-    observed_views: bool = True
-    detect: float = 0.8
-    moved_m: float = 0.002
-    weight_seen: bool = False
-    covisible: float = 1.0
-    confused_weight: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("d_th_m", "sigma_d_m", "sigma_noise_m", "temperature", "sigma_lost_m"):
@@ -187,15 +151,8 @@ class DesignOptions:
             v = getattr(self, name)
             if not 0 <= v < 1:
                 raise DotGloveError(f"DesignOptions.{name} must be in [0, 1), got {v!r}")
-        for name in ("keep", "detect"):
-            v = getattr(self, name)
-            if not 0 < v <= 1:
-                raise DotGloveError(f"DesignOptions.{name} must be in (0, 1], got {v!r}")
-        if not self.moved_m > 0 or not 0 <= self.covisible <= 1:
-            raise DotGloveError(
-                "DesignOptions.moved_m must be > 0 and covisible in [0, 1], got "
-                f"{self.moved_m!r}, {self.covisible!r}"
-            )
+        if not 0 < self.keep <= 1:
+            raise DotGloveError(f"DesignOptions.keep must be in (0, 1], got {self.keep!r}")
         if not self.log_floor < 0:
             raise DotGloveError(f"DesignOptions.log_floor must be < 0, got {self.log_floor!r}")
         if self.anneal < 0 or self.saturate < 0:
@@ -208,39 +165,6 @@ class DesignOptions:
 
 
 # --------------------------------------------------------------------------- geometry
-
-
-@dataclass(frozen=True)
-class Observations:
-    """Where the glove's dots were and which both cameras saw, over rendered frames.
-
-    Hue-free (visibility and positions do not depend on the hues), so frames rendered with
-    any colouring of the same dots serve; the design takes its views from them.
-
-    Attributes
-    ----------
-    xyz_m : (F, M, 3) float
-        Dot positions per frame [m], any frame of reference (only distances are used);
-        rows in the glove's order.
-    seen : (F, M) bool
-        Dots both cameras see per frame.
-    confused : (M, M) float, optional
-        How often the identification labelled dot i (row) as dot r (column) in these
-        frames, with some colouring (unlike the rest, it depends on the hues): with
-        ``confused_weight`` the pairs that were confused weigh more.
-    """
-
-    xyz_m: np.ndarray
-    seen: np.ndarray
-    confused: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        xyz, seen = np.asarray(self.xyz_m), np.asarray(self.seen)
-        if xyz.ndim != 3 or xyz.shape[2] != 3 or seen.shape != xyz.shape[:2]:
-            raise DotGloveError(
-                "Observations: xyz_m must be (F, M, 3) and seen (F, M) bool, got "
-                f"{xyz.shape} and {seen.shape}"
-            )
 
 
 @dataclass(frozen=True)
@@ -260,133 +184,29 @@ class _Neighbourhoods:
     adj_indices: np.ndarray
 
 
-def _neighbourhoods(
-    glove: Glove,
-    opt: DesignOptions,
-    rng: np.random.Generator,
-    observed: Observations | None = None,
-) -> _Neighbourhoods:
+def _neighbourhoods(glove: Glove, opt: DesignOptions, rng: np.random.Generator) -> _Neighbourhoods:
     p, n = glove.p_rest_m, glove.n_rest
     m = len(glove)
     tree = cKDTree(p)
     pairs = tree.query_pairs(opt.d_th_m, output_type="ndarray").astype(np.int64)
     both = np.concatenate([pairs, pairs[:, ::-1]]) if len(pairs) else np.zeros((0, 2), np.int64)
     both = both[np.lexsort((both[:, 1], both[:, 0]))]
-    d = np.linalg.norm(p[both[:, 0]] - p[both[:, 1]], axis=1)
+    indptr = np.searchsorted(both[:, 0], np.arange(m + 1)).astype(np.int64)
+    idx = both[:, 1].copy()
+    d = np.linalg.norm(p[both[:, 0]] - p[idx], axis=1)
+    model = np.ones(idx.size, bool) if opt.whole else glove.side[both[:, 0]] == glove.side[idx]
     # Views: a direction about the dot's normal; neighbours facing it, each seen at random.
     v = n[:, None, :] + 0.8 * rng.standard_normal((m, opt.views, 3))
     v /= np.linalg.norm(v, axis=2, keepdims=True)
-    facing = np.einsum("qd,qvd->qv", n[both[:, 1]], v[both[:, 0]]) > opt.facing_min
+    facing = np.einsum("qd,qvd->qv", n[idx], v[both[:, 0]]) > opt.facing_min
     seen = facing & (rng.random(facing.shape) < opt.keep)
-    p_lost = np.where(
-        glove.link[both[:, 0]] == glove.link[both[:, 1]], opt.lost_same, opt.lost_cross
-    )
+    p_lost = np.where(glove.link[both[:, 0]] == glove.link[idx], opt.lost_same, opt.lost_cross)
     lost = seen & (rng.random(facing.shape) < p_lost[:, None])
     view = seen.astype(np.int8) + lost.astype(np.int8)
-    rest = np.ones(len(both), bool)
-    if observed is not None and opt.observed_views:
-        both, d, view, rest = _observed_views(both, d, view, observed, opt, rng)
-    indptr = np.searchsorted(both[:, 0], np.arange(m + 1)).astype(np.int64)
-    idx = both[:, 1].copy()
-    model = rest & (True if opt.whole else glove.side[both[:, 0]] == glove.side[idx])
-    adj = rest & (d < opt.adjacent_m)
+    adj = d < opt.adjacent_m
     a_rows = both[adj]
     adj_indptr = np.searchsorted(a_rows[:, 0], np.arange(m + 1)).astype(np.int64)
     return _Neighbourhoods(indptr, idx, d, model, view, adj_indptr, a_rows[:, 1].copy())
-
-
-def _observed_views(
-    both: np.ndarray,
-    d_rest: np.ndarray,
-    view: np.ndarray,
-    obs: Observations,
-    opt: DesignOptions,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The views of every dot seen in ``obs``: its neighbourhoods in rendered frames.
-
-    View v of dot i is a frame drawn among those that see i: its rest-pose neighbours
-    seen there (each detected with probability ``detect``), marked moved (2) where the
-    frame's distance is off the rest pose's by more than ``moved_m``, and the *intruders*:
-    dots seen within d_th of i in that frame that are not its rest-pose neighbours (a
-    curled finger's dots beside the palm's). They join the neighbour lists as entries
-    outside the model graph, at their median distance in the frames, so the true node
-    explains them only by chance, as in the pipeline. Dots never seen keep ``view``.
-
-    Returns the entries (rows sorted), their distances [m], views and a mask of the
-    rest-pose ones.
-    """
-    seen = np.asarray(obs.seen, dtype=bool)
-    xyz = np.asarray(obs.xyz_m, dtype=float)
-    m, n_v = seen.shape[1], view.shape[1]
-    if both.size and both.max() >= m:
-        raise DotGloveError(f"Observations hold {m} dots, the glove more")
-    view = view.copy()
-    indptr = np.searchsorted(both[:, 0], np.arange(m + 1))
-    trees: dict[int, tuple[cKDTree, np.ndarray]] = {}
-    extra: dict[tuple[int, int], list[float]] = {}
-    extra_view: dict[tuple[int, int], np.ndarray] = {}
-    for i in range(m):
-        frames = np.flatnonzero(seen[:, i])
-        if frames.size == 0:
-            continue
-        f = rng.choice(frames, size=n_v, replace=frames.size < n_v)
-        q = np.arange(indptr[i], indptr[i + 1])
-        j = both[q, 1]
-        d_f = np.linalg.norm(xyz[f][:, j] - xyz[f][:, [i]], axis=2).T  # (nq, views)
-        vis = seen[f][:, j].T & (rng.random((q.size, n_v)) < opt.detect)
-        moved = np.abs(d_f - d_rest[q, None]) > opt.moved_m
-        view[q] = vis.astype(np.int8) * (1 + moved.astype(np.int8))
-        rest = set(j.tolist()) | {i}
-        for v, fv in enumerate(f.tolist()):
-            if fv not in trees:
-                ids = np.flatnonzero(seen[fv])
-                trees[fv] = (cKDTree(xyz[fv, ids]), ids)
-            tree, ids = trees[fv]
-            near = ids[tree.query_ball_point(xyz[fv, i], opt.d_th_m)]
-            near = np.sort(near)
-            for k in near[rng.random(near.size) < opt.detect].tolist():
-                if k in rest:
-                    continue
-                d_ik = float(np.linalg.norm(xyz[fv, k] - xyz[fv, i]))
-                for key in ((i, k), (k, i)):
-                    extra.setdefault(key, []).append(d_ik)
-                    extra_view.setdefault(key, np.zeros(n_v, np.int8))
-                extra_view[(i, k)][v] = 1
-    if not extra:
-        return both, d_rest, view, np.ones(len(both), bool)
-    keys = sorted(extra)
-    e_both = np.array(keys, dtype=np.int64)
-    e_d = np.array([np.median(extra[k]) for k in keys])
-    e_view = np.stack([extra_view[k] for k in keys])
-    all_both = np.concatenate([both, e_both])
-    order = np.lexsort((all_both[:, 1], all_both[:, 0]))
-    rest_mask = np.concatenate([np.ones(len(both), bool), np.zeros(len(keys), bool)])
-    return (
-        all_both[order],
-        np.concatenate([d_rest, e_d])[order],
-        np.concatenate([view, e_view])[order],
-        rest_mask[order],
-    )
-
-
-def _weights(m: int, obs: Observations | None, opt: DesignOptions) -> tuple[np.ndarray, np.ndarray]:
-    """Per-dot weights of the views (mean 1) and per-pair weights of the rivals."""
-    dw, pw = np.ones(m), np.ones((m, m), dtype=np.float32)
-    if obs is None:
-        return dw, pw
-    seen = np.asarray(obs.seen, dtype=np.float32)
-    n = seen.sum(axis=0)
-    if opt.weight_seen and n.sum() > 0:
-        dw = n / n.mean()
-    if opt.covisible < 1.0:
-        both = seen.T @ seen  # frames that see i and r
-        p = both / np.maximum(n[:, None], 1.0)
-        pw = (1.0 - (1.0 - opt.covisible) * p).astype(np.float32)
-    if obs.confused is not None and opt.confused_weight > 0:
-        rate = np.asarray(obs.confused, dtype=float) / np.maximum(n[:, None], 1.0)
-        pw = (pw * (1.0 + opt.confused_weight * rate)).astype(np.float32)
-    return dw, pw
 
 
 # --------------------------------------------------------------------------- kernels
@@ -401,13 +221,7 @@ MAX_DESIGN_DOTS = 2000
 class _State:
     """Hues, member lists, neighbour tables and pair sums of one design run."""
 
-    def __init__(
-        self,
-        hue: np.ndarray,
-        nbh: _Neighbourhoods,
-        opt: DesignOptions,
-        weights: tuple[np.ndarray, np.ndarray] | None = None,
-    ) -> None:
+    def __init__(self, hue: np.ndarray, nbh: _Neighbourhoods, opt: DesignOptions) -> None:
         n_hues = len(HUES_DEG)
         hue = hue.astype(np.int64).copy()
         m = hue.size
@@ -435,7 +249,6 @@ class _State:
             np.full(m, -1.0),
             pos,
             np.zeros((m, v)),
-            *(weights or _weights(m, None, opt)),
         )
         s2 = opt.sigma_d_m**2 + 2.0 * opt.sigma_noise_m**2
         self.par = np.array(
@@ -497,10 +310,7 @@ class DesignReport:
 
 
 def design_hues(
-    glove: Glove,
-    options: DesignOptions | None = None,
-    seed: int = 0,
-    observed: Observations | None = None,
+    glove: Glove, options: DesignOptions | None = None, seed: int = 0
 ) -> tuple[np.ndarray, DesignReport]:
     """Choose the hue of every dot of ``glove`` (positions kept) by the objective above.
 
@@ -511,9 +321,6 @@ def design_hues(
     options : DesignOptions, optional
     seed : int
         Seed of the views and of the order in which dots are visited.
-    observed : Observations, optional
-        Rendered frames of these dots: views are drawn from them (dots never seen keep
-        the drawn views), and ``weight_seen`` / ``covisible`` weight dots and pairs.
 
     Returns
     -------
@@ -527,11 +334,8 @@ def design_hues(
             f"design_hues takes at most {MAX_DESIGN_DOTS} dots, got a glove of {len(glove)}"
         )
     rng = np.random.default_rng(seed)
-    if observed is not None and observed.seen.shape[1] != len(glove):
-        raise DotGloveError(f"observed holds {observed.seen.shape[1]} dots, the glove {len(glove)}")
-    nbh = _neighbourhoods(glove, opt, rng, observed)
-    weights = _weights(len(glove), observed, opt)
-    state = _State(_repair(glove.hue_index, nbh, rng), nbh, opt, weights)
+    nbh = _neighbourhoods(glove, opt, rng)
+    state = _State(_repair(glove.hue_index, nbh, rng), nbh, opt)
     start = state.objective
     moved: list[int] = []
     for k in range(opt.sweeps):

@@ -11,10 +11,8 @@ from dotglove.cli import main
 from handmodel import GLOVE_VERSION, HUES_DEG, DotGloveError, generate_glove, load_glove
 from handmodel.design import (
     DesignOptions,
-    Observations,
     _neighbourhoods,
     _State,
-    _weights,
     adjacent_same_hue,
     design_hues,
     score_glove,
@@ -92,62 +90,6 @@ def test_views_mark_moved_neighbours_among_seen_ones(small):
     assert none.view.max() == 1
 
 
-def _folded(glove, n_frames=6, seed=0):
-    """Frames of the rest pose with every finger dot pulled halfway to the palm's centre
-    in the even frames (intruders beside the palm), each dot seen at random."""
-    rng = np.random.default_rng(seed)
-    xyz = np.repeat(glove.p_rest_m[None], n_frames, axis=0)
-    fingers = glove.link != 0
-    centre = glove.p_rest_m[~fingers].mean(axis=0)
-    xyz[::2, fingers] -= 0.5 * (xyz[::2, fingers] - centre)
-    return Observations(xyz, rng.random((n_frames, len(glove))) < 0.7)
-
-
-def test_observed_views_hold_intruders_and_moved_neighbours(small):
-    obs = _folded(small)
-    opt = DesignOptions()
-    rest = _neighbourhoods(small, opt, np.random.default_rng(0))
-    nbh = _neighbourhoods(small, opt, np.random.default_rng(0), obs)
-    rows = np.repeat(np.arange(len(small)), np.diff(nbh.indptr))
-    # rest-pose entries stay the model graph; the folded frames add intruders outside it
-    assert nbh.model.sum() == rest.indices.size < nbh.indices.size
-    outside = ~nbh.model
-    assert np.all((small.link[rows[outside]] != 0) | (small.link[nbh.indices[outside]] != 0))
-    assert set(np.unique(nbh.view[outside]).tolist()) <= {0, 1}
-    # a pair is listed from both ends, so a move of either dot updates the other's sums
-    pairs = set(zip(rows.tolist(), nbh.indices.tolist(), strict=True))
-    assert all((j, i) in pairs for i, j in pairs)
-    # moved (2) only where the frame distance changed: pairs of palm dots never move
-    palm = (small.link[rows] == 0) & (small.link[nbh.indices] == 0)
-    assert not np.any(nbh.view[palm & nbh.model] == 2)
-    assert np.any(nbh.view[nbh.model & ~palm] == 2)
-    assert np.array_equal(nbh.adj_indices, rest.adj_indices)
-    # a view only lists neighbours seen in its frame
-    assert nbh.view.max() <= 2 and np.any(nbh.view == 0)
-
-
-def test_observed_design_with_weights_matches_a_fresh_count(small):
-    obs = _folded(small)
-    opt = DesignOptions(sweeps=1, views=4, covisible=0.5, weight_seen=True)
-    hue, report = design_hues(small, opt, seed=4, observed=obs)
-    again, _ = design_hues(small, opt, seed=4, observed=obs)
-    np.testing.assert_array_equal(hue, again)
-    nbh = _neighbourhoods(small, opt, np.random.default_rng(4), obs)
-    fresh = _State(hue, nbh, opt, _weights(len(small), obs, opt)).objective
-    assert fresh / (len(small) * opt.views) == pytest.approx(report.objective_end, rel=1e-4)
-    assert report.objective_end < report.objective_start
-    dw, pw = _weights(len(small), obs, opt)
-    assert dw.mean() == pytest.approx(1.0)
-    # a rival seen in every frame with the dot weighs covisible, one never seen with it 1
-    seen = obs.seen.astype(float)
-    both = (seen.T @ seen) / np.maximum(seen.sum(axis=0)[:, None], 1)
-    np.testing.assert_allclose(pw, 1.0 - 0.5 * both, rtol=1e-6)
-    with pytest.raises(DotGloveError, match="observed holds"):
-        design_hues(small, opt, observed=Observations(obs.xyz_m[:, :10], obs.seen[:, :10]))
-    with pytest.raises(DotGloveError, match="Observations"):
-        Observations(obs.xyz_m, obs.seen[:, :10])
-
-
 def test_score_prefers_the_designed_hues(small, small_designed):
     designed = type(small)(**{**small.__dict__, "hue_index": small_designed[0]})
     before, after = score_glove(small, OPT, seed=1), score_glove(designed, OPT, seed=1)
@@ -180,11 +122,9 @@ def test_options_and_sizes_are_checked(small):
 
 def test_cli_design_writes_a_loadable_glove(tmp_path, capsys):
     out = tmp_path / "mine.json"
-    argv = ["glove", "design", "--out", str(out), "--dots", "150", "--sweeps", "1"]
-    assert main([*argv, "--observe-frames", "2"]) == 0
+    assert main(["glove", "design", "--out", str(out), "--dots", "150", "--sweeps", "1"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["dots"] == 150 and doc["designed"]["adjacent_same_hue"] == 0
-    assert doc["views_from_frames"] == 6  # 2 frames of each of the 3 tuning seeds
     assert doc["objective"]["designed"] <= doc["objective"]["greedy_hues"]
     assert len(load_glove(out)) == 150
     assert main(["glove", "design", "--out", str(tmp_path / "no" / "x.json")]) == 2
