@@ -35,6 +35,17 @@ scored exactly by re-summing the pairs it touches and their views.
 Constraints: no two dots closer than ``adjacent_m`` share a hue (the first ring of
 neighbours, about 1.5 dot spacings); hue counts stay within ``balance`` of each other.
 
+Tried on the tuning seeds 0-2 and dropped (2026-12-22; eq. (2) + WTA precision on their
+renders, 4 motions x 60 frames; the committed glove 85.60 %, today's 80.33 %): views taken
+from rendered frames (the neighbours really seen, those a pose moved: 85.10 %; from the
+random motion only, with the dots a bent hand brings within d_th: 84.97 %); rivals seen
+with the dot weighted 0.3 (winner-takes-all mostly gives them their own node), 85.30 %;
+no eq. (1) term, 84.96 %; 18 views instead of 12, 85.14 %; the committed glove refined
+with its pairs weighted by how often the renders confused them (x 1 + 10 rate, 2 sweeps,
+99 dots recoloured), 85.58 %. They spread like designs of one objective do; the errors
+left are ~92 % on finger dots (the palm's rate is ~1 %), where intruding and moved
+neighbours leave the true node few terms to win by.
+
 :func:`score_glove` measures the result independently of the surrogate: it draws noisy
 views, scores the true node and every same-hue rival exactly by eq. (1) and eq. (2) and
 reports the share of views the true node wins and the median margin.
