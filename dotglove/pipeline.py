@@ -503,9 +503,7 @@ class Pipeline:
             if prediction is None or params is None:
                 return self.focus.nodes(None)
             ts = time.perf_counter()
-            dots_pred = prediction[2]
-            seen = facing_cameras(dots_pred, self._camera_centres)
-            index = self._track_index(dots, dots_pred, seen)
+            index = self._track_index(dots, prediction[2])
             track["index"] = index
             track["ms"] = (time.perf_counter() - ts) * 1e3
             return self.focus.nodes(index >= 0)
@@ -547,7 +545,7 @@ class Pipeline:
             fit = self.tracker.step(model_id[labelled], dots.xyz_cam_m[labelled], dt)
         else:
             fit = self.fitter.fit(model_id[labelled], dots.xyz_cam_m[labelled])
-        digits = digit_reports(self.hand, self.glove, fit, self.options.digits)
+        digits = None  # the fit's alone unless the images' evidence joins (once: σ is costly)
         t3 = time.perf_counter()
         ms = {
             **ms,
@@ -583,7 +581,6 @@ class Pipeline:
                 )
                 self.tracker.reset()
                 fit = None
-                digits = digit_reports(self.hand, self.glove, None, self.options.digits)
             elif self.options.evidence is not None:
                 digits = self._with_evidence(fit, at_fit, found)
             if status == "ok" and self.options.learn_hues:
@@ -599,6 +596,8 @@ class Pipeline:
                 dots.uv_right_px[kept],
                 time_s,
             )
+        if digits is None:
+            digits = digit_reports(self.hand, self.glove, fit, self.options.digits)
         self._last_ok = status == "ok"
         ms["total"] = (time.perf_counter() - t0) * 1e3  # the checks after the fit included
         return FrameResult(
@@ -625,8 +624,9 @@ class Pipeline:
         )
 
     # The three steps a two-hand pipeline (dotglove.twohands) does once for both hands.
-    def _track_index(self, dots: Dots3D, dots_pred: PredictedDots, seen: np.ndarray) -> np.ndarray:
+    def _track_index(self, dots: Dots3D, dots_pred: PredictedDots) -> np.ndarray:
         """(N,) glove index of each dot by the prediction (tracking-by-fitting), -1 none."""
+        seen = facing_cameras(dots_pred, self._camera_centres)
         return label_by_prediction(
             dots.xyz_cam_m, dots.hue_deg, dots_pred, self.glove.hue_deg, seen, self.options.tracking
         )[0]

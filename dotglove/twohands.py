@@ -49,7 +49,7 @@ from scipy.spatial import cKDTree
 from dotglove.focus import Box, Focus
 from dotglove.pipeline import FrameResult, Pipeline, PipelineOptions
 from fitting.digits import DigitReport
-from fitting.tracking import facing_cameras, label_by_prediction, predict_dots
+from fitting.tracking import PredictedDots, facing_cameras, label_by_prediction, predict_dots
 from handmodel import DIGITS, DotGloveError, Glove, HandModel, load_glove, load_hand
 from identify import (
     Dots3D,
@@ -100,11 +100,13 @@ def _boxes_gap_m(xyz: np.ndarray, hand_of: np.ndarray) -> float:
 
 class _HandOfTwo(Pipeline):
     """One hand's pipeline inside a :class:`TwoHandPipeline`: the steps both hands share
-    come from the composer (``shared``, set before each frame) instead of being redone."""
+    come from the composer (``shared``, set before each frame) instead of being redone.
+    Its :class:`StereoIdentification` carries no data graph (``graph`` None): eq. (2) on
+    the frame's graph is the composer's (``shared["all"]``)."""
 
     shared: dict | None = None
 
-    def _track_index(self, dots, dots_pred, seen) -> np.ndarray:
+    def _track_index(self, dots, dots_pred) -> np.ndarray:
         return self.shared["index"]
 
     def _identify_pair(self, extracted, select, shift) -> StereoIdentification:
@@ -114,6 +116,10 @@ class _HandOfTwo(Pipeline):
 
     def _identify_all(self, found) -> Labels:
         return self.shared["all"]()
+
+    def _with_evidence(self, fit, at_fit, found) -> dict:
+        self.shared["at_fit"] = at_fit  # the contact checks need the fitted dots too
+        return super()._with_evidence(fit, at_fit, found)
 
 
 @dataclass(frozen=True)
@@ -380,7 +386,8 @@ class TwoHandPipeline:
         right, left = self.hands["right"], self.hands["left"]
         left.hues = right.hues  # one set of learned hue classes: both gloves print the same
         self.rig = rig
-        self.model = combine_model_graphs([p.model for p in self.hands.values()])
+        self._own_models = [p.model for p in self.hands.values()]
+        self.model = combine_model_graphs(self._own_models)
         for p in self.hands.values():
             p.model = self.model  # a restart scores every dot against both gloves
         self._side_of_id = np.full(int(self.model.ids.max()) + 1, -1, dtype=np.int8)
@@ -495,7 +502,7 @@ class TwoHandPipeline:
         if cut_edges.any():
             graph = graph.with_edges(~cut_edges)
         nodes = self.focus.nodes(owner >= 0 if index else None)
-        labels = identify(graph, self.model, o.identify, nodes=nodes)
+        labels = self._identify(graph, owner, nodes)
         t2 = time.perf_counter()
         ms_shared = extracted.stage_ms((t2 - t1) * 1e3)
         identified = np.ones(len(dots), dtype=bool) if nodes is None else np.asarray(nodes, bool)
@@ -511,6 +518,7 @@ class TwoHandPipeline:
         results: dict[str, FrameResult] = {}
         final_owner = np.full(len(dots), -1, dtype=np.int8)
         subs: dict[str, np.ndarray] = {}
+        at_fit: dict[str, PredictedDots | None] = {}
         ms_found = {**ms_shared, "total": sum(ms_shared.values())}
         for k, (s, p) in enumerate(self.hands.items()):
             # This hand sees the dots no other hand took: its own and the unclaimed ones.
@@ -520,7 +528,7 @@ class TwoHandPipeline:
                 extracted.left,
                 extracted.right,
                 dots.take(sub),
-                graph.subgraph(sub),
+                None,  # no data graph: only _identify_all reads it, and that is ours
                 Labels(own.model_id[sub], own.log_score[sub], own.confidence[sub]),
                 ms_found,
                 identified[sub],
@@ -535,11 +543,12 @@ class TwoHandPipeline:
                 results[s] = p.process_extracted(
                     extracted, frame=frame, time_s=time_s, prediction=preds[s]
                 )
+                at_fit[s] = p.shared.get("at_fit")
             finally:
                 p.shared = None
             final_owner[sub[results[s].fit_id >= 0]] = k
             subs[s] = sub
-        contact = self._contact(dots, results, subs, contested, edges[cut_edges])
+        contact = self._contact(dots, results, subs, contested, edges[cut_edges], at_fit)
         if self.contact_options is not None:
             for s in contact:
                 flag = inseparable(
@@ -567,9 +576,11 @@ class TwoHandPipeline:
         subs: dict[str, np.ndarray],
         contested: np.ndarray,
         cut: np.ndarray,
+        at_fit: dict[str, PredictedDots | None],
     ) -> dict[str, ContactEvidence]:
         """Each hand's :class:`ContactEvidence`: how near each digit is to the other hand
-        and how ambiguous its dots' hand was."""
+        and how ambiguous its dots' hand was (``at_fit``: each hand's dots at its fit, if
+        its pipeline placed them already)."""
         # Per dot of the frame: the hand and digit it was labelled with (-1 none).
         hand_of = np.full(len(dots), -1, dtype=np.int8)
         digit_of = np.full(len(dots), -1, dtype=np.int64)
@@ -584,7 +595,8 @@ class TwoHandPipeline:
             for s, p in self.hands.items():
                 r = results[s]
                 if r.fit is not None and np.all(np.isfinite(r.fit.q)):
-                    fitted[s] = predict_dots(p.hand, p.glove, r.fit.q).xyz_cam_m
+                    placed = at_fit.get(s) or predict_dots(p.hand, p.glove, r.fit.q)
+                    fitted[s] = placed.xyz_cam_m
         out = {}
         n = len(DIGITS)
         for k, (s, p) in enumerate(self.hands.items()):
@@ -623,12 +635,23 @@ class TwoHandPipeline:
         index, dist = {}, {}
         if self.options.tracking is None:
             return index, np.zeros(len(dots), dtype=bool)
+        xyz = dots.xyz_cam_m
         for s, p in self.hands.items():
             if preds[s] is None:
                 continue
-            seen = facing_cameras(preds[s][2], p._camera_centres)
-            index[s], dist[s] = label_by_prediction(
-                dots.xyz_cam_m, dots.hue_deg, preds[s][2], p.glove.hue_deg, seen, p.options.tracking
+            pred, params = preds[s][2], p.options.tracking
+            # Only the dots in the predicted hand's box, grown by the widest gate, can be
+            # within a predicted dot's gate: the same labels for half the queries.
+            near = np.all(
+                (xyz >= pred.xyz_cam_m.min(axis=0) - params.max_gate_m)
+                & (xyz <= pred.xyz_cam_m.max(axis=0) + params.max_gate_m),
+                axis=1,
+            )
+            seen = facing_cameras(pred, p._camera_centres)
+            index[s] = np.full(len(dots), -1, dtype=np.int64)
+            dist[s] = np.full(len(dots), np.inf)
+            index[s][near], dist[s][near] = label_by_prediction(
+                xyz[near], dots.hue_deg[near], pred, p.glove.hue_deg, seen, params
             )
         if not index:
             return index, np.zeros(len(dots), dtype=bool)
@@ -642,6 +665,28 @@ class TwoHandPipeline:
             return np.zeros(0, dtype=bool)
         a, b = owner[e[:, 0]], owner[e[:, 1]]
         return (a >= 0) & (b >= 0) & (a != b)
+
+    def _identify(self, graph, owner: np.ndarray, nodes: np.ndarray | None) -> Labels:
+        """eq. (2) on the dots ``nodes`` (None: all): a dot a prediction explained against
+        its hand's glove only, as one hand alone scores it (a label of the other glove on
+        it would be dropped, :meth:`_own_labels`), the rest against both gloves at once.
+        Half the pairs of scoring every dot against both."""
+        n = len(owner)
+        wanted = np.ones(n, dtype=bool) if nodes is None else np.asarray(nodes, dtype=bool)
+        groups = [(self.model, wanted & (owner < 0))]
+        groups += [(m, wanted & (owner == k)) for k, m in enumerate(self._own_models)]
+        out = Labels.unlabelled(n)
+        for model, which in groups:
+            if not which.any():
+                continue
+            lab = identify(graph, model, self.options.identify, nodes=which)
+            for mine, theirs in zip(
+                (out.model_id, out.log_score, out.confidence),
+                (lab.model_id, lab.log_score, lab.confidence),
+                strict=True,
+            ):
+                mine[which] = theirs[which]
+        return out
 
     def _side(self, labels: Labels) -> np.ndarray:
         """(N,) the hand each label's id names (0 right, 1 left), -1 unlabelled."""
