@@ -48,8 +48,14 @@ from scipy.spatial import cKDTree
 
 from dotglove.focus import Box, Focus
 from dotglove.pipeline import FrameResult, Pipeline, PipelineOptions
-from fitting.digits import DigitReport
-from fitting.tracking import PredictedDots, facing_cameras, label_by_prediction, predict_dots
+from fitting.digits import LINK_DIGIT, DigitReport
+from fitting.tracking import (
+    MergedLabels,
+    PredictedDots,
+    facing_cameras,
+    label_by_prediction,
+    predict_dots,
+)
 from handmodel import DIGITS, DotGloveError, Glove, HandModel, load_glove, load_hand
 from identify import (
     Dots3D,
@@ -121,6 +127,32 @@ class _HandOfTwo(Pipeline):
         self.shared["at_fit"] = at_fit  # the contact checks need the fitted dots too
         return super()._with_evidence(fit, at_fit, found)
 
+    def _merge(self, dots, labels, prediction, index) -> MergedLabels:
+        """The one-hand merge, then on the digits ``shared["near"]`` marks the sparse
+        links' labels off their predicted dots dropped (:func:`sparse_labels`)."""
+        merged = super()._merge(dots, labels, prediction, index)
+        near = self.shared.get("near")
+        if near is None or prediction is None or merged.lost:
+            return merged
+        on = merged.model_id >= 0
+        k = self._index_of_id[merged.model_id[on]]
+        link = np.full(len(dots), -1, dtype=np.int64)
+        link[on] = self.glove.link[k]
+        gap = np.full(len(dots), np.inf)
+        gap[on] = np.linalg.norm(prediction[2].xyz_cam_m[k] - dots.xyz_cam_m[on], axis=1)
+        o = self.shared["contact"]
+        drop = sparse_labels(link, gap, near, o.min_link_dots, o.hold_gate_mm * 1e-3)
+        # a link all of whose labels went is left to the prediction: held, not measured
+        kept = np.bincount(link[on & ~drop], minlength=len(LINK_DIGIT))[: len(LINK_DIGIT)]
+        gone = np.bincount(link[drop], minlength=len(LINK_DIGIT))[: len(LINK_DIGIT)]
+        held = (gone > 0) & (kept == 0)
+        self.shared["held"] = (
+            np.bincount(LINK_DIGIT[held], minlength=len(DIGITS))[: len(DIGITS)] > 0
+        )
+        if not drop.any():
+            return merged
+        return replace(merged, model_id=np.where(drop, -1, merged.model_id))
+
 
 @dataclass(frozen=True)
 class TwoHandResult:
@@ -146,6 +178,9 @@ class TwoHandResult:
         The region ``(x0, y0, x1, y1)`` [px] each image was searched in (None: whole).
     contact : dict
         ``{side: ContactEvidence}`` for the hands with labelled dots or a pose.
+    held : dict
+        ``{side: (5,) bool}`` (DIGITS order): the digits with a link left to the
+        prediction this frame (``ContactOptions``, held), for the hands near the other.
     """
 
     frame: int
@@ -156,6 +191,7 @@ class TwoHandResult:
     ms: dict[str, float] = field(default_factory=dict)
     rois: tuple[Box | None, Box | None] = (None, None)
     contact: dict = field(default_factory=dict)
+    held: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -194,7 +230,8 @@ class ContactEvidence:
 @dataclass(frozen=True)
 class ContactOptions:
     """When a digit the fit calls ``tracked`` is reported ``uncertain`` because of the
-    other hand (:func:`inseparable`).
+    other hand (:func:`inseparable`), and when a finger among the other hand's is left
+    to the prediction (held) instead of fitted.
 
     - **Inseparable**: its fitted dots within ``reach_mm`` of the other hand's fitted
       dots, its fingertip σ over ``sigma_mm``, and which hand its dots belong to
@@ -215,6 +252,21 @@ class ContactOptions:
     the touching digit-frames flagged though within 5 mm of the truth (clapping 1.7 %,
     interlaced 3.6 %).
 
+    - **Held** (not in the paper): a digit whose predicted dots come within
+      ``hold_reach_mm`` of the other hand's loses, on each of its links with fewer than
+      ``min_link_dots`` labels, the labels more than ``hold_gate_mm`` off their predicted
+      dots (:func:`sparse_labels`); a link left with none holds the prediction and its
+      digit is reported ``uncertain``. With two hands every joint no dot constrains keeps
+      its velocity decaying with ``hidden_velocity_tau_s`` (the one-hand
+      ``TrackerOptions.hidden_velocity_tau_s``, off alone; the caller's own value stays):
+      a hidden finger holds its last measured angles instead of flexing on to its limit.
+      Chosen on the tuning seeds 0-2 (``interlaced``, 60 frames, the frames in contact,
+      2026-12-22): the fingertip median of the right / left hand 4.72 / 1.57 mm on
+      main, 1.25 / 1.34 mm with the velocity decay alone (0.05 s; 0.1 s 1.43 / 1.45,
+      0.2 s 1.77 / 1.56), 1.25 / 1.30 mm with the hold beside it (gate 3 mm 2.90 /
+      1.84, 7 mm 1.65 / 1.27; every label of a sparse link dropped 5.48 / 2.63), which
+      cuts the right's digit-frames more than 10 mm off from 41 % to 32 %.
+
     Attributes
     ----------
     reach_mm : float
@@ -226,6 +278,12 @@ class ContactOptions:
         In [0, 1].
     near_sigma_mm : float
         [mm]
+    hold_reach_mm, hold_gate_mm : float
+        [mm]
+    min_link_dots : int
+        1 holds nothing.
+    hidden_velocity_tau_s : float or None
+        [s]; None: the tracker's own setting.
     """
 
     reach_mm: float = 5.0
@@ -234,13 +292,26 @@ class ContactOptions:
     min_contested: int = 2
     own_share: float = 0.25
     near_sigma_mm: float = 4.5
+    hold_reach_mm: float = 20.0
+    min_link_dots: int = 3
+    hold_gate_mm: float = 5.0
+    hidden_velocity_tau_s: float | None = 0.05
 
     def __post_init__(self) -> None:
-        for name in ("reach_mm", "sigma_mm", "near_sigma_mm"):
+        for name in ("reach_mm", "sigma_mm", "near_sigma_mm", "hold_gate_mm"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v >= 0 and np.isfinite(v)):
                 raise DotGloveError(f"ContactOptions.{name} must be a distance >= 0, got {v!r}")
-        for name in ("min_cut", "min_contested"):
+        if not (isinstance(self.hold_reach_mm, int | float) and self.hold_reach_mm >= 0):
+            raise DotGloveError(
+                f"ContactOptions.hold_reach_mm must be a distance >= 0, got {self.hold_reach_mm!r}"
+            )
+        tau = self.hidden_velocity_tau_s
+        if tau is not None and not (isinstance(tau, int | float) and tau > 0):
+            raise DotGloveError(
+                f"ContactOptions.hidden_velocity_tau_s must be > 0 or None, got {tau!r}"
+            )
+        for name in ("min_cut", "min_contested", "min_link_dots"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise DotGloveError(f"ContactOptions.{name} must be an integer >= 1, got {v!r}")
@@ -285,6 +356,28 @@ def inseparable(
     touching = (contact.reach_mm < options.reach_mm) & unsure & ambiguous
     near = np.isfinite(contact.reach_mm) & (sigma > options.near_sigma_mm)
     return tracked & (touching | near)
+
+
+def sparse_labels(
+    link: np.ndarray, gap_m: np.ndarray, near: np.ndarray, min_dots: int, gate_m: float
+) -> np.ndarray:
+    """(N,) bool: the labels to leave out of the fit. On a link of a digit ``near`` (5,)
+    bool (beside the other hand) that carries fewer than ``min_dots`` of the frame's
+    labels, those farther than ``gate_m`` [m] from their predicted dot (``gap_m`` (N,)).
+
+    ``link`` (N,) int: each label's link (index into ``LINK_DIGIT``), -1 unlabelled. A
+    finger hidden between the other hand's shows a dot or two, and there the other
+    glove's fingers cut its dots or sit beside them: such a detection lies a few mm off
+    the dot it is named for, and with nothing else on the link the fit bends the finger
+    onto it (a DIP to its limit in a few frames). Left to the prediction, the link holds.
+    """
+    counts = np.bincount(link[link >= 0], minlength=len(LINK_DIGIT))[: len(LINK_DIGIT)]
+    sparse = (counts < min_dots) & (LINK_DIGIT >= 0)
+    sparse &= np.asarray(near, dtype=bool)[np.maximum(LINK_DIGIT, 0)]
+    on = link >= 0
+    out = np.zeros(len(link), dtype=bool)
+    out[on] = sparse[link[on]] & (gap_m[on] > gate_m)
+    return out
 
 
 def _union(boxes: list[tuple[Box | None, Box | None]]) -> tuple[Box | None, Box | None]:
@@ -376,6 +469,12 @@ class TwoHandPipeline:
             raise DotGloveError("the right camera's delay compensation is for one hand only")
         self.options = options
         inner = replace(options, max_unexplained_share=1.0)
+        if contact is not None and contact.hidden_velocity_tau_s is not None:
+            if options.tracker.hidden_velocity_tau_s is None:  # the caller's own stays
+                tracker = replace(
+                    options.tracker, hidden_velocity_tau_s=contact.hidden_velocity_tau_s
+                )
+                inner = replace(inner, tracker=tracker)
         self.hands: dict[str, _HandOfTwo] = {
             s: _HandOfTwo(rig, hand=hands[s][0], glove=hands[s][1], options=inner, fps=fps)
             for s in SIDES
@@ -519,6 +618,9 @@ class TwoHandPipeline:
         final_owner = np.full(len(dots), -1, dtype=np.int8)
         subs: dict[str, np.ndarray] = {}
         at_fit: dict[str, PredictedDots | None] = {}
+        held: dict[str, np.ndarray | None] = {}
+        co = self.contact_options
+        near = self._near_digits(preds) if co is not None else {}
         ms_found = {**ms_shared, "total": sum(ms_shared.values())}
         for k, (s, p) in enumerate(self.hands.items()):
             # This hand sees the dots no other hand took: its own and the unclaimed ones.
@@ -538,22 +640,29 @@ class TwoHandPipeline:
                 "index": index[s][sub] if s in index else None,
                 "found": found,
                 "all": lambda k=k, sub=sub: self._own_labels(all_labels(), owner, k, sub),
+                "near": near.get(s),
+                "contact": co,
             }
             try:
                 results[s] = p.process_extracted(
                     extracted, frame=frame, time_s=time_s, prediction=preds[s]
                 )
                 at_fit[s] = p.shared.get("at_fit")
+                held[s] = p.shared.get("held")
             finally:
                 p.shared = None
             final_owner[sub[results[s].fit_id >= 0]] = k
             subs[s] = sub
         contact = self._contact(dots, results, subs, contested, edges[cut_edges], at_fit)
-        if self.contact_options is not None:
-            for s in contact:
-                flag = inseparable(
-                    contact[s], results[s].digits, self.contact_options, self._held[s]
-                )
+        if co is not None:
+            for s in results:
+                flag = np.zeros(len(DIGITS), dtype=bool)
+                if s in contact:
+                    flag = inseparable(contact[s], results[s].digits, co, self._held[s])
+                if held.get(s) is not None:  # left to the prediction: not measured
+                    flag |= held[s] & np.array(
+                        [results[s].digits[d].status == "tracked" for d in DIGITS]
+                    )
                 if flag.any():
                     digits = dict(results[s].digits)
                     for j in np.flatnonzero(flag):
@@ -565,8 +674,9 @@ class TwoHandPipeline:
             )
         t3 = time.perf_counter()
         ms = {**ms_shared, "hands": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
+        held = {s: h for s, h in held.items() if h is not None}
         return TwoHandResult(
-            frame, time_s, results, final_owner, contested, ms, extracted.rois, contact
+            frame, time_s, results, final_owner, contested, ms, extracted.rois, contact, held
         )
 
     def _contact(
@@ -628,6 +738,25 @@ class TwoHandPipeline:
             ends = ends[(hand_of[ends] == k) & (digit_of[ends] >= 0)]
             n_cut = np.bincount(digit_of[ends], minlength=n)[:n]
             out[s] = ContactEvidence(reach, own, disputed, n_cut, foreign, sight)
+        return out
+
+    def _near_digits(self, preds: dict) -> dict[str, np.ndarray]:
+        """Per hand with a prediction, (5,) bool: the digits whose predicted dots come
+        within ``ContactOptions.hold_reach_mm`` of the other hand's predicted dots (both
+        hands predicted; else no entry)."""
+        if any(preds[s] is None for s in SIDES):
+            return {}
+        xyz = {s: preds[s][2].xyz_cam_m for s in SIDES}
+        reach_m = self.contact_options.hold_reach_mm * 1e-3
+        owner = np.repeat(np.arange(2, dtype=np.int8), [len(xyz[s]) for s in SIDES])
+        if _boxes_gap_m(np.concatenate([xyz[s] for s in SIDES]), owner) >= reach_m:
+            return {}
+        out = {}
+        for k, (s, p) in enumerate(self.hands.items()):
+            d, _ = cKDTree(xyz[SIDES[1 - k]]).query(xyz[s], distance_upper_bound=reach_m)
+            digit = p._digit_of_dot
+            close = (d < reach_m) & (digit >= 0)
+            out[s] = np.bincount(digit[close], minlength=len(DIGITS))[: len(DIGITS)] > 0
         return out
 
     def _track_labels(self, dots: Dots3D, preds: dict) -> tuple[dict, np.ndarray]:
@@ -715,4 +844,5 @@ __all__ = [
     "TwoHandResult",
     "inseparable",
     "resolve_contested",
+    "sparse_labels",
 ]

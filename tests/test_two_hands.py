@@ -15,14 +15,18 @@ from dotglove.twohands import (
     TwoHandPipeline,
     inseparable,
     resolve_contested,
+    sparse_labels,
 )
-from fitting.digits import DigitReport
+from fitting.digits import DIGIT_JOINTS, LINK_DIGIT, DigitReport
+from fitting.tracking import facing_cameras, label_by_prediction
 from handmodel import DIGITS, DotGloveError, load_glove, load_hand
 from identify import (
     Dots3D,
     IdentifyError,
     build_data_graph,
     combine_model_graphs,
+    identify,
+    locate_pair,
 )
 from synth import Renderer, RenderOptions, two_hands_q
 
@@ -255,3 +259,111 @@ def test_interlaced_hands_are_told_apart_and_inseparable_digits_are_uncertain(ha
             errs.append(err)
     assert flagged > 0
     assert np.median(errs) < 0.003
+
+
+# -- the shared steps done once, and no more than needed -------------------------------------
+def test_tracking_labels_and_identification_match_the_unrestricted_ones(hands):
+    """The prediction labels each dot as label_by_prediction on every dot does (only the
+    dots near a prediction are queried), and eq. (2) names an explained dot with its own
+    hand's glove only, an unexplained one as the two gloves' combined graph does."""
+    rig = StereoRig.default()
+    qr, ql = two_hands_q("grasp_sequence", 4, seed=2, apart_m=0.08)
+    pipe = TwoHandPipeline(rig, hands=hands)
+    with Renderer(*hands["right"], rig, RenderOptions(), second=hands["left"]) as r:
+        frames = [r.render(qr[i], q_second=ql[i], frame_index=i) for i in range(len(qr))]
+    for i, f in enumerate(frames[:-1]):
+        pipe.process(f.left_bgr, f.right_bgr, frame=i, time_s=i / 30)
+    t = (len(frames) - 1) / 30
+    preds = pipe._predictions(t)
+    right = pipe.hands["right"]
+    ex = locate_pair(
+        pipe.extract(frames[-1].left_bgr, frames[-1].right_bgr),
+        rig,
+        right.options.identify.d_th_m,
+        None,
+        right.hues,
+    )
+    dots = ex.dots
+    index, contested = pipe._track_labels(dots, preds)
+    for s, p in pipe.hands.items():
+        pred = preds[s][2]
+        seen = facing_cameras(pred, p._camera_centres)
+        full, _ = label_by_prediction(
+            dots.xyz_cam_m, dots.hue_deg, pred, p.glove.hue_deg, seen, p.options.tracking
+        )
+        mine = np.where(contested, -1, index[s])
+        np.testing.assert_array_equal(mine, np.where(contested, -1, full))
+        assert (full >= 0).sum() > 200
+    owner = np.full(len(dots), -1, dtype=np.int8)
+    for k, s in enumerate(SIDES):
+        owner[index[s] >= 0] = k
+    owner[::7] = -1  # some dots no prediction explains
+    labels = pipe._identify(ex.graph, owner, None)
+    for k, (_, glove) in enumerate(hands.values()):
+        lab = (owner == k) & (labels.model_id >= 0)
+        assert lab.sum() > 100 and np.isin(labels.model_id[lab], glove.ids).all()
+    free = owner < 0
+    both = identify(ex.graph, pipe.model, right.options.identify, nodes=free)
+    np.testing.assert_array_equal(labels.model_id[free], both.model_id[free])
+    np.testing.assert_array_equal(labels.confidence[free], both.confidence[free])
+
+
+# -- a finger among the other hand's: held, not fitted to a stray dot ------------------------
+def test_sparse_links_of_near_digits_lose_their_far_labels():
+    index_distal = int(np.flatnonzero(LINK_DIGIT == 1)[-1])
+    index_proximal = int(np.flatnonzero(LINK_DIGIT == 1)[0])
+    ring_distal = int(np.flatnonzero(LINK_DIGIT == 3)[-1])
+    palm = int(np.flatnonzero(LINK_DIGIT < 0)[0])
+    # index: 2 labels on its distal link (one 8 mm off), 5 on its proximal (one 8 mm off);
+    # ring: 1 label 8 mm off; the palm: 1 label 8 mm off; 2 dots unlabelled
+    link = np.array([index_distal] * 2 + [index_proximal] * 5 + [ring_distal, palm, -1, -1])
+    gap = np.array([0.001, 0.008] + [0.001] * 4 + [0.008] + [0.008, 0.008, np.inf, np.inf])
+    near = np.ones(len(DIGITS), dtype=bool)
+    drop = sparse_labels(link, gap, near, 3, 0.005)
+    # only the sparse links' far labels go: the dense proximal link and the palm keep theirs
+    np.testing.assert_array_equal(drop, [0, 1, 0, 0, 0, 0, 0, 1, 0, 0, 0])
+    # a digit away from the other hand keeps every label
+    near[3] = False
+    np.testing.assert_array_equal(
+        sparse_labels(link, gap, near, 3, 0.005), [0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+    )
+    # min_dots 1 holds nothing; none labelled, nothing to drop
+    assert not sparse_labels(link, gap, np.ones(5, bool), 1, 0.005).any()
+    assert not sparse_labels(np.full(3, -1), np.full(3, np.inf), near, 3, 0.005).any()
+
+
+def test_two_hands_decay_the_velocity_of_hidden_joints():
+    rig = StereoRig.default()
+    tau = lambda pipe: {p.tracker.options.hidden_velocity_tau_s for p in pipe.hands.values()}  # noqa: E731
+    assert tau(TwoHandPipeline(rig)) == {ContactOptions().hidden_velocity_tau_s}
+    assert tau(TwoHandPipeline(rig, contact=None)) == {None}
+    assert tau(TwoHandPipeline(rig, contact=ContactOptions(hidden_velocity_tau_s=None))) == {None}
+    with pytest.raises(DotGloveError, match="hidden_velocity_tau_s"):
+        ContactOptions(hidden_velocity_tau_s=0.0)
+    with pytest.raises(DotGloveError, match="min_link_dots"):
+        ContactOptions(min_link_dots=0)
+
+
+def test_a_held_digit_keeps_its_angles_and_is_uncertain(hands, interlaced):
+    """In the interlaced grip (closed 1.3 s in, frame 39) the digits with a link left to
+    the prediction are reported uncertain and their joints barely move from frame to
+    frame once the grip is closed; before the hands meet nothing is held."""
+    held_frames = 0
+    last: dict = {}
+    for i, (res, _, _) in enumerate(interlaced):
+        if i < 9:
+            assert not any(h.any() for h in res.held.values())
+        for s, held in res.held.items():
+            r = res.hands[s]
+            hand = hands[s][0]
+            for j in np.flatnonzero(held):
+                assert r.digits[DIGITS[j]].status != "tracked"
+                held_frames += 1
+                qi = [hand.q_index(n) for n in DIGIT_JOINTS[DIGITS[j]]]
+                if i > 40 and last.get((s, j)) is not None:
+                    step = np.abs(np.degrees(r.q[qi] - last[(s, j)]))
+                    assert step.max() < 5.0, (i, s, DIGITS[j], step)
+            for j in range(len(DIGITS)):
+                qi = [hands[s][0].q_index(n) for n in DIGIT_JOINTS[DIGITS[j]]]
+                last[(s, j)] = r.q[qi] if held[j] else None
+    assert held_frames > 0
