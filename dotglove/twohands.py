@@ -12,13 +12,12 @@ and does once per stereo pair what both would otherwise do twice:
    predictions explain goes to the one whose predicted dot is nearer. Data-graph edges
    between dots of two different hands are cut, as the glove mask cuts the edges
    between two fingers (§3), so one glove's dots are never the other's neighbours.
-3. **Identification against both gloves' model graphs** (eq. (2)): every dot the
-   predictions leave unexplained is scored against both gloves' dots (one call per
-   glove: the scores of their combined graph, :func:`identify.combine_model_graphs`,
-   which has no edge between them; the better label kept), and the id range of its
-   label says the hand (the left glove's ids are 1000–1999). A dot a prediction
-   explained (the focus schedule's sample) keeps that hand and is scored against its
-   glove only, as one hand alone scores it.
+3. **Identification against both gloves' model graphs at once**
+   (:func:`identify.combine_model_graphs`, eq. (2)): every dot the predictions leave
+   unexplained is scored against both gloves' dots, and the id range of its label says
+   the hand (the left glove's ids are 1000–1999). A dot a prediction explained (the
+   focus schedule's sample) keeps that hand and is scored against its glove only, as
+   one hand alone scores it (a label of the other glove on it would be dropped).
 4. Each hand's pipeline then merges, tracks and fits its own dots exactly as one hand
    does (:meth:`Pipeline.process_extracted`), given the shared steps above.
 
@@ -803,30 +802,25 @@ class TwoHandPipeline:
         return (a >= 0) & (b >= 0) & (a != b)
 
     def _identify(self, graph, owner: np.ndarray, nodes: np.ndarray | None) -> Labels:
-        """eq. (2) on the dots ``nodes`` (None: all), against each glove's model graph:
-        a dot a prediction explained against its hand's glove only, as one hand alone
-        scores it (a label of the other glove on it would be dropped,
-        :meth:`_own_labels`), the rest against both, the better scoring label kept.
-        The scores are those of the two gloves' combined graph (no edge joins them);
-        the one-to-one assignment runs per glove. Half the pairs of scoring every dot
-        against both, in one call per glove."""
+        """eq. (2) on the dots ``nodes`` (None: all): a dot a prediction explained against
+        its hand's glove only, as one hand alone scores it (a label of the other glove on
+        it would be dropped, :meth:`_own_labels`), the rest against both gloves at once.
+        Half the pairs of scoring every dot against both."""
         n = len(owner)
         wanted = np.ones(n, dtype=bool) if nodes is None else np.asarray(nodes, dtype=bool)
+        groups = [(self.model, wanted & (owner < 0))]
+        groups += [(m, wanted & (owner == k)) for k, m in enumerate(self._own_models)]
         out = Labels.unlabelled(n)
-        for k, model in enumerate(self._own_models):
-            which = wanted & ((owner < 0) | (owner == k))
+        for model, which in groups:
             if not which.any():
                 continue
             lab = identify(graph, model, self.options.identify, nodes=which)
-            better = lab.log_score > out.log_score
-            # the loser's score bounds the winner's margin, as in one combined call
-            both = np.isfinite(lab.log_score) & np.isfinite(out.log_score)
-            margin = np.ones(n)
-            margin[both] = -np.expm1(-np.abs(lab.log_score[both] - out.log_score[both]))
-            conf = np.minimum(np.where(better, lab.confidence, out.confidence), margin)
-            out.model_id[better] = lab.model_id[better]
-            out.log_score[better] = lab.log_score[better]
-            out.confidence[:] = conf
+            for mine, theirs in zip(
+                (out.model_id, out.log_score, out.confidence),
+                (lab.model_id, lab.log_score, lab.confidence),
+                strict=True,
+            ):
+                mine[which] = theirs[which]
         return out
 
     def _side(self, labels: Labels) -> np.ndarray:

@@ -302,14 +302,11 @@ def test_tracking_labels_and_identification_match_the_unrestricted_ones(hands):
     for k, (_, glove) in enumerate(hands.values()):
         lab = (owner == k) & (labels.model_id >= 0)
         assert lab.sum() > 100 and np.isin(labels.model_id[lab], glove.ids).all()
-    # the rest are scored against both gloves: as the combined graph names them, but for
-    # the few its one-to-one assignment across both gloves gives another id
     free = owner < 0
     both = identify(ex.graph, pipe.model, right.options.identify, nodes=free)
-    named = free & (both.model_id >= 0)
-    assert named.sum() > 50
-    assert np.mean(labels.model_id[named] == both.model_id[named]) > 0.95
-    assert np.all(labels.confidence <= 1.0) and np.all(labels.confidence >= 0.0)
+    assert (both.model_id[free] >= 0).sum() > 50
+    np.testing.assert_array_equal(labels.model_id[free], both.model_id[free])
+    np.testing.assert_array_equal(labels.confidence[free], both.confidence[free])
 
 
 # -- a finger among the other hand's: held, not fitted to a stray dot ------------------------
