@@ -135,7 +135,8 @@ class _HandOfTwo(Pipeline):
 
     def _merge(self, dots, labels, prediction, index) -> MergedLabels:
         """The one-hand merge, then on the digits ``shared["near"]`` marks the sparse
-        links' labels off their predicted dots dropped (:func:`sparse_labels`)."""
+        links' labels off their predicted dots dropped (:func:`sparse_labels`); the
+        near digits with a link left with too few labels are ``shared["held"]``."""
         merged = super()._merge(dots, labels, prediction, index)
         near = self.shared.get("near")
         if near is None or prediction is None or merged.lost:
@@ -148,10 +149,10 @@ class _HandOfTwo(Pipeline):
         gap[on] = np.linalg.norm(prediction[2].xyz_cam_m[k] - dots.xyz_cam_m[on], axis=1)
         o = self.shared["contact"]
         drop = sparse_labels(link, gap, near, o.min_link_dots, o.hold_gate_mm * 1e-3)
-        # a link all of whose labels went is left to the prediction: held, not measured
+        # a link left with too few labels to fit rests on the prediction: held
         kept = np.bincount(link[on & ~drop], minlength=len(LINK_DIGIT))[: len(LINK_DIGIT)]
-        gone = np.bincount(link[drop], minlength=len(LINK_DIGIT))[: len(LINK_DIGIT)]
-        held = (gone > 0) & (kept == 0)
+        held = (kept < o.min_link_dots) & (LINK_DIGIT >= 0)
+        held &= np.asarray(near, dtype=bool)[np.maximum(LINK_DIGIT, 0)]
         self.shared["held"] = (
             np.bincount(LINK_DIGIT[held], minlength=len(DIGITS))[: len(DIGITS)] > 0
         )
@@ -261,8 +262,10 @@ class ContactOptions:
     - **Held** (not in the paper): a digit whose predicted dots come within
       ``hold_reach_mm`` of the other hand's loses, on each of its links with fewer than
       ``min_link_dots`` labels, the labels more than ``hold_gate_mm`` off their predicted
-      dots (:func:`sparse_labels`); a link left with none holds the prediction and its
-      digit is reported ``uncertain``. With two hands every joint no dot constrains keeps
+      dots (:func:`sparse_labels`); a link left with fewer rests on the prediction and
+      its digit is reported ``uncertain``. Only a digit measured before (``tracked`` or
+      held in the hand's last frame) is held: one the track has lost takes what dots
+      there are, or it could never come back. With two hands every joint no dot constrains keeps
       its velocity decaying with ``hidden_velocity_tau_s`` (the one-hand
       ``TrackerOptions.hidden_velocity_tau_s``, off alone; the caller's own value stays):
       a hidden finger holds its last measured angles instead of flexing on to its limit.
@@ -271,7 +274,9 @@ class ContactOptions:
       main, 1.25 / 1.34 mm with the velocity decay alone (0.05 s; 0.1 s 1.43 / 1.45,
       0.2 s 1.77 / 1.56), 1.25 / 1.30 mm with the hold beside it (gate 3 mm 2.90 /
       1.84, 7 mm 1.65 / 1.27; every label of a sparse link dropped 5.48 / 2.63), which
-      cuts the right's digit-frames more than 10 mm off from 41 % to 32 %.
+      cuts the right's digit-frames more than 10 mm off from 41 % to 30 % (holding
+      digits the track had lost too cost the hands 8 cm apart 1.7 points of left
+      digit-frames more than 10 mm off; held only once measured, none).
 
     Attributes
     ----------
@@ -501,6 +506,8 @@ class TwoHandPipeline:
         self.focus = Focus(options.focus, right.focus.cameras, right.focus.image_size)
         # per hand, the digits its last frame did not report tracked (inseparable's held)
         self._held = {s: np.zeros(len(DIGITS), dtype=bool) for s in SIDES}
+        # per hand, the digits the hold may keep: tracked or held in the last frame
+        self._holding = {s: np.zeros(len(DIGITS), dtype=bool) for s in SIDES}
 
     # -- the two-stage interface ---------------------------------------------------------
     def close(self) -> None:
@@ -512,6 +519,7 @@ class TwoHandPipeline:
         for p in self.hands.values():
             p.reset()
         self._held = {s: np.zeros(len(DIGITS), dtype=bool) for s in SIDES}
+        self._holding = {s: np.zeros(len(DIGITS), dtype=bool) for s in SIDES}
 
     def _tracked(self) -> bool:
         o = self.options
@@ -646,7 +654,7 @@ class TwoHandPipeline:
                 "index": index[s][sub] if s in index else None,
                 "found": found,
                 "all": lambda k=k, sub=sub: self._own_labels(all_labels(), owner, k, sub),
-                "near": near.get(s),
+                "near": near[s] & self._holding[s] if s in near else None,
                 "contact": co,
             }
             try:
@@ -678,6 +686,8 @@ class TwoHandPipeline:
             self._held[s] = np.array(
                 [r.digits.get(d) is not None and r.digits[d].status != "tracked" for d in DIGITS]
             )
+            # a digit may be held once it was measured: tracked, or held since
+            self._holding[s] = ~self._held[s] | (held.get(s) is not None and held[s])
         t3 = time.perf_counter()
         ms = {**ms_shared, "hands": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
         held = {s: h for s, h in held.items() if h is not None}

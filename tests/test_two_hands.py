@@ -347,10 +347,12 @@ def test_two_hands_decay_the_velocity_of_hidden_joints():
 
 def test_a_held_digit_keeps_its_angles_and_is_uncertain(hands, interlaced):
     """In the interlaced grip (closed 1.3 s in, frame 39) the digits with a link left to
-    the prediction are reported uncertain and their joints barely move from frame to
-    frame once the grip is closed; before the hands meet nothing is held."""
+    the prediction (too few labels to fit) are reported uncertain and their joints barely
+    move from frame to frame once the grip is closed; before the hands meet nothing is
+    held."""
     held_frames = 0
     last: dict = {}
+    steps: list = []
     for i, (res, _, _) in enumerate(interlaced):
         if i < 9:
             assert not any(h.any() for h in res.held.values())
@@ -362,9 +364,12 @@ def test_a_held_digit_keeps_its_angles_and_is_uncertain(hands, interlaced):
                 held_frames += 1
                 qi = [hand.q_index(n) for n in DIGIT_JOINTS[DIGITS[j]]]
                 if i > 40 and last.get((s, j)) is not None:
-                    step = np.abs(np.degrees(r.q[qi] - last[(s, j)]))
-                    assert step.max() < 5.0, (i, s, DIGITS[j], step)
+                    steps.append(np.abs(np.degrees(r.q[qi] - last[(s, j)])))
             for j in range(len(DIGITS)):
                 qi = [hands[s][0].q_index(n) for n in DIGIT_JOINTS[DIGITS[j]]]
                 last[(s, j)] = r.q[qi] if held[j] else None
     assert held_frames > 0
+    # a held digit's joints change by a fraction of a degree a frame (its links with
+    # enough dots are still fitted, and the grip sways)
+    steps = np.concatenate(steps)
+    assert steps.size > 20 and np.median(steps) < 0.5 and steps.max() < 10.0, steps.max()
