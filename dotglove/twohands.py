@@ -272,11 +272,12 @@ class ContactOptions:
       Chosen on the tuning seeds 0-2 (``interlaced``, 60 frames, the frames in contact,
       2026-12-22): the fingertip median of the right / left hand 4.72 / 1.57 mm on
       main, 1.25 / 1.34 mm with the velocity decay alone (0.05 s; 0.1 s 1.43 / 1.45,
-      0.2 s 1.77 / 1.56), 1.25 / 1.30 mm with the hold beside it (gate 3 mm 2.90 /
-      1.84, 7 mm 1.65 / 1.27; every label of a sparse link dropped 5.48 / 2.63), which
-      cuts the right's digit-frames more than 10 mm off from 41 % to 30 % (holding
-      digits the track had lost too cost the hands 8 cm apart 1.7 points of left
-      digit-frames more than 10 mm off; held only once measured, none).
+      0.2 s 1.77 / 1.56), 1.25 / 1.33 mm with the hold beside it, which cuts the
+      right's digit-frames more than 10 mm off from 41 % to 30 % (swept holding lost
+      digits too: gate 3 mm 2.90 / 1.84, 5 mm 1.25 / 1.30, 7 mm 1.65 / 1.27, every label
+      of a sparse link dropped 5.48 / 2.63; but holding lost digits cost the hands 8 cm
+      apart 1.7 points of left digit-frames more than 10 mm off, held only once
+      measured none).
 
     Attributes
     ----------
