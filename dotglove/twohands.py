@@ -14,10 +14,10 @@ and does once per stereo pair what both would otherwise do twice:
    between two fingers (§3), so one glove's dots are never the other's neighbours.
 3. **Identification against both gloves' model graphs at once**
    (:func:`identify.combine_model_graphs`, eq. (2)): every dot the predictions leave
-   unexplained (and the focus schedule's sample) is scored against both gloves' dots,
-   and the id range of its label says the hand (the left glove's ids are 1000–1999). A
-   dot a prediction explained keeps that hand; a from-scratch label of the other glove
-   on it is dropped.
+   unexplained is scored against both gloves' dots, and the id range of its label says
+   the hand (the left glove's ids are 1000–1999). A dot a prediction explained (the
+   focus schedule's sample) keeps that hand and is scored against its glove only, as
+   one hand alone scores it (a label of the other glove on it would be dropped).
 4. Each hand's pipeline then merges, tracks and fits its own dots exactly as one hand
    does (:meth:`Pipeline.process_extracted`), given the shared steps above.
 
@@ -28,6 +28,12 @@ and does once per stereo pair what both would otherwise do twice:
    digit is reported ``uncertain`` rather than ``tracked``: the one-hand evidence
    (:mod:`dotglove.evidence`) cannot tell, since the other glove's dots and silhouette
    lie where a misplaced finger would be.
+6. **A finger among the other hand's is held** (:class:`ContactOptions`,
+   :func:`sparse_labels`): on a digit near the other hand, a link with only a label or
+   two loses those lying off their predicted dots (the other glove's fingers cut such
+   dots or sit beside them), so the link keeps the prediction, whose hidden joints'
+   velocity decays (``TrackerOptions.hidden_velocity_tau_s``), and the digit is
+   reported ``uncertain``.
 
 Why one file: the composition (shared steps, the hand each dot goes to, the contact
 checks on both fits) is one frame's two-hand logic, each part reading the others'
@@ -48,8 +54,14 @@ from scipy.spatial import cKDTree
 
 from dotglove.focus import Box, Focus
 from dotglove.pipeline import FrameResult, Pipeline, PipelineOptions
-from fitting.digits import DigitReport
-from fitting.tracking import facing_cameras, label_by_prediction, predict_dots
+from fitting.digits import LINK_DIGIT, DigitReport
+from fitting.tracking import (
+    MergedLabels,
+    PredictedDots,
+    facing_cameras,
+    label_by_prediction,
+    predict_dots,
+)
 from handmodel import DIGITS, DotGloveError, Glove, HandModel, load_glove, load_hand
 from identify import (
     Dots3D,
@@ -100,11 +112,13 @@ def _boxes_gap_m(xyz: np.ndarray, hand_of: np.ndarray) -> float:
 
 class _HandOfTwo(Pipeline):
     """One hand's pipeline inside a :class:`TwoHandPipeline`: the steps both hands share
-    come from the composer (``shared``, set before each frame) instead of being redone."""
+    come from the composer (``shared``, set before each frame) instead of being redone.
+    Its :class:`StereoIdentification` carries no data graph (``graph`` None): eq. (2) on
+    the frame's graph is the composer's (``shared["all"]``)."""
 
     shared: dict | None = None
 
-    def _track_index(self, dots, dots_pred, seen) -> np.ndarray:
+    def _track_index(self, dots, dots_pred) -> np.ndarray:
         return self.shared["index"]
 
     def _identify_pair(self, extracted, select, shift) -> StereoIdentification:
@@ -114,6 +128,37 @@ class _HandOfTwo(Pipeline):
 
     def _identify_all(self, found) -> Labels:
         return self.shared["all"]()
+
+    def _with_evidence(self, fit, at_fit, found) -> dict:
+        self.shared["at_fit"] = at_fit  # the contact checks need the fitted dots too
+        return super()._with_evidence(fit, at_fit, found)
+
+    def _merge(self, dots, labels, prediction, index) -> MergedLabels:
+        """The one-hand merge, then on the digits ``shared["near"]`` marks the sparse
+        links' labels off their predicted dots dropped (:func:`sparse_labels`); the
+        near digits with a link left with too few labels are ``shared["held"]``."""
+        merged = super()._merge(dots, labels, prediction, index)
+        near = self.shared.get("near")
+        if near is None or prediction is None or merged.lost:
+            return merged
+        on = merged.model_id >= 0
+        k = self._index_of_id[merged.model_id[on]]
+        link = np.full(len(dots), -1, dtype=np.int64)
+        link[on] = self.glove.link[k]
+        gap = np.full(len(dots), np.inf)
+        gap[on] = np.linalg.norm(prediction[2].xyz_cam_m[k] - dots.xyz_cam_m[on], axis=1)
+        o = self.shared["contact"]
+        drop = sparse_labels(link, gap, near, o.min_link_dots, o.hold_gate_mm * 1e-3)
+        # a link left with too few labels to fit rests on the prediction: held
+        kept = np.bincount(link[on & ~drop], minlength=len(LINK_DIGIT))[: len(LINK_DIGIT)]
+        held = (kept < o.min_link_dots) & (LINK_DIGIT >= 0)
+        held &= np.asarray(near, dtype=bool)[np.maximum(LINK_DIGIT, 0)]
+        self.shared["held"] = (
+            np.bincount(LINK_DIGIT[held], minlength=len(DIGITS))[: len(DIGITS)] > 0
+        )
+        if not drop.any():
+            return merged
+        return replace(merged, model_id=np.where(drop, -1, merged.model_id))
 
 
 @dataclass(frozen=True)
@@ -140,6 +185,9 @@ class TwoHandResult:
         The region ``(x0, y0, x1, y1)`` [px] each image was searched in (None: whole).
     contact : dict
         ``{side: ContactEvidence}`` for the hands with labelled dots or a pose.
+    held : dict
+        ``{side: (5,) bool}`` (DIGITS order): the digits with a link left to the
+        prediction this frame (``ContactOptions``, held), for the hands near the other.
     """
 
     frame: int
@@ -150,6 +198,7 @@ class TwoHandResult:
     ms: dict[str, float] = field(default_factory=dict)
     rois: tuple[Box | None, Box | None] = (None, None)
     contact: dict = field(default_factory=dict)
+    held: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -188,7 +237,8 @@ class ContactEvidence:
 @dataclass(frozen=True)
 class ContactOptions:
     """When a digit the fit calls ``tracked`` is reported ``uncertain`` because of the
-    other hand (:func:`inseparable`).
+    other hand (:func:`inseparable`), and when a finger among the other hand's is left
+    to the prediction (held) instead of fitted.
 
     - **Inseparable**: its fitted dots within ``reach_mm`` of the other hand's fitted
       dots, its fingertip σ over ``sigma_mm``, and which hand its dots belong to
@@ -209,6 +259,26 @@ class ContactOptions:
     the touching digit-frames flagged though within 5 mm of the truth (clapping 1.7 %,
     interlaced 3.6 %).
 
+    - **Held** (not in the paper): a digit whose predicted dots come within
+      ``hold_reach_mm`` of the other hand's loses, on each of its links with fewer than
+      ``min_link_dots`` labels, the labels more than ``hold_gate_mm`` off their predicted
+      dots (:func:`sparse_labels`); a link left with fewer rests on the prediction and
+      its digit is reported ``uncertain``. Only a digit measured before (``tracked`` or
+      held in the hand's last frame) is held: one the track has lost takes what dots
+      there are, or it could never come back. With two hands every joint no dot constrains keeps
+      its velocity decaying with ``hidden_velocity_tau_s`` (the one-hand
+      ``TrackerOptions.hidden_velocity_tau_s``, off alone; the caller's own value stays):
+      a hidden finger holds its last measured angles instead of flexing on to its limit.
+      Chosen on the tuning seeds 0-2 (``interlaced``, 60 frames, the frames in contact,
+      2026-12-22): the fingertip median of the right / left hand 4.72 / 1.57 mm on
+      main, 1.25 / 1.34 mm with the velocity decay alone (0.05 s; 0.1 s 1.43 / 1.45,
+      0.2 s 1.77 / 1.56), 1.25 / 1.33 mm with the hold beside it, which cuts the
+      right's digit-frames more than 10 mm off from 41 % to 30 % (swept holding lost
+      digits too: gate 3 mm 2.90 / 1.84, 5 mm 1.25 / 1.30, 7 mm 1.65 / 1.27, every label
+      of a sparse link dropped 5.48 / 2.63; but holding lost digits cost the hands 8 cm
+      apart 1.7 points of left digit-frames more than 10 mm off, held only once
+      measured none).
+
     Attributes
     ----------
     reach_mm : float
@@ -220,6 +290,12 @@ class ContactOptions:
         In [0, 1].
     near_sigma_mm : float
         [mm]
+    hold_reach_mm, hold_gate_mm : float
+        [mm]
+    min_link_dots : int
+        1 holds nothing.
+    hidden_velocity_tau_s : float or None
+        [s]; None: the tracker's own setting.
     """
 
     reach_mm: float = 5.0
@@ -228,13 +304,26 @@ class ContactOptions:
     min_contested: int = 2
     own_share: float = 0.25
     near_sigma_mm: float = 4.5
+    hold_reach_mm: float = 20.0
+    min_link_dots: int = 3
+    hold_gate_mm: float = 5.0
+    hidden_velocity_tau_s: float | None = 0.05
 
     def __post_init__(self) -> None:
-        for name in ("reach_mm", "sigma_mm", "near_sigma_mm"):
+        for name in ("reach_mm", "sigma_mm", "near_sigma_mm", "hold_gate_mm"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v >= 0 and np.isfinite(v)):
                 raise DotGloveError(f"ContactOptions.{name} must be a distance >= 0, got {v!r}")
-        for name in ("min_cut", "min_contested"):
+        if not (isinstance(self.hold_reach_mm, int | float) and self.hold_reach_mm >= 0):
+            raise DotGloveError(
+                f"ContactOptions.hold_reach_mm must be a distance >= 0, got {self.hold_reach_mm!r}"
+            )
+        tau = self.hidden_velocity_tau_s
+        if tau is not None and not (isinstance(tau, int | float) and tau > 0):
+            raise DotGloveError(
+                f"ContactOptions.hidden_velocity_tau_s must be > 0 or None, got {tau!r}"
+            )
+        for name in ("min_cut", "min_contested", "min_link_dots"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise DotGloveError(f"ContactOptions.{name} must be an integer >= 1, got {v!r}")
@@ -279,6 +368,28 @@ def inseparable(
     touching = (contact.reach_mm < options.reach_mm) & unsure & ambiguous
     near = np.isfinite(contact.reach_mm) & (sigma > options.near_sigma_mm)
     return tracked & (touching | near)
+
+
+def sparse_labels(
+    link: np.ndarray, gap_m: np.ndarray, near: np.ndarray, min_dots: int, gate_m: float
+) -> np.ndarray:
+    """(N,) bool: the labels to leave out of the fit. On a link of a digit ``near`` (5,)
+    bool (beside the other hand) that carries fewer than ``min_dots`` of the frame's
+    labels, those farther than ``gate_m`` [m] from their predicted dot (``gap_m`` (N,)).
+
+    ``link`` (N,) int: each label's link (index into ``LINK_DIGIT``), -1 unlabelled. A
+    finger hidden between the other hand's shows a dot or two, and there the other
+    glove's fingers cut its dots or sit beside them: such a detection lies a few mm off
+    the dot it is named for, and with nothing else on the link the fit bends the finger
+    onto it (a DIP to its limit in a few frames). Left to the prediction, the link holds.
+    """
+    counts = np.bincount(link[link >= 0], minlength=len(LINK_DIGIT))[: len(LINK_DIGIT)]
+    sparse = (counts < min_dots) & (LINK_DIGIT >= 0)
+    sparse &= np.asarray(near, dtype=bool)[np.maximum(LINK_DIGIT, 0)]
+    on = link >= 0
+    out = np.zeros(len(link), dtype=bool)
+    out[on] = sparse[link[on]] & (gap_m[on] > gate_m)
+    return out
 
 
 def _union(boxes: list[tuple[Box | None, Box | None]]) -> tuple[Box | None, Box | None]:
@@ -370,6 +481,12 @@ class TwoHandPipeline:
             raise DotGloveError("the right camera's delay compensation is for one hand only")
         self.options = options
         inner = replace(options, max_unexplained_share=1.0)
+        if contact is not None and contact.hidden_velocity_tau_s is not None:
+            if options.tracker.hidden_velocity_tau_s is None:  # the caller's own stays
+                tracker = replace(
+                    options.tracker, hidden_velocity_tau_s=contact.hidden_velocity_tau_s
+                )
+                inner = replace(inner, tracker=tracker)
         self.hands: dict[str, _HandOfTwo] = {
             s: _HandOfTwo(rig, hand=hands[s][0], glove=hands[s][1], options=inner, fps=fps)
             for s in SIDES
@@ -380,7 +497,8 @@ class TwoHandPipeline:
         right, left = self.hands["right"], self.hands["left"]
         left.hues = right.hues  # one set of learned hue classes: both gloves print the same
         self.rig = rig
-        self.model = combine_model_graphs([p.model for p in self.hands.values()])
+        self._own_models = [p.model for p in self.hands.values()]
+        self.model = combine_model_graphs(self._own_models)
         for p in self.hands.values():
             p.model = self.model  # a restart scores every dot against both gloves
         self._side_of_id = np.full(int(self.model.ids.max()) + 1, -1, dtype=np.int8)
@@ -389,6 +507,8 @@ class TwoHandPipeline:
         self.focus = Focus(options.focus, right.focus.cameras, right.focus.image_size)
         # per hand, the digits its last frame did not report tracked (inseparable's held)
         self._held = {s: np.zeros(len(DIGITS), dtype=bool) for s in SIDES}
+        # per hand, the digits the hold may keep: tracked or held in the last frame
+        self._holding = {s: np.zeros(len(DIGITS), dtype=bool) for s in SIDES}
 
     # -- the two-stage interface ---------------------------------------------------------
     def close(self) -> None:
@@ -400,6 +520,7 @@ class TwoHandPipeline:
         for p in self.hands.values():
             p.reset()
         self._held = {s: np.zeros(len(DIGITS), dtype=bool) for s in SIDES}
+        self._holding = {s: np.zeros(len(DIGITS), dtype=bool) for s in SIDES}
 
     def _tracked(self) -> bool:
         o = self.options
@@ -495,7 +616,7 @@ class TwoHandPipeline:
         if cut_edges.any():
             graph = graph.with_edges(~cut_edges)
         nodes = self.focus.nodes(owner >= 0 if index else None)
-        labels = identify(graph, self.model, o.identify, nodes=nodes)
+        labels = self._identify(graph, owner, nodes)
         t2 = time.perf_counter()
         ms_shared = extracted.stage_ms((t2 - t1) * 1e3)
         identified = np.ones(len(dots), dtype=bool) if nodes is None else np.asarray(nodes, bool)
@@ -511,6 +632,10 @@ class TwoHandPipeline:
         results: dict[str, FrameResult] = {}
         final_owner = np.full(len(dots), -1, dtype=np.int8)
         subs: dict[str, np.ndarray] = {}
+        at_fit: dict[str, PredictedDots | None] = {}
+        held: dict[str, np.ndarray | None] = {}
+        co = self.contact_options
+        near = self._near_digits(preds) if co is not None else {}
         ms_found = {**ms_shared, "total": sum(ms_shared.values())}
         for k, (s, p) in enumerate(self.hands.items()):
             # This hand sees the dots no other hand took: its own and the unclaimed ones.
@@ -520,7 +645,7 @@ class TwoHandPipeline:
                 extracted.left,
                 extracted.right,
                 dots.take(sub),
-                graph.subgraph(sub),
+                None,  # no data graph: only _identify_all reads it, and that is ours
                 Labels(own.model_id[sub], own.log_score[sub], own.confidence[sub]),
                 ms_found,
                 identified[sub],
@@ -530,21 +655,29 @@ class TwoHandPipeline:
                 "index": index[s][sub] if s in index else None,
                 "found": found,
                 "all": lambda k=k, sub=sub: self._own_labels(all_labels(), owner, k, sub),
+                "near": near[s] & self._holding[s] if s in near else None,
+                "contact": co,
             }
             try:
                 results[s] = p.process_extracted(
                     extracted, frame=frame, time_s=time_s, prediction=preds[s]
                 )
+                at_fit[s] = p.shared.get("at_fit")
+                held[s] = p.shared.get("held")
             finally:
                 p.shared = None
             final_owner[sub[results[s].fit_id >= 0]] = k
             subs[s] = sub
-        contact = self._contact(dots, results, subs, contested, edges[cut_edges])
-        if self.contact_options is not None:
-            for s in contact:
-                flag = inseparable(
-                    contact[s], results[s].digits, self.contact_options, self._held[s]
-                )
+        contact = self._contact(dots, results, subs, contested, edges[cut_edges], at_fit)
+        if co is not None:
+            for s in results:
+                flag = np.zeros(len(DIGITS), dtype=bool)
+                if s in contact:
+                    flag = inseparable(contact[s], results[s].digits, co, self._held[s])
+                if held.get(s) is not None:  # left to the prediction: not measured
+                    flag |= held[s] & np.array(
+                        [results[s].digits[d].status == "tracked" for d in DIGITS]
+                    )
                 if flag.any():
                     digits = dict(results[s].digits)
                     for j in np.flatnonzero(flag):
@@ -554,10 +687,13 @@ class TwoHandPipeline:
             self._held[s] = np.array(
                 [r.digits.get(d) is not None and r.digits[d].status != "tracked" for d in DIGITS]
             )
+            # a digit may be held once it was measured: tracked, or held since
+            self._holding[s] = ~self._held[s] | (held.get(s) is not None and held[s])
         t3 = time.perf_counter()
         ms = {**ms_shared, "hands": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}
+        held = {s: h for s, h in held.items() if h is not None}
         return TwoHandResult(
-            frame, time_s, results, final_owner, contested, ms, extracted.rois, contact
+            frame, time_s, results, final_owner, contested, ms, extracted.rois, contact, held
         )
 
     def _contact(
@@ -567,9 +703,11 @@ class TwoHandPipeline:
         subs: dict[str, np.ndarray],
         contested: np.ndarray,
         cut: np.ndarray,
+        at_fit: dict[str, PredictedDots | None],
     ) -> dict[str, ContactEvidence]:
         """Each hand's :class:`ContactEvidence`: how near each digit is to the other hand
-        and how ambiguous its dots' hand was."""
+        and how ambiguous its dots' hand was (``at_fit``: each hand's dots at its fit, if
+        its pipeline placed them already)."""
         # Per dot of the frame: the hand and digit it was labelled with (-1 none).
         hand_of = np.full(len(dots), -1, dtype=np.int8)
         digit_of = np.full(len(dots), -1, dtype=np.int64)
@@ -584,7 +722,8 @@ class TwoHandPipeline:
             for s, p in self.hands.items():
                 r = results[s]
                 if r.fit is not None and np.all(np.isfinite(r.fit.q)):
-                    fitted[s] = predict_dots(p.hand, p.glove, r.fit.q).xyz_cam_m
+                    placed = at_fit.get(s) or predict_dots(p.hand, p.glove, r.fit.q)
+                    fitted[s] = placed.xyz_cam_m
         out = {}
         n = len(DIGITS)
         for k, (s, p) in enumerate(self.hands.items()):
@@ -618,17 +757,47 @@ class TwoHandPipeline:
             out[s] = ContactEvidence(reach, own, disputed, n_cut, foreign, sight)
         return out
 
+    def _near_digits(self, preds: dict) -> dict[str, np.ndarray]:
+        """Per hand with a prediction, (5,) bool: the digits whose predicted dots come
+        within ``ContactOptions.hold_reach_mm`` of the other hand's predicted dots (both
+        hands predicted; else no entry)."""
+        if any(preds[s] is None for s in SIDES):
+            return {}
+        xyz = {s: preds[s][2].xyz_cam_m for s in SIDES}
+        reach_m = self.contact_options.hold_reach_mm * 1e-3
+        owner = np.repeat(np.arange(2, dtype=np.int8), [len(xyz[s]) for s in SIDES])
+        if _boxes_gap_m(np.concatenate([xyz[s] for s in SIDES]), owner) >= reach_m:
+            return {}
+        out = {}
+        for k, (s, p) in enumerate(self.hands.items()):
+            d, _ = cKDTree(xyz[SIDES[1 - k]]).query(xyz[s], distance_upper_bound=reach_m)
+            digit = p._digit_of_dot
+            close = (d < reach_m) & (digit >= 0)
+            out[s] = np.bincount(digit[close], minlength=len(DIGITS))[: len(DIGITS)] > 0
+        return out
+
     def _track_labels(self, dots: Dots3D, preds: dict) -> tuple[dict, np.ndarray]:
         """Each tracked hand's prediction labels, contested dots to the nearer one."""
         index, dist = {}, {}
         if self.options.tracking is None:
             return index, np.zeros(len(dots), dtype=bool)
+        xyz = dots.xyz_cam_m
         for s, p in self.hands.items():
             if preds[s] is None:
                 continue
-            seen = facing_cameras(preds[s][2], p._camera_centres)
-            index[s], dist[s] = label_by_prediction(
-                dots.xyz_cam_m, dots.hue_deg, preds[s][2], p.glove.hue_deg, seen, p.options.tracking
+            pred, params = preds[s][2], p.options.tracking
+            # Only the dots in the predicted hand's box, grown by the widest gate, can be
+            # within a predicted dot's gate: the same labels for half the queries.
+            near = np.all(
+                (xyz >= pred.xyz_cam_m.min(axis=0) - params.max_gate_m)
+                & (xyz <= pred.xyz_cam_m.max(axis=0) + params.max_gate_m),
+                axis=1,
+            )
+            seen = facing_cameras(pred, p._camera_centres)
+            index[s] = np.full(len(dots), -1, dtype=np.int64)
+            dist[s] = np.full(len(dots), np.inf)
+            index[s][near], dist[s][near] = label_by_prediction(
+                xyz[near], dots.hue_deg[near], pred, p.glove.hue_deg, seen, params
             )
         if not index:
             return index, np.zeros(len(dots), dtype=bool)
@@ -642,6 +811,28 @@ class TwoHandPipeline:
             return np.zeros(0, dtype=bool)
         a, b = owner[e[:, 0]], owner[e[:, 1]]
         return (a >= 0) & (b >= 0) & (a != b)
+
+    def _identify(self, graph, owner: np.ndarray, nodes: np.ndarray | None) -> Labels:
+        """eq. (2) on the dots ``nodes`` (None: all): a dot a prediction explained against
+        its hand's glove only, as one hand alone scores it (a label of the other glove on
+        it would be dropped, :meth:`_own_labels`), the rest against both gloves at once.
+        Half the pairs of scoring every dot against both."""
+        n = len(owner)
+        wanted = np.ones(n, dtype=bool) if nodes is None else np.asarray(nodes, dtype=bool)
+        groups = [(self.model, wanted & (owner < 0))]
+        groups += [(m, wanted & (owner == k)) for k, m in enumerate(self._own_models)]
+        out = Labels.unlabelled(n)
+        for model, which in groups:
+            if not which.any():
+                continue
+            lab = identify(graph, model, self.options.identify, nodes=which)
+            for mine, theirs in zip(
+                (out.model_id, out.log_score, out.confidence),
+                (lab.model_id, lab.log_score, lab.confidence),
+                strict=True,
+            ):
+                mine[which] = theirs[which]
+        return out
 
     def _side(self, labels: Labels) -> np.ndarray:
         """(N,) the hand each label's id names (0 right, 1 left), -1 unlabelled."""
@@ -670,4 +861,5 @@ __all__ = [
     "TwoHandResult",
     "inseparable",
     "resolve_contested",
+    "sparse_labels",
 ]
