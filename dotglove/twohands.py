@@ -129,9 +129,9 @@ class _HandOfTwo(Pipeline):
     def _identify_all(self, found) -> Labels:
         return self.shared["all"]()
 
-    def _with_evidence(self, fit, at_fit, found) -> dict:
+    def _with_evidence(self, fit, at_fit, found, xyz_cam_m) -> dict:
         self.shared["at_fit"] = at_fit  # the contact checks need the fitted dots too
-        return super()._with_evidence(fit, at_fit, found)
+        return super()._with_evidence(fit, at_fit, found, xyz_cam_m)
 
     def _merge(self, dots, labels, prediction, index) -> MergedLabels:
         """The one-hand merge, then on the digits ``shared["near"]`` marks the sparse
