@@ -33,6 +33,7 @@ from fitting.digits import (
     DigitEvidence,
     DigitOptions,
     DigitReport,
+    adopted_alternative,
     coupled_alternative,
     digit_data_costs,
     digit_reports,
@@ -49,6 +50,7 @@ from fitting.tracking import (
     predict_dots,
 )
 from handmodel import (
+    DIGITS,
     DotGloveError,
     Glove,
     HandModel,
@@ -594,7 +596,7 @@ class Pipeline:
                 fit = None
                 digits = digit_reports(self.hand, self.glove, None, self.options.digits)
             elif self.options.evidence is not None:
-                digits = self._with_evidence(fit, at_fit, found, dots.xyz_cam_m[labelled])
+                fit, digits = self._with_evidence(fit, at_fit, found, dots.xyz_cam_m[labelled])
             if status == "ok" and self.options.learn_hues:
                 kept = labelled & ~outlier
                 glove_hue = self.glove.hue_deg[self._index_of_id[model_id[kept]]]
@@ -672,16 +674,28 @@ class Pipeline:
 
     def _with_evidence(
         self, fit: FitResult, at_fit: PredictedDots, found, xyz_cam_m: np.ndarray
-    ) -> dict:
-        """The digits' statuses with what the images say of the fitted pose (and of the
-        alternative a digit's evidence may not rule out); ``xyz_cam_m`` (N, 3) [m]: the
-        labelled dots the fit was given."""
+    ) -> tuple[FitResult, dict]:
+        """The fit and the digits' statuses with what the images say of the fitted pose
+        (and of the alternative a digit's evidence may not rule out); ``xyz_cam_m``
+        (N, 3) [m]: the labelled dots the fit was given. A digit whose alternative
+        explains its evidence at least as well (:func:`fitting.digits.adopted_alternative`)
+        gets the alternative's distal joint, in the returned fit and in the tracker (it
+        stays ``uncertain`` this frame)."""
         tips = self.hand.tip_positions(fit.q)
         evidence = self._image_evidence(at_fit, tips, found)
         opt = self.options.digits
         if opt.max_alternative_tip_mm is not None:
-            evidence = self._alternative(fit, tips, evidence, found, xyz_cam_m)
-        return digit_reports(self.hand, self.glove, fit, opt, evidence)
+            evidence, adopt = self._alternative(fit, tips, evidence, found, xyz_cam_m)
+            if adopt.any():
+                q_alt, moved = coupled_alternative(
+                    self.hand, fit.q, self.options.fit.dip_pip_ratio, adopt
+                )
+                at = self.fitter.evaluate(fit.model_ids, xyz_cam_m, q_alt, status=fit.status)
+                fit = replace(fit, q=q_alt, residuals_m=at.residuals_m, outlier=at.outlier)
+                if self.options.use_kalman and self.tracker.tracking:
+                    joints = [f"{DIGITS[k]}_dip" for k in np.flatnonzero(moved)]
+                    self.tracker.adopt(q_alt, joints)
+        return fit, digit_reports(self.hand, self.glove, fit, opt, evidence)
 
     def _image_evidence(self, at: PredictedDots, tips_m: np.ndarray, found) -> DigitEvidence:
         """:func:`digit_image_evidence` of a pose (its glove dots ``at``, fingertips
@@ -710,17 +724,18 @@ class Pipeline:
         evidence: DigitEvidence,
         found,
         xyz_cam_m: np.ndarray,
-    ) -> DigitEvidence:
+    ) -> tuple[DigitEvidence, np.ndarray]:
         """``evidence`` with :attr:`DigitEvidence.alternative_tip_mm`: the coupled distal
         joints (:func:`fitting.digits.coupled_alternative`) of the digits where they move
-        the fingertip far enough to matter, tested against the dots and the images."""
+        the fingertip far enough to matter, tested against the dots and the images; and
+        (5,) bool, the digits whose alternative is to be adopted."""
         opt = self.options.digits
         ratio = self.options.fit.dip_pip_ratio
         q_alt, moved = coupled_alternative(self.hand, fit.q, ratio)
         tips_alt = self.hand.tip_positions(q_alt)
         far = moved & (np.linalg.norm(tips_alt - tips, axis=1) * 1e3 > opt.max_alternative_tip_mm)
         if not far.any():
-            return evidence
+            return evidence, np.zeros(len(DIGITS), dtype=bool)
         # Only the far digits move, so that each one's images are read beside the others
         # as fitted (the digits rarely hide one another's fingertip links); a digit's
         # fingertip depends on its own joints only, so tips_alt stays right for them.
@@ -741,7 +756,8 @@ class Pipeline:
             evidence_alt,
             opt,
         )
-        return replace(evidence, alternative_tip_mm=mm)
+        adopt = adopted_alternative(moved, cost, cost_alt, evidence, evidence_alt, opt)
+        return replace(evidence, alternative_tip_mm=mm), adopt
 
     def _tips(self, fit: FitResult | None) -> np.ndarray | None:
         if fit is None or not np.all(np.isfinite(fit.q)):

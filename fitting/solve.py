@@ -103,6 +103,10 @@ class FitOptions:
         Standard deviation of that coupling [rad]; None turns it off. It weighs about as
         much as a couple of dots 1 mm off, so it only decides when a finger's distal
         phalanges are barely seen.
+    dip_pip_max_distal_dots : int or None
+        The coupling acts only on the fingers with at most this many labelled dots on
+        their distal phalanx (None: on every finger): where more are seen, they decide
+        the DIP and the coupling would only bias it.
     seed : int
         Seed of the initialisation's random generator.
     """
@@ -122,6 +126,7 @@ class FitOptions:
     ransac_hypotheses: int = 48
     dip_pip_ratio: float = 2.0 / 3.0
     dip_pip_sigma_rad: float | None = None
+    dip_pip_max_distal_dots: int | None = None
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -146,6 +151,14 @@ class FitOptions:
         if not 0.0 < self.max_outlier_share <= 1.0:
             raise FitError(
                 f"FitOptions.max_outlier_share must be in (0, 1], got {self.max_outlier_share}"
+            )
+        sd = self.dip_pip_sigma_rad
+        if sd is not None and not (isinstance(sd, int | float) and math.isfinite(sd) and sd > 0):
+            raise FitError(f"FitOptions.dip_pip_sigma_rad must be > 0 [rad] or None, got {sd!r}")
+        nd = self.dip_pip_max_distal_dots
+        if nd is not None and not (isinstance(nd, int) and nd >= 0):
+            raise FitError(
+                f"FitOptions.dip_pip_max_distal_dots must be an int >= 0 or None, got {nd!r}"
             )
 
 
@@ -278,6 +291,7 @@ class HandFitter:
             self._couple[row, hand.q_index(f"{finger}_dip")] = 1.0
             self._couple[row, hand.q_index(f"{finger}_pip")] = -self.options.dip_pip_ratio
         self._couple_v = np.delete(self._couple, 6, axis=1)  # the same rows over the tangent
+        self._distal_link = np.array([SKIN_LINKS.index(f"{f}_distal") for f in FINGERS])
         self.set_offsets(self.markers.offset_m)
 
     def set_offsets(self, offset_m: np.ndarray) -> None:
@@ -536,14 +550,21 @@ class HandFitter:
             Tl = T[link]
             return np.einsum("nj,nja->na", Xh, Tl) - Y
 
-        w_couple = 0.0 if opt.dip_pip_sigma_rad is None else opt.dip_pip_sigma_rad**-2
+        # (4,) the coupling's weight per finger [1/rad²]
+        w_couple = np.zeros(len(FINGERS))
+        if opt.dip_pip_sigma_rad is not None:
+            w_couple[:] = opt.dip_pip_sigma_rad**-2
+            if opt.dip_pip_max_distal_dots is not None:
+                seen = np.bincount(link, minlength=K)[self._distal_link]
+                w_couple[seen > opt.dip_pip_max_distal_dots] = 0.0
         C, Cv = self._couple, self._couple_v
+        H_couple = Cv.T @ (w_couple[:, None] * Cv)
 
         def objective(e2: np.ndarray, q: np.ndarray, scale: float) -> float:
             d = pin.difference(model, q_mu, q)
             data = 0.5 * inv_var * float(np.sum(_rho(e2, scale, opt.loss)))
             rc = C @ q
-            return data + 0.5 * float(d @ Lam @ d) + 0.5 * w_couple * float(rc @ rc)
+            return data + 0.5 * float(d @ Lam @ d) + 0.5 * float(w_couple @ (rc * rc))
 
         q = np.array(q_start, dtype=float)
         lin = kin.linearise(q)
@@ -563,8 +584,8 @@ class HandFitter:
             b = S @ ((w[:, None, None] * Xh[:, :, None] * r[:, None, :]).reshape(N, 12))
             g = J_flat.T @ b.reshape(K * 12)
             d = pin.difference(model, q_mu, q)
-            H = H_data + Lam + w_couple * (Cv.T @ Cv)
-            g = g + Lam @ d + w_couple * (Cv.T @ (C @ q))
+            H = H_data + Lam + H_couple
+            g = g + Lam @ d + Cv.T @ (w_couple * (C @ q))
             cost = objective(e2, q, scale)
             lo, hi = self._lower - q[7:], self._upper - q[7:]
             diag = np.diag(H).copy() + 1e-9
@@ -592,7 +613,7 @@ class HandFitter:
         info = 0.5 * (H_data + H_data.T)
         # The weak pull keeps the posterior invertible where neither dots nor the prior
         # say anything (a joint without dots whose prior was released).
-        from_prior = Lam + w_couple * (Cv.T @ Cv) + opt.weak_prior_information * np.eye(_NV)
+        from_prior = Lam + H_couple + opt.weak_prior_information * np.eye(_NV)
         posterior = info + from_prior
         return _Solution(
             q=q,

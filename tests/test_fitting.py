@@ -268,3 +268,69 @@ def test_dip_pip_coupling_helps_only_where_the_distal_dots_are_missing(hand, glo
     bias = np.degrees(np.abs(full.q[dip] - q_straight[dip]))
     assert 0.5 < bias.max() < 8.0
     assert np.degrees(np.abs(fitter.fit(ids, xyz).q[dip] - q_straight[dip])).max() < 0.5
+
+
+def test_a_gated_dip_pip_coupling_bends_only_the_distal_joints_its_dots_leave_open(
+    hand, glove, fitter
+):
+    """``dip_pip_max_distal_dots``: the coupling acts on a finger with few distal dots only,
+    so a seen distal joint keeps its own angle, however far from the coupling."""
+    gated = HandFitter(
+        hand, glove, FitOptions(dip_pip_sigma_rad=math.radians(10.0), dip_pip_max_distal_dots=2)
+    )
+    fingers = ("index", "middle", "ring", "little")
+    dip = [hand.q_index(f"{f}_dip") for f in fingers]
+    # a curled hand whose DIPs are at ⅔ PIP, the distal phalanges hidden, the fit started
+    # with the DIPs drifted open (as a track that lost them): the coupling brings them back
+    angles = {
+        f"{f}_{j}": math.radians(v)
+        for f in fingers
+        for j, v in (("mcp_flex", 40.0), ("pip", 90.0), ("dip", 60.0))
+    }
+    q = hand.configuration(angles, p_world_wrist_m=[0.0, 0.0, 0.4])
+    ids, xyz = _rigid_dots(fitter, glove, q, visible_only=False)
+    keep = ~np.isin(glove.link_names[ids], [f"{f}_distal" for f in fingers])
+    q0 = q.copy()
+    q0[dip] = math.radians(10.0)
+    free = fitter.fit(ids[keep], xyz[keep], q_init=q0)
+    got = gated.fit(ids[keep], xyz[keep], q_init=q0)
+    assert free.ok and got.ok
+    assert np.degrees(np.abs(free.q[dip] - q[dip])).min() > 30.0  # nothing moves them
+    assert np.degrees(np.abs(got.q[dip] - q[dip])).max() < 2.0
+    # an open hand, a DIP bent 40° under a straight PIP, every dot seen: not straightened
+    q_bent = hand.configuration({"index_dip": math.radians(40.0)}, p_world_wrist_m=[0.0, 0.0, 0.4])
+    ids, xyz = _rigid_dots(fitter, glove, q_bent, visible_only=False)
+    assert np.degrees(abs(gated.fit(ids, xyz).q[dip[0]] - q_bent[dip[0]])) < 0.5
+    # an open hand whose distal dots are hidden: the coupling holds its DIPs straight
+    q_open = hand.configuration({}, p_world_wrist_m=[0.0, 0.0, 0.4])
+    ids, xyz = _rigid_dots(fitter, glove, q_open, visible_only=False)
+    keep = ~np.isin(glove.link_names[ids], [f"{f}_distal" for f in fingers])
+    assert np.degrees(np.abs(gated.fit(ids[keep], xyz[keep]).q[dip])).max() < 2.0
+    with pytest.raises(FitError, match="dip_pip_max_distal_dots"):
+        FitOptions(dip_pip_sigma_rad=0.3, dip_pip_max_distal_dots=-1)
+    with pytest.raises(FitError, match="dip_pip_sigma_rad"):
+        FitOptions(dip_pip_sigma_rad=0.0)
+
+
+def test_the_tracker_carries_an_adopted_joint_on(hand, glove):
+    tracker = HandTracker(hand, glove)
+    dt = 1 / 30
+    with pytest.raises(FitError, match="track"):
+        tracker.adopt(_moving_q(hand, 0.0), ["index_pip"])
+    for i in range(5):  # the index PIP flexing at 1 rad/s
+        ids, xyz = _rigid_dots(tracker.fitter, glove, _moving_q(hand, i * dt))
+        assert tracker.step(ids, xyz, dt).ok
+    pip, dip = hand.q_index("index_pip"), hand.q_index("index_dip")
+    moving = tracker.peek(dt)[0][pip] - tracker.predict_q()[pip]
+    assert moving > 0.5 * dt
+    q_alt = tracker.predict_q().copy()
+    q_alt[pip] += math.radians(10.0)
+    q_alt[dip] += math.radians(30.0)  # not named: not taken
+    tracker.adopt(q_alt, ["index_pip"])
+    got = tracker.predict_q()
+    assert math.isclose(got[pip], q_alt[pip])
+    assert abs(got[dip] - q_alt[dip]) > math.radians(20.0)
+    # its velocity is forgotten: the adopted angle is where it stays
+    assert abs(tracker.peek(dt)[0][pip] - q_alt[pip]) < 0.05 * moving
+    with pytest.raises(FitError, match="q must be"):
+        tracker.adopt(q_alt[:10], ["index_pip"])
