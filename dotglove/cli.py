@@ -134,13 +134,13 @@ def _pipeline_options(args: argparse.Namespace) -> Any:
 
         mode = "estimate" if getattr(args, "estimate_delay", False) else "fixed"
         kw["desync"] = DesyncOptions(mode=mode, right_delay_s=(delay_ms or 0.0) * 1e-3)
+    options = PipelineOptions(**kw)
     if getattr(args, "dip_pip_prior", None) is not None:
-        import math
+        from dataclasses import replace
 
-        from fitting import FitOptions
-
-        kw["fit"] = FitOptions(dip_pip_sigma_rad=math.radians(args.dip_pip_prior))
-    return PipelineOptions(**kw)
+        sigma = math.radians(args.dip_pip_prior)
+        options = replace(options, fit=replace(options.fit, dip_pip_sigma_rad=sigma))
+    return options
 
 
 def _cmd_track(args: argparse.Namespace) -> int:
@@ -376,7 +376,8 @@ def add_tracking_flags(p: argparse.ArgumentParser) -> None:
         type=positive_float,
         default=None,
         metavar="DEG",
-        help="soft DIP = 2/3 PIP coupling with this spread [deg] (off by default)",
+        help="spread [deg] of the soft DIP = 2/3 PIP coupling on fingers with at most 2 "
+        "distal dots labelled (default 20)",
     )
     p.add_argument(
         "--no-tracking",

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import logging
+import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -33,7 +34,6 @@ from fitting.digits import (
     DigitEvidence,
     DigitOptions,
     DigitReport,
-    adopted_alternative,
     coupled_alternative,
     digit_data_costs,
     digit_reports,
@@ -50,7 +50,6 @@ from fitting.tracking import (
     predict_dots,
 )
 from handmodel import (
-    DIGITS,
     DotGloveError,
     Glove,
     HandModel,
@@ -118,6 +117,15 @@ class PipelineOptions:
         Stops on a step below 0.1 mm / 0.1 mrad (``step_tol`` 1e-4, FitOptions' 1e-5): on
         tuning seed 0 (fist, random, grasp), 7.2 → 5.9 iterations a frame, labels and
         fingertip errors the same (99.06 %, median 0.774 mm, p95 11.96 mm either way).
+        And the DIP ≈ ⅔ PIP coupling (``dip_pip_sigma_rad`` 20°) on the fingers with at
+        most 2 labelled distal dots (``dip_pip_max_distal_dots``): it stops the distal
+        joint of a curled finger, hidden against the palm, drifting to a wrong angle.
+        On the tuning seeds (0-2, 60 frames; fist, grasp_sequence, random) the fingertip
+        p95 13.8 → 9.9 mm, digit-frames more than 10 mm off 185 → 135 (fist 24 → 1,
+        grasp_sequence 27 → 1, random 134 → 133), every motion's median within 0.02 mm
+        (the other four motions unchanged). Ungated, σ 20° raised ``random``'s median
+        0.76 → 0.82 mm (its keyframes do not follow the coupling), σ 10°: 1.14 mm;
+        gated 10°: 0.80 mm; ungated 40° / 29°: p95 12.0 / 10.5 mm.
     tracker : TrackerOptions
     use_kalman : bool
         Track with the Kalman prior; False fits every frame on its own (then ``tracking``
@@ -176,7 +184,11 @@ class PipelineOptions:
         default_factory=lambda: ExtractParams(min_hue_classes=SCREEN_MIN_HUE_CLASSES)
     )
     stereo: StereoParams | None = None
-    fit: FitOptions = field(default_factory=lambda: FitOptions(step_tol=1e-4))
+    fit: FitOptions = field(
+        default_factory=lambda: FitOptions(
+            step_tol=1e-4, dip_pip_sigma_rad=math.radians(20.0), dip_pip_max_distal_dots=2
+        )
+    )
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
     use_kalman: bool = True
     tracking: TrackingParams | None = field(default_factory=TrackingParams)
@@ -596,7 +608,7 @@ class Pipeline:
                 fit = None
                 digits = digit_reports(self.hand, self.glove, None, self.options.digits)
             elif self.options.evidence is not None:
-                fit, digits = self._with_evidence(fit, at_fit, found, dots.xyz_cam_m[labelled])
+                digits = self._with_evidence(fit, at_fit, found, dots.xyz_cam_m[labelled])
             if status == "ok" and self.options.learn_hues:
                 kept = labelled & ~outlier
                 glove_hue = self.glove.hue_deg[self._index_of_id[model_id[kept]]]
@@ -674,28 +686,16 @@ class Pipeline:
 
     def _with_evidence(
         self, fit: FitResult, at_fit: PredictedDots, found, xyz_cam_m: np.ndarray
-    ) -> tuple[FitResult, dict]:
-        """The fit and the digits' statuses with what the images say of the fitted pose
-        (and of the alternative a digit's evidence may not rule out); ``xyz_cam_m``
-        (N, 3) [m]: the labelled dots the fit was given. A digit whose alternative
-        explains its evidence at least as well (:func:`fitting.digits.adopted_alternative`)
-        gets the alternative's distal joint, in the returned fit and in the tracker (it
-        stays ``uncertain`` this frame)."""
+    ) -> dict:
+        """The digits' statuses with what the images say of the fitted pose (and of the
+        alternative a digit's evidence may not rule out); ``xyz_cam_m`` (N, 3) [m]: the
+        labelled dots the fit was given."""
         tips = self.hand.tip_positions(fit.q)
         evidence = self._image_evidence(at_fit, tips, found)
         opt = self.options.digits
         if opt.max_alternative_tip_mm is not None:
-            evidence, adopt = self._alternative(fit, tips, evidence, found, xyz_cam_m)
-            if adopt.any():
-                q_alt, moved = coupled_alternative(
-                    self.hand, fit.q, self.options.fit.dip_pip_ratio, adopt
-                )
-                at = self.fitter.evaluate(fit.model_ids, xyz_cam_m, q_alt, status=fit.status)
-                fit = replace(fit, q=q_alt, residuals_m=at.residuals_m, outlier=at.outlier)
-                if self.options.use_kalman and self.tracker.tracking:
-                    joints = [f"{DIGITS[k]}_dip" for k in np.flatnonzero(moved)]
-                    self.tracker.adopt(q_alt, joints)
-        return fit, digit_reports(self.hand, self.glove, fit, opt, evidence)
+            evidence = self._alternative(fit, tips, evidence, found, xyz_cam_m)
+        return digit_reports(self.hand, self.glove, fit, opt, evidence)
 
     def _image_evidence(self, at: PredictedDots, tips_m: np.ndarray, found) -> DigitEvidence:
         """:func:`digit_image_evidence` of a pose (its glove dots ``at``, fingertips
@@ -724,18 +724,17 @@ class Pipeline:
         evidence: DigitEvidence,
         found,
         xyz_cam_m: np.ndarray,
-    ) -> tuple[DigitEvidence, np.ndarray]:
+    ) -> DigitEvidence:
         """``evidence`` with :attr:`DigitEvidence.alternative_tip_mm`: the coupled distal
         joints (:func:`fitting.digits.coupled_alternative`) of the digits where they move
-        the fingertip far enough to matter, tested against the dots and the images; and
-        (5,) bool, the digits whose alternative is to be adopted."""
+        the fingertip far enough to matter, tested against the dots and the images."""
         opt = self.options.digits
         ratio = self.options.fit.dip_pip_ratio
         q_alt, moved = coupled_alternative(self.hand, fit.q, ratio)
         tips_alt = self.hand.tip_positions(q_alt)
         far = moved & (np.linalg.norm(tips_alt - tips, axis=1) * 1e3 > opt.max_alternative_tip_mm)
         if not far.any():
-            return evidence, np.zeros(len(DIGITS), dtype=bool)
+            return evidence
         # Only the far digits move, so that each one's images are read beside the others
         # as fitted (the digits rarely hide one another's fingertip links); a digit's
         # fingertip depends on its own joints only, so tips_alt stays right for them.
@@ -756,8 +755,7 @@ class Pipeline:
             evidence_alt,
             opt,
         )
-        adopt = adopted_alternative(moved, cost, cost_alt, evidence, evidence_alt, opt)
-        return replace(evidence, alternative_tip_mm=mm), adopt
+        return replace(evidence, alternative_tip_mm=mm)
 
     def _tips(self, fit: FitResult | None) -> np.ndarray | None:
         if fit is None or not np.all(np.isfinite(fit.q)):

@@ -157,13 +157,6 @@ class DigitOptions:
         (``benchmarks/seeds.py``, 7 motions × 3 seeds × 60 frames, the statuses of one
         run): flag recall 0.88 → 0.96 (fist 0.75 → 0.83, grasp_sequence 0.52 → 0.93),
         precision 0.63 → 0.60 there (16: 0.97 / 0.60; 4: 0.92 / 0.62).
-    adopt_alternative : bool
-        Where the alternative explains the digit's evidence at least as well
-        (:func:`adopted_alternative`), the pipeline carries it on instead of the fit
-        (the digit stays ``uncertain`` that frame).
-    adopt_cost_margin : float
-        ... "at least as well": the alternative's data cost exceeds the fit's by at most
-        this (the units of ``alternative_cost_margin``; 0: no higher).
     """
 
     tracked_sigma_mm: float = 6.0
@@ -179,8 +172,6 @@ class DigitOptions:
     max_off_glove_px: float = 5.0
     max_alternative_tip_mm: float | None = 10.0
     alternative_cost_margin: float = 8.0
-    adopt_alternative: bool = False
-    adopt_cost_margin: float = 0.0
     min_tip_expected: int = 6
     min_tip_missing: int = 4
     max_tip_missing_share: float = 0.45
@@ -226,10 +217,6 @@ class DigitOptions:
             raise FitError(
                 "DigitOptions.alternative_cost_margin must be >= 0, got "
                 f"{self.alternative_cost_margin!r}"
-            )
-        if not (isinstance(self.adopt_cost_margin, int | float) and self.adopt_cost_margin >= 0):
-            raise FitError(
-                f"DigitOptions.adopt_cost_margin must be >= 0, got {self.adopt_cost_margin!r}"
             )
         if not self.max_off_glove_px > 0.0:
             raise FitError(
@@ -601,38 +588,13 @@ def explained_alternative_mm(
     """
     opt = options or DigitOptions()
     d_mm = np.linalg.norm(np.asarray(tips_alt_m) - np.asarray(tips_m), axis=1) * 1e3
-    explains = _explains(
-        moved, cost, cost_alt, evidence, evidence_alt, opt, opt.alternative_cost_margin
-    )
-    return np.where(explains, d_mm, 0.0)
-
-
-def adopted_alternative(
-    moved: np.ndarray,
-    cost: np.ndarray,
-    cost_alt: np.ndarray,
-    evidence: DigitEvidence,
-    evidence_alt: DigitEvidence,
-    options: DigitOptions | None = None,
-) -> np.ndarray:
-    """(5,) bool: the digits whose alternative pose explains their evidence at least as
-    well as the fit (a data cost no higher, within ``DigitOptions.adopt_cost_margin``, no
-    more fingertip-link dots missing, the fingertip on the glove): there anatomy decides,
-    and the pose carried on should be the alternative (``DigitOptions.adopt_alternative``).
-    Arguments as :func:`explained_alternative_mm`."""
-    opt = options or DigitOptions()
-    if not opt.adopt_alternative:
-        return np.zeros(len(DIGITS), dtype=bool)
-    return _explains(moved, cost, cost_alt, evidence, evidence_alt, opt, opt.adopt_cost_margin)
-
-
-def _explains(moved, cost, cost_alt, evidence, evidence_alt, opt: DigitOptions, margin: float):
-    return (
+    explains = (
         np.asarray(moved, dtype=bool)
-        & (np.asarray(cost_alt) - np.asarray(cost) <= margin)
+        & (np.asarray(cost_alt) - np.asarray(cost) <= opt.alternative_cost_margin)
         & (evidence_alt.tip_missing <= evidence.tip_missing)
         & ~(evidence_alt.off_glove_px > opt.max_off_glove_px)  # NaN: no image can tell
     )
+    return np.where(explains, d_mm, 0.0)
 
 
 def _disagrees(n_in: int, n_out: int, opt: DigitOptions) -> bool:

@@ -449,23 +449,6 @@ class HandTracker:
             prior_information=prior.information,
         )
 
-    def adopt(self, q: np.ndarray, joints: list[str]) -> None:
-        """Carry ``q``'s (27,) values of ``joints`` (revolute joint names) on instead of
-        the estimate's, their velocity zeroed: the pose this frame settled on there (a
-        coupled alternative the evidence explains as well, not a fit of the filter)."""
-        if self._q_ref is None:
-            raise FitError("adopt needs a track: no frame has been fitted since the reset")
-        q = np.asarray(q, dtype=float)
-        if q.shape != self._q_ref.shape:
-            raise FitError(f"q must be {self._q_ref.shape}, got {q.shape}")
-        # Re-centre first so that the reference holds the whole estimate.
-        self._q_ref = self.predict_q()
-        self._kf.x[:_NV] = 0.0
-        for name in joints:
-            i = self.hand.q_index(name)
-            self._q_ref[i] = q[i]
-            self._kf.x[_NV + i - 1] = 0.0  # a revolute joint's tangent axis is its q index - 1
-
     def _release(self, digits: list[int]) -> None:
         """Drop what the filter knows of these digits' joints (after a re-fit moved them)."""
         v = digit_axes(self.hand, digits)

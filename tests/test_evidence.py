@@ -20,7 +20,6 @@ from fitting import FitError, HandFitter
 from fitting.digits import (
     DigitEvidence,
     DigitOptions,
-    adopted_alternative,
     coupled_alternative,
     digit_data_costs,
     digit_of_dots,
@@ -247,7 +246,7 @@ def _statuses(pipe, fit, xyz, pair, alternative: bool):
         digits=replace(pipe.options.digits, max_alternative_tip_mm=10.0 if alternative else None),
     )
     at = predict_dots(pipe.hand, pipe.glove, fit.q)
-    return pipe._with_evidence(fit, at, pair, xyz)[1]
+    return pipe._with_evidence(fit, at, pair, xyz)
 
 
 @pytest.fixture(scope="module")
@@ -287,69 +286,51 @@ def test_a_distal_joint_the_evidence_leaves_open_makes_its_digit_uncertain(hand,
     ]
 
 
-def test_an_alternative_that_explains_the_evidence_as_well_is_adopted(hand, curled):
-    take, pair, pipe = curled
+def _track_without_the_dip(fitter, take, f, q, hide=DIGITS):
+    """A fit to frame ``f``'s truly visible dots but those on the distal phalanges of the
+    digits ``hide``, from a track at ``q`` that is sure of every joint but the distal
+    ones (a track that lost them behind the palm)."""
+    hand, glove = fitter.hand, fitter.glove
+    vis = take.truth.visible_left[f] & take.truth.visible_right[f]
+    vis &= ~np.isin(glove.link_names[take.truth.dot_ids], [f"{d}_distal" for d in hide])
+    ids, xyz = take.truth.dot_ids[vis], take.truth.xyz_cam_m[f][vis]
+    info = np.eye(hand.nv) / 0.02**2
+    for d in DIGITS[1:]:
+        i = hand.q_index(f"{d}_dip") - 1
+        info[i, i] = 1.0 / math.radians(60.0) ** 2
+    fit = fitter.fit(ids, xyz, prior=KalmanPrior(q, info), q_init=q)
+    return fit, ids
+
+
+def test_the_dip_pip_coupling_brings_a_drifted_distal_joint_back(hand, glove, curled):
+    take, _, pipe = curled
     f, index = 33, DIGITS.index("index")
     q_true = take.truth.q[f]
     dip = hand.q_index("index_dip")
     q = q_true.copy()
-    q[dip] = math.radians(20.0)  # drifted 40° open while hidden
-    fit, xyz = _held_fit(pipe, take, f, q)
-    opt = replace(pipe.options.digits, max_alternative_tip_mm=10.0, adopt_alternative=True)
-    pipe.options = replace(pipe.options, digits=opt)
-    at = predict_dots(hand, pipe.glove, fit.q)
-    adopted, got = pipe._with_evidence(fit, at, pair, xyz)
-    # the coupled DIP (⅔ · 100° PIP) is carried on: the fingertip back near the truth
-    ratio = pipe.options.fit.dip_pip_ratio
-    assert math.isclose(adopted.q[dip], ratio * fit.q[hand.q_index("index_pip")])
-    tip_mm = np.linalg.norm(hand.tip_positions(adopted.q) - hand.tip_positions(q_true), axis=1)
-    assert tip_mm[index] * 1e3 < 5.0
-    assert got["index"].status == "uncertain"  # still a guess this frame
-    assert np.array_equal(np.delete(adopted.q, dip), np.delete(fit.q, dip))
-    # at the true pose nothing is adopted (the alternative is within a few mm)
-    fit, xyz = _held_fit(pipe, take, f, q_true)
-    kept, _ = pipe._with_evidence(fit, predict_dots(hand, pipe.glove, fit.q), pair, xyz)
-    assert np.array_equal(kept.q, fit.q)
+    q[dip] = math.radians(20.0)  # drifted 40° open while hidden (truth: PIP 100°, DIP 60°)
+    fit, _ = _track_without_the_dip(pipe.fitter, take, f, q, hide=("index",))
+    assert fit.ok
+
+    def tip_mm(res):
+        return np.linalg.norm(hand.tip_positions(res.q) - hand.tip_positions(q_true), axis=1) * 1e3
+
+    assert tip_mm(fit)[index] < 5.0
+    assert abs(math.degrees(fit.q[dip] - q_true[dip])) < 10.0
+    # without the coupling the dots leave it where the track had it
+    free = HandFitter(hand, glove, replace(pipe.options.fit, dip_pip_sigma_rad=None))
+    assert tip_mm(_track_without_the_dip(free, take, f, q)[0])[index] > 10.0
 
 
-def test_an_open_hands_unseen_distal_joint_is_not_bent(hand, glove, scene):
-    take, pair, pipe = scene
+def test_the_dip_pip_coupling_leaves_an_open_hands_unseen_distal_joints(hand, scene):
+    take, _, pipe = scene
     q_true = take.truth.q[0]
-    vis = take.truth.visible_left[0] & take.truth.visible_right[0]
-    distal = np.isin(glove.link_names[take.truth.dot_ids], [f"{d}_distal" for d in DIGITS])
-    keep = vis & ~distal
-    ids, xyz = take.truth.dot_ids[keep], take.truth.xyz_cam_m[0][keep]
-    prior = KalmanPrior(q_true, np.eye(hand.nv) / 0.02**2)
-    fit = pipe.fitter.fit(ids, xyz, prior=prior, q_init=q_true)
-    opt = replace(pipe.options.digits, max_alternative_tip_mm=10.0, adopt_alternative=True)
-    pipe.options = replace(pipe.options, digits=opt)
-    got, _ = pipe._with_evidence(fit, predict_dots(hand, glove, fit.q), pair, xyz)
-    dips = [hand.q_index(f"{d}_dip") for d in DIGITS if d != "thumb"]
-    assert np.degrees(np.abs(got.q[dips] - q_true[dips])).max() < 2.0
-
-
-def test_which_alternatives_are_adopted(hand):
-    n = len(DIGITS)
-    ev = DigitEvidence(np.full(n, 20), np.full(n, 2), np.zeros(n), np.full(n, 8), np.full(n, 2))
-    ev_alt = DigitEvidence(
-        np.full(n, 20),
-        np.full(n, 2),
-        np.array([0.0, 0.0, 0.0, 9.0, np.nan]),  # ring's tip off the glove; little: unknown
-        np.full(n, 8),
-        np.array([2, 2, 3, 2, 1]),  # middle: one more fingertip dot missing
-    )
-    cost = np.full(n, 5.0)
-    cost_alt = np.array([5.0, 5.5, 0.0, 0.0, 4.0])  # thumb: as good; index: 0.5 worse
-    every = np.ones(n, dtype=bool)
-    on = DigitOptions(adopt_alternative=True)
-    got = adopted_alternative(every, cost, cost_alt, ev, ev_alt, on)
-    assert got.tolist() == [True, False, False, False, True]
-    assert not adopted_alternative(~every, cost, cost_alt, ev, ev_alt, on).any()
-    assert not adopted_alternative(every, cost, cost_alt, ev, ev_alt, DigitOptions()).any()
-    loose = replace(on, adopt_cost_margin=1.0)
-    assert adopted_alternative(every, cost, cost_alt, ev, ev_alt, loose)[1]
-    with pytest.raises(FitError, match="adopt_cost_margin"):
-        DigitOptions(adopt_cost_margin=-1.0)
+    fit, _ = _track_without_the_dip(pipe.fitter, take, 0, q_true)
+    dips = [hand.q_index(f"{d}_dip") for d in DIGITS[1:]]
+    assert fit.ok
+    assert np.degrees(np.abs(fit.q[dips] - q_true[dips])).max() < 3.0
+    tip_mm = np.linalg.norm(hand.tip_positions(fit.q) - hand.tip_positions(q_true), axis=1) * 1e3
+    assert tip_mm.max() < 3.0
 
 
 def test_an_alternative_its_dots_rule_out_leaves_the_digit_tracked(hand, glove):

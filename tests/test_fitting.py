@@ -310,27 +310,3 @@ def test_a_gated_dip_pip_coupling_bends_only_the_distal_joints_its_dots_leave_op
         FitOptions(dip_pip_sigma_rad=0.3, dip_pip_max_distal_dots=-1)
     with pytest.raises(FitError, match="dip_pip_sigma_rad"):
         FitOptions(dip_pip_sigma_rad=0.0)
-
-
-def test_the_tracker_carries_an_adopted_joint_on(hand, glove):
-    tracker = HandTracker(hand, glove)
-    dt = 1 / 30
-    with pytest.raises(FitError, match="track"):
-        tracker.adopt(_moving_q(hand, 0.0), ["index_pip"])
-    for i in range(5):  # the index PIP flexing at 1 rad/s
-        ids, xyz = _rigid_dots(tracker.fitter, glove, _moving_q(hand, i * dt))
-        assert tracker.step(ids, xyz, dt).ok
-    pip, dip = hand.q_index("index_pip"), hand.q_index("index_dip")
-    moving = tracker.peek(dt)[0][pip] - tracker.predict_q()[pip]
-    assert moving > 0.5 * dt
-    q_alt = tracker.predict_q().copy()
-    q_alt[pip] += math.radians(10.0)
-    q_alt[dip] += math.radians(30.0)  # not named: not taken
-    tracker.adopt(q_alt, ["index_pip"])
-    got = tracker.predict_q()
-    assert math.isclose(got[pip], q_alt[pip])
-    assert abs(got[dip] - q_alt[dip]) > math.radians(20.0)
-    # its velocity is forgotten: the adopted angle is where it stays
-    assert abs(tracker.peek(dt)[0][pip] - q_alt[pip]) < 0.05 * moving
-    with pytest.raises(FitError, match="q must be"):
-        tracker.adopt(q_alt[:10], ["index_pip"])
