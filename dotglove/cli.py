@@ -376,8 +376,7 @@ def add_tracking_flags(p: argparse.ArgumentParser) -> None:
         type=positive_float,
         default=None,
         metavar="DEG",
-        help="spread [deg] of the soft DIP = 2/3 PIP coupling on fingers with at most 2 "
-        "distal dots labelled (default 20)",
+        help="spread [deg] of the DIP = 2/3 PIP coupling (fingers with <= 2 distal dots; 20)",
     )
     p.add_argument(
         "--no-tracking",
