@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import logging
+import math
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -116,6 +117,15 @@ class PipelineOptions:
         Stops on a step below 0.1 mm / 0.1 mrad (``step_tol`` 1e-4, FitOptions' 1e-5): on
         tuning seed 0 (fist, random, grasp), 7.2 → 5.9 iterations a frame, labels and
         fingertip errors the same (99.06 %, median 0.774 mm, p95 11.96 mm either way).
+        And the DIP ≈ ⅔ PIP coupling (``dip_pip_sigma_rad`` 20°) on the fingers with at
+        most 2 labelled distal dots (``dip_pip_max_distal_dots``): it stops the distal
+        joint of a curled finger, hidden against the palm, drifting to a wrong angle.
+        On the tuning seeds (0-2, 60 frames; fist, grasp_sequence, random) the fingertip
+        p95 13.8 → 9.9 mm, digit-frames more than 10 mm off 185 → 135 (fist 24 → 1,
+        grasp_sequence 27 → 1, random 134 → 133), every motion's median within 0.02 mm
+        (the other four motions unchanged). Ungated, σ 20° raised ``random``'s median
+        0.76 → 0.82 mm (its keyframes do not follow the coupling), σ 10°: 1.14 mm;
+        gated 10°: 0.80 mm; ungated 40° / 29°: p95 12.0 / 10.5 mm.
     tracker : TrackerOptions
     use_kalman : bool
         Track with the Kalman prior; False fits every frame on its own (then ``tracking``
@@ -174,7 +184,11 @@ class PipelineOptions:
         default_factory=lambda: ExtractParams(min_hue_classes=SCREEN_MIN_HUE_CLASSES)
     )
     stereo: StereoParams | None = None
-    fit: FitOptions = field(default_factory=lambda: FitOptions(step_tol=1e-4))
+    fit: FitOptions = field(
+        default_factory=lambda: FitOptions(
+            step_tol=1e-4, dip_pip_sigma_rad=math.radians(20.0), dip_pip_max_distal_dots=2
+        )
+    )
     tracker: TrackerOptions = field(default_factory=TrackerOptions)
     use_kalman: bool = True
     tracking: TrackingParams | None = field(default_factory=TrackingParams)

@@ -286,6 +286,53 @@ def test_a_distal_joint_the_evidence_leaves_open_makes_its_digit_uncertain(hand,
     ]
 
 
+def _track_without_the_dip(fitter, take, f, q, hide=DIGITS):
+    """A fit to frame ``f``'s truly visible dots but those on the distal phalanges of the
+    digits ``hide``, from a track at ``q`` that is sure of every joint but the distal
+    ones (a track that lost them behind the palm)."""
+    hand, glove = fitter.hand, fitter.glove
+    vis = take.truth.visible_left[f] & take.truth.visible_right[f]
+    vis &= ~np.isin(glove.link_names[take.truth.dot_ids], [f"{d}_distal" for d in hide])
+    ids, xyz = take.truth.dot_ids[vis], take.truth.xyz_cam_m[f][vis]
+    info = np.eye(hand.nv) / 0.02**2
+    for d in DIGITS[1:]:
+        i = hand.q_index(f"{d}_dip") - 1
+        info[i, i] = 1.0 / math.radians(60.0) ** 2
+    fit = fitter.fit(ids, xyz, prior=KalmanPrior(q, info), q_init=q)
+    return fit, ids
+
+
+def test_the_dip_pip_coupling_brings_a_drifted_distal_joint_back(hand, glove, curled):
+    take, _, pipe = curled
+    f, index = 33, DIGITS.index("index")
+    q_true = take.truth.q[f]
+    dip = hand.q_index("index_dip")
+    q = q_true.copy()
+    q[dip] = math.radians(20.0)  # drifted 40° open while hidden (truth: PIP 100°, DIP 60°)
+    fit, _ = _track_without_the_dip(pipe.fitter, take, f, q, hide=("index",))
+    assert fit.ok
+
+    def tip_mm(res):
+        return np.linalg.norm(hand.tip_positions(res.q) - hand.tip_positions(q_true), axis=1) * 1e3
+
+    assert tip_mm(fit)[index] < 5.0
+    assert abs(math.degrees(fit.q[dip] - q_true[dip])) < 10.0
+    # without the coupling the dots leave it where the track had it
+    free = HandFitter(hand, glove, replace(pipe.options.fit, dip_pip_sigma_rad=None))
+    assert tip_mm(_track_without_the_dip(free, take, f, q)[0])[index] > 10.0
+
+
+def test_the_dip_pip_coupling_leaves_an_open_hands_unseen_distal_joints(hand, scene):
+    take, _, pipe = scene
+    q_true = take.truth.q[0]
+    fit, _ = _track_without_the_dip(pipe.fitter, take, 0, q_true)
+    dips = [hand.q_index(f"{d}_dip") for d in DIGITS[1:]]
+    assert fit.ok
+    assert np.degrees(np.abs(fit.q[dips] - q_true[dips])).max() < 3.0
+    tip_mm = np.linalg.norm(hand.tip_positions(fit.q) - hand.tip_positions(q_true), axis=1) * 1e3
+    assert tip_mm.max() < 3.0
+
+
 def test_an_alternative_its_dots_rule_out_leaves_the_digit_tracked(hand, glove):
     # random seed 11, frame 15: the ring finger's DIP 56°, its PIP 21°, its distal
     # phalanx in view

@@ -268,3 +268,45 @@ def test_dip_pip_coupling_helps_only_where_the_distal_dots_are_missing(hand, glo
     bias = np.degrees(np.abs(full.q[dip] - q_straight[dip]))
     assert 0.5 < bias.max() < 8.0
     assert np.degrees(np.abs(fitter.fit(ids, xyz).q[dip] - q_straight[dip])).max() < 0.5
+
+
+def test_a_gated_dip_pip_coupling_bends_only_the_distal_joints_its_dots_leave_open(
+    hand, glove, fitter
+):
+    """``dip_pip_max_distal_dots``: the coupling acts on a finger with few distal dots only,
+    so a seen distal joint keeps its own angle, however far from the coupling."""
+    gated = HandFitter(
+        hand, glove, FitOptions(dip_pip_sigma_rad=math.radians(10.0), dip_pip_max_distal_dots=2)
+    )
+    fingers = ("index", "middle", "ring", "little")
+    dip = [hand.q_index(f"{f}_dip") for f in fingers]
+    # a curled hand whose DIPs are at ⅔ PIP, the distal phalanges hidden, the fit started
+    # with the DIPs drifted open (as a track that lost them): the coupling brings them back
+    angles = {
+        f"{f}_{j}": math.radians(v)
+        for f in fingers
+        for j, v in (("mcp_flex", 40.0), ("pip", 90.0), ("dip", 60.0))
+    }
+    q = hand.configuration(angles, p_world_wrist_m=[0.0, 0.0, 0.4])
+    ids, xyz = _rigid_dots(fitter, glove, q, visible_only=False)
+    keep = ~np.isin(glove.link_names[ids], [f"{f}_distal" for f in fingers])
+    q0 = q.copy()
+    q0[dip] = math.radians(10.0)
+    free = fitter.fit(ids[keep], xyz[keep], q_init=q0)
+    got = gated.fit(ids[keep], xyz[keep], q_init=q0)
+    assert free.ok and got.ok
+    assert np.degrees(np.abs(free.q[dip] - q[dip])).min() > 30.0  # nothing moves them
+    assert np.degrees(np.abs(got.q[dip] - q[dip])).max() < 2.0
+    # an open hand, a DIP bent 40° under a straight PIP, every dot seen: not straightened
+    q_bent = hand.configuration({"index_dip": math.radians(40.0)}, p_world_wrist_m=[0.0, 0.0, 0.4])
+    ids, xyz = _rigid_dots(fitter, glove, q_bent, visible_only=False)
+    assert np.degrees(abs(gated.fit(ids, xyz).q[dip[0]] - q_bent[dip[0]])) < 0.5
+    # an open hand whose distal dots are hidden: the coupling holds its DIPs straight
+    q_open = hand.configuration({}, p_world_wrist_m=[0.0, 0.0, 0.4])
+    ids, xyz = _rigid_dots(fitter, glove, q_open, visible_only=False)
+    keep = ~np.isin(glove.link_names[ids], [f"{f}_distal" for f in fingers])
+    assert np.degrees(np.abs(gated.fit(ids[keep], xyz[keep]).q[dip])).max() < 2.0
+    with pytest.raises(FitError, match="dip_pip_max_distal_dots"):
+        FitOptions(dip_pip_sigma_rad=0.3, dip_pip_max_distal_dots=-1)
+    with pytest.raises(FitError, match="dip_pip_sigma_rad"):
+        FitOptions(dip_pip_sigma_rad=0.0)
