@@ -100,13 +100,14 @@ class Lane:
         if self._proc is not None and self._proc.poll() is not None:  # died while idle
             self._close_pipes()
             self._proc = None
+        reason = ""
         try:
             proc = self._proc or self._start()
             proc.stdin.write(json.dumps(list(argv)) + "\n")  # type: ignore[union-attr]
             proc.stdin.flush()  # type: ignore[union-attr]
             line = proc.stdout.readline()  # type: ignore[union-attr]
         except OSError as exc:  # the lane is gone (BrokenPipe) or cannot start
-            line = ""
+            line, reason = "", str(exc)
             log.warning("lane %s: %s", self.entry, exc)
         if line:
             doc = json.loads(line)
@@ -115,7 +116,8 @@ class Lane:
         code = self._proc.wait() if self._proc is not None else 1
         self._close_pipes()
         self._proc = None
-        return Done(code or 1, "the job's lane stopped: " + self._log_tail())
+        tail = self._log_tail()
+        return Done(code or 1, "the job's lane stopped: " + (tail or reason or "no message"))
 
     def _run_cold(self, argv: Sequence[str]) -> Done:
         module, _, name = self.entry.partition(":")
@@ -134,7 +136,7 @@ class Lane:
             return ""
         self._log.seek(0)
         lines = self._log.read().decode(errors="replace").strip().splitlines()
-        return lines[-1] if lines else "no message"
+        return lines[-1] if lines else ""
 
     def _stop_log(self) -> None:
         if self._log is not None:
