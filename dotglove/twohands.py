@@ -310,14 +310,10 @@ class ContactOptions:
     hidden_velocity_tau_s: float | None = 0.05
 
     def __post_init__(self) -> None:
-        for name in ("reach_mm", "sigma_mm", "near_sigma_mm", "hold_gate_mm"):
+        for name in ("reach_mm", "sigma_mm", "near_sigma_mm", "hold_gate_mm", "hold_reach_mm"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v >= 0 and np.isfinite(v)):
                 raise DotGloveError(f"ContactOptions.{name} must be a distance >= 0, got {v!r}")
-        if not (isinstance(self.hold_reach_mm, int | float) and self.hold_reach_mm >= 0):
-            raise DotGloveError(
-                f"ContactOptions.hold_reach_mm must be a distance >= 0, got {self.hold_reach_mm!r}"
-            )
         tau = self.hidden_velocity_tau_s
         if tau is not None and not (isinstance(tau, int | float) and tau > 0):
             raise DotGloveError(
