@@ -150,9 +150,7 @@ class _HandOfTwo(Pipeline):
         o = self.shared["contact"]
         drop = sparse_labels(link, gap, near, o.min_link_dots, o.hold_gate_mm * 1e-3)
         # a link left with too few labels to fit rests on the prediction: held
-        kept = np.bincount(link[on & ~drop], minlength=len(LINK_DIGIT))[: len(LINK_DIGIT)]
-        held = (kept < o.min_link_dots) & (LINK_DIGIT >= 0)
-        held &= np.asarray(near, dtype=bool)[np.maximum(LINK_DIGIT, 0)]
+        held = sparse_links(np.where(drop, -1, link), near, o.min_link_dots)
         self.shared["held"] = (
             np.bincount(LINK_DIGIT[held], minlength=len(DIGITS))[: len(DIGITS)] > 0
         )
@@ -366,6 +364,15 @@ def inseparable(
     return tracked & (touching | near)
 
 
+def sparse_links(link: np.ndarray, near: np.ndarray, min_dots: int) -> np.ndarray:
+    """(L,) bool over ``LINK_DIGIT``: the links of the digits ``near`` (5,) bool that carry
+    fewer than ``min_dots`` of the labels ``link`` (N,) int (each label's link, -1 none)."""
+    link = np.asarray(link)
+    counts = np.bincount(link[link >= 0], minlength=len(LINK_DIGIT))[: len(LINK_DIGIT)]
+    sparse = (counts < min_dots) & (LINK_DIGIT >= 0)
+    return sparse & np.asarray(near, dtype=bool)[np.maximum(LINK_DIGIT, 0)]
+
+
 def sparse_labels(
     link: np.ndarray, gap_m: np.ndarray, near: np.ndarray, min_dots: int, gate_m: float
 ) -> np.ndarray:
@@ -379,9 +386,7 @@ def sparse_labels(
     the dot it is named for, and with nothing else on the link the fit bends the finger
     onto it (a DIP to its limit in a few frames). Left to the prediction, the link holds.
     """
-    counts = np.bincount(link[link >= 0], minlength=len(LINK_DIGIT))[: len(LINK_DIGIT)]
-    sparse = (counts < min_dots) & (LINK_DIGIT >= 0)
-    sparse &= np.asarray(near, dtype=bool)[np.maximum(LINK_DIGIT, 0)]
+    sparse = sparse_links(link, near, min_dots)
     on = link >= 0
     out = np.zeros(len(link), dtype=bool)
     out[on] = sparse[link[on]] & (gap_m[on] > gate_m)
