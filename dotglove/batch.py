@@ -35,7 +35,6 @@ import logging
 import os
 import queue
 import resource
-import subprocess
 import sys
 import threading
 import time
@@ -45,7 +44,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from dotglove.lanes import Lane
+from dotglove.lanes import Lane, run_cold
 from handmodel import DotGloveError
 
 log = logging.getLogger(__name__)
@@ -123,24 +122,15 @@ def run_job(job: Job, env: dict[str, str] | None = None, lane: Lane | None = Non
     """Run one job in a child process and read its result (never raises: a failure is the
     row's ``result`` and ``message``).
 
-    The child is started cold (``python -m dotglove.batch JOB``, with ``env``, default this
+    The child is started cold (:func:`dotglove.lanes.run_cold`, with ``env``, default this
     process's environment) as ``dotglove track`` starts, or forked by ``lane``, a warm
     process with the tracking code already imported (:mod:`dotglove.lanes`; the batch's
     way: ~2 s of start-up CPU saved per take)."""
     t0 = time.perf_counter()
     row = Row(take=job.take, out=job.out)
     doc = json.dumps(asdict(job))
-    if lane is not None:
-        done = lane.run([doc])
-        code, stderr = done.returncode, done.stderr
-    else:
-        cmd = [sys.executable, "-m", "dotglove.batch", doc]
-        try:
-            cold = subprocess.run(cmd, capture_output=True, text=True, check=False, env=env)
-        except OSError as exc:
-            row.result, row.message = "failed", f"cannot start a child process: {exc}"
-            return row
-        code, stderr = cold.returncode, cold.stderr
+    done = lane.run([doc]) if lane is not None else run_cold(_ENTRY, [doc], env)
+    code, stderr = done.returncode, done.stderr
     row.wall_s = time.perf_counter() - t0
     summary = Path(job.out) / "summary.json"
     if code == 0 and summary.is_file():

@@ -53,6 +53,20 @@ def _resolve(spec: str) -> Callable[..., Any]:
     return getattr(importlib.import_module(module), name)
 
 
+def run_cold(entry: str, argv: Sequence[str], env: dict[str, str] | None = None) -> Done:
+    """Run ``entry(argv)`` (``"module:function"``) in a fresh interpreter, as a lane's job
+    but paying the start-up; never raises for the job's failure (its status says it)."""
+    module, _, name = entry.partition(":")
+    code = f"import sys; from {module} import {name} as f; sys.exit(f(sys.argv[1:]))"
+    try:
+        done = subprocess.run(
+            [sys.executable, "-c", code, *argv], capture_output=True, text=True, env=env
+        )
+    except OSError as exc:
+        return Done(1, f"cannot start a child process: {exc}")
+    return Done(done.returncode, (done.stdout + done.stderr)[-_STDERR_TAIL:])
+
+
 class Lane:
     """A warm process running jobs ``entry(argv)`` one at a time, each in a forked child.
 
@@ -96,7 +110,7 @@ class Lane:
     def run(self, argv: Sequence[str]) -> Done:
         """Run one job; never raises for the job's failure (its status says it)."""
         if not hasattr(os, "fork"):
-            return self._run_cold(argv)
+            return run_cold(self.entry, argv, self.env)
         if self._proc is not None and self._proc.poll() is not None:  # died while idle
             self._close_pipes()
             self._proc = None
@@ -118,18 +132,6 @@ class Lane:
         self._proc = None
         tail = self._log_tail()
         return Done(code or 1, "the job's lane stopped: " + (tail or reason or "no message"))
-
-    def _run_cold(self, argv: Sequence[str]) -> Done:
-        module, _, name = self.entry.partition(":")
-        code = f"import sys; from {module} import {name} as f; sys.exit(f(sys.argv[1:]))"
-        done = subprocess.run(
-            [sys.executable, "-c", code, *argv],
-            capture_output=True,
-            text=True,
-            check=False,
-            env=self.env,
-        )
-        return Done(done.returncode, (done.stdout + done.stderr)[-_STDERR_TAIL:])
 
     def _log_tail(self) -> str:
         if self._log is None:
