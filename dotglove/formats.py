@@ -208,8 +208,7 @@ class PosesWriter:
         if self.path.is_dir():
             raise ResultFileError(f"{str(self.path)!r} is a folder, not a poses file")
         if resume and self.path.is_file():
-            scan = scan_poses(self.path)
-            _check_same_run(self.path, scan.header, header)
+            scan = self._scan_same_run(header)
             if scan.header.get("keypoints21") != header.get("keypoints21"):
                 raise ResultFileError(
                     f"cannot resume {self.path}: it was written "
@@ -243,6 +242,21 @@ class PosesWriter:
                 {"format": POSES_FORMAT, "version": POSES_VERSION, "q_layout": Q_LAYOUT, **header}
             )
 
+    def _scan_same_run(self, header: dict[str, Any]) -> PosesScan:
+        """The file to resume, checked to be this run's (a two-hand file: each hand's)."""
+        hands = header.get("hands")
+        if not isinstance(hands, dict):
+            scan = scan_poses(self.path)
+            _check_same_run(self.path, scan.header, header)
+            return scan
+        if poses_hands(self.path) != HAND_SIDES:
+            raise ResultFileError(f"cannot resume {str(self.path)!r}: it holds one hand, not two")
+        shared = {k: v for k, v in header.items() if k != "hands"}
+        for side in HAND_SIDES:
+            scan = scan_poses(self.path, side)
+            _check_same_run(self.path, scan.header, {**shared, **hands[side]})
+        return scan
+
     def _open(self, mode: str) -> TextIO:
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -261,7 +275,7 @@ class PosesWriter:
                 self._fh.close()
             raise ResultFileError(f"cannot write {str(self.path)!r}: {exc.strerror}") from exc
 
-    def write(self, record: PoseRecord) -> None:
+    def write(self, record: PoseRecord | TwoHandRecord) -> None:
         """Append one frame; frames must come in order without gaps."""
         if record.frame != self.next_frame:
             raise ResultFileError(
@@ -270,10 +284,11 @@ class PosesWriter:
         self._line(self._doc(record))
         self.next_frame += 1
 
-    def _doc(self, record: PoseRecord) -> dict[str, Any]:
+    def _doc(self, record: PoseRecord | TwoHandRecord) -> dict[str, Any]:
         doc = record.to_json()
         if self._keypoints21:  # every frame has the key, null without a pose
-            doc.setdefault("keypoints21_m", None)
+            for d in doc["hands"].values() if isinstance(record, TwoHandRecord) else (doc,):
+                d.setdefault("keypoints21_m", None)
         return doc
 
     def close(self) -> None:
@@ -493,12 +508,19 @@ def read_poses(
     return header, list(records)
 
 
+def poses_file_header(path: str | Path) -> dict[str, Any]:
+    """The header line of ``poses.jsonl`` as written (a two-hand file's with its
+    ``hands`` entries; :func:`iter_poses` gives one hand's view instead)."""
+    reader = _PosesReader(path, raw=True)
+    reader.close()
+    return reader.header
+
+
 def poses_hands(path: str | Path) -> tuple[str, ...]:
     """The hands a ``poses.jsonl`` holds: ``("right", "left")`` for a two-hand file, else
     the one it was tracked with."""
-    reader = _PosesReader(path, raw=True)
-    reader.close()
-    return HAND_SIDES if "hands" in reader.header else (poses_side(reader.header),)
+    header = poses_file_header(path)
+    return HAND_SIDES if "hands" in header else (poses_side(header),)
 
 
 def poses_side(header: dict[str, Any]) -> str:
@@ -567,6 +589,7 @@ __all__ = [
     "labelled_dot_tracks",
     "labelled_dots",
     "poses_arrays",
+    "poses_file_header",
     "read_poses",
     "scan_poses",
 ]

@@ -19,7 +19,9 @@ Files of the output folder
 ``filter_log.npy``
     The Kalman filter after every frame (:class:`fitting.smooth.FilterLog`, about 15 kB a
     frame), written as the causal pass goes so that ``--resume`` keeps it; deleted once
-    the smoothed result is in place.
+    the smoothed result is in place. A two-hand run (:func:`smooth_two_hands`) keeps one
+    per hand, ``filter_log_right.npy`` and ``filter_log_left.npy``, and smooths each hand
+    of its ``poses.jsonl`` with its own, into one smoothed file.
 
 The pass never leaves ``poses.jsonl`` missing or torn: the smoothed file is written under
 a temporary name, the causal one is linked (or copied) to ``poses_causal.jsonl``
@@ -55,14 +57,21 @@ import logging
 import os
 import shutil
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dotglove.formats import PoseRecord, PosesWriter, ResultFileError, iter_poses
+from dotglove.formats import (
+    PoseRecord,
+    PosesWriter,
+    ResultFileError,
+    TwoHandRecord,
+    iter_poses,
+    poses_file_header,
+)
 from dotglove.keypoints import with_keypoints21
 from dotglove.pipeline import PipelineOptions
 from fitting import FitError, HandFitter
@@ -114,12 +123,13 @@ def is_smoothed(header: dict[str, Any]) -> bool:
     return isinstance(header.get("smoothing"), dict)
 
 
-def open_filter_log(out: Path, n_frames: int, resume: bool) -> FilterLog:
+def open_filter_log(out: Path, n_frames: int, resume: bool, side: str | None = None) -> FilterLog:
     """The filter log of a run in ``out`` (kept on ``resume``; a fresh one otherwise, and a
-    stale ``poses_causal.jsonl`` of an earlier run removed)."""
+    stale ``poses_causal.jsonl`` of an earlier run removed). ``side``: the log of one hand
+    of a two-hand run (``filter_log_right.npy``, ``filter_log_left.npy``)."""
     if not resume:
         (out / CAUSAL).unlink(missing_ok=True)
-    path = out / FILTER_LOG
+    path = out / _names(side)[0]
     try:
         return FilterLog(n_frames, path, resume=resume)
     except FitError as exc:  # a log of another take, or unreadable: start afresh
@@ -197,6 +207,134 @@ def _digits_json(reports: dict[str, DigitReport], filled: np.ndarray) -> dict[st
     return out
 
 
+def _names(side: str | None) -> tuple[str, str, str]:
+    """The filter log, smoothed track and re-weighted log of a hand (``side``: one hand of
+    a two-hand run, whose files carry its name)."""
+    names = (FILTER_LOG, _SMOOTHED_TMP, _TRUSTED_LOG)
+    return names if side is None else tuple(n.replace(".npy", f"_{side}.npy") for n in names)
+
+
+def _smoothed_header(header: dict[str, Any], smooth: SmoothOptions) -> dict[str, Any]:
+    new = {k: v for k, v in header.items() if k not in ("format", "version", "q_layout")}
+    new["smoothing"] = {
+        "method": "rts",
+        "max_gap_s": smooth.max_gap_s,
+        "refit": smooth.refit,
+        "uncertain_trust": smooth.uncertain_trust,
+        "lost_trust": smooth.lost_trust,
+        "causal": CAUSAL,
+    }
+    return new
+
+
+class _HandPass:
+    """One hand's smoothing of the finished causal ``poses.jsonl`` in ``out``: the backward
+    pass over its filter log at construction, then its smoothed records (:meth:`records`).
+    ``side``: the hand of a two-hand file."""
+
+    def __init__(
+        self,
+        out: Path,
+        hand: HandModel,
+        glove: Glove,
+        options: PipelineOptions,
+        smooth: SmoothOptions,
+        side: str | None = None,
+    ) -> None:
+        self.out, self.hand, self.glove, self.side = out, hand, glove, side
+        self.options, self.smooth = options, smooth
+        self.names = _names(side)
+        header, records = iter_poses(out / POSES, side)
+        self.keypoints = bool(header.get("keypoints21"))
+        # Two passes over the records, none held: what each frame's digits saw, then the rest.
+        self.seen, times, self.statuses = _digit_table(records)
+        n = len(times)
+        log_path = out / self.names[0]
+        if not log_path.is_file():
+            raise ResultFileError(
+                f"{str(out)!r} has no {self.names[0]}: it was tracked without smoothing"
+            )
+        self.flog = FilterLog(n, log_path, resume=True) if n else FilterLog(0)
+        self.fitter = HandFitter(hand, glove, options.fit)
+        self.weighted = refilter(
+            self.flog,
+            hand,
+            measurement_trust(hand, self.statuses, smooth),
+            options.tracker,
+            out=FilterLog(n, out / self.names[2]) if n else FilterLog(0),
+        )
+        self.track = smooth_track(
+            self.weighted,
+            hand,
+            options.tracker,
+            smooth,
+            out=SmoothedTrack(n, out / self.names[1]),
+        )
+        starts = np.array([self.flog.kind(f) == "start" for f in range(n)], dtype=bool)
+        self.fill = digit_gaps(times, self.seen, starts, smooth.max_gap_s)
+        # A filled frame's fingers: interpolated where the measured frames around the gap
+        # saw them, a guess otherwise.
+        self.measured = [f for f in range(n) if self.track.kind(f) == "measured"]
+        self.before = np.searchsorted(self.measured, np.arange(n)) - 1
+        self.summary = SmoothSummary(frames=n)
+
+    def records(self) -> Iterator[PoseRecord]:
+        """Each frame's smoothed record (module notes), in order."""
+        hand, glove, smooth, summary = self.hand, self.glove, self.smooth, self.summary
+        seen, measured = self.seen, self.measured
+        _, records = iter_poses(self.out / POSES, self.side)
+        for f, rec in enumerate(records):
+            frame = self.track.read(f)
+            new = rec
+            if frame.kind == "measured" and rec.status == "ok":
+                labelled = rec.dots[:, 0] >= 0
+                ids = rec.dots[labelled, 0].astype(np.int64)
+                xyz = rec.dots[labelled, 1:]
+                trusted = trusted_dots(glove, ids, self.statuses[f])
+                res, refitted = refine_frame(self.fitter, ids, xyz, frame, rec.q, smooth, trusted)
+                summary.refitted += refitted
+                reports = digit_reports(hand, glove, res, self.options.digits)
+                new = replace(
+                    rec,
+                    q=res.q,
+                    rms_mm=res.inlier_rms_m * 1e3 if len(ids) else None,
+                    digits=_digits_json(reports, self.fill[f]),
+                )
+            elif frame.kind == "filled":
+                a = int(self.before[f])  # measured[a] < f < measured[a + 1]
+                res = filled_result(self.fitter, frame)
+                reports = digit_reports(hand, glove, res, self.options.digits)
+                was = rec.status + (f": {rec.message}" if rec.message else "")
+                new = replace(
+                    rec,
+                    status="filled",
+                    q=res.q,
+                    outliers=np.zeros(0, dtype=np.int64),
+                    rms_mm=None,
+                    message=f"filled by the smoother (tracked as {was})",
+                    digits=_digits_json(reports, seen[measured[a]] & seen[measured[a + 1]]),
+                )
+                summary.filled += 1
+            if new is not rec:  # the fingertips (and keypoints) of the smoothed pose
+                new = replace(new, tips_m=hand.tip_positions(new.q))
+                if self.keypoints:
+                    new = with_keypoints21(new, hand)
+            if new.digits:
+                summary.digits_filled += sum(d["status"] == "filled" for d in new.digits.values())
+            summary.statuses[new.status] = summary.statuses.get(new.status, 0) + 1
+            yield new
+
+    def close(self) -> None:
+        self.track.close()
+        self.weighted.close()
+        self.flog.close()
+
+    def remove(self) -> None:
+        """Delete the filter log and the pass's scratch files (the smoothed file is in place)."""
+        for name in self.names:
+            (self.out / name).unlink(missing_ok=True)
+
+
 def smooth_poses(
     out_dir: str | Path,
     hand: HandModel,
@@ -217,95 +355,52 @@ def smooth_poses(
     options = options or PipelineOptions()
     smooth = smooth or SmoothOptions()
     out = Path(out_dir)
-    header, records = iter_poses(out / POSES)
+    header = poses_file_header(out / POSES)
     if is_smoothed(header):
         raise ResultFileError(f"{str(out / POSES)!r} is smoothed already")
-    # Two passes over the records, none held: what each frame's digits saw, then the rest.
-    seen, times, statuses = _digit_table(records)
-    n = len(times)
-    log_path = out / FILTER_LOG
-    if not log_path.is_file():
-        raise ResultFileError(f"{str(out)!r} has no {FILTER_LOG}: it was tracked without smoothing")
-    flog = FilterLog(n, log_path, resume=True) if n else FilterLog(0)
-    fitter = HandFitter(hand, glove, options.fit)
-    weighted = refilter(
-        flog,
-        hand,
-        measurement_trust(hand, statuses, smooth),
-        options.tracker,
-        out=FilterLog(n, out / _TRUSTED_LOG) if n else FilterLog(0),
-    )
-    track = smooth_track(
-        weighted, hand, options.tracker, smooth, out=SmoothedTrack(n, out / _SMOOTHED_TMP)
-    )
-    starts = np.array([flog.kind(f) == "start" for f in range(n)], dtype=bool)
-    fill = digit_gaps(times, seen, starts, smooth.max_gap_s)
-    # A filled frame's fingers: interpolated where the measured frames around the gap saw
-    # them, a guess otherwise.
-    measured = [f for f in range(n) if track.kind(f) == "measured"]
-    before = np.searchsorted(measured, np.arange(n)) - 1
-    summary = SmoothSummary(frames=n)
-    new_header = {k: v for k, v in header.items() if k not in ("format", "version", "q_layout")}
-    new_header["smoothing"] = {
-        "method": "rts",
-        "max_gap_s": smooth.max_gap_s,
-        "refit": smooth.refit,
-        "uncertain_trust": smooth.uncertain_trust,
-        "lost_trust": smooth.lost_trust,
-        "causal": CAUSAL,
-    }
-    keypoints = bool(header.get("keypoints21"))
+    one = _HandPass(out, hand, glove, options, smooth)
     tmp = out / (POSES + ".smooth.tmp")
-    _, records = iter_poses(out / POSES)
-    with PosesWriter(tmp, new_header) as writer:
-        for f, rec in enumerate(records):
-            frame = track.read(f)
-            new = rec
-            if frame.kind == "measured" and rec.status == "ok":
-                labelled = rec.dots[:, 0] >= 0
-                ids = rec.dots[labelled, 0].astype(np.int64)
-                xyz = rec.dots[labelled, 1:]
-                trusted = trusted_dots(glove, ids, statuses[f])
-                res, refitted = refine_frame(fitter, ids, xyz, frame, rec.q, smooth, trusted)
-                summary.refitted += refitted
-                reports = digit_reports(hand, glove, res, options.digits)
-                new = replace(
-                    rec,
-                    q=res.q,
-                    rms_mm=res.inlier_rms_m * 1e3 if len(ids) else None,
-                    digits=_digits_json(reports, fill[f]),
-                )
-            elif frame.kind == "filled":
-                a = int(before[f])  # measured[a] < f < measured[a + 1]
-                res = filled_result(fitter, frame)
-                reports = digit_reports(hand, glove, res, options.digits)
-                was = rec.status + (f": {rec.message}" if rec.message else "")
-                new = replace(
-                    rec,
-                    status="filled",
-                    q=res.q,
-                    outliers=np.zeros(0, dtype=np.int64),
-                    rms_mm=None,
-                    message=f"filled by the smoother (tracked as {was})",
-                    digits=_digits_json(reports, seen[measured[a]] & seen[measured[a + 1]]),
-                )
-                summary.filled += 1
-            if new is not rec:  # the fingertips (and keypoints) of the smoothed pose
-                new = replace(new, tips_m=hand.tip_positions(new.q))
-                if keypoints:
-                    new = with_keypoints21(new, hand)
-            if new.digits:
-                summary.digits_filled += sum(d["status"] == "filled" for d in new.digits.values())
-            summary.statuses[new.status] = summary.statuses.get(new.status, 0) + 1
+    with PosesWriter(tmp, _smoothed_header(header, smooth)) as writer:
+        for new in one.records():
             writer.write(new)
-    track.close()
-    weighted.close()
-    flog.close()
+    one.close()
     _replace_causal(out, tmp)
-    for name in (FILTER_LOG, _SMOOTHED_TMP, _TRUSTED_LOG):
-        (out / name).unlink(missing_ok=True)
-    summary.seconds = time.perf_counter() - t0
-    return summary
+    one.remove()
+    one.summary.seconds = time.perf_counter() - t0
+    return one.summary
+
+
+def smooth_two_hands(
+    out_dir: str | Path,
+    hands: dict[str, tuple[HandModel, Glove]],
+    options: PipelineOptions | None = None,
+    smooth: SmoothOptions | None = None,
+) -> dict[str, SmoothSummary]:
+    """:func:`smooth_poses` of a two-hand ``poses.jsonl``: each hand (``hands``: ``{side:
+    (hand, glove)}``) smoothed with its own filter log (``filter_log_right.npy``,
+    ``filter_log_left.npy``), both written into one smoothed file; per hand its summary
+    (``seconds``: the whole pass)."""
+    t0 = time.perf_counter()
+    options = options or PipelineOptions()
+    smooth = smooth or SmoothOptions()
+    out = Path(out_dir)
+    header = poses_file_header(out / POSES)
+    if is_smoothed(header):
+        raise ResultFileError(f"{str(out / POSES)!r} is smoothed already")
+    passes = {s: _HandPass(out, h, g, options, smooth, s) for s, (h, g) in hands.items()}
+    tmp = out / (POSES + ".smooth.tmp")
+    with PosesWriter(tmp, _smoothed_header(header, smooth)) as writer:
+        for recs in zip(*(p.records() for p in passes.values()), strict=True):
+            writer.write(
+                TwoHandRecord(recs[0].frame, recs[0].time_s, dict(zip(passes, recs, strict=True)))
+            )
+    for p in passes.values():
+        p.close()
+    _replace_causal(out, tmp)
+    for p in passes.values():
+        p.remove()
+        p.summary.seconds = time.perf_counter() - t0
+    return {s: p.summary for s, p in passes.items()}
 
 
 def _replace_causal(out: Path, tmp: Path) -> None:
@@ -372,5 +467,6 @@ __all__ = [
     "open_filter_log",
     "prepare_resume",
     "smooth_poses",
+    "smooth_two_hands",
     "trusted_dots",
 ]
