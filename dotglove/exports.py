@@ -9,7 +9,9 @@ length, and is written under a temporary name and renamed into place when comple
 ``dots.c3d``
     Markers ``D0000`` … by glove id [mm]; a dot not labelled in a frame is the format's
     invalid point (residual −1). When the poses carry fingertips (``tips_m``), the five
-    tips of the fitted hand follow as ``thumb_tip`` … ``little_tip``. Read with ezc3d.
+    tips of the fitted hand follow as ``thumb_tip`` … ``little_tip``. Both hands in one
+    file (:class:`C3dStream` by side): each glove's dots (the ids are disjoint), then
+    ``right_thumb_tip`` … ``left_little_tip``. Read with ezc3d.
 ``hand.bvh``
     One BVH joint per Pinocchio joint, ZXY Euler channels [deg], offsets [mm].
 ``poses.npz``
@@ -228,33 +230,54 @@ class C3dStream:
     mean a modelled point; at most 2.55 mm, the format's range at this unit). With
     ``tips``, the fitted hand's fingertips follow as :data:`TIP_LABELS` (invalid without
     a pose).
+
+    Both hands in one file: ``ids`` is ``{side: ids}`` (the gloves' ids are disjoint, so
+    the labels are too: ``D0000`` … the right's, ``D1000`` … the left's), the markers are
+    each hand's dots in turn, then with ``tips`` each hand's fingertips as
+    ``right_thumb_tip`` …; :meth:`add` takes ``{side: PoseRecord}`` and each hand's dots
+    carry its own frame's RMS.
     """
 
     def __init__(
         self,
         fh: BinaryIO,
-        ids: np.ndarray,
+        ids: np.ndarray | dict[str, np.ndarray],
         fps: float,
         n_frames: int,
         up: str = "camera",
         tips: bool = False,
     ) -> None:
-        self.ids = np.asarray(ids, dtype=np.int64)
-        self.index = dot_index(self.ids)
+        self.hands = isinstance(ids, dict)
+        parts = ids if isinstance(ids, dict) else {"": ids}
+        self.ids = {s: np.asarray(i, dtype=np.int64) for s, i in parts.items()}
+        self.index = {s: dot_index(i) for s, i in self.ids.items()}
         self.R = _up(up)
         self.tips = bool(tips)
         screen = ("+X", "-Y") if up == "camera" else ("+X", "+Y")
-        labels = [f"D{int(i):04d}" for i in self.ids] + (list(TIP_LABELS) if tips else [])
+        labels = [f"D{int(i):04d}" for i in np.concatenate(list(self.ids.values()))]
+        if tips:
+            labels += [f"{s}_{t}" if s else t for s in self.ids for t in TIP_LABELS]
         self.writer = C3dWriter(fh, labels, float(fps), int(n_frames), "mm", screen)
 
-    def add(self, rec: PoseRecord) -> None:
-        xyz = labelled_dots(rec, self.index, len(self.ids))
-        if self.tips:
-            tips = np.full((5, 3), np.nan) if rec.tips_m is None else np.asarray(rec.tips_m)
-            xyz = np.concatenate([xyz, tips])
-        xyz = xyz @ self.R.T * 1000.0
-        rms = rec.rms_mm if rec.rms_mm is not None and math.isfinite(rec.rms_mm) else 0.0
-        self.writer.write(xyz, float(rms))
+    def add(self, rec: PoseRecord | dict[str, PoseRecord]) -> None:
+        recs = rec if isinstance(rec, dict) else {"": rec}
+        if set(recs) != set(self.ids):
+            raise ResultFileError(f"a C3D frame of hands {sorted(self.ids)}, got {sorted(recs)}")
+        dots = [labelled_dots(recs[s], self.index[s], len(i)) for s, i in self.ids.items()]
+        tips = [
+            np.full((5, 3), np.nan) if recs[s].tips_m is None else np.asarray(recs[s].tips_m)
+            for s in self.ids
+        ]
+        xyz = np.concatenate(dots + (tips if self.tips else [])) @ self.R.T * 1000.0
+        rms = [
+            r.rms_mm if r.rms_mm is not None and math.isfinite(r.rms_mm) else 0.0
+            for r in (recs[s] for s in self.ids)
+        ]
+        if not self.hands:
+            self.writer.write(xyz, float(rms[0]))
+            return
+        counts = [len(i) for i in self.ids.values()] + ([5] * len(self.ids) if self.tips else [])
+        self.writer.write(xyz, np.repeat(np.array(rms + (rms if self.tips else [])), counts))
 
     def close(self) -> None:
         self.writer.close()
@@ -262,15 +285,16 @@ class C3dStream:
 
 def export_c3d(
     path: str | Path,
-    records: Iterable[PoseRecord],
-    ids: np.ndarray,
+    records: Iterable[PoseRecord] | Iterable[dict[str, PoseRecord]],
+    ids: np.ndarray | dict[str, np.ndarray],
     fps: float,
     n_frames: int | None = None,
     up: str = "camera",
     tips: bool = False,
 ) -> Path:
     """Labelled dots as C3D markers (``D0000`` … by glove id, mm; with ``tips`` the
-    fingertips after them; see :class:`C3dStream`)."""
+    fingertips after them; both hands: ``ids`` and each record by side; see
+    :class:`C3dStream`)."""
     n = _count(records, n_frames)
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         c3d = C3dStream(fh, ids, fps, n, up, tips)
