@@ -158,6 +158,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
         raise _user_error("track needs a TAKE folder (or --live --camera ...)")
     if args.resume and args.overwrite:
         raise _user_error("--resume and --overwrite contradict each other; choose one")
+    if args.glove_left is not None and args.hands != "both":
+        raise _user_error("--glove-left is the left glove of --hands both; one hand: --glove")
     from handmodel import load_glove, load_hand, load_subject
 
     take = read_take(args.take)
@@ -433,12 +435,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = _add(sub, "track", _cmd_track, "track a take (or a live stereo camera)")
     p.add_argument("take", nargs="?", help="take folder (PNG sequences, videos or SBS video)")
     p.add_argument("--out", default="out/track", help="output folder (default out/track)")
-    p.add_argument(
-        "--resume", action="store_true", help="continue an interrupted run of the same take"
-    )
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run of the take")
     p.add_argument("--overwrite", action="store_true", help="replace an earlier result in --out")
     add_tracking_flags(p)
     add_hands_argument(p, "the take shows")
+    p.add_argument("--glove-left", help="with --hands both: the left glove file (--glove: right)")
     p.add_argument(
         "--overlay",
         choices=("video", "png"),
@@ -448,7 +449,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--smooth",
         action=argparse.BooleanOptionalAction,
-        default=None,
         help="smooth the finished track and fill short gaps (offline default; not with --live)",
     )
     p.add_argument("--live", action="store_true", help="track a live stereo camera")

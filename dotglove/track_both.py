@@ -6,15 +6,26 @@ The result folder::
     out/
       poses.jsonl      header with "hands": {"right": {...}, "left": {...}}; every frame
                        {"frame", "time_s", "hands": {"right": {…}, "left": {…}}}, each hand
-                       as a one-hand frame (dotglove.formats)
+                       as a one-hand frame (dotglove.formats); smoothed unless --no-smooth
+      poses_causal.jsonl  the causal result the smoothed one replaced (both hands)
+      dots.c3d         both gloves' markers in one file: the right's D0000…, the left's
+                       D1000…, then each hand's fingertips right_thumb_tip … left_little_tip
       right/, left/    that hand's exports (poses.npz, dots.c3d, hand.bvh, hand.glb,
                        hand.trc, hand.mot), as a one-hand run writes them
-      summary.json     per hand: statuses and (a take with truth) its scores
+      summary.json     per hand: statuses, smoothing and (a take with truth) its scores
+
+As for one hand (:func:`dotglove.offline.track_take`), per hand: the offline smoothing
+(:func:`dotglove.smoothing.smooth_two_hands`, each hand with its own filter log
+``filter_log_right.npy`` / ``filter_log_left.npy`` while tracking), ``--resume`` (every
+hand's run fingerprint must match; a one-hand file is not continued), ``--keypoints21``.
+Gloves: ``--glove`` is the right's, ``--glove-left`` the left's; ``--subject`` is the right
+hand's wearer (subject files are right hands), the left keeps its glove.
 
 Each hand's truth: ``truth.npz`` the right's, ``truth_left.npz`` the left's
 (:func:`synth.record_two_hands_to`). Not built for two hands (refused by the CLI):
-``--resume``, ``--live``, ``--subject``, ``--overlay``, ``--keypoints21``, the delay
-compensation; the offline smoothing is skipped.
+``--live``, ``--overlay`` and the right camera's delay compensation
+(``--right-delay-ms``/``--estimate-delay``: :class:`TwoHandPipeline` shares one stereo
+matching between the hands, where the compensation lives inside each one-hand pipeline).
 """
 
 from __future__ import annotations
@@ -30,7 +41,9 @@ from tqdm import tqdm
 
 from capture import Take, TakeError, load_truth
 from capture.take import LEFT_TRUTH_FILE
+from dotglove.exports import export_c3d, has_tips
 from dotglove.formats import PosesWriter, ResultFileError, TwoHandRecord, iter_poses
+from dotglove.keypoints import with_keypoints21
 from dotglove.offline import (
     evaluate_records,
     finish_exports,
@@ -40,9 +53,11 @@ from dotglove.offline import (
 )
 from dotglove.outputs import atomic_path
 from dotglove.pipeline import PipelineOptions
+from dotglove.smoothing import CAUSAL, open_filter_log, prepare_resume, smooth_two_hands
 from dotglove.stages import Prefetch
 from dotglove.twohands import SIDES, TwoHandPipeline
-from handmodel import DotGloveError
+from fitting.smooth import SmoothOptions
+from handmodel import DotGloveError, Glove, HandModel, Subject, load_glove, load_hand
 
 log = logging.getLogger(__name__)
 
@@ -50,8 +65,17 @@ log = logging.getLogger(__name__)
 _HAND_KEYS = ("hand", "segment_lengths_m", "glove_dots", "subject", "run")
 
 
-def two_hands_header(pipeline: TwoHandPipeline, take: Take, options: PipelineOptions) -> dict:
-    """The ``poses.jsonl`` header of a two-hand run: shared entries, and per hand its own."""
+def two_hands_header(
+    pipeline: TwoHandPipeline,
+    take: Take,
+    options: PipelineOptions,
+    *,
+    keypoints21: bool = False,
+    subject: Subject | None = None,
+    subject_path: str | Path | None = None,
+) -> dict:
+    """The ``poses.jsonl`` header of a two-hand run: shared entries, and per hand its own
+    (``subject``: the right hand's, recorded with its file ``subject_path``)."""
     docs = {
         s: poses_header(
             p.hand,
@@ -59,7 +83,10 @@ def two_hands_header(pipeline: TwoHandPipeline, take: Take, options: PipelineOpt
             fps=take.fps,
             n_frames=take.n_frames,
             source=take.source,
-            run=run_fingerprint(take, options, p.hand, p.glove),
+            run=run_fingerprint(take, options, p.hand, p.glove, subject if s == "right" else None),
+            keypoints21=keypoints21,
+            subject=subject if s == "right" else None,
+            subject_path=subject_path if s == "right" else None,
         )
         for s, p in pipeline.hands.items()
     }
@@ -68,6 +95,28 @@ def two_hands_header(pipeline: TwoHandPipeline, take: Take, options: PipelineOpt
     for s in SIDES:
         hands[s]["hand"] = {**hands[s]["hand"], "side": s}
     return {**shared, "hands": hands}
+
+
+def two_hand_models(
+    gloves: dict[str, str | Path | None] | None = None, subject: Subject | None = None
+) -> dict[str, tuple[HandModel, Glove]]:
+    """Each hand's ``(HandModel, Glove)``: a glove file per side (None or absent: the
+    committed glove), the hand it was made or enrolled for; ``subject``, the right hand's
+    wearer, brings the right's hand and glove instead (subject files are right hands)."""
+    gloves = gloves or {}
+    unknown = sorted(set(gloves) - set(SIDES))
+    if unknown:
+        raise DotGloveError(f"gloves are given per side {SIDES}, got {unknown}")
+    if subject is not None and gloves.get("right") is not None:
+        raise DotGloveError("--subject brings the right hand's glove: give --subject or --glove")
+    out = {}
+    for s in SIDES:
+        if s == "right" and subject is not None:
+            out[s] = (subject.hand(), subject.glove)
+            continue
+        glove = load_glove(gloves.get(s), side=s)
+        out[s] = (load_hand(dims=glove.dims, side=s), glove)
+    return out
 
 
 def two_hand_truths(take: Take, folder: str | Path) -> dict[str, Any]:
@@ -97,31 +146,63 @@ def track_two_hands(
     up: str = "camera",
     two_stage: bool = True,
     truths: dict[str, Any] | None = None,
+    hands: dict[str, tuple[HandModel, Glove]] | None = None,
+    subject: Subject | None = None,
+    subject_path: str | Path | None = None,
+    resume: bool = False,
+    keypoints21: bool = False,
+    smooth: bool = True,
+    smooth_options: SmoothOptions | None = None,
 ) -> dict[str, Any]:
     """Track both hands through a take into ``out`` (see the module); the summary.
     ``truths``: ``{side: capture.Truth}`` to score each hand against
-    (:func:`two_hand_truths`).
+    (:func:`two_hand_truths`). ``hands``: ``{side: (HandModel, Glove)}``
+    (:func:`two_hand_models`; default the committed ones), with ``subject`` the right
+    hand's wearer it was made from (recorded in the header, from ``subject_path``).
+    ``resume``, ``keypoints21``, ``smooth`` and ``smooth_options`` as for
+    :func:`dotglove.offline.track_take`, per hand.
 
     Raises
     ------
     ResultFileError
-        ``out`` holds a result already (without ``overwrite``), or cannot be written.
+        ``out`` holds a result already (without ``resume`` or ``overwrite``), a result of
+        another run (with ``resume``), or cannot be written.
     """
     out = Path(out)
     poses_path = out / "poses.jsonl"
-    if poses_path.exists() and not overwrite:
+    if poses_path.exists() and not resume and not overwrite:
         raise ResultFileError(
-            f"{str(out)!r} already holds a poses.jsonl; pass --overwrite to start over"
+            f"{str(out)!r} already holds a poses.jsonl; pass --resume to continue that run "
+            "or --overwrite to start over"
         )
     options = options or PipelineOptions()
-    pipeline = TwoHandPipeline(take.rig, options=options, fps=take.fps)
-    header = two_hands_header(pipeline, take, options)
+    pipeline = TwoHandPipeline(take.rig, hands=hands, options=options, fps=take.fps)
+    models = {s: p.hand for s, p in pipeline.hands.items()}
+    header = two_hands_header(
+        pipeline,
+        take,
+        options,
+        keypoints21=keypoints21,
+        subject=subject,
+        subject_path=subject_path,
+    )
+    # A finished smoothed result to resume has nothing left to smooth (prepare_resume).
+    smooth = smooth and not (resume and prepare_resume(out, header))
+    smoothing = (smooth_options or SmoothOptions()) if smooth else None
+    flogs = {s: open_filter_log(out, take.n_frames, resume, s) for s in SIDES} if smooth else {}
     processed, pipeline_s, interrupted = 0, 0.0, False
-    with PosesWriter(poses_path, header) as writer:
-        bar = tqdm(total=take.n_frames, desc="track both", unit="frame", disable=not progress)
+    with PosesWriter(poses_path, header, resume=resume) as writer:
+        start = writer.next_frame
+        bar = tqdm(
+            total=take.n_frames,
+            initial=start,
+            desc="track both",
+            unit="frame",
+            disable=not progress,
+        )
         frames = Prefetch(pipeline, take.frame, take.fps, take.n_frames, two_stage)
         with stop_on_signals() as flag, frames:
-            for i in range(take.n_frames):
+            for i in range(start, take.n_frames):
                 t_s = i / take.fps
                 t0 = time.perf_counter()
                 try:
@@ -132,23 +213,40 @@ def track_two_hands(
                     result = pipeline.process_extracted(extracted, frame=i, time_s=t_s)
                     pipeline_s += time.perf_counter() - t0
                     processed += 1
-                hands = {s: result.hands[s].record() for s in SIDES}
-                writer.write(TwoHandRecord(i, t_s, hands))
+                for s, flog in flogs.items():  # before the poses line, as for one hand
+                    flog.write(i, t_s, result.hands[s].filter)
+                hands_done = {s: result.hands[s].record() for s in SIDES}
+                if keypoints21:
+                    hands_done = {s: with_keypoints21(r, models[s]) for s, r in hands_done.items()}
+                writer.write(TwoHandRecord(i, t_s, hands_done))
                 bar.update(1)
                 if flag["stop"]:
                     interrupted = True  # even after the last frame: the user asked to stop
                     break
         bar.close()
     pipeline.close()
-    truths = truths or {}
+    for flog in flogs.values():
+        flog.close()
     summary: dict[str, Any] = {
         "frames": take.n_frames,
         "processed": processed,
         "fps": round(processed / pipeline_s, 2) if pipeline_s > 0 else 0.0,
         "interrupted": interrupted,
+        "resumed_from": start,
         "outputs": {"poses": str(poses_path)},
         "hands": {},
     }
+    # Interrupted, the smoothing and exports are left to --resume (as for one hand).
+    if smoothing is not None and not interrupted:
+        done = smooth_two_hands(
+            out, {s: (p.hand, p.glove) for s, p in pipeline.hands.items()}, options, smoothing
+        )
+        summary["smoothing"] = {s: d.to_json() for s, d in done.items()}
+        summary["outputs"]["poses_causal"] = str(out / CAUSAL)
+    exports = exports and not interrupted
+    if exports:
+        summary["outputs"]["c3d"] = str(both_hands_c3d(out, pipeline, take, poses_path, up))
+    truths = truths or {}
     for s, p in pipeline.hands.items():
         (out / s).mkdir(exist_ok=True)
         paths, counts = finish_exports(
@@ -164,6 +262,19 @@ def track_two_hands(
     return summary
 
 
+def both_hands_c3d(
+    out: Path, pipeline: TwoHandPipeline, take: Take, poses_path: Path, up: str
+) -> Path:
+    """``out/dots.c3d``: both gloves' markers (and fingertips) in one file
+    (:class:`dotglove.exports.C3dStream` by side), streamed from the finished file."""
+    header, right = iter_poses(poses_path, "right")
+    _, left = iter_poses(poses_path, "left")
+    records = ({"right": r, "left": lf} for r, lf in zip(right, left, strict=True))
+    ids = {s: p.glove.ids for s, p in pipeline.hands.items()}
+    tips = has_tips(header)
+    return export_c3d(out / "dots.c3d", records, ids, take.fps, take.n_frames, up, tips)
+
+
 def format_two_hands(summary: dict[str, Any]) -> str:
     """A short table per hand for a person."""
     from dotglove.offline import format_summary
@@ -172,29 +283,35 @@ def format_two_hands(summary: dict[str, Any]) -> str:
     for s, doc in summary["hands"].items():
         lines.append(f"[{s} hand]")
         lines.append(format_summary({"frames": summary["frames"], **doc}))
-    lines.append(f"poses       {summary['outputs']['poses']}")
-    # One-hand offline takes are smoothed by default: say that these are not.
-    lines.append("smoothing   not built for two hands: the poses are the causal filter's")
+    for name, path in summary["outputs"].items():
+        lines.append(f"{name:<11} {path}")
+    smoothing = summary.get("smoothing")
+    if smoothing:
+        lines.append(
+            "smoothing   "
+            + "; ".join(
+                f"{s} {d['filled']} frames filled, {d['refitted']} re-fitted"
+                for s, d in smoothing.items()
+            )
+        )
     return "\n".join(lines)
 
 
 def cli_track_both(args: Any, take: Take, options: PipelineOptions) -> int:
     """``dotglove track TAKE --hands both`` (the CLI's parsed ``args``)."""
     from dotglove.outputs import OutputLock
+    from handmodel import load_subject
 
     refused = {
-        "--resume": args.resume,
         "--live": args.live,
-        "--subject": args.subject is not None,
-        "--glove": args.glove is not None,
         "--overlay": args.overlay is not None,
-        "--keypoints21": args.keypoints21,
-        "--smooth": args.smooth is True,
         "--right-delay-ms / --estimate-delay": options.desync.active,
     }
     for flag, given in refused.items():
         if given:
             raise DotGloveError(f"{flag} is not built for --hands both yet")
+    subject = None if args.subject is None else load_subject(args.subject)
+    hands = two_hand_models({"right": args.glove, "left": args.glove_left}, subject)
     out = Path(args.out)
     with OutputLock(out):
         summary = track_two_hands(
@@ -205,6 +322,12 @@ def cli_track_both(args: Any, take: Take, options: PipelineOptions) -> int:
             progress=not args.quiet,
             up=args.up,
             truths=two_hand_truths(take, args.take),
+            hands=hands,
+            subject=subject,
+            subject_path=args.subject,
+            resume=args.resume,
+            keypoints21=args.keypoints21,
+            smooth=args.smooth is not False,
         )
     sys.stdout.write(format_two_hands(summary) + "\n")
     if summary["interrupted"]:  # the finished frames are on disk: one line and 130, as always
@@ -213,9 +336,11 @@ def cli_track_both(args: Any, take: Take, options: PipelineOptions) -> int:
 
 
 __all__ = [
+    "both_hands_c3d",
     "cli_track_both",
     "format_two_hands",
     "track_two_hands",
+    "two_hand_models",
     "two_hand_truths",
     "two_hands_header",
 ]

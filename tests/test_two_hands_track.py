@@ -1,17 +1,21 @@
 """``--hands both`` on ``synth`` and ``track``: a two-hand take rendered, tracked into one
-``poses.jsonl`` with both hands, read back by every reader and exported per hand."""
+``poses.jsonl`` with both hands (smoothed, with keypoints21, resumable), read back by every
+reader and exported per hand and into one C3D with both gloves' markers."""
 
 from __future__ import annotations
 
 import json
+import shutil
+from pathlib import Path
 
 import ezc3d
 import numpy as np
+import pandas as pd
 import pygltflib
 import pytest
 
 from dotglove.cli import main
-from dotglove.exports import read_bvh
+from dotglove.exports import TIP_LABELS, read_bvh
 from dotglove.formats import (
     PoseRecord,
     PosesWriter,
@@ -22,6 +26,9 @@ from dotglove.formats import (
 )
 
 FRAMES = 4
+MODELS = Path(__file__).resolve().parents[1] / "models"
+# The committed gloves given as files (the run is the default one's: same gloves).
+GLOVES = ["--glove", str(MODELS / "glove.json"), "--glove-left", str(MODELS / "glove_left.json")]
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +42,8 @@ def take(tmp_path_factory):
 @pytest.fixture(scope="module")
 def result(take, tmp_path_factory):
     out = tmp_path_factory.mktemp("both") / "out"
-    assert main(["track", str(take), "--hands", "both", "--out", str(out), "-q"]) == 0
+    args = ["track", str(take), "--hands", "both", "--keypoints21", *GLOVES]
+    assert main([*args, "--out", str(out), "-q"]) == 0
     return out
 
 
@@ -128,8 +136,13 @@ def test_eval_and_view_read_one_hand(result, take, tmp_path, capsys):
     # a two-hand take is tracked with --hands both
     assert main(["track", str(take), "--out", str(tmp_path / "o"), "-q"]) == 2
     assert "--hands both" in capsys.readouterr().err
-    args = ["track", str(take), "--hands", "both", "--resume", "--out", str(tmp_path / "r")]
-    assert main(args) == 2
+    args = ["track", str(take), "--hands", "both", "--out", str(tmp_path / "r")]
+    assert main([*args, "--right-delay-ms", "3"]) == 2
+    assert "not built for --hands both" in capsys.readouterr().err
+    assert main([*args, "--glove-left", str(MODELS / "glove.json")]) == 2
+    assert "is a right glove, not a left one" in capsys.readouterr().err
+    one = ["track", str(take), "--out", str(tmp_path / "o"), "--glove-left", "x.json"]
+    assert main(one) == 2 and "--glove-left" in capsys.readouterr().err
 
 
 def test_synth_renders_a_contact_motion_with_both_truths(tmp_path, capsys):
@@ -152,3 +165,158 @@ def test_synth_renders_a_contact_motion_with_both_truths(tmp_path, capsys):
         main(["synth", "--motion", "clapping", "--frames", "2", "--out", str(tmp_path / "x")]) != 0
     )
     assert "--hands both" in capsys.readouterr().err
+
+
+def _c3d_labels(c3d: ezc3d.c3d) -> list[str]:
+    point = c3d["parameters"]["POINT"]
+    extra = sorted((k for k in point if k.startswith("LABELS") and k != "LABELS"), key=len)
+    return [x for k in ["LABELS", *sorted(extra)] for x in point[k]["value"]]
+
+
+def test_both_hands_are_smoothed_with_keypoints21_and_every_export_round_trips(result):
+    summary = json.loads((result / "summary.json").read_text())
+    assert set(summary["smoothing"]) == {"right", "left"}
+    assert summary["smoothing"]["right"]["frames"] == FRAMES
+    causal = result / "poses_causal.jsonl"
+    assert summary["outputs"]["poses_causal"] == str(causal)
+    assert not list(result.glob("filter_log*")) and not list(result.glob("*.tmp"))
+    head = json.loads((result / "poses.jsonl").read_text().splitlines()[0])
+    assert head["smoothing"]["causal"] == "poses_causal.jsonl" and "keypoints21" in head
+    assert "smoothing" not in json.loads(causal.read_text().splitlines()[0])
+    labels = _c3d_labels(ezc3d.c3d(str(result / "dots.c3d")))
+    both = ezc3d.c3d(str(result / "dots.c3d"))["data"]["points"]
+    start = 0
+    for s in ("right", "left"):
+        header, records = read_poses(result / "poses.jsonl", s)
+        assert header["smoothing"]["method"] == "rts"
+        _, causal_records = read_poses(causal, s)
+        assert [r.dots.tolist() for r in records] == [r.dots.tolist() for r in causal_records]
+        q = np.array([r.q for r in records])
+        # keypoints21 per hand, of the smoothed pose: its wrist and its fingertips
+        for r in records:
+            assert r.keypoints21_m.shape == (21, 3)
+            np.testing.assert_allclose(r.keypoints21_m[[4, 8, 12, 16, 20]], r.tips_m, atol=1e-6)
+        npz = np.load(result / s / "poses.npz")
+        np.testing.assert_allclose(npz["q"], q, atol=1e-7)
+        assert npz["keypoints21_m"].shape == (FRAMES, 21, 3)
+        # the combined C3D: this hand's dots, then (after both hands' dots) its tips
+        own = ezc3d.c3d(str(result / s / "dots.c3d"))
+        own_labels = _c3d_labels(own)
+        n = len(own_labels) - len(TIP_LABELS)
+        assert labels[start : start + n] == own_labels[:n]
+        k = 2 * n + (0 if s == "right" else len(TIP_LABELS))
+        assert labels[k : k + len(TIP_LABELS)] == [f"{s}_{t}" for t in TIP_LABELS]
+        pts = own["data"]["points"][:3]
+        np.testing.assert_array_equal(both[:3, start : start + n], pts[:, :n])
+        np.testing.assert_array_equal(both[:3, k : k + 5], pts[:, n:])
+        tips_mm = np.array([r.tips_m for r in records]) * 1e3
+        np.testing.assert_allclose(pts[:, n:].transpose(2, 1, 0), tips_mm, atol=1e-3)
+        start += n
+        # TRC (pandas): the virtual fingertip marker is the record's tip (camera frame, mm)
+        trc = pd.read_csv(result / s / "hand.trc", sep="\t", skiprows=6, header=None)
+        names = (result / s / "hand.trc").read_text().split("\n")[3].split("\t")[2::3]
+        col = 2 + 3 * names.index("index_tip")
+        np.testing.assert_allclose(trc.iloc[:, col : col + 3], tips_mm[:, 1], atol=1e-3)
+        # MOT (pandas): the joint angles [deg]
+        mot = pd.read_csv(result / s / "hand.mot", sep="\t", skiprows=6)
+        names = list(header["joint_names"])
+        np.testing.assert_allclose(mot[names].to_numpy(), np.degrees(q[:, 7:]), atol=1e-5)
+        bvh = read_bvh(result / s / "hand.bvh")
+        assert len(bvh.motion) == FRAMES
+        glb = pygltflib.GLTF2().load(str(result / s / "hand.glb"))
+        assert glb.animations
+    assert len(labels) == both.shape[1] == start + 2 * len(TIP_LABELS)
+    assert labels[0] == "D0000" and "D1000" in labels
+
+
+def _cut(src: Path, dst: Path, frames: int) -> Path:
+    """``dst`` holding the first ``frames`` frames of the poses file ``src`` (a run
+    interrupted there)."""
+    dst.mkdir(parents=True)
+    lines = src.read_text().splitlines(keepends=True)
+    (dst / "poses.jsonl").write_text("".join(lines[: 1 + frames]))
+    return dst
+
+
+def test_an_interrupted_two_hand_run_resumes_and_another_run_is_refused(
+    take, result, tmp_path, capsys
+):
+    out = _cut(result / "poses_causal.jsonl", tmp_path / "cut", 2)
+    kept = (out / "poses.jsonl").read_text()
+    args = ["track", str(take), "--hands", "both", "--keypoints21", "--out", str(out), "-q"]
+    # another run: other options, or without keypoints21
+    assert main([*args, "--resume", "--no-kalman"]) == 2
+    assert "tracked with another options" in capsys.readouterr().err
+    assert main([a for a in args if a != "--keypoints21"] + ["--resume"]) == 2
+    assert "keypoints21" in capsys.readouterr().err
+    assert main(args) == 2  # neither --resume nor --overwrite
+    assert "--resume" in capsys.readouterr().err
+    assert (out / "poses.jsonl").read_text() == kept  # refused untouched
+    assert main([*args, "--resume", *GLOVES]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resumed_from"] == 2 and summary["processed"] == FRAMES - 2
+    causal = (out / "poses_causal.jsonl").read_text()
+    assert causal.startswith(kept)  # the finished lines are never rewritten
+    for s in ("right", "left"):
+        _, records = read_poses(out / "poses.jsonl", s)
+        assert [r.frame for r in records] == list(range(FRAMES))
+        assert all(r.status == "ok" and r.keypoints21_m is not None for r in records)
+        assert summary["hands"][s]["pose"]["fingertip_mm"]["median"] < 2.0
+        assert ezc3d.c3d(str(out / s / "dots.c3d"))["data"]["points"].shape[2] == FRAMES
+    assert ezc3d.c3d(str(out / "dots.c3d"))["data"]["points"].shape[2] == FRAMES
+    # resuming a finished smoothed result leaves it as it is
+    done = (out / "poses.jsonl").read_bytes()
+    assert main([*args, "--resume"]) == 0
+    assert (out / "poses.jsonl").read_bytes() == done
+    assert json.loads((out / "summary.json").read_text())["processed"] == 0
+    # a one-hand file is not continued as two hands
+    one = tmp_path / "one"
+    one.mkdir()
+    shutil.copy(result / "poses.jsonl", one / "poses.jsonl")
+    lines = (one / "poses.jsonl").read_text().splitlines()
+    header = json.loads(lines[0])
+    header = {**{k: v for k, v in header.items() if k != "hands"}, **header["hands"]["right"]}
+    (one / "poses.jsonl").write_text(json.dumps(header) + "\n")
+    assert main([*args, "--resume", "--out", str(one)]) == 2
+    assert "holds one hand, not two" in capsys.readouterr().err
+
+
+def test_the_right_hands_subject_and_each_hands_glove(tmp_path):
+    from dotglove.track_both import two_hand_models
+    from handmodel import DotGloveError, Subject, load_glove
+    from handmodel.hand import JOINT_LIMITS
+
+    glove = load_glove()
+    subject = Subject("wearer", glove.dims, dict(JOINT_LIMITS), glove)
+    hands = two_hand_models({"left": MODELS / "glove_left.json"}, subject)
+    assert hands["right"][1] is subject.glove and hands["left"][0].side == "left"
+    with pytest.raises(DotGloveError, match="--subject or --glove"):
+        two_hand_models({"right": MODELS / "glove.json"}, subject)
+    with pytest.raises(DotGloveError, match="per side"):
+        two_hand_models({"both": None})
+
+
+def test_the_right_hands_subject_is_in_its_header_and_run(take, tmp_path, capsys):
+    from capture import read_take
+    from dotglove.pipeline import PipelineOptions
+    from dotglove.track_both import two_hand_models, two_hands_header
+    from dotglove.twohands import TwoHandPipeline
+    from handmodel import Subject, load_glove, save_subject
+    from handmodel.hand import JOINT_LIMITS
+
+    glove = load_glove()
+    subject = Subject("wearer", glove.dims, dict(JOINT_LIMITS), glove)
+    recording = read_take(take)
+    pipeline = TwoHandPipeline(recording.rig, hands=two_hand_models(None, subject))
+    header = two_hands_header(
+        pipeline, recording, PipelineOptions(), subject=subject, subject_path="s.json"
+    )
+    right, left = header["hands"]["right"], header["hands"]["left"]
+    assert right["subject"]["digest"] == subject.digest and right["subject"]["file"] == "s.json"
+    assert right["run"]["subject"] == subject.digest
+    assert left["subject"] is None and "subject" not in left["run"]
+    pipeline.close()
+    path = save_subject(subject, tmp_path / "s.json")
+    args = ["track", str(take), "--hands", "both", "--subject", str(path), *GLOVES[:2]]
+    assert main([*args, "--out", str(tmp_path / "o")]) == 2
+    assert "--subject or --glove" in capsys.readouterr().err
