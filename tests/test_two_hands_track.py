@@ -320,3 +320,35 @@ def test_the_right_hands_subject_is_in_its_header_and_run(take, tmp_path, capsys
     args = ["track", str(take), "--hands", "both", "--subject", str(path), *GLOVES[:2]]
     assert main([*args, "--out", str(tmp_path / "o")]) == 2
     assert "--subject or --glove" in capsys.readouterr().err
+
+
+def test_a_blank_frame_is_filled_in_each_hand_and_no_smooth_keeps_the_causal(take, tmp_path):
+    import cv2
+
+    blank = tmp_path / "take"
+    shutil.copytree(take, blank)
+    for cam in ("left", "right"):
+        img = cv2.imread(str(blank / cam / "000001.png"))
+        cv2.imwrite(str(blank / cam / "000001.png"), np.zeros_like(img))
+    args = ["track", str(blank), "--hands", "both", "-q"]
+    assert main([*args, "--out", str(tmp_path / "s")]) == 0
+    assert main([*args, "--no-smooth", "--out", str(tmp_path / "c")]) == 0
+    smoothed = json.loads((tmp_path / "s" / "summary.json").read_text())
+    assert not (tmp_path / "c" / "poses_causal.jsonl").exists()
+    assert "smoothing" not in json.loads((tmp_path / "c" / "summary.json").read_text())
+    for s in ("right", "left"):
+        assert smoothed["smoothing"][s]["filled"] == 1
+        _, causal = read_poses(tmp_path / "c" / "poses.jsonl", s)
+        _, records = read_poses(tmp_path / "s" / "poses.jsonl", s)
+        assert causal[1].status != "ok"  # the black frame, tracked causally
+        assert [r.status for r in records] == ["ok", "filled", "ok", "ok"]
+        assert records[1].q is not None and "filled by the smoother" in records[1].message
+        # the causal run is the smoothed run's causal file, and the measured frames moved
+        assert (tmp_path / "s" / "poses_causal.jsonl").read_text() == (
+            tmp_path / "c" / "poses.jsonl"
+        ).read_text()
+        moved = [
+            np.abs(r.q - c.q).max() for r, c in zip(records, causal, strict=True) if c.q is not None
+        ]
+        assert max(moved) > 0
+        assert smoothed["hands"][s]["statuses"] == {"ok": 3, "filled": 1}
