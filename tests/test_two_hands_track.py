@@ -352,3 +352,39 @@ def test_a_blank_frame_is_filled_in_each_hand_and_no_smooth_keeps_the_causal(tak
         ]
         assert max(moved) > 0
         assert smoothed["hands"][s]["statuses"] == {"ok": 3, "filled": 1}
+
+
+def test_ctrl_c_keeps_each_hands_filter_log_for_the_resume(take, tmp_path, monkeypatch):
+    import os
+    import signal
+
+    from dotglove.twohands import TwoHandPipeline
+
+    real = TwoHandPipeline.process_extracted
+
+    def interrupt_after_frame_1(self, extracted, *, frame, time_s, **kw):
+        out = real(self, extracted, frame=frame, time_s=time_s, **kw)
+        if frame == 1:
+            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C: stop after this frame
+        return out
+
+    out = tmp_path / "o"
+    argv = ["track", str(take), "--hands", "both", "--out", str(out), "-q"]
+    monkeypatch.setattr(TwoHandPipeline, "process_extracted", interrupt_after_frame_1)
+    assert main(argv) == 130
+    first = (out / "poses.jsonl").read_text()
+    assert len(first.splitlines()) == 1 + 2
+    logs = [out / f"filter_log_{s}.npy" for s in ("right", "left")]
+    assert all(p.is_file() for p in logs)
+    assert not (out / "dots.c3d").exists() and not (out / "right" / "poses.npz").exists()
+    assert json.loads((out / "summary.json").read_text())["interrupted"] is True
+    monkeypatch.setattr(TwoHandPipeline, "process_extracted", real)
+    assert main([*argv, "--resume"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resumed_from"] == 2 and summary["smoothing"]["left"]["frames"] == FRAMES
+    assert (out / "poses_causal.jsonl").read_text().startswith(first)
+    assert not any(p.exists() for p in logs)
+    for s in ("right", "left"):
+        assert summary["hands"][s]["statuses"] == {"ok": FRAMES}
+        assert np.load(out / s / "poses.npz")["q"].shape == (FRAMES, 27)
+    assert ezc3d.c3d(str(out / "dots.c3d"))["data"]["points"].shape[2] == FRAMES
