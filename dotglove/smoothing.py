@@ -351,23 +351,7 @@ def smooth_poses(
     ResultFileError
         No ``poses.jsonl`` or filter log, or a ``poses.jsonl`` that is smoothed already.
     """
-    t0 = time.perf_counter()
-    options = options or PipelineOptions()
-    smooth = smooth or SmoothOptions()
-    out = Path(out_dir)
-    header = poses_file_header(out / POSES)
-    if is_smoothed(header):
-        raise ResultFileError(f"{str(out / POSES)!r} is smoothed already")
-    one = _HandPass(out, hand, glove, options, smooth)
-    tmp = out / (POSES + ".smooth.tmp")
-    with PosesWriter(tmp, _smoothed_header(header, smooth)) as writer:
-        for new in one.records():
-            writer.write(new)
-    one.close()
-    _replace_causal(out, tmp)
-    one.remove()
-    one.summary.seconds = time.perf_counter() - t0
-    return one.summary
+    return _smooth(out_dir, {None: (hand, glove)}, options, smooth)[None]
 
 
 def smooth_two_hands(
@@ -380,6 +364,17 @@ def smooth_two_hands(
     (hand, glove)}``) smoothed with its own filter log (``filter_log_right.npy``,
     ``filter_log_left.npy``), both written into one smoothed file; per hand its summary
     (``seconds``: the whole pass)."""
+    return _smooth(out_dir, hands, options, smooth)
+
+
+def _smooth(
+    out_dir: str | Path,
+    hands: dict[Any, tuple[HandModel, Glove]],
+    options: PipelineOptions | None,
+    smooth: SmoothOptions | None,
+) -> dict[Any, SmoothSummary]:
+    """The pass of :func:`smooth_poses` (``hands``: ``{None: (hand, glove)}``) or of
+    :func:`smooth_two_hands` (``{side: (hand, glove)}``)."""
     t0 = time.perf_counter()
     options = options or PipelineOptions()
     smooth = smooth or SmoothOptions()
@@ -391,9 +386,11 @@ def smooth_two_hands(
     tmp = out / (POSES + ".smooth.tmp")
     with PosesWriter(tmp, _smoothed_header(header, smooth)) as writer:
         for recs in zip(*(p.records() for p in passes.values()), strict=True):
-            writer.write(
-                TwoHandRecord(recs[0].frame, recs[0].time_s, dict(zip(passes, recs, strict=True)))
-            )
+            if None in passes:
+                writer.write(recs[0])
+            else:
+                by_side = dict(zip(passes, recs, strict=True))
+                writer.write(TwoHandRecord(recs[0].frame, recs[0].time_s, by_side))
     for p in passes.values():
         p.close()
     _replace_causal(out, tmp)

@@ -362,11 +362,10 @@ def test_ctrl_c_keeps_each_hands_filter_log_for_the_resume(take, tmp_path, monke
 
     real = TwoHandPipeline.process_extracted
 
-    def interrupt_after_frame_1(self, extracted, *, frame, time_s, **kw):
-        out = real(self, extracted, frame=frame, time_s=time_s, **kw)
-        if frame == 1:
-            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C: stop after this frame
-        return out
+    def interrupt_after_frame_1(self, extracted, *, frame, **kw):
+        if frame == 1:  # Ctrl-C while frame 1 is tracked: the run stops after it
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(self, extracted, frame=frame, **kw)
 
     out = tmp_path / "o"
     argv = ["track", str(take), "--hands", "both", "--out", str(out), "-q"]
