@@ -234,47 +234,20 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from capture import CaptureError, load_rig, load_truth, read_take
-    from capture.take import LEFT_TRUTH_FILE
-    from dotglove.evaluate import frame_truth
-    from dotglove.formats import poses_side, read_poses
     from dotglove.outputs import check_output_file
-    from dotglove.present import views_of_records, write_html
-    from handmodel import load_glove, load_hand
+    from dotglove.present import view_result
 
     check_output_file(args.html, "--html")
-    result = Path(args.result)
-    poses = result / "poses.jsonl" if result.is_dir() else result
-    header, records = read_poses(poses, args.hand)
-    side = poses_side(header)
-    hand, glove = load_hand(side=side), load_glove(side=side)
-    rig, truths, q_truth = None, None, None
-    if args.take:
-        take = read_take(args.take)
-        rig = take.rig
-        if take.has_truth:
-            try:
-                t = take.truth
-            except CaptureError as exc:  # the truth only decorates a replay
-                if args.color_mode == "correct":
-                    raise
-                log.warning("showing no truth: %s", exc)
-                t = None
-            if t is not None and side == "left" and take_side(take) == "both":
-                t = load_truth(Path(args.take) / LEFT_TRUTH_FILE)
-            if t is not None:
-                truths = [frame_truth(t, f) for f in range(t.n_frames)]
-                q_truth = t.q
-    elif args.rig:
-        rig = load_rig(args.rig)
-    if args.color_mode == "correct" and truths is None:
-        raise _user_error("--color-mode correct needs --take with a truth.npz")
-    views = views_of_records(records, glove, truths, q_truth, stride=args.stride)
-    if not views:
-        raise _user_error(f"{poses} has no frame with a pose to show")
-    fps = float(header.get("fps") or 30.0) / args.stride
-    path = write_html(args.html, hand, glove, views, rig, fps, color_mode=args.color_mode)
-    _out(f"wrote {path} ({len(views)} frames); open it in a browser")
+    path, n, sides = view_result(
+        args.result,
+        args.html,
+        take=args.take,
+        rig=args.rig,
+        hand=args.hand,
+        color_mode=args.color_mode,
+        stride=args.stride,
+    )
+    _out(f"wrote {path} ({n} frames{', both hands' * (len(sides) > 1)}); open it in a browser")
     return 0
 
 
@@ -501,7 +474,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rig", default=None, help="rig YAML, to draw the cameras (without --take)")
     p.add_argument("--color-mode", choices=("hue", "correct", "outlier"), default="hue")
     p.add_argument("--stride", type=positive_int, default=1, help="keep every K-th frame")
-    p.add_argument("--hand", choices=HANDS[:2], help="the hand of a two-hand result to read")
+    p.add_argument(
+        "--hand", choices=HANDS[:2], help="show one hand of a two-hand result (default: both)"
+    )
 
     from dotglove import batch, calibration, imports, pattern, replay, study, subject, synthesis
 

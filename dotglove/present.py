@@ -8,18 +8,28 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from capture import CaptureError, Take, Truth, load_truth
+from capture.take import LEFT_TRUTH_FILE
 from dotglove.evaluate import FrameTruth, true_dot_of_detections
-from dotglove.formats import PoseRecord
+from dotglove.formats import HAND_SIDES, PoseRecord, dot_index, poses_hands, poses_side, read_poses
 from dotglove.pipeline import FrameResult
-from handmodel import Glove, HandModel
+from handmodel import DotGloveError, Glove, HandModel, load_glove, load_hand
 from identify import StereoCameras
-from viewer import CameraView, FrameView, ViewerError, draw_overlay, export_html
+from viewer import (
+    CameraView,
+    FrameView,
+    ViewerError,
+    draw_overlay,
+    export_hands_html,
+    export_html,
+)
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +59,37 @@ def view_of_result(
     )
 
 
+def view_of_record(
+    rec: PoseRecord,
+    glove: Glove,
+    truth: FrameTruth | None = None,
+    q_truth: np.ndarray | None = None,
+    index: dict[int, int] | None = None,
+) -> FrameView | None:
+    """The viewer frame of one ``poses.jsonl`` record (None when it has no pose).
+
+    ``poses.jsonl`` keeps no hue for unlabelled dots, so a replay shows labelled dots only,
+    in their glove hue. ``index``: the glove's id → row (made here when not given).
+    """
+    if rec.q is None:
+        return None
+    index = dot_index(glove.ids) if index is None else index
+    keep = rec.dots[:, 0] >= 0
+    ids = rec.dots[keep, 0].astype(np.int64)
+    xyz = rec.dots[keep, 1:]
+    hue = glove.hue_deg[[index[int(i)] for i in ids]] if ids.size else np.zeros(0)
+    return FrameView(
+        q=rec.q,
+        dots_xyz_cam_m=xyz,
+        dots_hue_deg=hue,
+        labels=ids,
+        correct=_correct(ids, xyz, truth),
+        outlier=np.isin(ids, rec.outliers),
+        q_truth=q_truth,
+        digit_status={d: v["status"] for d, v in rec.digits.items()} if rec.digits else None,
+    )
+
+
 def views_of_records(
     records: Sequence[PoseRecord],
     glove: Glove,
@@ -56,37 +97,66 @@ def views_of_records(
     q_truth: np.ndarray | None = None,
     stride: int = 1,
 ) -> list[FrameView]:
-    """Viewer frames of ``poses.jsonl`` records.
-
-    ``poses.jsonl`` keeps no hue for unlabelled dots, so a replay shows labelled dots only,
-    in their glove hue. Frames without a pose are skipped.
-    """
-    index = {int(i): k for k, i in enumerate(glove.ids)}
+    """Viewer frames of ``poses.jsonl`` records (:func:`view_of_record`), every
+    ``stride``-th; frames without a pose are skipped."""
+    index = dot_index(glove.ids)
     views = []
     for f in range(0, len(records), max(1, int(stride))):
-        rec = records[f]
-        if rec.q is None:
-            continue
-        keep = rec.dots[:, 0] >= 0
-        ids = rec.dots[keep, 0].astype(np.int64)
-        xyz = rec.dots[keep, 1:]
-        hue = glove.hue_deg[[index[int(i)] for i in ids]] if ids.size else np.zeros(0)
         truth = truths[f] if truths is not None else None
-        views.append(
-            FrameView(
-                q=rec.q,
-                dots_xyz_cam_m=xyz,
-                dots_hue_deg=hue,
-                labels=ids,
-                correct=_correct(ids, xyz, truth),
-                outlier=np.isin(ids, rec.outliers),
-                q_truth=None if q_truth is None else q_truth[f],
-                digit_status={d: v["status"] for d, v in rec.digits.items()}
-                if rec.digits
-                else None,
-            )
-        )
+        qt = None if q_truth is None else q_truth[f]
+        view = view_of_record(records[f], glove, truth, qt, index)
+        if view is not None:
+            views.append(view)
     return views
+
+
+@dataclass(frozen=True)
+class HandRecords:
+    """One hand of a result as the viewer reads it: its records, glove and (optional) truth.
+
+    Attributes
+    ----------
+    records : list of PoseRecord
+        Every frame of the hand, in order.
+    glove : Glove
+        The glove it wore (hues of its labelled dots).
+    truths : list of FrameTruth or None
+        Per frame, the rendered truth (for the ``correct`` colours).
+    q_truth : (F, 27) array or None
+        Per frame, the true configuration (drawn as the ghost beside the hand).
+    """
+
+    records: Sequence[PoseRecord]
+    glove: Glove
+    truths: Sequence[FrameTruth] | None = None
+    q_truth: np.ndarray | None = None
+
+
+def views_of_hands(
+    hands: Mapping[str, HandRecords], stride: int = 1
+) -> list[dict[str, FrameView | None]]:
+    """Viewer frames of several hands of one result (``{"right": …, "left": …}``), every
+    ``stride``-th: per frame ``{side: FrameView or None}`` (None: that hand has no pose
+    then); frames where no hand has a pose are skipped."""
+    n = {len(h.records) for h in hands.values()}
+    if len(n) != 1:
+        raise DotGloveError(f"the hands of one result must have as many frames, got {n}")
+    index = {s: dot_index(h.glove.ids) for s, h in hands.items()}
+    rows = []
+    for f in range(0, n.pop(), max(1, int(stride))):
+        row = {
+            s: view_of_record(
+                h.records[f],
+                h.glove,
+                None if h.truths is None else h.truths[f],
+                None if h.q_truth is None else h.q_truth[f],
+                index[s],
+            )
+            for s, h in hands.items()
+        }
+        if any(v is not None for v in row.values()):
+            rows.append(row)
+    return rows
 
 
 def write_html(
@@ -102,6 +172,29 @@ def write_html(
     """One self-contained HTML replay (meshcat static export with a time slider)."""
     return export_html(
         hand, list(views), path, fps, glove=glove, rig=rig, color_mode=color_mode, title=title
+    )
+
+
+def write_hands_html(
+    path: str | Path,
+    hands: Mapping[str, tuple[HandModel, Glove]],
+    views: Sequence[Mapping[str, FrameView | None]],
+    rig: StereoCameras | None,
+    fps: float,
+    color_mode: str = "hue",
+    title: str = "dotglove",
+) -> Path:
+    """Both hands of a result in one HTML replay (``hands``: ``{side: (hand, glove)}``;
+    ``views``: :func:`views_of_hands`), each hand its own mesh, dots and ghost."""
+    return export_hands_html(
+        {s: h for s, (h, _) in hands.items()},
+        list(views),
+        path,
+        fps,
+        gloves={s: g for s, (_, g) in hands.items()},
+        rig=rig,
+        color_mode=color_mode,
+        title=title,
     )
 
 
@@ -248,3 +341,75 @@ class OverlayWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _hand_truth(take: Take, folder: str | Path, side: str, color_mode: str) -> Truth | None:
+    """The truth of hand ``side`` in a take (None without one): a two-hand take keeps the
+    left's in ``truth_left.npz``. Unreadable, it only costs the decoration, except for the
+    ``correct`` colours, which need it."""
+    from dotglove.cli import take_side
+
+    if not take.has_truth:
+        return None
+    try:
+        t = take.truth
+        if side == "left" and take_side(take) == "both":
+            t = load_truth(Path(folder) / LEFT_TRUTH_FILE)
+    except CaptureError as exc:
+        if color_mode == "correct":
+            raise
+        log.warning("showing no truth: %s", exc)
+        return None
+    return t
+
+
+def view_result(
+    result: str | Path,
+    html: str | Path,
+    *,
+    take: str | Path | None = None,
+    rig: str | Path | None = None,
+    hand: str | None = None,
+    color_mode: str = "hue",
+    stride: int = 1,
+) -> tuple[Path, int, tuple[str, ...]]:
+    """``dotglove view``: a result (``poses.jsonl`` or its folder) as one HTML replay.
+
+    A two-hand result shows both hands in one scene, unless ``hand`` (``"right"``,
+    ``"left"``) picks one. ``take``: its folder, for the rig and each hand's truth (the
+    ghost, the ``correct`` colours); else ``rig``, a rig YAML, for the cameras. Returns
+    the page, its frame count and the hands it shows.
+    """
+    from capture import load_rig, read_take
+    from dotglove.evaluate import frame_truth
+
+    result = Path(result)
+    poses = result / "poses.jsonl" if result.is_dir() else result
+    both = hand is None and poses_hands(poses) == HAND_SIDES
+    the_take = read_take(take) if take is not None else None
+    cameras = the_take.rig if the_take is not None else (load_rig(rig) if rig else None)
+    hands: dict[str, tuple[HandModel, HandRecords]] = {}
+    fps = 30.0
+    for want in HAND_SIDES if both else (hand,):
+        header, records = read_poses(poses, want)
+        side = poses_side(header)
+        fps = float(header.get("fps") or 30.0) / stride
+        t = None if the_take is None else _hand_truth(the_take, take, side, color_mode)
+        if color_mode == "correct" and t is None:
+            raise DotGloveError("--color-mode correct needs --take with a truth.npz")
+        truths = None if t is None else [frame_truth(t, f) for f in range(t.n_frames)]
+        h = HandRecords(records, load_glove(side=side), truths, None if t is None else t.q)
+        hands[side] = (load_hand(side=side), h)
+    if both:
+        views: list = views_of_hands({s: h for s, (_, h) in hands.items()}, stride=stride)
+    else:
+        ((model, h),) = hands.values()
+        views = views_of_records(h.records, h.glove, h.truths, h.q_truth, stride=stride)
+    if not views:
+        raise DotGloveError(f"{poses} has no frame with a pose to show")
+    if both:
+        models = {s: (m, h.glove) for s, (m, h) in hands.items()}
+        path = write_hands_html(html, models, views, cameras, fps, color_mode=color_mode)
+    else:
+        path = write_html(html, model, h.glove, views, cameras, fps, color_mode=color_mode)
+    return path, len(views), tuple(hands)

@@ -115,7 +115,7 @@ def test_both_hands_tracked_end_to_end_and_exported_per_hand(result):
         assert npz["q"].shape == (FRAMES, 27)
 
 
-def test_eval_and_view_read_one_hand(result, take, tmp_path, capsys):
+def test_eval_and_view_read_one_hand_or_both(result, take, tmp_path, capsys):
     capsys.readouterr()
     assert main(["eval", str(result), str(take), "--hand", "left"]) == 0
     scores = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -125,6 +125,13 @@ def test_eval_and_view_read_one_hand(result, take, tmp_path, capsys):
     html = tmp_path / "v.html"
     assert main(["view", str(result), "--hand", "right", "--html", str(html)]) == 0
     assert html.stat().st_size > 1000
+    assert "both hands" not in capsys.readouterr().out
+    # without --hand both, each against its own truth (tests/test_viewer_browser.py draws it)
+    both = tmp_path / "both.html"
+    args = ["view", str(result), "--take", str(take), "--color-mode", "correct"]
+    assert main([*args, "--html", str(both)]) == 0
+    assert f"({FRAMES} frames, both hands)" in capsys.readouterr().out
+    assert both.stat().st_size > html.stat().st_size
     # a two-hand take is tracked with --hands both
     assert main(["track", str(take), "--out", str(tmp_path / "o"), "-q"]) == 2
     assert "--hands both" in capsys.readouterr().err

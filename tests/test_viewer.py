@@ -8,6 +8,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -22,8 +23,10 @@ from viewer import (
     LiveViewer,
     StereoRig,
     ViewerError,
+    animate_hands,
     dot_colors,
     draw_overlay,
+    export_hands_html,
     export_html,
     hue_rgb,
     skeleton_points,
@@ -240,6 +243,57 @@ def test_replay_animation_steps_visibility_and_pose(hand, glove, q, frame, tmp_p
     assert not has_src  # loads nothing, talks to no server
     assert page.count("handle_command_bytearray") == 1
     assert page.count('",\n"') == len(window.commands) - 1  # every recorded command
+
+
+def test_two_hands_animate_under_their_own_nodes_and_a_hand_without_a_pose_hides(
+    hand, glove, q, frame
+):
+    from handmodel import load_glove, load_hand
+
+    left, left_glove = load_hand(side="left"), load_glove(side="left")
+    ql = q.copy()
+    ql[0] -= 0.16
+    lf = replace(stand_in_frame(left, left_glove, ql), q_truth=ql)
+    scenes = [HandScene(hand, glove, name="right"), HandScene(left, left_glove, name="left")]
+    take = [{"right": frame, "left": lf}, {"right": frame, "left": None}]
+    vis, window = recording_visualizer()
+    anim = animate_hands(vis, scenes, take, fps=10)
+    clips = {p.lower(): c.lower() for p, c in anim.clips.items()}
+    tracks = {p: {t["name"]: t["keys"] for t in c["tracks"]} for p, c in clips.items()}
+    keys = {
+        p: [(k["time"], k["value"]) for k in t[".visible"]]
+        for p, t in tracks.items()
+        if ".visible" in t
+    }
+    assert keys["/meshcat/dotglove/left/hand"] == [(0, True), (1, False)]
+    assert keys["/meshcat/dotglove/left/ghost"] == [(0, True), (1, False)]
+    assert "/meshcat/dotglove/right/hand" not in keys  # posed in every frame
+    assert "/meshcat/dotglove/right/ghost" not in keys  # the right has no truth
+    for scene, qs in ((scenes[0], q), (scenes[1], ql)):  # each hand posed as itself
+        for name, T in scene.geometry_poses(qs):
+            pos = tracks[f"/meshcat/dotglove/{scene.name}/hand/{name}"][".position"][0]
+            np.testing.assert_allclose(pos["value"], T[:3, 3], atol=1e-6)
+    objects = {c["path"] for c in decoded(window) if c["type"] == "set_object"}
+    for s in ("right", "left"):
+        assert f"/meshcat/dotglove/frames/00000/{s}/dots" in objects
+    assert "/meshcat/dotglove/frames/00001/right/dots" in objects
+    assert not any(p.startswith("/meshcat/dotglove/frames/00001/left") for p in objects)
+    # every hand drawn once, the shared view (cameras, background) by the first
+    hands = {p.split("/")[3] for p in objects if "/hand/" in p}
+    assert hands == {"right", "left"}
+
+
+def test_two_hand_replays_reject_malformed_takes(hand, frame, tmp_path):
+    vis, _ = recording_visualizer()
+    twins = [HandScene(hand, name="right"), HandScene(hand, name="right")]
+    with pytest.raises(ViewerError, match="distinct names"):
+        animate_hands(vis, twins, [{"right": frame}], fps=10)
+    with pytest.raises(ViewerError, match="at least one hand"):
+        export_hands_html({"right": hand}, [{"right": None}], tmp_path / "x.html")
+    with pytest.raises(ViewerError, match="must map hands"):
+        export_hands_html({"right": hand}, [{"left": frame}], tmp_path / "x.html")
+    with pytest.raises(ViewerError, match="node name"):
+        HandScene(hand, name="a/b")
 
 
 def test_export_html_rejects_empty_takes_and_missing_directories(hand, frame, tmp_path):

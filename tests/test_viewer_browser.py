@@ -12,6 +12,7 @@ import os
 import shutil
 import signal
 import subprocess
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -19,7 +20,15 @@ import numpy as np
 import pytest
 
 from handmodel import load_glove
-from viewer import FrameView, HandScene, LiveViewer, StereoRig, export_html, stand_in_frame
+from viewer import (
+    FrameView,
+    HandScene,
+    LiveViewer,
+    StereoRig,
+    export_hands_html,
+    export_html,
+    stand_in_frame,
+)
 from viewer.scene import R_MESHCAT_CV
 
 pytestmark = pytest.mark.browser
@@ -167,3 +176,98 @@ def test_static_html_draws_the_hand_without_a_server(hand, poses, tmp_path):
     assert differing(shots["paused"], shots["open"]) < 0.2 * differing(
         shots["paused"], shots["fist"]
     )
+
+
+# -- two hands in one view --------------------------------------------------------------------
+
+SIDES = ("right", "left")
+
+
+@pytest.fixture(scope="module")
+def two_hands():
+    """Both hands facing the cameras side by side (the left 16 cm to the image's left),
+    each a stand-in with its truth 5 cm above it."""
+    from handmodel import load_hand
+
+    hands = {s: load_hand(side=s) for s in SIDES}
+    gloves = {s: load_glove(side=s) for s in SIDES}
+    wrist = {"right": [0.07, 0.08, 0.42], "left": [-0.09, 0.08, 0.42]}
+    frames = {}
+    for s, h in hands.items():
+        q = h.configuration(h.neutral_q()[7:], R_world_wrist=R_FACING, p_world_wrist_m=wrist[s])
+        truth = q.copy()
+        truth[1] -= 0.05  # y is down: the ghost above the hand
+        frames[s] = replace(stand_in_frame(h, gloves[s], q), q_truth=truth)
+    return hands, gloves, frames
+
+
+def hand_boxes(hands, frames) -> dict[str, tuple[int, ...]]:
+    boxes = {s: expected_box(HandScene(hands[s], name=s), frames[s]) for s in SIDES}
+    assert boxes["left"][2] < boxes["right"][0]  # apart on screen, or the test proves nothing
+    return boxes
+
+
+def skin_in(img: np.ndarray, box: tuple[int, ...]) -> int:
+    u0, v0, u1, v1 = box
+    return int(skin(img)[max(v0, 0) : v1, max(u0, 0) : u1].sum())
+
+
+def ghost_blue_above(img: np.ndarray, box: tuple[int, ...], height_px: int = 100) -> int:
+    """Pixels of the translucent blue ghost in the band just above a hand's box (where
+    the ghost's fingers are and neither the hand nor its printed dots)."""
+    u0, v0, u1, _ = box
+    i = img[max(v0 - height_px, 0) : max(v0, 0), max(u0, 0) : u1].astype(int)
+    return int(((i[..., 0] > i[..., 2] + 60) & (i[..., 0] > i[..., 1] + 20)).sum())
+
+
+def test_dotglove_view_draws_both_hands_of_a_two_hand_result(two_hands, tmp_path):
+    """``dotglove view`` of a two-hand ``poses.jsonl``: both hands in one page; with
+    ``--hand`` one of them."""
+    from dotglove.cli import main
+    from dotglove.formats import PoseRecord, PosesWriter, TwoHandRecord
+
+    hands, _, frames = two_hands
+    header = {"joint_names": list(hands["right"].joint_names), "fps": 30.0}
+    header["hands"] = {s: {"hand": {"side": s}, "glove_dots": 1000} for s in SIDES}
+    poses = tmp_path / "poses.jsonl"
+    with PosesWriter(poses, header) as w:
+        recs = {
+            s: PoseRecord(0, 0.0, "ok", f.q, np.column_stack([f.labels, f.dots_xyz_cam_m]))
+            for s, f in frames.items()
+        }
+        w.write(TwoHandRecord(0, 0.0, recs))
+    shots = {}
+    for name, extra in (("both", []), ("left", ["--hand", "left"])):
+        html = tmp_path / f"{name}.html"
+        assert main(["view", str(poses), "--html", str(html), *extra]) == 0
+        shots[name] = screenshot(html.as_uri(), tmp_path / f"{name}.png", tmp_path)
+    boxes = hand_boxes(hands, frames)
+    for s in SIDES:
+        assert skin_in(shots["both"], boxes[s]) > 10000, s
+    mask = coloured(shots["both"])
+    inside = sum(int(mask[max(b[1], 0) : b[3], max(b[0], 0) : b[2]].sum()) for b in boxes.values())
+    assert inside > 0.97 * int(mask.sum())
+    assert skin_in(shots["left"], boxes["left"]) > 10000
+    assert skin_in(shots["left"], boxes["right"]) < 500
+
+
+def test_two_hand_replay_shows_each_ghost_and_hides_a_hand_without_a_pose(two_hands, tmp_path):
+    hands, gloves, frames = two_hands
+    take = [dict(frames), {"right": frames["right"], "left": None}]  # the left lost
+    shots = {}
+    for name, play in (("first", False), ("last", True)):
+        path = export_hands_html(
+            hands, take, tmp_path / f"{name}.html", 10, gloves=gloves, play=play
+        )
+        shots[name] = screenshot(path.as_uri(), tmp_path / f"{name}.png", tmp_path)
+    boxes = hand_boxes(hands, frames)
+    for s in SIDES:
+        assert skin_in(shots["first"], boxes[s]) > 10000, s
+        assert ghost_blue_above(shots["first"], boxes[s]) > 2000, s
+    assert skin_in(shots["last"], boxes["right"]) > 10000
+    assert ghost_blue_above(shots["last"], boxes["right"]) > 2000
+    # the left hand, its dots and its ghost are gone once it has no pose
+    assert skin_in(shots["last"], boxes["left"]) < 500
+    assert ghost_blue_above(shots["last"], boxes["left"]) < 100
+    u0, v0, u1, v1 = boxes["left"]
+    assert coloured(shots["last"])[max(v0 - 100, 0) : v1, max(u0, 0) : u1].sum() < 500

@@ -14,7 +14,15 @@ from viewer.overlay import (
     write_overlay_pngs,
     write_overlay_video,
 )
-from viewer.replay import animate, export_html, replay_html
+from viewer.replay import (
+    HAND_RGB,
+    animate,
+    animate_hands,
+    export_hands_html,
+    export_html,
+    replay_hands_html,
+    replay_html,
+)
 from viewer.scene import (
     COLOR_MODES,
     HandScene,
@@ -27,6 +35,7 @@ from viewer.scene import (
 __all__ = [
     "BONES",
     "COLOR_MODES",
+    "HAND_RGB",
     "CameraView",
     "FrameView",
     "HandScene",
@@ -34,11 +43,14 @@ __all__ = [
     "StereoRig",
     "ViewerError",
     "animate",
+    "animate_hands",
     "dot_colors",
     "draw_overlay",
+    "export_hands_html",
     "export_html",
     "glove_positions",
     "hue_rgb",
+    "replay_hands_html",
     "replay_html",
     "skeleton_points",
     "stand_in_frame",

@@ -12,7 +12,7 @@ from __future__ import annotations
 import base64
 import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +22,7 @@ from handmodel import HandModel
 from viewer._meshcat import animation as ma
 from viewer._meshcat import meshcat
 from viewer.frame import FrameView, ViewerError
-from viewer.scene import GHOST, HAND, ROOT, HandScene
+from viewer.scene import ROOT, HandScene
 
 logger = logging.getLogger(__name__)
 
@@ -86,6 +86,24 @@ def _check_frames(frames: Sequence[FrameView], fps: float) -> None:
         raise ViewerError(f"fps must be > 0, got {fps}")
 
 
+def _check_hand_frames(
+    scenes: Sequence[HandScene], frames: Sequence[Mapping[str, FrameView | None]], fps: float
+) -> None:
+    names = [s.name for s in scenes]
+    if not scenes or len(set(names)) != len(names) or (len(names) > 1 and "" in names):
+        raise ViewerError(f"the hands of one view need distinct names, got {names}")
+    if len(frames) == 0:
+        raise ViewerError("a replay needs at least one frame, got none")
+    for i, row in enumerate(frames):
+        if not isinstance(row, Mapping) or not set(row) <= set(names):
+            raise ViewerError(f"frame {i} must map hands {names} to FrameView or None, got {row!r}")
+        views = [v for v in row.values() if v is not None]
+        if not views or not all(isinstance(v, FrameView) for v in views):
+            raise ViewerError(f"frame {i} must show at least one hand as a FrameView, got {row!r}")
+    if not fps > 0:
+        raise ViewerError(f"fps must be > 0, got {fps}")
+
+
 def animate(
     vis: Any,
     scene: HandScene,
@@ -101,20 +119,54 @@ def animate(
     ``fps`` [frames/s]. Returns the animation (already sent with ``vis.set_animation``).
     """
     _check_frames(frames, fps)
-    scene.setup(vis)
+    rows = [{scene.name: f} for f in frames]
+    return animate_hands(vis, [scene], rows, fps, play=play, repetitions=repetitions)
+
+
+def animate_hands(
+    vis: Any,
+    scenes: Sequence[HandScene],
+    frames: Sequence[Mapping[str, FrameView | None]],
+    fps: float,
+    *,
+    play: bool = True,
+    repetitions: int = 1,
+) -> ma.Animation:
+    """Several hands in one view (two hands: a scene named ``"right"`` and one ``"left"``)
+    as :func:`animate` draws one: per frame ``{scene name: FrameView or None}``; a hand
+    without a view in a frame is hidden during it. The first scene draws the view and
+    the cameras.
+    """
+    _check_hand_frames(scenes, frames, fps)
+    scenes[0].setup(vis)
+    for scene in scenes[1:]:
+        scene.setup_hand(vis)
     anim = ma.Animation(default_framerate=fps)
-    has_truth = any(f.q_truth is not None for f in frames)
-    for i, frame in enumerate(frames):
+    has_truth = [
+        any(v.q_truth is not None for r in frames if (v := _view(r, s)) is not None) for s in scenes
+    ]
+    hides = [any(_view(r, s) is None for r in frames) for s in scenes]
+    for i, row in enumerate(frames):
         node = f"{FRAMES}/{i:05d}"
-        for key, obj in scene.dot_objects(frame).items():
-            vis[f"{node}/{key}"].set_object(obj)
+        for scene in scenes:
+            frame = _view(row, scene)
+            if frame is not None:
+                sub = f"{node}/{scene.name}" if scene.name else node
+                for key, obj in scene.dot_objects(frame).items():
+                    vis[f"{sub}/{key}"].set_object(obj)
         vis[node].set_property("visible", i == 0)
         with anim.at_frame(vis, i) as f:
-            scene.pose(f, frame.q, HAND)
-            if frame.q_truth is not None:
-                scene.pose(f, frame.q_truth, GHOST)
-            if has_truth:
-                f[GHOST].set_property("visible", "boolean", frame.q_truth is not None)
+            for scene, truth, hide in zip(scenes, has_truth, hides, strict=True):
+                frame = _view(row, scene)
+                if frame is not None:
+                    scene.pose(f, frame.q, scene.hand_node)
+                    if frame.q_truth is not None:
+                        scene.pose(f, frame.q_truth, scene.ghost_node)
+                if truth:
+                    shown = frame is not None and frame.q_truth is not None
+                    f[scene.ghost_node].set_property("visible", "boolean", shown)
+                if hide:
+                    f[scene.hand_node].set_property("visible", "boolean", frame is not None)
             f[node].set_property("visible", "boolean", True)
             if i > 0:
                 f[f"{FRAMES}/{i - 1:05d}"].set_property("visible", "boolean", False)
@@ -122,12 +174,22 @@ def animate(
             with anim.at_frame(vis, 0) as f:
                 f[node].set_property("visible", "boolean", False)
     # The initial (static) state is frame 0.
-    scene.pose(vis, frames[0].q, HAND)
-    if frames[0].q_truth is not None:
-        scene.pose(vis, frames[0].q_truth, GHOST)
-    vis[GHOST].set_property("visible", frames[0].q_truth is not None)
+    for scene in scenes:
+        first = _view(frames[0], scene)
+        if first is not None:
+            scene.pose(vis, first.q, scene.hand_node)
+            if first.q_truth is not None:
+                scene.pose(vis, first.q_truth, scene.ghost_node)
+        else:
+            vis[scene.hand_node].set_property("visible", False)
+        ghost = first is not None and first.q_truth is not None
+        vis[scene.ghost_node].set_property("visible", ghost)
     vis.set_animation(anim, play=play, repetitions=repetitions)
     return anim
+
+
+def _view(row: Mapping[str, FrameView | None], scene: HandScene) -> FrameView | None:
+    return row.get(scene.name)
 
 
 def replay_html(
@@ -177,13 +239,68 @@ def export_html(
     Path
         The written file. Size grows with the dots: about 30 kB per frame of 300 dots.
     """
+    return _write_page(path, lambda: replay_html(hand, frames, fps, **options), len(frames))
+
+
+#: The skin colour of each hand of a two-hand view: the left a deeper tan, to tell apart.
+HAND_RGB = {"right": 0xE8C39E, "left": 0xC99568}
+
+
+def replay_hands_html(
+    hands: Mapping[str, HandModel],
+    frames: Sequence[Mapping[str, FrameView | None]],
+    fps: float = 30.0,
+    *,
+    gloves: Mapping[str, Any] | None = None,
+    rig: Any = None,
+    color_mode: str = "hue",
+    play: bool = True,
+    title: str = "dotglove replay",
+    **scene_options: Any,
+) -> str:
+    """Several hands in one page (see :func:`export_hands_html`)."""
+    gloves = gloves or {}
+    scenes = [
+        HandScene(
+            hand,
+            gloves.get(name),
+            rig=rig,
+            color_mode=color_mode,
+            name=name,
+            **{"hand_rgb": HAND_RGB.get(name, HAND_RGB["right"]), **scene_options},
+        )
+        for name, hand in hands.items()
+    ]
+    vis, window = recording_visualizer()
+    animate_hands(vis, scenes, frames, fps, play=play)
+    return window.get_scene(title=title)
+
+
+def export_hands_html(
+    hands: Mapping[str, HandModel],
+    frames: Sequence[Mapping[str, FrameView | None]],
+    path: str | os.PathLike[str],
+    fps: float = 30.0,
+    **options: Any,
+) -> Path:
+    """Write a take of several hands (two: ``{"right": …, "left": …}``) as ONE static HTML
+    file, each hand its own mesh, dots and truth ghost, as :func:`export_html` writes one.
+
+    ``frames``: per frame ``{hand name: FrameView or None}`` (None: the hand has no pose
+    then and is hidden). ``options``: those of :func:`export_html`, with ``gloves``
+    (``{name: Glove}``) for ``glove``; each hand's skin is :data:`HAND_RGB` of its name.
+    """
+    return _write_page(path, lambda: replay_hands_html(hands, frames, fps, **options), len(frames))
+
+
+def _write_page(path: str | os.PathLike[str], page: Callable[[], str], n_frames: int) -> Path:
     path = Path(path)
-    if not path.parent.is_dir():
+    if not path.parent.is_dir():  # before the page is made: that takes a while
         raise ViewerError(f"cannot write {str(path)!r}: directory {str(path.parent)!r} missing")
-    html = replay_html(hand, frames, fps, **options)
+    html = page()
     try:
         path.write_text(html, encoding="utf-8")
     except OSError as exc:
         raise ViewerError(f"cannot write {str(path)!r}: {exc}") from exc
-    logger.info("wrote %d frames to %s (%.1f MB)", len(frames), path, len(html) / 1e6)
+    logger.info("wrote %d frames to %s (%.1f MB)", n_frames, path, len(html) / 1e6)
     return path

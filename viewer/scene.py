@@ -2,7 +2,9 @@
 
 The scene draws into anything that behaves like ``meshcat.Visualizer`` (indexing by path,
 ``set_object``, ``set_transform``, ``set_property``), so the live viewer and the replay
-exporter share it. Everything lives under one node, ``/meshcat/dotglove``, whose transform
+exporter share it. Two hands in one view are two scenes, each under its own ``name``
+(``dotglove/right/hand`` …; one hand keeps ``dotglove/hand``), the first of which draws
+the view and the cameras. Everything lives under one node, ``/meshcat/dotglove``, whose transform
 turns the world (= left camera, OpenCV: x right, y down, z forward) into meshcat's z-up
 world and puts the point the viewer looks at on meshcat's origin, because meshcat's orbit
 controls always circle the origin.
@@ -128,6 +130,9 @@ class HandScene:
         Drawn size of a detected dot [m]; model dots are drawn at 60 % of it.
     frustum_depth_m : float
         Length of the drawn frusta [m].
+    name : str
+        The hand's node under the scene root (``"right"``, ``"left"`` for two hands in
+        one view); empty: the one hand's ``dotglove/hand``, ``dotglove/dots`` ….
     """
 
     def __init__(
@@ -144,6 +149,7 @@ class HandScene:
         hand_rgb: int = 0xE8C39E,
         ghost_rgb: int = 0x3090FF,
         ghost_opacity: float = 0.3,
+        name: str = "",
     ) -> None:
         if color_mode not in COLOR_MODES:
             raise ViewerError(f"colour mode must be one of {COLOR_MODES}, got {color_mode!r}")
@@ -158,8 +164,15 @@ class HandScene:
             raise ViewerError(
                 f"dot_size_m and frustum_depth_m must be > 0, got {dot_size_m}, {frustum_depth_m}"
             )
+        if not isinstance(name, str) or "/" in name:
+            raise ViewerError(f"name must be a node name without '/', got {name!r}")
         self.hand = hand
         self.glove = glove
+        self.name = name
+        base = f"{ROOT}/{name}" if name else ROOT
+        self.hand_node, self.ghost_node = f"{base}/hand", f"{base}/ghost"
+        self.dots_node, self.model_node = f"{base}/dots", f"{base}/model"
+        self.links_node = f"{base}/links"
         self.rig = None if rig is None else StereoRig.from_any(rig)
         self.color_mode = color_mode
         self.target_cam_m = target
@@ -210,6 +223,13 @@ class HandScene:
 
     def setup(self, vis: Any) -> None:
         """Create every object once: background, view, hand, hidden ghost, frusta."""
+        self.setup_view(vis)
+        self.setup_hand(vis)
+        if self.rig is not None:
+            self._draw_cameras(vis)
+
+    def setup_view(self, vis: Any) -> None:
+        """The objects every hand of a view shares: background, viewer camera, root."""
         vis["/Grid"].set_property("visible", False)
         vis["/Axes"].set_property("visible", False)
         vis["/Background"].set_property("top_color", [0.97, 0.97, 0.97])
@@ -220,17 +240,18 @@ class HandScene:
             "position", [offset_mc[0], offset_mc[2], -offset_mc[1]]
         )
         vis[ROOT].set_transform(look_from(self.target_cam_m))
+
+    def setup_hand(self, vis: Any) -> None:
+        """This hand's geometry and its hidden ghost (the second hand of a view: only this)."""
         hand_mat = mg.MeshPhongMaterial(color=self.hand_rgb, reflectivity=0.3)
         ghost_mat = mg.MeshPhongMaterial(
             color=self.ghost_rgb, opacity=self.ghost_opacity, transparent=True
         )
         for g in self.hand.visual.geometryObjects:
             geom = self._meshcat_geometry(g)
-            vis[f"{HAND}/{g.name}"].set_object(geom, hand_mat)
-            vis[f"{GHOST}/{g.name}"].set_object(geom, ghost_mat)
-        vis[GHOST].set_property("visible", False)
-        if self.rig is not None:
-            self._draw_cameras(vis)
+            vis[f"{self.hand_node}/{g.name}"].set_object(geom, hand_mat)
+            vis[f"{self.ghost_node}/{g.name}"].set_object(geom, ghost_mat)
+        vis[self.ghost_node].set_property("visible", False)
 
     def _draw_cameras(self, vis: Any) -> None:
         rig = self.rig
@@ -243,11 +264,13 @@ class HandScene:
 
     # -- per frame ------------------------------------------------------------------------
 
-    def pose(self, vis: Any, q: np.ndarray, node: str = HAND) -> None:
-        """Set the transforms of the hand's geometry under ``node`` to configuration ``q``.
+    def pose(self, vis: Any, q: np.ndarray, node: str | None = None) -> None:
+        """Set the transforms of the hand's geometry under ``node`` (default: the hand's,
+        :attr:`hand_node`) to configuration ``q``.
 
         ``vis`` may also be a frame of a ``meshcat.animation.Animation``.
         """
+        node = self.hand_node if node is None else node
         for name, T in self.geometry_poses(q):
             vis[f"{node}/{name}"].set_transform(T)
 
@@ -289,19 +312,20 @@ class HandScene:
     def show(self, vis: Any, frame: FrameView) -> None:
         """Draw one frame: pose and colour the hand (and the ghost), replace dots, model
         dots, lines."""
-        self.pose(vis, frame.q, HAND)
+        self.pose(vis, frame.q, self.hand_node)
         if frame.digit_status is not None or self._coloured:
             for name, rgba in self.digit_colours(frame):
-                vis[f"{HAND}/{name}"].set_property("color", rgba)
+                vis[f"{self.hand_node}/{name}"].set_property("color", rgba)
             self._coloured = frame.digit_status is not None
         objects = self.dot_objects(frame)
-        for key, path in (("dots", DOTS), ("model", MODEL), ("links", LINKS)):
+        paths = (("dots", self.dots_node), ("model", self.model_node), ("links", self.links_node))
+        for key, path in paths:
             if key in objects:
                 vis[path].set_object(objects[key])
             vis[path].set_property("visible", key in objects)
         if frame.q_truth is not None:
-            self.pose(vis, frame.q_truth, GHOST)
-        vis[GHOST].set_property("visible", frame.q_truth is not None)
+            self.pose(vis, frame.q_truth, self.ghost_node)
+        vis[self.ghost_node].set_property("visible", frame.q_truth is not None)
 
 
 def glove_positions(hand: HandModel, glove: Any, q: np.ndarray, ids: ArrayLike) -> np.ndarray:
