@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +21,7 @@ from capture.take import LEFT_TRUTH_FILE
 from dotglove.evaluate import FrameTruth, true_dot_of_detections
 from dotglove.formats import HAND_SIDES, PoseRecord, dot_index, poses_hands, poses_side, read_poses
 from dotglove.pipeline import FrameResult
+from dotglove.twohands import TwoHandResult
 from handmodel import DotGloveError, Glove, HandModel, load_glove, load_hand
 from identify import StereoCameras
 from viewer import (
@@ -198,30 +200,70 @@ def write_hands_html(
     )
 
 
-def overlay(
-    left_bgr: np.ndarray, result: FrameResult, hand: HandModel, rig: StereoCameras
-) -> np.ndarray:
-    """The left image with detected dots, their labels and the fitted skeleton."""
-    camera = CameraView(np.asarray(rig.K_left), np.asarray(rig.dist_left), np.zeros(3), np.zeros(3))
-    q = result.q
-    text = f"frame {result.frame}  {result.status}  {int(np.sum(result.model_id >= 0))} labels"
+def _hand_text(result: FrameResult) -> str:
+    text = f"{result.status}  {int(np.sum(result.model_id >= 0))} labels"
     unsure = [d for d, r in result.digits.items() if r.status != "tracked"]
     if result.q is not None and unsure:
         text += "  uncertain: " + ",".join(unsure)
+    return text
+
+
+def _draw_hand(
+    image_bgr: np.ndarray,
+    result: FrameResult,
+    hand: HandModel,
+    rig: StereoCameras,
+    status: str | None,
+    skeleton_bgr: tuple[int, int, int] | None = None,
+) -> np.ndarray:
+    camera = CameraView(np.asarray(rig.K_left), np.asarray(rig.dist_left), np.zeros(3), np.zeros(3))
+    q = result.q
     # Every label would cover the hand in text: write one in sixteen.
     sparse = np.where(np.arange(len(result.model_id)) % 16 == 0, result.model_id, -1)
     return draw_overlay(
-        left_bgr,
+        image_bgr,
         dots_uv_px=result.dots.uv_left_px,
         dots_hue_deg=result.dots.hue_deg,
         labels=sparse,
         hand=hand if q is not None else None,
         q=q,
         camera=camera if q is not None else None,
-        status=text,
+        status=status,
         dot_radius_px=3,
         digit_status={d: r.status for d, r in result.digits.items()},
+        skeleton_bgr=skeleton_bgr,
     )
+
+
+def overlay(
+    left_bgr: np.ndarray, result: FrameResult, hand: HandModel, rig: StereoCameras
+) -> np.ndarray:
+    """The left image with detected dots, their labels and the fitted skeleton."""
+    return _draw_hand(left_bgr, result, hand, rig, f"frame {result.frame}  {_hand_text(result)}")
+
+
+#: Each hand's skeleton in a two-hand overlay (BGR): the right the one-hand yellow, the
+#: left cyan.
+SKELETON_BGR: dict[str, tuple[int, int, int]] = {"right": (0, 230, 255), "left": (255, 200, 0)}
+
+
+def overlay_two_hands(
+    left_bgr: np.ndarray,
+    result: TwoHandResult,
+    hands: Mapping[str, HandModel],
+    rig: StereoCameras,
+) -> np.ndarray:
+    """The left image with both hands (:class:`~dotglove.twohands.TwoHandResult`): each
+    hand's dots, labels and fitted skeleton (in :data:`SKELETON_BGR`), and a status line
+    per hand. A dot neither hand claimed is in both hands' dots and drawn once over."""
+    img = left_bgr
+    lines = [f"frame {result.frame}"]
+    for side, r in result.hands.items():
+        lines.append(f"{side}  {_hand_text(r)}")
+        last = len(lines) == len(result.hands) + 1
+        status = "\n".join(lines) if last else None
+        img = _draw_hand(img, r, hands[side], rig, status, SKELETON_BGR.get(side))
+    return img
 
 
 #: Overlay video codecs, best first: H.264, then VP9 (both play in browsers), then MPEG-4
@@ -318,7 +360,7 @@ class OverlayWriter:
         """Draw and write one frame; returns the overlay image (None without an image)."""
         if left_bgr is None:
             return None
-        img = overlay(left_bgr, result, self.hand, self.rig)
+        img = self.draw(result, left_bgr)
         if self.kind == "png":
             if not cv2.imwrite(str(self.path / f"{result.frame:06d}.png"), img):
                 raise ViewerError(f"cannot write {str(self.path / f'{result.frame:06d}.png')!r}")
@@ -329,6 +371,10 @@ class OverlayWriter:
             self._video.write(img)
         self.count += 1
         return img
+
+    def draw(self, result: FrameResult, left_bgr: np.ndarray) -> np.ndarray:
+        """One frame's overlay image (:func:`overlay`)."""
+        return overlay(left_bgr, result, self.hand, self.rig)
 
     def close(self) -> None:
         if self._video is not None:
@@ -413,3 +459,46 @@ def view_result(
     else:
         path = write_html(html, model, h.glove, views, cameras, fps, color_mode=color_mode)
     return path, len(views), tuple(hands)
+
+
+class TwoHandOverlayWriter(OverlayWriter):
+    """:class:`OverlayWriter` of a two-hand run: :meth:`add` takes a
+    :class:`~dotglove.twohands.TwoHandResult` and draws both hands
+    (:func:`overlay_two_hands`). ``hands``: ``{"right": HandModel, "left": HandModel}``."""
+
+    def __init__(
+        self,
+        out_dir: str | Path,
+        hands: Mapping[str, HandModel],
+        rig: StereoCameras,
+        kind: str = "video",
+        fps: float = 30.0,
+        keep: bool = False,
+    ) -> None:
+        if set(hands) != set(HAND_SIDES):
+            raise ViewerError(f"hands must map {HAND_SIDES} to hand models, got {sorted(hands)}")
+        super().__init__(out_dir, hands["right"], rig, kind, fps, keep)
+        self.hands = dict(hands)
+
+    def draw(self, result: TwoHandResult, left_bgr: np.ndarray) -> np.ndarray:  # type: ignore[override]
+        return overlay_two_hands(left_bgr, result, self.hands, self.rig)
+
+
+@contextmanager
+def two_hand_overlay(
+    out_dir: str | Path, take: Take, kind: str | None, *, keep: bool = False
+) -> Iterator[Callable[[TwoHandResult, np.ndarray | None, np.ndarray | None], None] | None]:
+    """The ``on_frame`` of :func:`dotglove.track_both.track_two_hands` that writes the
+    two-hand overlay of ``kind`` (``"video"``, ``"png"``; None: yields None, no overlay)
+    into ``out_dir``, drawn with the committed hands, those a two-hand run tracks.
+    ``keep``: a resumed run (:class:`OverlayWriter`)."""
+    if kind is None:
+        yield None
+        return
+    hands = {s: load_hand(dims=load_glove(side=s).dims, side=s) for s in HAND_SIDES}
+    with TwoHandOverlayWriter(out_dir, hands, take.rig, kind, take.fps, keep=keep) as writer:
+
+        def on_frame(result: TwoHandResult, left: np.ndarray | None, _right: object) -> None:
+            writer.add(result, left)
+
+        yield on_frame

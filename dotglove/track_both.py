@@ -13,7 +13,7 @@ The result folder::
 
 Each hand's truth: ``truth.npz`` the right's, ``truth_left.npz`` the left's
 (:func:`synth.record_two_hands_to`). Not built for two hands (refused by the CLI):
-``--resume``, ``--live``, ``--subject``, ``--overlay``, ``--keypoints21``, the delay
+``--resume``, ``--live``, ``--subject``, ``--keypoints21``, the delay
 compensation; the offline smoothing is skipped.
 """
 
@@ -97,10 +97,12 @@ def track_two_hands(
     up: str = "camera",
     two_stage: bool = True,
     truths: dict[str, Any] | None = None,
+    on_frame: Any = None,
 ) -> dict[str, Any]:
     """Track both hands through a take into ``out`` (see the module); the summary.
     ``truths``: ``{side: capture.Truth}`` to score each hand against
-    (:func:`two_hand_truths`).
+    (:func:`two_hand_truths`). ``on_frame``: called with ``(TwoHandResult, left_bgr,
+    right_bgr)`` after each frame is written (the overlay); the images None when unreadable.
 
     Raises
     ------
@@ -125,15 +127,18 @@ def track_two_hands(
                 t_s = i / take.fps
                 t0 = time.perf_counter()
                 try:
-                    _, _, extracted = frames.get(i)
+                    left, right, extracted = frames.get(i)
                 except TakeError as exc:
                     result = pipeline.skip(frame=i, time_s=t_s, message=str(exc))
+                    left = right = None
                 else:
                     result = pipeline.process_extracted(extracted, frame=i, time_s=t_s)
                     pipeline_s += time.perf_counter() - t0
                     processed += 1
                 hands = {s: result.hands[s].record() for s in SIDES}
                 writer.write(TwoHandRecord(i, t_s, hands))
+                if on_frame is not None:
+                    on_frame(result, left, right)
                 bar.update(1)
                 if flag["stop"]:
                     interrupted = True  # even after the last frame: the user asked to stop
@@ -181,13 +186,13 @@ def format_two_hands(summary: dict[str, Any]) -> str:
 def cli_track_both(args: Any, take: Take, options: PipelineOptions) -> int:
     """``dotglove track TAKE --hands both`` (the CLI's parsed ``args``)."""
     from dotglove.outputs import OutputLock
+    from dotglove.present import two_hand_overlay
 
     refused = {
         "--resume": args.resume,
         "--live": args.live,
         "--subject": args.subject is not None,
         "--glove": args.glove is not None,
-        "--overlay": args.overlay is not None,
         "--keypoints21": args.keypoints21,
         "--smooth": args.smooth is True,
         "--right-delay-ms / --estimate-delay": options.desync.active,
@@ -196,7 +201,7 @@ def cli_track_both(args: Any, take: Take, options: PipelineOptions) -> int:
         if given:
             raise DotGloveError(f"{flag} is not built for --hands both yet")
     out = Path(args.out)
-    with OutputLock(out):
+    with OutputLock(out), two_hand_overlay(out, take, args.overlay, keep=args.resume) as on_frame:
         summary = track_two_hands(
             take,
             out,
@@ -205,6 +210,7 @@ def cli_track_both(args: Any, take: Take, options: PipelineOptions) -> int:
             progress=not args.quiet,
             up=args.up,
             truths=two_hand_truths(take, args.take),
+            on_frame=on_frame,
         )
     sys.stdout.write(format_two_hands(summary) + "\n")
     if summary["interrupted"]:  # the finished frames are on disk: one line and 130, as always

@@ -35,7 +35,8 @@ def take(tmp_path_factory):
 @pytest.fixture(scope="module")
 def result(take, tmp_path_factory):
     out = tmp_path_factory.mktemp("both") / "out"
-    assert main(["track", str(take), "--hands", "both", "--out", str(out), "-q"]) == 0
+    args = ["track", str(take), "--hands", "both", "--overlay", "video"]
+    assert main([*args, "--out", str(out), "-q"]) == 0
     return out
 
 
@@ -159,3 +160,48 @@ def test_synth_renders_a_contact_motion_with_both_truths(tmp_path, capsys):
         main(["synth", "--motion", "clapping", "--frames", "2", "--out", str(tmp_path / "x")]) != 0
     )
     assert "--hands both" in capsys.readouterr().err
+
+
+def test_the_overlay_video_draws_both_hands_skeletons(result, take):
+    """Read back with OpenCV's decoder: each hand's projected joints carry its skeleton's
+    colour (the right yellow, the left cyan), not the other's."""
+    import cv2
+
+    from capture import read_take
+    from dotglove.present import SKELETON_BGR
+    from handmodel import load_hand
+    from viewer import CameraView, skeleton_points
+
+    cap = cv2.VideoCapture(str(result / "overlay.mp4"))
+    images = []
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        images.append(img)
+    cap.release()
+    assert len(images) == FRAMES
+    t = read_take(take)
+    assert np.abs(images[0].astype(int) - t.frame(0)[0]).max() > 100  # drawn over
+    camera = CameraView(t.rig.K_left, t.rig.dist_left, np.zeros(3), np.zeros(3))
+
+    def colour_share(img: np.ndarray, uv: np.ndarray, bgr: tuple[int, int, int]) -> float:
+        """Share of the points with a pixel of colour ``bgr`` (±50) within 1 px."""
+        near = [
+            (np.abs(img[v - 1 : v + 2, u - 1 : u + 2].reshape(-1, 3).astype(int) - bgr) < 50)
+            .all(axis=1)
+            .any()
+            for u, v in np.round(uv).astype(int)
+        ]
+        return float(np.mean(near))
+
+    for s, other in (("right", "left"), ("left", "right")):
+        _, records = read_poses(result / "poses.jsonl", s)
+        hand = load_hand(side=s)
+        for f in (0, FRAMES - 1):
+            joints = skeleton_points(hand, records[f].q)
+            uv = camera.project(np.array(list(joints.values())))
+            # (the glove's printed dots give either colour near ~10 % of any points)
+            assert colour_share(images[f], uv, SKELETON_BGR[s]) > 0.7, (s, f)
+            assert colour_share(images[f], uv, SKELETON_BGR[other]) < 0.3, (s, f)
+            assert colour_share(images[f], uv + 9, SKELETON_BGR[s]) < 0.3, (s, f)  # off them

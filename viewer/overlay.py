@@ -122,6 +122,7 @@ def draw_overlay(
     dot_radius_px: int = 4,
     font_scale: float = 0.3,
     digit_status: dict[str, str] | None = None,
+    skeleton_bgr: tuple[int, int, int] | None = None,
 ) -> np.ndarray:
     """A copy of a camera image with dots, labels, the projected skeleton and a status line.
 
@@ -138,10 +139,13 @@ def draw_overlay(
     hand, q, camera : optional
         Together: draw the skeleton of ``hand`` at ``q`` as seen by ``camera``.
     status : str, optional
-        One line of text in the top left corner.
+        Text in the top left corner (a line per ``\\n``).
     digit_status : dict, optional
         ``{digit: status}``: the bones of ``uncertain`` and ``lost`` digits are drawn in
         :data:`~viewer.frame.DIGIT_COLOURS_RGB` instead of the skeleton's yellow.
+    skeleton_bgr : (3,) ints, optional
+        The skeleton's bones and joints in this BGR colour instead of yellow (to tell
+        two hands apart in one image).
     """
     img = np.asarray(image_bgr)
     if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
@@ -157,17 +161,18 @@ def draw_overlay(
         uv = dict(zip(names, camera.project(xyz), strict=True))
         front = dict(zip(names, camera.depth(xyz) > 1e-3, strict=True))
         digit_status = digit_status or {}
+        bone_bgr = skeleton_bgr or (0, 230, 255)
         for a, b in BONES:
             if front[a] and front[b]:
                 digit = b.split("_")[0] if a.split("_")[0] == b.split("_")[0] else None
                 rgb = DIGIT_COLOURS_RGB.get(digit_status.get(digit or "", "tracked"))
-                core = _bgr(np.asarray(rgb)) if rgb is not None else (0, 230, 255)
+                core = _bgr(np.asarray(rgb)) if rgb is not None else bone_bgr
                 # Dark edge, bright core: visible on the white glove and the black room.
                 cv2.line(out, _pt(uv[a]), _pt(uv[b]), (20, 20, 20), 4, cv2.LINE_AA)
                 cv2.line(out, _pt(uv[a]), _pt(uv[b]), core, 2, cv2.LINE_AA)
         for n in names:
             if front[n]:
-                cv2.circle(out, _pt(uv[n]), 3, (0, 200, 255), -1, cv2.LINE_AA)
+                cv2.circle(out, _pt(uv[n]), 3, skeleton_bgr or (0, 200, 255), -1, cv2.LINE_AA)
 
     if dots_uv_px is not None:
         uv = np.asarray(dots_uv_px, dtype=float).reshape(-1, 2)
@@ -196,11 +201,12 @@ def draw_overlay(
                     (255, 255, 255), 1, cv2.LINE_AA,
                 )  # fmt: skip
 
-    if status:
-        cv2.putText(out, status, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(
-            out, status, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA
-        )
+    for k, line in enumerate((status or "").split("\n")):
+        if not line:
+            continue
+        org = (8, 20 + 18 * k)
+        cv2.putText(out, line, org, cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(out, line, org, cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
     return out
 
 
