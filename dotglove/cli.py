@@ -400,7 +400,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     p.add_argument("--seed", type=seed_int, default=0)
     p.add_argument("--live", action="store_true", help="also show it in the live viewer")
-    add_hands_argument(p, "to render and track", HANDS[:2])  # one hand, so far
+    add_hands_argument(p, "to render and track")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
     p = _add(sub, "track", _cmd_track, "track a take (or a live stereo camera)")

@@ -5,6 +5,11 @@ pinch) rendered by ``synth`` with the committed hand and glove, tracked by the f
 pipeline, scored against the rendered truth. Writes the tracked results (``poses.jsonl``,
 NPZ, C3D, BVH), ``overlay.mp4`` (left camera with dots, labels and the fitted skeleton),
 ``overlay.png`` (one frame of it), ``viewer.html`` (the 3D replay) and ``summary.json``.
+
+``--hands both`` (:func:`run_demo_both`): one two-hand clip instead, both hands clapping
+(:data:`DEMO_CLIPS_BOTH`, ``synth.record_two_hands_to``), tracked by
+:func:`dotglove.track_both.track_two_hands` and scored per hand; the same files, the
+exports per hand in ``right/`` and ``left/``, both hands in the overlay and the replay.
 """
 
 from __future__ import annotations
@@ -20,9 +25,16 @@ import numpy as np
 
 from capture import Take, Truth
 from dotglove.evaluate import frame_truth
-from dotglove.offline import format_summary, track_take
+from dotglove.offline import format_summary as format_one_hand
+from dotglove.offline import track_take
 from dotglove.pipeline import FrameResult, PipelineOptions
-from dotglove.present import OverlayWriter, view_of_result, write_html
+from dotglove.present import (
+    OverlayWriter,
+    TwoHandOverlayWriter,
+    view_of_result,
+    write_hands_html,
+    write_html,
+)
 from handmodel import DotGloveError, load_glove, load_hand
 from synth import record
 
@@ -66,7 +78,7 @@ def concat_takes(takes: list[Take]) -> Take:
 def run_demo(
     out_dir: str | Path,
     *,
-    clips: tuple[tuple[str, int], ...] = DEMO_CLIPS,
+    clips: tuple[tuple[str, int], ...] | None = None,
     seed: int = 0,
     live: bool = False,
     progress: bool = True,
@@ -74,8 +86,14 @@ def run_demo(
 ) -> dict[str, Any]:
     """Render, track, score and write everything; returns the summary (JSON-ready).
 
-    ``side``: the hand rendered and tracked (the left wears the left glove).
+    ``side``: the hand rendered and tracked (the left wears the left glove); ``"both"``:
+    :func:`run_demo_both`. ``clips``: default :data:`DEMO_CLIPS` (both hands:
+    :data:`DEMO_CLIPS_BOTH`).
     """
+    if side == "both":
+        clips = DEMO_CLIPS_BOTH if clips is None else clips
+        return run_demo_both(out_dir, clips=clips, seed=seed, live=live, progress=progress)
+    clips = DEMO_CLIPS if clips is None else clips
     out = Path(out_dir)
     hand, glove = load_hand(side=side), load_glove(side=side)
     take = concat_takes(
@@ -135,4 +153,94 @@ def run_demo(
     return doc
 
 
-__all__ = ["DEMO_CLIPS", "concat_takes", "format_summary", "run_demo"]
+#: The two-hand demo: both hands facing the cameras, turning to face each other, and a
+#: clap (``synth.CONTACT_MOTIONS``; 2 s).
+DEMO_CLIPS_BOTH: tuple[tuple[str, int], ...] = (("clapping", 60),)
+
+
+def run_demo_both(
+    out_dir: str | Path,
+    *,
+    clips: tuple[tuple[str, int], ...] = DEMO_CLIPS_BOTH,
+    seed: int = 0,
+    live: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """:func:`run_demo` for both hands: render one two-hand clip (a contact motion or a
+    one-hand motion side by side), track both hands, score each against its truth and
+    write the results, the overlay and the replay of both; returns the summary."""
+    import tempfile
+
+    from capture import read_take
+    from dotglove.outputs import OutputLock
+    from dotglove.track_both import track_two_hands, two_hand_truths
+    from synth import record_two_hands_to
+
+    if live:
+        raise DotGloveError("--live shows one hand, so far: run the demo without --hands both")
+    if len(clips) != 1:
+        raise DotGloveError(f"the two-hand demo renders one clip, got {len(clips)}: {clips}")
+    ((motion, n_frames),) = clips
+    out = Path(out_dir)
+    gloves = {s: load_glove(side=s) for s in ("right", "left")}
+    hands = {s: load_hand(dims=g.dims, side=s) for s, g in gloves.items()}  # as tracked
+    views: list[dict] = []
+    middle = n_frames // 2
+    with OutputLock(out), tempfile.TemporaryDirectory(prefix=".demo-take-", dir=out) as tmp:
+        folder = record_two_hands_to(
+            Path(tmp) / "take", motion, n_frames, seed=seed, progress=False
+        )
+        take = read_take(folder)
+        truths = two_hand_truths(take, folder)
+        if set(truths) != set(hands):  # rendered takes always have both; guard anyway
+            raise DotGloveError(f"the demo take has truth for {sorted(truths)} only")
+        with TwoHandOverlayWriter(out, hands, take.rig, "video", take.fps) as overlays:
+
+            def on_frame(result: Any, left: np.ndarray | None, _right: object) -> None:
+                f = result.frame
+                row = {
+                    s: view_of_result(r, frame_truth(truths[s], f), truths[s].q[f])
+                    for s, r in result.hands.items()
+                }
+                if any(v is not None for v in row.values()):
+                    views.append(row)
+                img = overlays.add(result, left)
+                if img is not None and f == middle:
+                    cv2.imwrite(str(out / "overlay.png"), img)
+
+            doc = track_two_hands(
+                take, out, overwrite=True, progress=progress, truths=truths, on_frame=on_frame
+            )
+    doc["outputs"]["overlay"] = str(overlays.path)
+    html = write_hands_html(
+        out / "viewer.html",
+        {s: (hands[s], gloves[s]) for s in hands},
+        views[::2],
+        take.rig,
+        take.fps / 2,
+        color_mode="correct",
+        title="dotglove demo",
+    )
+    doc["outputs"]["viewer"] = str(html)
+    doc["clips"] = [f"{motion} ({n_frames} frames, both hands)"]
+    (out / "summary.json").write_text(json.dumps(doc, indent=2) + "\n")
+    return doc
+
+
+def format_summary(doc: dict[str, Any]) -> str:
+    """The demo's summary for a person: one hand's table, or one per hand."""
+    if "hands" in doc:
+        from dotglove.track_both import format_two_hands
+
+        return format_two_hands(doc)
+    return format_one_hand(doc)
+
+
+__all__ = [
+    "DEMO_CLIPS",
+    "DEMO_CLIPS_BOTH",
+    "concat_takes",
+    "format_summary",
+    "run_demo",
+    "run_demo_both",
+]

@@ -3,12 +3,14 @@
 
 from __future__ import annotations
 
+import base64
 import json
 
 import ezc3d
 import numpy as np
 import pygltflib
 import pytest
+import umsgpack
 
 from dotglove.cli import main
 from dotglove.exports import read_bvh
@@ -116,50 +118,31 @@ def test_both_hands_tracked_end_to_end_and_exported_per_hand(result):
         assert npz["q"].shape == (FRAMES, 27)
 
 
-def test_eval_and_view_read_one_hand_or_both(result, take, tmp_path, capsys):
+def test_view_shows_both_hands_of_the_result(result, take, tmp_path, capsys):
+    """Without --hand, both, each against its own truth (tests/test_viewer_browser.py
+    draws such a page in chromium)."""
     capsys.readouterr()
-    assert main(["eval", str(result), str(take), "--hand", "left"]) == 0
-    scores = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert scores["identification"]["precision"] > 0.97  # against the left's truth
-    assert main(["eval", str(result), str(take)]) == 2
-    assert "--hand right or left" in capsys.readouterr().err
-    html = tmp_path / "v.html"
-    assert main(["view", str(result), "--hand", "right", "--html", str(html)]) == 0
-    assert html.stat().st_size > 1000
-    assert "both hands" not in capsys.readouterr().out
-    # without --hand both, each against its own truth (tests/test_viewer_browser.py draws it)
-    both = tmp_path / "both.html"
+    one, both = tmp_path / "right.html", tmp_path / "both.html"
     args = ["view", str(result), "--take", str(take), "--color-mode", "correct"]
+    assert main([*args, "--hand", "right", "--html", str(one)]) == 0
+    assert "both hands" not in capsys.readouterr().out
     assert main([*args, "--html", str(both)]) == 0
     assert f"({FRAMES} frames, both hands)" in capsys.readouterr().out
-    assert both.stat().st_size > html.stat().st_size
-    # a two-hand take is tracked with --hands both
-    assert main(["track", str(take), "--out", str(tmp_path / "o"), "-q"]) == 2
-    assert "--hands both" in capsys.readouterr().err
-    args = ["track", str(take), "--hands", "both", "--resume", "--out", str(tmp_path / "r")]
-    assert main(args) == 2
-
-
-def test_synth_renders_a_contact_motion_with_both_truths(tmp_path, capsys):
-    from capture.take import LEFT_TRUTH_FILE, load_truth
-    from synth import two_hands_q
-
-    path = tmp_path / "clap"
-    args = ["synth", "--motion", "clapping", "--frames", "3", "--seed", "2", "--hands", "both"]
-    assert main([*args, "--out", str(path), "-q"]) == 0
-    assert "both hands in contact" in capsys.readouterr().out
-    meta = json.loads((path / "take.json").read_text())
-    assert meta["hand"]["side"] == "both" and meta["contact"] is True and "apart_m" not in meta
-    qr, ql = two_hands_q("clapping", 3, seed=2)
-    right, left = load_truth(path / "truth.npz"), load_truth(path / LEFT_TRUTH_FILE)
-    np.testing.assert_allclose(right.q, qr)
-    np.testing.assert_allclose(left.q, ql)
-    assert right.dot_ids.max() < 1000 <= left.dot_ids.min()
-    # one hand cannot clap
-    assert (
-        main(["synth", "--motion", "clapping", "--frames", "2", "--out", str(tmp_path / "x")]) != 0
-    )
-    assert "--hands both" in capsys.readouterr().err
+    page = both.read_text()
+    start = page.index("var commands = [") + len("var commands = [")
+    blobs = page[start : page.index("];", start)].split(",")
+    commands = [umsgpack.unpackb(base64.b64decode(b.strip().strip('"'))) for b in blobs]
+    objects = {c["path"]: c["object"] for c in commands if c["type"] == "set_object"}
+    for s in ("right", "left"):
+        assert any(p.startswith(f"/meshcat/dotglove/{s}/hand/") for p in objects), s
+        assert any(p.startswith(f"/meshcat/dotglove/{s}/ghost/") for p in objects), s
+        rec = read_poses(result / "poses.jsonl", s)[1][0]
+        attrs = objects[f"/meshcat/dotglove/frames/00000/{s}/dots"]["geometries"][0]["data"]
+        colours = attrs["attributes"]["color"]
+        rgb = np.frombuffer(colours["array"].data, dtype=np.float32).reshape(-1, 3)
+        assert len(rgb) == int(np.sum(rec.dots[:, 0] >= 0))  # its labelled dots
+        green = np.all(np.abs(rgb - [0.1, 0.75, 0.2]) < 1e-6, axis=1)
+        assert green.mean() > 0.97, s  # labels right against its own truth
 
 
 def test_the_overlay_video_draws_both_hands_skeletons(result, take):
@@ -205,3 +188,61 @@ def test_the_overlay_video_draws_both_hands_skeletons(result, take):
             assert colour_share(images[f], uv, SKELETON_BGR[s]) > 0.7, (s, f)
             assert colour_share(images[f], uv, SKELETON_BGR[other]) < 0.3, (s, f)
             assert colour_share(images[f], uv + 9, SKELETON_BGR[s]) < 0.3, (s, f)  # off them
+
+
+def test_demo_of_both_hands_writes_everything_for_both(tmp_path, capsys):
+    from dotglove.demo import format_summary, run_demo
+
+    out = tmp_path / "demo"
+    doc = run_demo(out, clips=(("clapping", 3),), progress=False, side="both")
+    assert doc["frames"] == 3 and doc["clips"] == ["clapping (3 frames, both hands)"]
+    for s in ("right", "left"):
+        assert doc["hands"][s]["identification"]["precision"] > 0.97, s
+        assert (out / s / "hand.bvh").stat().st_size > 0
+        assert len(read_poses(out / "poses.jsonl", s)[1]) == 3
+    for name in ("overlay.mp4", "overlay.png", "viewer.html", "summary.json"):
+        assert (out / name).stat().st_size > 0, name
+    assert json.loads((out / "summary.json").read_text())["outputs"]["viewer"].endswith(".html")
+    assert not [p for p in out.iterdir() if p.name.startswith(".demo-take-")]  # the take went
+    assert "[left hand]" in format_summary(doc)
+    assert main(["demo", "--hands", "both", "--live", "--out", str(out)]) == 2
+    assert "--live shows one hand" in capsys.readouterr().err
+
+
+def test_eval_and_view_read_one_hand(result, take, tmp_path, capsys):
+    capsys.readouterr()
+    assert main(["eval", str(result), str(take), "--hand", "left"]) == 0
+    scores = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert scores["identification"]["precision"] > 0.97  # against the left's truth
+    assert main(["eval", str(result), str(take)]) == 2
+    assert "--hand right or left" in capsys.readouterr().err
+    html = tmp_path / "v.html"
+    assert main(["view", str(result), "--hand", "right", "--html", str(html)]) == 0
+    assert html.stat().st_size > 1000
+    # a two-hand take is tracked with --hands both
+    assert main(["track", str(take), "--out", str(tmp_path / "o"), "-q"]) == 2
+    assert "--hands both" in capsys.readouterr().err
+    args = ["track", str(take), "--hands", "both", "--resume", "--out", str(tmp_path / "r")]
+    assert main(args) == 2
+
+
+def test_synth_renders_a_contact_motion_with_both_truths(tmp_path, capsys):
+    from capture.take import LEFT_TRUTH_FILE, load_truth
+    from synth import two_hands_q
+
+    path = tmp_path / "clap"
+    args = ["synth", "--motion", "clapping", "--frames", "3", "--seed", "2", "--hands", "both"]
+    assert main([*args, "--out", str(path), "-q"]) == 0
+    assert "both hands in contact" in capsys.readouterr().out
+    meta = json.loads((path / "take.json").read_text())
+    assert meta["hand"]["side"] == "both" and meta["contact"] is True and "apart_m" not in meta
+    qr, ql = two_hands_q("clapping", 3, seed=2)
+    right, left = load_truth(path / "truth.npz"), load_truth(path / LEFT_TRUTH_FILE)
+    np.testing.assert_allclose(right.q, qr)
+    np.testing.assert_allclose(left.q, ql)
+    assert right.dot_ids.max() < 1000 <= left.dot_ids.min()
+    # one hand cannot clap
+    assert (
+        main(["synth", "--motion", "clapping", "--frames", "2", "--out", str(tmp_path / "x")]) != 0
+    )
+    assert "--hands both" in capsys.readouterr().err
