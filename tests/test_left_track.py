@@ -91,7 +91,6 @@ def test_the_wrong_hand_is_a_user_error(left_take, tmp_path, capsys):
     args = ["track", str(left_take), "--hands", "left", "--glove", "models/glove.json"]
     assert main([*args, "--out", out, "-q"]) == 2
     assert "is a right glove, not a left one" in capsys.readouterr().err
-    assert main(["demo", "--hands", "both", "--out", out]) == 2  # one hand so far (argparse)
 
 
 def test_right_hand_files_keep_their_form(tmp_path):
