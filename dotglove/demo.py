@@ -135,20 +135,23 @@ def run_demo(
             progress=progress,
             on_frame=on_frame,
         )
-    doc = summary.to_json()
-    doc["outputs"]["overlay"] = str(overlays.path)
     html = write_html(
-        out / "viewer.html",
-        hand,
-        glove,
-        views[::2],
-        take.rig,
-        take.fps / 2,
-        color_mode="correct",
-        title="dotglove demo",
+        out / "viewer.html", hand, glove, views[::2], take.rig, take.fps / 2, **_REPLAY
     )
+    return _finish(
+        out, summary.to_json(), overlays.path, html, [f"{m} ({n} frames)" for m, n in clips]
+    )
+
+
+# The replay of a demo: every other frame (half the rate), labels scored against the truth.
+_REPLAY = {"color_mode": "correct", "title": "dotglove demo"}
+
+
+def _finish(out: Path, doc: dict, overlay: Path, html: Path, clips: list[str]) -> dict[str, Any]:
+    """The summary with the demo's own outputs and clips, written to ``summary.json``."""
+    doc["outputs"]["overlay"] = str(overlay)
     doc["outputs"]["viewer"] = str(html)
-    doc["clips"] = [f"{m} ({n} frames)" for m, n in clips]
+    doc["clips"] = clips
     (out / "summary.json").write_text(json.dumps(doc, indent=2) + "\n")
     return doc
 
@@ -211,20 +214,11 @@ def run_demo_both(
             doc = track_two_hands(
                 take, out, overwrite=True, progress=progress, truths=truths, on_frame=on_frame
             )
-    doc["outputs"]["overlay"] = str(overlays.path)
+    models = {s: (hands[s], gloves[s]) for s in hands}
     html = write_hands_html(
-        out / "viewer.html",
-        {s: (hands[s], gloves[s]) for s in hands},
-        views[::2],
-        take.rig,
-        take.fps / 2,
-        color_mode="correct",
-        title="dotglove demo",
+        out / "viewer.html", models, views[::2], take.rig, take.fps / 2, **_REPLAY
     )
-    doc["outputs"]["viewer"] = str(html)
-    doc["clips"] = [f"{motion} ({n_frames} frames, both hands)"]
-    (out / "summary.json").write_text(json.dumps(doc, indent=2) + "\n")
-    return doc
+    return _finish(out, doc, overlays.path, html, [f"{motion} ({n_frames} frames, both hands)"])
 
 
 def format_summary(doc: dict[str, Any]) -> str:
