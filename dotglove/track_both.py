@@ -23,7 +23,7 @@ hand's wearer (subject files are right hands), the left keeps its glove.
 
 Each hand's truth: ``truth.npz`` the right's, ``truth_left.npz`` the left's
 (:func:`synth.record_two_hands_to`). Not built for two hands (refused by the CLI):
-``--live``, ``--overlay`` and the right camera's delay compensation
+``--live`` and the right camera's delay compensation
 (``--right-delay-ms``/``--estimate-delay``: :class:`TwoHandPipeline` shares one stereo
 matching between the hands, where the compensation lives inside each one-hand pipeline).
 """
@@ -153,6 +153,7 @@ def track_two_hands(
     keypoints21: bool = False,
     smooth: bool = True,
     smooth_options: SmoothOptions | None = None,
+    on_frame: Any = None,
 ) -> dict[str, Any]:
     """Track both hands through a take into ``out`` (see the module); the summary.
     ``truths``: ``{side: capture.Truth}`` to score each hand against
@@ -160,7 +161,9 @@ def track_two_hands(
     (:func:`two_hand_models`; default the committed ones), with ``subject`` the right
     hand's wearer it was made from (recorded in the header, from ``subject_path``).
     ``resume``, ``keypoints21``, ``smooth`` and ``smooth_options`` as for
-    :func:`dotglove.offline.track_take`, per hand.
+    :func:`dotglove.offline.track_take`, per hand. ``on_frame``: called with
+    ``(TwoHandResult, left_bgr, right_bgr)`` after each frame is written (the overlay); the
+    images None when unreadable.
 
     Raises
     ------
@@ -206,9 +209,10 @@ def track_two_hands(
                 t_s = i / take.fps
                 t0 = time.perf_counter()
                 try:
-                    _, _, extracted = frames.get(i)
+                    left, right, extracted = frames.get(i)
                 except TakeError as exc:
                     result = pipeline.skip(frame=i, time_s=t_s, message=str(exc))
+                    left = right = None
                 else:
                     result = pipeline.process_extracted(extracted, frame=i, time_s=t_s)
                     pipeline_s += time.perf_counter() - t0
@@ -219,6 +223,8 @@ def track_two_hands(
                 if keypoints21:
                     hands_done = {s: with_keypoints21(r, models[s]) for s, r in hands_done.items()}
                 writer.write(TwoHandRecord(i, t_s, hands_done))
+                if on_frame is not None:
+                    on_frame(result, left, right)
                 bar.update(1)
                 if flag["stop"]:
                     interrupted = True  # even after the last frame: the user asked to stop
@@ -300,11 +306,11 @@ def format_two_hands(summary: dict[str, Any]) -> str:
 def cli_track_both(args: Any, take: Take, options: PipelineOptions) -> int:
     """``dotglove track TAKE --hands both`` (the CLI's parsed ``args``)."""
     from dotglove.outputs import OutputLock
+    from dotglove.present import two_hand_overlay
     from handmodel import load_subject
 
     refused = {
         "--live": args.live,
-        "--overlay": args.overlay is not None,
         "--right-delay-ms / --estimate-delay": options.desync.active,
     }
     for flag, given in refused.items():
@@ -313,7 +319,9 @@ def cli_track_both(args: Any, take: Take, options: PipelineOptions) -> int:
     subject = None if args.subject is None else load_subject(args.subject)
     hands = two_hand_models({"right": args.glove, "left": args.glove_left}, subject)
     out = Path(args.out)
-    with OutputLock(out):
+    drawn = {s: hand for s, (hand, _) in hands.items()}
+    overlay = two_hand_overlay(out, take, args.overlay, hands=drawn, keep=args.resume)
+    with OutputLock(out), overlay as on_frame:
         summary = track_two_hands(
             take,
             out,
@@ -328,6 +336,7 @@ def cli_track_both(args: Any, take: Take, options: PipelineOptions) -> int:
             resume=args.resume,
             keypoints21=args.keypoints21,
             smooth=args.smooth is not False,
+            on_frame=on_frame,
         )
     sys.stdout.write(format_two_hands(summary) + "\n")
     if summary["interrupted"]:  # the finished frames are on disk: one line and 130, as always

@@ -4,6 +4,7 @@ reader and exported per hand and into one C3D with both gloves' markers."""
 
 from __future__ import annotations
 
+import base64
 import json
 import shutil
 from pathlib import Path
@@ -13,6 +14,7 @@ import numpy as np
 import pandas as pd
 import pygltflib
 import pytest
+import umsgpack
 
 from dotglove.cli import main
 from dotglove.exports import TIP_LABELS, read_bvh
@@ -42,7 +44,7 @@ def take(tmp_path_factory):
 @pytest.fixture(scope="module")
 def result(take, tmp_path_factory):
     out = tmp_path_factory.mktemp("both") / "out"
-    args = ["track", str(take), "--hands", "both", "--keypoints21", *GLOVES]
+    args = ["track", str(take), "--hands", "both", "--keypoints21", "--overlay", "video", *GLOVES]
     assert main([*args, "--out", str(out), "-q"]) == 0
     return out
 
@@ -121,6 +123,97 @@ def test_both_hands_tracked_end_to_end_and_exported_per_hand(result):
         assert glb.animations
         npz = np.load(result / s / "poses.npz")
         assert npz["q"].shape == (FRAMES, 27)
+
+
+def test_view_shows_both_hands_of_the_result(result, take, tmp_path, capsys):
+    """Without --hand, both, each against its own truth (tests/test_viewer_browser.py
+    draws such a page in chromium)."""
+    capsys.readouterr()
+    one, both = tmp_path / "right.html", tmp_path / "both.html"
+    args = ["view", str(result), "--take", str(take), "--color-mode", "correct"]
+    assert main([*args, "--hand", "right", "--html", str(one)]) == 0
+    assert "both hands" not in capsys.readouterr().out
+    assert main([*args, "--html", str(both)]) == 0
+    assert f"({FRAMES} frames, both hands)" in capsys.readouterr().out
+    page = both.read_text()
+    start = page.index("var commands = [") + len("var commands = [")
+    blobs = page[start : page.index("];", start)].split(",")
+    commands = [umsgpack.unpackb(base64.b64decode(b.strip().strip('"'))) for b in blobs]
+    objects = {c["path"]: c["object"] for c in commands if c["type"] == "set_object"}
+    for s in ("right", "left"):
+        assert any(p.startswith(f"/meshcat/dotglove/{s}/hand/") for p in objects), s
+        assert any(p.startswith(f"/meshcat/dotglove/{s}/ghost/") for p in objects), s
+        rec = read_poses(result / "poses.jsonl", s)[1][0]
+        attrs = objects[f"/meshcat/dotglove/frames/00000/{s}/dots"]["geometries"][0]["data"]
+        colours = attrs["attributes"]["color"]
+        rgb = np.frombuffer(colours["array"].data, dtype=np.float32).reshape(-1, 3)
+        assert len(rgb) == int(np.sum(rec.dots[:, 0] >= 0))  # its labelled dots
+        green = np.all(np.abs(rgb - [0.1, 0.75, 0.2]) < 1e-6, axis=1)
+        assert green.mean() > 0.97, s  # labels right against its own truth
+
+
+def test_the_overlay_video_draws_both_hands_skeletons(result, take):
+    """Read back with OpenCV's decoder: each hand's projected joints carry its skeleton's
+    colour (the right yellow, the left cyan), not the other's."""
+    import cv2
+
+    from capture import read_take
+    from dotglove.present import SKELETON_BGR
+    from handmodel import load_hand
+    from viewer import CameraView, skeleton_points
+
+    cap = cv2.VideoCapture(str(result / "overlay.mp4"))
+    images = []
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        images.append(img)
+    cap.release()
+    assert len(images) == FRAMES
+    t = read_take(take)
+    assert np.abs(images[0].astype(int) - t.frame(0)[0]).max() > 100  # drawn over
+    camera = CameraView(t.rig.K_left, t.rig.dist_left, np.zeros(3), np.zeros(3))
+
+    def colour_share(img: np.ndarray, uv: np.ndarray, bgr: tuple[int, int, int]) -> float:
+        """Share of the points with a pixel of colour ``bgr`` (±50) within 1 px."""
+        near = [
+            (np.abs(img[v - 1 : v + 2, u - 1 : u + 2].reshape(-1, 3).astype(int) - bgr) < 50)
+            .all(axis=1)
+            .any()
+            for u, v in np.round(uv).astype(int)
+        ]
+        return float(np.mean(near))
+
+    for s, other in (("right", "left"), ("left", "right")):
+        _, records = read_poses(result / "poses.jsonl", s)
+        hand = load_hand(side=s)
+        for f in (0, FRAMES - 1):
+            joints = skeleton_points(hand, records[f].q)
+            uv = camera.project(np.array(list(joints.values())))
+            # (the glove's printed dots give either colour near ~10 % of any points)
+            assert colour_share(images[f], uv, SKELETON_BGR[s]) > 0.7, (s, f)
+            assert colour_share(images[f], uv, SKELETON_BGR[other]) < 0.3, (s, f)
+            assert colour_share(images[f], uv + 9, SKELETON_BGR[s]) < 0.3, (s, f)  # off them
+
+
+def test_demo_of_both_hands_writes_everything_for_both(tmp_path, capsys):
+    from dotglove.demo import format_summary, run_demo
+
+    out = tmp_path / "demo"
+    doc = run_demo(out, clips=(("clapping", 3),), progress=False, side="both")
+    assert doc["frames"] == 3 and doc["clips"] == ["clapping (3 frames, both hands)"]
+    for s in ("right", "left"):
+        assert doc["hands"][s]["identification"]["precision"] > 0.97, s
+        assert (out / s / "hand.bvh").stat().st_size > 0
+        assert len(read_poses(out / "poses.jsonl", s)[1]) == 3
+    for name in ("overlay.mp4", "overlay.png", "viewer.html", "summary.json"):
+        assert (out / name).stat().st_size > 0, name
+    assert json.loads((out / "summary.json").read_text())["outputs"]["viewer"].endswith(".html")
+    assert not [p for p in out.iterdir() if p.name.startswith(".demo-take-")]  # the take went
+    assert "[left hand]" in format_summary(doc)
+    assert main(["demo", "--hands", "both", "--live", "--out", str(out)]) == 2
+    assert "--live shows one hand" in capsys.readouterr().err
 
 
 def test_eval_and_view_read_one_hand(result, take, tmp_path, capsys):
