@@ -121,6 +121,7 @@ def track_pair(
         q=q,
         joints=None if q is None else mapper.joints(q),
         digits=getattr(res, "digits", None),
+        hand=mapper.hand.side,
         skew_ms=pair.skew_s * 1e3,
         right_delay_ms=pipeline.right_delay_s * 1e3,
     )

@@ -1,10 +1,12 @@
 """``dotglove replay OUT --stream URL``: stream a recorded ``poses.jsonl`` at its own rate.
 
 So AR developers can build against recordings: every record becomes the same message the
-live loop sends (:func:`dotglove.stream.frame_message`), sent when its ``time_s`` comes
-(scaled by ``--speed``). ``capture_time_s`` is the record's ``time_s``; ``latency_ms`` is
-how late the message left against that schedule. ``--loop`` starts over at the end;
-``--wait-clients N`` holds the first message until N WebSocket clients are connected.
+live loop sends (:func:`dotglove.stream.frame_message`; a two-hand recording's frames,
+``"hands"`` in its header, :func:`dotglove.stream.hands_message` with both hands), sent
+when its ``time_s`` comes (scaled by ``--speed``). ``capture_time_s`` is the record's
+``time_s``; ``latency_ms`` is how late the message left against that schedule. ``--loop``
+starts over at the end; ``--wait-clients N`` holds the first message until N WebSocket
+clients are connected.
 """
 
 from __future__ import annotations
@@ -13,47 +15,106 @@ import argparse
 import logging
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from dotglove.formats import PoseRecord, poses_side, read_poses
+from dotglove.formats import (
+    HAND_SIDES,
+    PoseRecord,
+    ResultFileError,
+    TwoHandRecord,
+    poses_hands,
+    poses_side,
+    read_poses,
+)
 from dotglove.offline import stop_on_signals
-from dotglove.stream import Streamer, frame_message
+from dotglove.stream import Streamer, frame_message, hand_entry, hands_message
 from dotglove.xrhand import XrHandMapper
 from handmodel import DotGloveError, load_hand
 
 log = logging.getLogger(__name__)
 
+#: One mapper (one-hand records) or one per side (two-hand records).
+Mappers = XrHandMapper | Mapping[str, XrHandMapper]
 
-def replay_messages(records: list[PoseRecord], mapper: XrHandMapper) -> list[dict[str, Any]]:
-    """The stream messages of recorded frames (without latency), in order."""
-    return [
-        frame_message(
-            frame=r.frame,
-            capture_time_s=r.time_s,
-            latency_ms=0.0,
-            status=r.status,
-            q=r.q,
-            joints=None if r.q is None else mapper.joints(r.q),
-            digits=getattr(r, "digits", None),
+
+def _entry(record: PoseRecord, mapper: XrHandMapper) -> dict[str, Any]:
+    """A record's :func:`hand_entry` arguments, its joints mapped."""
+    q = record.q
+    return {
+        "status": record.status,
+        "q": q,
+        "joints": None if q is None else mapper.joints(q),
+        "digits": getattr(record, "digits", None),
+    }
+
+
+def _message(record: PoseRecord | TwoHandRecord, mapper: Mappers) -> dict[str, Any]:
+    if isinstance(record, TwoHandRecord):
+        if not isinstance(mapper, Mapping):
+            raise DotGloveError("two-hand records need a mapper per hand: {side: XrHandMapper}")
+        hands = {s: hand_entry(**_entry(record.hands[s], mapper[s])) for s in HAND_SIDES}
+        return hands_message(
+            frame=record.frame, capture_time_s=record.time_s, latency_ms=0.0, hands=hands
         )
-        for r in records
+    if isinstance(mapper, Mapping):
+        raise DotGloveError("one-hand records need one XrHandMapper, got one per hand")
+    return frame_message(
+        frame=record.frame,
+        capture_time_s=record.time_s,
+        latency_ms=0.0,
+        hand=mapper.hand.side,
+        **_entry(record, mapper),
+    )
+
+
+def replay_messages(
+    records: Sequence[PoseRecord | TwoHandRecord], mapper: Mappers
+) -> list[dict[str, Any]]:
+    """The stream messages of recorded frames (without latency), in order: one-hand
+    records with one mapper, :class:`TwoHandRecord` with ``{side: mapper}``."""
+    return [_message(r, mapper) for r in records]
+
+
+def default_mappers(records: Sequence[PoseRecord | TwoHandRecord]) -> Mappers:
+    """The committed hands' mappers: right for one-hand records, both for two-hand."""
+    if records and isinstance(records[0], TwoHandRecord):
+        return {s: XrHandMapper(load_hand(side=s)) for s in HAND_SIDES}
+    return XrHandMapper(load_hand())
+
+
+def read_recording(path: str | Path) -> tuple[list[PoseRecord] | list[TwoHandRecord], Mappers]:
+    """A ``poses.jsonl``'s frames and the mappers of the hands it was tracked with: a
+    two-hand file's frames as :class:`TwoHandRecord` (both hands read, frame by frame)."""
+    sides = poses_hands(path)
+    if len(sides) == 1:
+        header, records = read_poses(path)
+        return records, XrHandMapper(load_hand(side=poses_side(header)))
+    per_side = {s: read_poses(path, hand=s)[1] for s in sides}
+    if len({len(r) for r in per_side.values()}) != 1:  # one torn last line drops both
+        raise ResultFileError(f"{path}: the hands hold different numbers of frames")
+    both = [
+        TwoHandRecord(r.frame, r.time_s, {s: per_side[s][i] for s in sides})
+        for i, r in enumerate(per_side[sides[0]])
     ]
+    return both, {s: XrHandMapper(load_hand(side=s)) for s in sides}
 
 
 def replay(
-    records: list[PoseRecord],
+    records: Sequence[PoseRecord | TwoHandRecord],
     streamer: Streamer,
     *,
     speed: float = 1.0,
     loop: bool = False,
     stop: Any = None,
-    mapper: XrHandMapper | None = None,
+    mapper: Mappers | None = None,
 ) -> int:
-    """Send ``records`` on their own schedule; returns the messages sent."""
+    """Send ``records`` on their own schedule; returns the messages sent. ``mapper``:
+    as for :func:`replay_messages` (default :func:`default_mappers`)."""
     if not records:
         return 0
-    mapper = mapper or XrHandMapper(load_hand())
+    mapper = mapper or default_mappers(records)
     messages = replay_messages(records, mapper)
     times = [r.time_s for r in records]
     sent = 0
@@ -80,9 +141,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         raise DotGloveError(f"--speed must be positive, got {args.speed}")
     result = Path(args.result)
     path = result / "poses.jsonl" if result.is_dir() else result
-    header, records = read_poses(path)
-    mapper = XrHandMapper(load_hand(side=poses_side(header)))  # the hand it was tracked with
-    with Streamer(list(args.stream)) as streamer:
+    records, mapper = read_recording(path)  # the hands it was tracked with
+    sides = tuple(mapper) if isinstance(mapper, Mapping) else (mapper.hand.side,)
+    with Streamer(list(args.stream), hands=sides) as streamer:
         for sink in streamer.sinks:
             page = getattr(sink, "page_url", None)
             sys.stdout.write(

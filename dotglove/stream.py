@@ -1,10 +1,16 @@
-"""The hand streamed to engines: one JSON message per frame over WebSocket, OSC and LSL.
+"""The hands streamed to engines: one JSON message per frame over WebSocket, OSC and LSL.
 
-Every message is a JSON object (schema: ``dotglove/schema/hand_frame.schema.json``):
-``frame``, ``capture_time_s``, ``latency_ms``, ``status``, ``space``, ``joints`` (the 26
-OpenXR hand joints of :mod:`dotglove.xrhand`, or null without a pose), the raw ``q``,
-``digits`` (per-digit confidence, when the pipeline gives it), ``skew_ms`` and
-``right_delay_ms``.
+Every message is a JSON object (schema: ``dotglove/schema/hand_frame.schema.json``).
+One hand (``version`` 1, :func:`frame_message`): ``frame``, ``capture_time_s``,
+``latency_ms``, ``space``, ``skew_ms`` and ``right_delay_ms`` (the right *camera*'s), and
+the hand's own ``hand`` (``"right"`` or ``"left"``), ``status``, ``joints`` (the 26
+OpenXR hand joints of :mod:`dotglove.xrhand` in that hand's convention, or null without a
+pose), the raw ``q`` and ``digits`` (per-digit confidence, when the pipeline gives it).
+Two hands (``version`` 2, :func:`hands_message`): the same frame entries once, and
+``hands``: ``{"right": {status, joints, q, digits}, "left": {…}}`` — one joint set per
+hand, keyed as OpenXR's ``XR_HAND_RIGHT_EXT`` / ``XR_HAND_LEFT_EXT`` and WebXR's
+``handedness``, both keys always there. A client that knows only version 1 sees the
+version and stops instead of misreading the other hand.
 
 Transports (``--stream URL``, repeatable):
 
@@ -13,15 +19,21 @@ Transports (``--stream URL``, repeatable):
     text frame. The same port serves the browser client over plain HTTP
     (``http://HOST:PORT/``): a page that draws the joints live. Port 0 picks a free one.
 ``osc://HOST:PORT``
-    An OSC bundle (``python-osc``, UDP) per frame to that address: ``/dotglove/frame``
-    (frame, capture_time_s as a double, latency_ms, status), ``/dotglove/joint/NAME``
-    (x, y, z, qx, qy, qz, qw, radius) per joint when there is a pose, ``/dotglove/q``
-    (27 floats) and ``/dotglove/json`` (the whole message as a string).
+    An OSC bundle (``python-osc``, UDP) per frame to that address. One hand:
+    ``/dotglove/frame`` (frame, capture_time_s as a double, latency_ms, status),
+    ``/dotglove/hand`` (``right`` or ``left``), ``/dotglove/joint/NAME`` (x, y, z, qx, qy,
+    qz, qw, radius) per joint when there is a pose, ``/dotglove/q`` (27 floats),
+    ``/dotglove/json`` (the whole message as a string). Two hands: a bundle per hand,
+    the same under the hand's prefix — ``/dotglove/right/frame``,
+    ``/dotglove/right/joint/NAME``, ``/dotglove/right/q``, ``/dotglove/right/json`` (that
+    hand's one-hand message, :func:`one_hand_message`), ``/dotglove/left/…`` — so each
+    datagram stays the size of a one-hand one (about 6 kB; python-osc's server, for one,
+    reads 8 kB at most).
 ``lsl`` (or ``lsl://NAME``)
     A Lab Streaming Layer outlet (``pylsl``; its wheel ships ``liblsl``): one string
     channel carrying the JSON, type ``HandPose``, name ``dotglove`` by default, each
     sample stamped with the capture time on LSL's clock, so recordings of other signals
-    line up with the hand.
+    line up with the hand; the stream's description lists its hands.
 
 Sending never blocks the tracking loop: the WebSocket server runs its own event loop in
 a thread, OSC is one UDP datagram, LSL queues in its own threads.
@@ -50,7 +62,12 @@ from handmodel import DotGloveError
 log = logging.getLogger(__name__)
 
 MESSAGE_FORMAT = "dotglove-hand-frame"
+#: One hand's message (adding ``hand`` kept it version 1: no reader of it breaks).
 MESSAGE_VERSION = 1
+#: Both hands' message (``hands``: a layout a version-1 reader cannot read).
+HANDS_VERSION = 2
+#: The hands a message names, in the order of ``hands``.
+HAND_SIDES: tuple[str, str] = ("right", "left")
 #: The JSON Schema every message validates against.
 SCHEMA_PATH = Path(__file__).resolve().parent / "schema" / "hand_frame.schema.json"
 #: The browser client the WebSocket server serves at ``/``.
@@ -80,6 +97,45 @@ def _digits_json(digits: Any) -> dict | None:
     return out
 
 
+def _check_side(side: str) -> str:
+    if side not in HAND_SIDES:
+        raise StreamError(f"a message's hand is 'right' or 'left', got {side!r}")
+    return side
+
+
+def _frame_entries(
+    frame: int,
+    capture_time_s: float,
+    latency_ms: float,
+    skew_ms: float | None,
+    right_delay_ms: float | None,
+    version: int,
+) -> dict[str, Any]:
+    """The entries one frame's message has once, whatever its hands."""
+    return {
+        "format": MESSAGE_FORMAT,
+        "version": version,
+        "frame": int(frame),
+        "capture_time_s": round(float(capture_time_s), 6),
+        "latency_ms": round(max(float(latency_ms), 0.0), 3),
+        "space": SPACE,
+        "skew_ms": None if skew_ms is None else round(float(skew_ms), 3),
+        "right_delay_ms": None if right_delay_ms is None else round(float(right_delay_ms), 3),
+    }
+
+
+def hand_entry(
+    *, status: str, q: np.ndarray | None, joints: HandJoints | None, digits: Any = None
+) -> dict[str, Any]:
+    """One hand's entries: ``status``, ``digits``, ``joints`` and ``q`` (module docstring)."""
+    return {
+        "status": status,
+        "digits": _digits_json(digits),
+        "joints": None if joints is None else joints.as_json(),
+        "q": None if q is None else _round(q, 8),
+    }
+
+
 def frame_message(
     *,
     frame: int,
@@ -91,21 +147,53 @@ def frame_message(
     digits: Any = None,
     skew_ms: float | None = None,
     right_delay_ms: float | None = None,
+    hand: str | None = None,
 ) -> dict[str, Any]:
-    """One message (see the module docstring and the schema)."""
+    """One hand's message, version 1 (see the module docstring and the schema).
+    ``hand``: the tracked hand's side (default: the side of ``joints``; right without
+    joints)."""
+    if hand is None:
+        hand = "right" if joints is None else joints.side
+    elif _check_side(hand) and joints is not None and joints.side != hand:
+        raise StreamError(f"joints of the {joints.side} hand in a message of the {hand} hand")
     return {
-        "format": MESSAGE_FORMAT,
+        **_frame_entries(
+            frame, capture_time_s, latency_ms, skew_ms, right_delay_ms, MESSAGE_VERSION
+        ),
+        "hand": _check_side(hand),
+        **hand_entry(status=status, q=q, joints=joints, digits=digits),
+    }
+
+
+def hands_message(
+    *,
+    frame: int,
+    capture_time_s: float,
+    latency_ms: float,
+    hands: dict[str, dict[str, Any]],
+    skew_ms: float | None = None,
+    right_delay_ms: float | None = None,
+) -> dict[str, Any]:
+    """Both hands' message, version 2: ``hands`` maps ``"right"`` and ``"left"`` to each
+    hand's :func:`hand_entry` (its joints mapped with that hand's model)."""
+    if set(hands) != set(HAND_SIDES):
+        raise StreamError(f"a two-hand message needs the right and left hand, got {sorted(hands)}")
+    return {
+        **_frame_entries(frame, capture_time_s, latency_ms, skew_ms, right_delay_ms, HANDS_VERSION),
+        "hands": {s: hands[s] for s in HAND_SIDES},
+    }
+
+
+def one_hand_message(message: dict[str, Any], side: str) -> dict[str, Any]:
+    """One hand of a two-hand message as that hand's one-hand message (version 1)."""
+    if "hands" not in message:
+        raise StreamError("one_hand_message takes a two-hand message (version 2)")
+    shared = {k: v for k, v in message.items() if k != "hands" and not k.startswith("_")}
+    return {
+        **shared,
         "version": MESSAGE_VERSION,
-        "frame": int(frame),
-        "capture_time_s": round(float(capture_time_s), 6),
-        "latency_ms": round(max(float(latency_ms), 0.0), 3),
-        "status": status,
-        "space": SPACE,
-        "skew_ms": None if skew_ms is None else round(float(skew_ms), 3),
-        "right_delay_ms": None if right_delay_ms is None else round(float(right_delay_ms), 3),
-        "digits": _digits_json(digits),
-        "joints": None if joints is None else joints.as_json(),
-        "q": None if q is None else _round(q, 8),
+        "hand": _check_side(side),
+        **message["hands"][side],
     }
 
 
@@ -200,8 +288,9 @@ class OscSink:
         self.url = f"osc://{host}:{port}"
 
     @staticmethod
-    def bundle(message: dict[str, Any], text: str) -> Any:
-        """The OSC bundle of one message (see the module docstring)."""
+    def bundle(message: dict[str, Any], text: str, prefix: str = "/dotglove") -> Any:
+        """The OSC bundle of a one-hand message (see the module docstring); under
+        ``prefix`` ``/dotglove/SIDE`` it is that hand's bundle of a two-hand frame."""
         from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
         from pythonosc.osc_message_builder import OscMessageBuilder
 
@@ -214,7 +303,7 @@ class OscSink:
             bundle.add_content(mb.build())
 
         add(
-            "/dotglove/frame",
+            f"{prefix}/frame",
             [
                 (message["frame"], "i"),
                 (message["capture_time_s"], "d"),
@@ -222,17 +311,31 @@ class OscSink:
                 (message["status"], "s"),
             ],
         )
+        if prefix == "/dotglove":  # which hand (absent in messages from before the left)
+            add("/dotglove/hand", [(message.get("hand", "right"), "s")])
         for joint in message["joints"] or ():
             values = [*joint["position"], *joint["orientation"], joint["radius"]]
-            add(f"/dotglove/joint/{joint['name']}", [(float(v), "f") for v in values])
+            add(f"{prefix}/joint/{joint['name']}", [(float(v), "f") for v in values])
         if message["q"] is not None:
-            add("/dotglove/q", [(float(v), "f") for v in message["q"]])
-        add("/dotglove/json", [(text, "s")])
+            add(f"{prefix}/q", [(float(v), "f") for v in message["q"]])
+        add(f"{prefix}/json", [(text, "s")])
         return bundle.build()
+
+    @classmethod
+    def bundles(cls, message: dict[str, Any], text: str) -> list[Any]:
+        """The OSC bundles of one message: one, or a two-hand frame's one per hand."""
+        if "hands" not in message:
+            return [cls.bundle(message, text)]
+        out = []
+        for side in message["hands"]:
+            doc = one_hand_message(message, side)
+            out.append(cls.bundle(doc, json.dumps(doc, separators=(",", ":")), f"/dotglove/{side}"))
+        return out
 
     def send(self, message: dict[str, Any], text: str) -> None:
         try:
-            self.client.send(self.bundle(message, text))
+            for bundle in self.bundles(message, text):
+                self.client.send(bundle)
         except OSError as exc:  # nobody listening, a full buffer: drop this frame
             log.debug("osc send failed: %s", exc)
 
@@ -243,7 +346,9 @@ class OscSink:
 class LslSink:
     """A Lab Streaming Layer outlet: one string channel of JSON messages."""
 
-    def __init__(self, name: str = "dotglove", fps: float = 0.0) -> None:
+    def __init__(
+        self, name: str = "dotglove", fps: float = 0.0, hands: tuple[str, ...] = ("right",)
+    ) -> None:
         try:
             import pylsl
         except (ImportError, RuntimeError, OSError) as exc:
@@ -256,6 +361,9 @@ class LslSink:
         desc.append_child_value("format", MESSAGE_FORMAT)
         desc.append_child_value("version", str(MESSAGE_VERSION))
         desc.append_child_value("space", SPACE)
+        sides = desc.append_child("hands")  # one: version-1 messages; both: version 2
+        for side in hands:
+            sides.append_child_value("hand", _check_side(side))
         joints = desc.append_child("joints")
         for n in XR_JOINTS:
             joints.append_child_value("joint", n)
@@ -271,13 +379,14 @@ class LslSink:
         del self.outlet
 
 
-def open_sink(url: str, fps: float = 0.0) -> Any:
-    """The transport of a ``--stream`` URL (module docstring)."""
+def open_sink(url: str, fps: float = 0.0, hands: tuple[str, ...] = ("right",)) -> Any:
+    """The transport of a ``--stream`` URL (module docstring); ``hands``: the sides the
+    messages carry (LSL's stream description names them)."""
     if url == "lsl":
-        return LslSink(fps=fps)
+        return LslSink(fps=fps, hands=hands)
     parts = urlsplit(url)
     if parts.scheme == "lsl":
-        return LslSink(parts.netloc or "dotglove", fps=fps)
+        return LslSink(parts.netloc or "dotglove", fps=fps, hands=hands)
     if parts.scheme in ("ws", "osc"):
         try:
             host, port = parts.hostname, parts.port
@@ -305,13 +414,17 @@ class Streamer:
     urls : list of str
     fps : float
         Nominal rate [Hz] given to LSL (0: irregular).
+    hands : tuple of str
+        The hands the messages carry: one side, or ``HAND_SIDES`` (two-hand messages).
     """
 
-    def __init__(self, urls: list[str], fps: float = 0.0) -> None:
+    def __init__(
+        self, urls: list[str], fps: float = 0.0, hands: tuple[str, ...] = ("right",)
+    ) -> None:
         self.sinks: list[Any] = []
         try:
             for url in urls:
-                self.sinks.append(open_sink(url, fps))
+                self.sinks.append(open_sink(url, fps, tuple(hands)))
         except BaseException:
             self.close()
             raise
@@ -333,7 +446,7 @@ class Streamer:
         Parameters
         ----------
         message : dict
-            From :func:`frame_message`.
+            From :func:`frame_message` or :func:`hands_message`.
         arrival_s : float, optional
             When the pair arrived (``time.perf_counter`` clock) [s]: ``latency_ms`` is set
             to the time since, just before the message is serialised.

@@ -17,10 +17,16 @@ Where the joints sit (OpenXR's conventions, mapped onto the Pinocchio hand)
     - ``*_tip``: the ``*_tip`` frames (:data:`handmodel.TIP_FRAMES`).
 
 Orientation (OpenXR): ``+Z`` along the bone, pointing away from the fingertip (toward
-the wrist); ``+Y`` out of the back of the hand (dorsal); ``X = Y × Z``. The model's link
-frames have ``y`` distal, ``z`` palmar and ``x`` radial, so the joint frame's axes are
-``(−x, −z, −y)`` of the link's. Metacarpals and the palm take ``−Z`` along the metacarpal
-and ``Y`` the wrist frame's dorsal direction made orthogonal to it.
+the wrist); ``+Y`` out of the back of the hand (dorsal); ``X = Y × Z``, a right-handed
+frame on either hand — so ``+X`` points to the little finger (ulnar) on the right hand and
+to the thumb (radial) on the left, as ``XR_EXT_hand_tracking`` defines each hand's joints.
+The model's link frames have ``y`` distal, ``z`` palmar and ``x`` radial on the right hand,
+ulnar on the left (its frames stay right-handed, :mod:`handmodel.hand`), so on both the
+joint frame's axes are ``(−x, −z, −y)`` of the link's. Metacarpals and the palm take
+``−Z`` along the metacarpal and ``Y`` the wrist frame's dorsal direction made orthogonal
+to it. The left hand's joints at the mirror image of a right pose are the right's
+mirrored: positions ``M p``, frames ``M R diag(−1, 1, 1)`` (``Y``, ``Z`` mirrored, ``X``
+their cross product).
 
 Radius: the skin radius at the joint (``HandDimensions.radii``, the radii of the skin
 tubes of :mod:`handmodel.surface`); half the palm's thickness at the palm, the wrist and
@@ -120,11 +126,14 @@ class HandJoints:
     position_m : (26, 3) float64 [m]
     orientation_xyzw : (26, 4) float64, unit quaternions, scalar last
     radius_m : (26,) float64 [m]
+    side : str
+        ``"right"`` or ``"left"``: the hand, whose convention the orientations follow.
     """
 
     position_m: np.ndarray
     orientation_xyzw: np.ndarray
     radius_m: np.ndarray
+    side: str = "right"
 
     def as_json(self, digits: int = 5) -> list[dict]:
         """Joints as JSON objects ``{name, position, orientation, radius}``, XR order."""
@@ -215,4 +224,4 @@ class XrHandMapper:
         pos = pos @ R_XR_CV.T
         rot = np.einsum("ij,njk->nik", R_XR_CV, rot)
         quats = np.array([_quat_xyzw(R) for R in rot])
-        return HandJoints(pos, quats, self.radius_m.copy())
+        return HandJoints(pos, quats, self.radius_m.copy(), self.hand.side)

@@ -21,20 +21,22 @@ from scipy.spatial.transform import Rotation
 
 from capture import CameraError, StereoCapture, read_take, write_take
 from dotglove.cli import main
-from dotglove.formats import PoseRecord, PosesWriter
+from dotglove.formats import PoseRecord, PosesWriter, TwoHandRecord
 from dotglove.live import LiveStats, run_loop
 from dotglove.pipeline import Pipeline
-from dotglove.replay import replay, replay_messages
+from dotglove.replay import read_recording, replay, replay_messages
 from dotglove.stream import (
     SCHEMA_PATH,
     OscSink,
     Streamer,
     StreamError,
     frame_message,
+    hand_entry,
+    hands_message,
     open_sink,
 )
 from dotglove.xrhand import R_XR_CV, WEBXR_NAMES, XR_JOINTS, XrHandMapper
-from handmodel import DIGITS
+from handmodel import DIGITS, MIRROR, DotGloveError, load_hand, mirror_configuration
 from synth import motion_q
 
 SCHEMA = json.loads(SCHEMA_PATH.read_text())
@@ -145,11 +147,45 @@ def test_xr_joints_follow_the_openxr_conventions(hand):
     assert np.all(j.radius_m > 0.004) and np.all(j.radius_m < 0.03)
 
 
+@pytest.fixture(scope="module")
+def left():
+    return load_hand(side="left")
+
+
+def test_xr_joints_of_each_hand_follow_its_own_openxr_convention(hand, left):
+    """XR_EXT_hand_tracking: +Y dorsal, +Z toward the wrist, X = Y × Z on either hand,
+    so +X points to the little finger on the right hand and to the thumb on the left;
+    the left hand at the mirror image of a right pose (a plane of any direction) has the
+    right's joints mirrored, frames M R diag(-1, 1, 1)."""
+    rng = np.random.default_rng(3)
+    at = {n: i for i, n in enumerate(XR_JOINTS)}
+    for k, q in enumerate(motion_q("grasp_sequence", 40)[[5, 25, 35]]):
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        Mw = np.eye(3) - 2 * np.outer(n, n)  # a reflection, in the OpenCV camera frame
+        jr = XrHandMapper(hand).joints(q)
+        jl = XrHandMapper(left).joints(mirror_configuration(q, Mw))
+        assert jr.side == "right" and jl.side == "left"
+        Mx = R_XR_CV @ Mw @ R_XR_CV.T  # the same reflection in the OpenXR-convention frame
+        assert np.allclose(jl.position_m, jr.position_m @ Mx.T, atol=1e-9)
+        assert np.allclose(jl.radius_m, jr.radius_m)
+        Rr = Rotation.from_quat(jr.orientation_xyzw).as_matrix()
+        Rl = Rotation.from_quat(jl.orientation_xyzw).as_matrix()
+        assert np.allclose(np.linalg.det(Rl), 1.0)
+        assert np.allclose(Rl, Mx @ Rr @ np.diag([-1.0, 1.0, 1.0]), atol=1e-9), k
+        for j, sign in ((jr, 1.0), (jl, -1.0)):
+            ulnar = j.position_m[at["little_proximal"]] - j.position_m[at["index_proximal"]]
+            ulnar /= np.linalg.norm(ulnar)
+            R = Rotation.from_quat(j.orientation_xyzw).as_matrix()
+            for name in ("wrist", "palm", "middle_proximal", "middle_metacarpal"):
+                assert sign * (R[at[name]][:, 0] @ ulnar) > 0.5, (j.side, name)
+
+
 # -- messages ----------------------------------------------------------------------------------
 
 
-def _message(hand, q, frame=0, status="ok", **kw):
-    mapper = XrHandMapper(hand)
+def _message(model, q, frame=0, status="ok", **kw):
+    mapper = XrHandMapper(model)
     return frame_message(
         frame=frame,
         capture_time_s=time.time(),
@@ -178,9 +214,79 @@ def test_messages_validate_against_the_schema(hand):
     assert not VALIDATOR.is_valid(swapped)
     names = [
         p["properties"]["name"]["const"]
-        for p in SCHEMA["properties"]["joints"]["oneOf"][1]["prefixItems"]
+        for p in SCHEMA["$defs"]["joints"]["oneOf"][1]["prefixItems"]
     ]
     assert names == list(XR_JOINTS)
+
+
+def test_messages_name_their_hand_and_old_ones_still_validate(hand, left):
+    q = motion_q("fist", 10)[5]
+    right_msg = _message(hand, q)
+    left_msg = _message(left, mirror_configuration(q, MIRROR))
+    assert right_msg["hand"] == "right" and left_msg["hand"] == "left"
+    assert right_msg["version"] == left_msg["version"] == 1
+    no_pose = frame_message(
+        frame=0, capture_time_s=0.0, latency_ms=0.0, status="lost", q=None, joints=None,
+        hand="left",
+    )  # fmt: skip
+    for msg in (right_msg, left_msg, no_pose):
+        VALIDATOR.validate(json.loads(json.dumps(msg)))
+    assert no_pose["hand"] == "left" and no_pose["joints"] is None
+    old = json.loads(json.dumps(right_msg))
+    del old["hand"]  # a message from before the left hand: still version 1, still valid
+    VALIDATOR.validate(old)
+    for bad_hand in ("both", "Left", None):
+        bad = {**json.loads(json.dumps(right_msg)), "hand": bad_hand}
+        assert not VALIDATOR.is_valid(bad), bad_hand
+    with pytest.raises(StreamError, match="left hand in a message of the right"):
+        _message(left, q, hand="right")
+    with pytest.raises(StreamError, match="'right' or 'left'"):
+        _message(hand, q, hand="both")
+
+
+def _hands_message(hand, left, q_right, q_left, frame=0, status_left="ok"):
+    mappers = {"right": XrHandMapper(hand), "left": XrHandMapper(left)}
+    entries = {
+        s: hand_entry(status=st, q=q, joints=None if q is None else mappers[s].joints(q))
+        for s, st, q in (("right", "ok", q_right), ("left", status_left, q_left))
+    }
+    return hands_message(
+        frame=frame, capture_time_s=12.5, latency_ms=3.0, hands=entries, skew_ms=0.5
+    )
+
+
+def test_two_hand_messages_carry_a_joint_set_per_hand(hand, left):
+    q = motion_q("pinch", 5)[4]
+    msg = json.loads(json.dumps(_hands_message(hand, left, q, mirror_configuration(q, MIRROR))))
+    VALIDATOR.validate(msg)
+    assert msg["version"] == 2 and list(msg["hands"]) == ["right", "left"]
+    for h in msg["hands"].values():
+        assert set(h) == {"status", "digits", "joints", "q"}
+        assert [j["name"] for j in h["joints"]] == list(XR_JOINTS)
+    # The left's joints are the left hand's: the mirror image of the right's.
+    pr = np.array([j["position"] for j in msg["hands"]["right"]["joints"]])
+    pl = np.array([j["position"] for j in msg["hands"]["left"]["joints"]])
+    assert np.allclose(pl, pr * [-1.0, 1.0, 1.0], atol=2e-5)
+    lost = json.loads(json.dumps(_hands_message(hand, left, q, None, status_left="lost")))
+    VALIDATOR.validate(lost)
+    assert lost["hands"]["left"]["joints"] is None
+    for breakage in (
+        lambda m: m["hands"].pop("left"),
+        lambda m: m["hands"].update(both=m["hands"]["right"]),
+        lambda m: m.update(version=1),
+        lambda m: m.update(joints=m["hands"]["right"]["joints"]),
+        lambda m: m.update(hand="right"),
+        lambda m: m["hands"]["right"]["joints"].pop(),
+        lambda m: m["hands"]["left"].pop("status"),
+    ):
+        bad = json.loads(json.dumps(msg))
+        breakage(bad)
+        assert not VALIDATOR.is_valid(bad)
+    one = json.loads(json.dumps(_message(hand, q)))
+    assert not VALIDATOR.is_valid({**one, "version": 2})  # version 2 is the hands layout
+    assert not VALIDATOR.is_valid({**one, "hands": msg["hands"]})
+    with pytest.raises(StreamError, match="right and left"):
+        hands_message(frame=0, capture_time_s=0.0, latency_ms=0.0, hands={"right": {}})
 
 
 def test_stream_urls_are_checked():
@@ -202,9 +308,18 @@ class _OscReceiver:
         self.frames: list[tuple] = []
         self.joints: dict[int, set[str]] = {}
         self.json: list[dict] = []
+        self.hand: list[str] = []
+        # two hands: per hand, its frames and {frame: joint names}
+        self.hand_frames: dict[str, list[tuple]] = {}
+        self.hand_joints: dict[str, dict[int, set[str]]] = {}
+        self.hand_json: list[dict] = []
         d = Dispatcher()
         d.map("/dotglove/frame", lambda _a, *args: self.frames.append(args))
+        d.map("/dotglove/hand", lambda _a, side: self.hand.append(side))
         d.map("/dotglove/joint/*", self._joint)
+        d.map("/dotglove/*/frame", self._hand_frame)
+        d.map("/dotglove/*/joint/*", self._hand_joint)
+        d.map("/dotglove/*/json", lambda a, text: self.hand_json.append(json.loads(text)))
         d.map("/dotglove/json", lambda _a, text: self.json.append(json.loads(text)))
         self.server = BlockingOSCUDPServer(("127.0.0.1", 0), d)  # one thread: in order
         self.port = self.server.server_address[1]
@@ -215,6 +330,15 @@ class _OscReceiver:
         assert len(values) == 8
         frame = self.frames[-1][0] if self.frames else -1
         self.joints.setdefault(frame, set()).add(address.rsplit("/", 1)[1])
+
+    def _hand_frame(self, address: str, *args) -> None:
+        self.hand_frames.setdefault(address.split("/")[2], []).append(args)
+
+    def _hand_joint(self, address: str, *values: float) -> None:
+        assert len(values) == 8
+        side = address.split("/")[2]
+        frame = self.hand_frames[side][-1][0]
+        self.hand_joints.setdefault(side, {}).setdefault(frame, set()).add(address.split("/")[-1])
 
     def close(self) -> None:
         self.server.shutdown()
@@ -260,7 +384,7 @@ def test_live_tracking_streams_every_frame_to_websocket_and_osc(video_take):
     assert osc.json[3]["joints"] == received[3]["joints"]
 
 
-def test_osc_bundle_is_read_by_python_osc(hand):
+def test_osc_bundle_is_read_by_python_osc(hand, left):
     from pythonosc.osc_bundle import OscBundle
 
     msg = _message(hand, motion_q("pinch", 5)[4], frame=7)
@@ -270,6 +394,26 @@ def test_osc_bundle_is_read_by_python_osc(hand):
     assert len([a for a in addresses if a.startswith("/dotglove/joint/")]) == 26
     first = next(iter(bundle))
     assert first.params[0] == 7 and abs(first.params[1] - msg["capture_time_s"]) < 1e-6
+    assert [m.params for m in bundle if m.address == "/dotglove/hand"] == [["right"]]
+    # Two hands: each hand's addresses under its own prefix, the whole message once.
+    q = motion_q("pinch", 5)[4]
+    both = _hands_message(hand, left, q, q, frame=8, status_left="lost")
+    bundles = [OscBundle(b.dgram) for b in OscSink.bundles(both, json.dumps(both))]
+    assert len(bundles) == 2  # one per hand, each the size of a one-hand bundle
+    assert all(b.size <= len(OscSink.bundle(msg, json.dumps(msg)).dgram) + 200 for b in bundles)
+    for side, b, status in zip(("right", "left"), bundles, ("ok", "lost"), strict=True):
+        addresses = [m.address for m in b]
+        assert (
+            addresses[0] == f"/dotglove/{side}/frame" and addresses[-1] == f"/dotglove/{side}/json"
+        )
+        assert all(a.startswith(f"/dotglove/{side}/") for a in addresses)
+        assert len([a for a in addresses if a.startswith(f"/dotglove/{side}/joint/")]) == 26
+        first = next(iter(b))
+        assert first.params[::3] == [8, status]
+        doc = json.loads(next(m for m in b if m.address.endswith("/json")).params[0])
+        VALIDATOR.validate(doc)
+        assert doc["hand"] == side and doc["version"] == 1
+        assert doc["joints"] == both["hands"][side]["joints"]
 
 
 # liblsl's discovery would otherwise multicast to the site's network: keep it on the
@@ -353,9 +497,100 @@ def test_replay_streams_a_recording_at_its_rate(hand, tmp_path, capsys):
     finally:
         osc.close()
     assert [m["frame"] for m in osc.json] == list(range(8))
+    assert osc.hand == ["right"] * 8 and all(m["hand"] == "right" for m in osc.json)
     assert "replayed 8 frames" in capsys.readouterr().out
     assert main(["replay", str(out)]) == 2
     assert main(["replay", str(out), "--stream", "bogus://x"]) == 2
+
+
+def _two_hand_records(n: int = 6, apart_m: float = 0.08) -> list[TwoHandRecord]:
+    """Both hands making a fist, ``2 apart_m`` apart: the left the right's mirror image."""
+    Q = motion_q("fist", n)
+    out = []
+    for i in range(n):
+        qr, ql = Q[i].copy(), mirror_configuration(Q[i], MIRROR)
+        qr[0] += apart_m
+        ql[0] -= apart_m
+        status_left = "lost" if i == 2 else "ok"
+        hands = {
+            "right": PoseRecord(frame=i, time_s=i / 30, status="ok", q=qr),
+            "left": PoseRecord(
+                frame=i, time_s=i / 30, status=status_left, q=None if i == 2 else ql
+            ),
+        }
+        out.append(TwoHandRecord(i, i / 30, hands))
+    return out
+
+
+def _write_two_hands(path, hand, records) -> None:
+    header = {
+        "joint_names": list(hand.joint_names),
+        "hands": {s: {"hand": {"side": s}} for s in ("right", "left")},
+    }
+    with PosesWriter(path, header) as w:
+        for r in records:
+            w.write(r)
+
+
+def test_replay_streams_both_hands_of_a_two_hand_recording(hand, left, tmp_path, capsys):
+    from websockets.sync.client import connect
+
+    records = _two_hand_records(6)
+    out = tmp_path / "both"
+    _write_two_hands(out / "poses.jsonl", hand, records)
+    back, mappers = read_recording(out / "poses.jsonl")
+    assert [r.frame for r in back] == list(range(6)) and set(mappers) == {"right", "left"}
+    assert mappers["left"].hand.side == "left"
+    osc = _OscReceiver()
+    port = _free_port()
+    got: list[dict] = []
+
+    def client() -> None:
+        deadline = time.time() + 20
+        while time.time() < deadline:
+            try:
+                with connect(f"ws://127.0.0.1:{port}") as ws:
+                    got.extend(json.loads(ws.recv(timeout=10)) for _ in range(6))
+                    return
+            except OSError:  # the server is not up yet
+                time.sleep(0.05)
+
+    worker = threading.Thread(target=client)
+    worker.start()
+    try:
+        streams = ["--stream", f"ws://127.0.0.1:{port}", "--stream", f"osc://127.0.0.1:{osc.port}"]
+        assert main(["replay", str(out), *streams, "--speed", "4", "--wait-clients", "1"]) == 0
+        worker.join(timeout=20)
+        deadline = time.time() + 5
+        while len(osc.hand_json) < 12 and time.time() < deadline:
+            time.sleep(0.02)
+    finally:
+        osc.close()
+    assert "replayed 6 frames" in capsys.readouterr().out
+    assert [m["frame"] for m in got] == list(range(6))
+    expected = replay_messages(records, {"right": XrHandMapper(hand), "left": XrHandMapper(left)})
+    for m, e in zip(got, expected, strict=True):
+        VALIDATOR.validate(m)
+        assert m["version"] == 2 and m["hands"] == e["hands"]
+    assert got[2]["hands"]["left"] == {"status": "lost", "digits": None, "joints": None, "q": None}
+    tips = [
+        got[4]["hands"][s]["joints"][XR_JOINTS.index("index_tip")]["position"]
+        for s in ("right", "left")
+    ]
+    assert tips[0][0] > 0.03 and tips[1][0] < -0.03  # each hand where its record put it
+    assert [(m["frame"], m["hand"]) for m in osc.hand_json] == [
+        (f, s) for f in range(6) for s in ("right", "left")
+    ]
+    for m in osc.hand_json:
+        VALIDATOR.validate(m)
+        assert m["joints"] == got[m["frame"]]["hands"][m["hand"]]["joints"]
+    assert [f[0] for f in osc.hand_frames["right"]] == list(range(6))
+    assert [f[3] for f in osc.hand_frames["left"]] == ["ok", "ok", "lost", "ok", "ok", "ok"]
+    assert all(osc.hand_joints["right"][f] == set(XR_JOINTS) for f in range(6))
+    assert sorted(osc.hand_joints["left"]) == [0, 1, 3, 4, 5]
+    assert not osc.frames and not osc.joints and not osc.json  # no one-hand addresses
+    with pytest.raises(DotGloveError, match="a mapper per hand"):
+        replay_messages(records, XrHandMapper(hand))
 
 
 def test_live_command_streams_and_reports_latency(video_take, tmp_path, capsys):
