@@ -54,3 +54,27 @@ def test_page_draws_a_moving_hand_from_a_stream(tmp_path):
         assert xs.min() > 50 and xs.max() < img.shape[1] - 50  # the hand, not a banner
     changed = np.any(np.abs(first.astype(int) - second.astype(int)) > 30, axis=2)
     assert changed.sum() > 500, "the hand did not move between the screenshots"
+
+
+def test_page_draws_both_hands_of_a_two_hand_stream(tmp_path):
+    from tests.test_live import _two_hand_records
+
+    records = _two_hand_records(300, apart_m=0.1)
+    stop = threading.Event()
+    with Streamer(["ws://127.0.0.1:0"], hands=("right", "left")) as streamer:
+        worker = threading.Thread(
+            target=replay, args=(records, streamer), kwargs={"loop": True, "stop": stop.is_set}
+        )
+        worker.start()
+        try:
+            img = _drawn_screenshot(streamer.sinks[0].page_url, tmp_path, "both")
+        finally:
+            stop.set()
+            worker.join(timeout=10)
+    drawn = coloured(img)
+    w = img.shape[1]
+    columns = drawn[60:].sum(axis=0)  # below the status line
+    left_half, right_half = columns[: w // 2].sum(), columns[w // 2 :].sum()
+    # the right hand (x > 0) right of the image's centre, the left hand left of it, apart
+    assert left_half > 1500 and right_half > 1500, (left_half, right_half)
+    assert columns[w // 2 - 10 : w // 2 + 10].sum() == 0, "the hands should not meet"
