@@ -9,6 +9,13 @@ with the browser page, OSC, LSL: :mod:`dotglove.stream`), then written to
 ``poses.jsonl`` as ``track`` does; ``--view`` shows it in the meshcat viewer.
 Ctrl-C (or SIGTERM) stops after the frame in hand.
 
+``--hands both`` tracks both gloves with :class:`dotglove.twohands.TwoHandPipeline` (the
+per-image work once per pair, then each hand): every pair becomes one two-hand message
+(:func:`dotglove.stream.hands_message`, a joint set per hand) and one two-hand line of
+``poses.jsonl`` (``"hands"`` in the header and every frame, as ``track --hands both``
+writes). Not built for two hands: ``--subject``, ``--glove``, ``--keypoints21``,
+``--view`` and the delay compensation (refused).
+
 Per frame it measures (:class:`LiveStats`): the capture skew between the cameras, the
 age of the pair when processing starts, the processing time, and the latency from the
 pair's arrival to the message's hand-off to the transports; ``live.json`` in the output
@@ -31,13 +38,14 @@ from typing import Any
 import numpy as np
 
 from capture import StereoCapture, StereoFrame, load_rig
-from dotglove.formats import PosesWriter
+from dotglove.formats import PosesWriter, TwoHandRecord
 from dotglove.keypoints import with_keypoints21
 from dotglove.offline import poses_header, stop_on_signals
 from dotglove.outputs import OutputLock, atomic_path
 from dotglove.pipeline import FrameResult, Pipeline, PipelineOptions
 from dotglove.present import view_of_result
-from dotglove.stream import Streamer, frame_message
+from dotglove.stream import Streamer, frame_message, hand_entry, hands_message
+from dotglove.twohands import SIDES, TwoHandPipeline, TwoHandResult
 from dotglove.xrhand import XrHandMapper
 from handmodel import DotGloveError, load_glove, load_hand, load_subject
 
@@ -97,33 +105,85 @@ class LiveStats:
         }
 
 
+Tracker = Pipeline | TwoHandPipeline
+#: One mapper (one hand) or one per side (``TwoHandPipeline``).
+Mappers = XrHandMapper | dict[str, XrHandMapper]
+
+
+def mappers_of(pipeline: Tracker) -> Mappers:
+    """The OpenXR joint mapper of the pipeline's hand, or of each of its two hands."""
+    if isinstance(pipeline, TwoHandPipeline):
+        return {s: XrHandMapper(p.hand) for s, p in pipeline.hands.items()}
+    return XrHandMapper(pipeline.hand)
+
+
+def _hand_args(res: FrameResult, mapper: XrHandMapper) -> dict[str, Any]:
+    q = res.q
+    return {
+        "status": res.status,
+        "q": q,
+        "joints": None if q is None else mapper.joints(q),
+        "digits": getattr(res, "digits", None),
+    }
+
+
+def result_message(
+    res: FrameResult | TwoHandResult,
+    mapper: Mappers,
+    *,
+    frame: int,
+    capture_time_s: float,
+    skew_ms: float,
+    right_delay_ms: float,
+) -> dict[str, Any]:
+    """The stream message of one tracked pair: one hand's, or both hands' (version 2)."""
+    if isinstance(res, TwoHandResult):
+        return hands_message(
+            frame=frame,
+            capture_time_s=capture_time_s,
+            latency_ms=0.0,
+            hands={s: hand_entry(**_hand_args(res.hands[s], mapper[s])) for s in SIDES},
+            skew_ms=skew_ms,
+            right_delay_ms=right_delay_ms,
+        )
+    return frame_message(
+        frame=frame,
+        capture_time_s=capture_time_s,
+        latency_ms=0.0,
+        hand=mapper.hand.side,
+        skew_ms=skew_ms,
+        right_delay_ms=right_delay_ms,
+        **_hand_args(res, mapper),
+    )
+
+
+def _right_delay_s(pipeline: Tracker) -> float:
+    """The right camera's delay the pipeline compensates [s] (two hands: none)."""
+    return float(getattr(pipeline, "right_delay_s", 0.0))
+
+
 def track_pair(
-    pipeline: Pipeline,
-    mapper: XrHandMapper,
+    pipeline: Tracker,
+    mapper: Mappers,
     streamer: Streamer | None,
     pair: StereoFrame,
     *,
     frame: int,
     start_s: float,
     stats: LiveStats,
-) -> tuple[FrameResult, dict[str, Any]]:
+) -> tuple[FrameResult | TwoHandResult, dict[str, Any]]:
     """Track one captured pair, stream its message and add its timings to ``stats``."""
     t0 = time.perf_counter()
     res = pipeline.process(pair.left, pair.right, frame=frame, time_s=pair.left_arrival_s - start_s)
     t1 = time.perf_counter()
-    q = res.q
-    message = frame_message(
+    message = result_message(
+        res,
+        mapper,
         frame=frame,
         # Unix time of the left image's arrival: comparable across processes.
         capture_time_s=time.time() - (t1 - pair.left_arrival_s),
-        latency_ms=0.0,
-        status=res.status,
-        q=q,
-        joints=None if q is None else mapper.joints(q),
-        digits=getattr(res, "digits", None),
-        hand=mapper.hand.side,
         skew_ms=pair.skew_s * 1e3,
-        right_delay_ms=pipeline.right_delay_s * 1e3,
+        right_delay_ms=_right_delay_s(pipeline) * 1e3,
     )
     if streamer is not None:
         sent = streamer.send(message, arrival_s=pair.arrival_s, capture_s=pair.left_arrival_s)
@@ -151,16 +211,18 @@ def _check_image_size(image: np.ndarray, rig: Any) -> None:
 
 def run_loop(
     capture: StereoCapture,
-    pipeline: Pipeline,
+    pipeline: Tracker,
     streamer: Streamer | None,
     *,
-    on_result: Callable[[FrameResult], None] | None = None,
+    on_result: Callable[[Any], None] | None = None,
     stop: Callable[[], bool] | None = None,
     max_frames: int | None = None,
-    report: Callable[[LiveStats, FrameResult], None] | None = None,
+    report: Callable[[LiveStats, Any], None] | None = None,
 ) -> LiveStats:
-    """Track the freshest pair of ``capture`` until its streams end (or ``stop()``)."""
-    mapper = XrHandMapper(pipeline.hand)
+    """Track the freshest pair of ``capture`` until its streams end (or ``stop()``);
+    ``pipeline`` a :class:`Pipeline` or a :class:`TwoHandPipeline` (results and messages
+    of both hands)."""
+    mapper = mappers_of(pipeline)
     stats = LiveStats()
     t_report = time.perf_counter()
     while not (stop and stop()) and (max_frames is None or stats.frames < max_frames):
@@ -181,6 +243,43 @@ def run_loop(
     return stats
 
 
+#: The header entries each hand of a two-hand ``poses.jsonl`` has on its own.
+_HAND_ENTRIES = ("hand", "segment_lengths_m", "glove_dots", "subject")
+
+
+def _two_hands(
+    args: argparse.Namespace, rig: Any, options: PipelineOptions
+) -> tuple[TwoHandPipeline, dict]:
+    """``--hands both``: the pipeline of the committed hands and gloves, and the header
+    (the shared entries once, each hand's own under ``hands``, as ``track --hands both``)."""
+    refused = {
+        "--subject": getattr(args, "subject", None) is not None,
+        "--glove": getattr(args, "glove", None) is not None,
+        "--keypoints21": bool(getattr(args, "keypoints21", False)),
+        "--view": bool(getattr(args, "view", False)),
+        "--right-delay-ms / --estimate-delay": options.desync.active,
+    }
+    for flag, given in refused.items():
+        if given:
+            raise DotGloveError(f"{flag} is not built for track --live --hands both yet")
+    pipeline = TwoHandPipeline(rig, options=options)
+    docs = {
+        s: poses_header(p.hand, p.glove, fps=0.0, n_frames=-1, source=f"live {args.camera}")
+        for s, p in pipeline.hands.items()
+    }
+    header = {k: v for k, v in docs["right"].items() if k not in _HAND_ENTRIES}
+    header["hands"] = {s: {k: docs[s][k] for k in _HAND_ENTRIES} for s in SIDES}
+    for s in SIDES:
+        header["hands"][s]["hand"] = {**header["hands"][s]["hand"], "side": s}
+    return pipeline, header
+
+
+def _status(res: FrameResult | TwoHandResult) -> str:
+    if isinstance(res, TwoHandResult):
+        return ", ".join(f"{s} {res.hands[s].status}" for s in SIDES)
+    return res.status
+
+
 def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
     """The ``track --live`` command (``options`` from the same flags as offline ``track``)."""
     if not args.camera:
@@ -189,26 +288,32 @@ def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
         raise DotGloveError("track --live needs --rig rig.yaml (see `dotglove calibrate`)")
     rig = load_rig(args.rig)
     side = getattr(args, "hands", "right")
-    subject = load_subject(args.subject) if getattr(args, "subject", None) else None
-    if subject is not None:
-        hand, glove = subject.hand(), subject.glove
-    else:
-        glove = load_glove(args.glove, side=side)
-        hand = load_hand(dims=glove.dims, side=side)
-    pipeline = Pipeline(rig, hand=hand, glove=glove, options=options)
-    out = Path(args.out)
     kp21 = bool(getattr(args, "keypoints21", False))
-    header = poses_header(
-        hand,
-        glove,
-        fps=0.0,
-        n_frames=-1,
-        source=f"live {args.camera}",
-        keypoints21=kp21,
-        subject=subject,
-        subject_path=getattr(args, "subject", None),
-    )
+    pipeline: Tracker
+    if side == "both":
+        pipeline, header = _two_hands(args, rig, options)
+        hand = glove = None
+    else:
+        subject = load_subject(args.subject) if getattr(args, "subject", None) else None
+        if subject is not None:
+            hand, glove = subject.hand(), subject.glove
+        else:
+            glove = load_glove(args.glove, side=side)
+            hand = load_hand(dims=glove.dims, side=side)
+        pipeline = Pipeline(rig, hand=hand, glove=glove, options=options)
+        header = poses_header(
+            hand,
+            glove,
+            fps=0.0,
+            n_frames=-1,
+            source=f"live {args.camera}",
+            keypoints21=kp21,
+            subject=subject,
+            subject_path=getattr(args, "subject", None),
+        )
+    out = Path(args.out)
     with ExitStack() as stack:
+        stack.callback(pipeline.close)
         stack.enter_context(OutputLock(out))
         if (out / "poses.jsonl").exists() and not getattr(args, "overwrite", False):
             raise DotGloveError(
@@ -216,7 +321,8 @@ def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
                 "choose another --out"
             )
         capture = stack.enter_context(StereoCapture(list(args.camera), args.camera_fps))
-        streamer = stack.enter_context(Streamer(list(args.stream or [])))
+        sides = SIDES if hand is None else (hand.side,)
+        streamer = stack.enter_context(Streamer(list(args.stream or []), hands=sides))
         for sink in streamer.sinks:
             page = getattr(sink, "page_url", None)
             sys.stdout.write(
@@ -232,30 +338,36 @@ def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
         writer = stack.enter_context(PosesWriter(out / "poses.jsonl", header))
         flag = stack.enter_context(stop_on_signals())
 
-        def on_result(res: FrameResult) -> None:
+        def on_result(res: FrameResult | TwoHandResult) -> None:
+            if isinstance(res, TwoHandResult):
+                hands = {s: res.hands[s].record() for s in SIDES}
+                writer.write(TwoHandRecord(res.frame, res.time_s, hands))
+                return
             writer.write(with_keypoints21(res.record(), hand) if kp21 else res.record())
             if viewer is not None and (view := view_of_result(res)) is not None:
                 viewer.show(view)
 
-        def report(stats: LiveStats, res: FrameResult) -> None:
+        def report(stats: LiveStats, res: FrameResult | TwoHandResult) -> None:
             lat = stats.latency_ms[-30:]
             sys.stderr.write(
                 f"\r{stats.frames} frames ({stats.dropped} dropped), latency "
-                f"{np.median(lat):.1f} ms, {res.status}   "
+                f"{np.median(lat):.1f} ms, {_status(res)}   "
             )
 
         stats = run_loop(
             capture, pipeline, streamer, on_result=on_result, stop=lambda: flag["stop"],
             report=report,
         )  # fmt: skip
-    doc = {**stats.to_json(), "right_delay_ms": round(pipeline.right_delay_s * 1e3, 3)}
+    doc = {**stats.to_json(), "right_delay_ms": round(_right_delay_s(pipeline) * 1e3, 3)}
     with atomic_path(out / "live.json") as tmp:
         tmp.write_text(json.dumps(doc, indent=2) + "\n")
     lat = doc["latency_ms"]
     p50 = "n/a" if lat["p50"] is None else f"{lat['p50']:.1f}"
     p99 = "n/a" if lat["p99"] is None else f"{lat['p99']:.1f}"
     delay = (
-        "" if pipeline.desync is None else f"; right camera delay {doc['right_delay_ms']:.1f} ms"
+        ""
+        if getattr(pipeline, "desync", None) is None
+        else f"; right camera delay {doc['right_delay_ms']:.1f} ms"
     )
     sys.stdout.write(
         f"\ntracked {stats.frames} frames ({stats.dropped} dropped), latency p50 {p50} ms, "

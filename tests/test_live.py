@@ -612,3 +612,86 @@ def test_live_command_streams_and_reports_latency(video_take, tmp_path, capsys):
     assert f"streaming to ws://127.0.0.1:{port}" in text and "tracked 6 frames (0 dropped)" in text
     doc = json.loads((out / "live.json").read_text())
     assert doc["frames"] == 6 and doc["dropped_share"] == 0.0 and doc["latency_ms"]["p99"] > 0
+
+
+@pytest.fixture(scope="module")
+def both_video_take(tmp_path_factory):
+    """A 5-frame rendered two-hand pinch (hands apart), one video per camera."""
+    root = tmp_path_factory.mktemp("live_both")
+    args = ["synth", "--motion", "pinch", "--frames", "5", "--hands", "both"]
+    assert main([*args, "--out", str(root / "t"), "-q"]) == 0
+    take = read_take(root / "t")
+    write_take(root / "v", take.iter_frames(), take.rig, take.fps, layout="video")
+    return root / "v"
+
+
+def test_live_loop_streams_both_hands_in_one_message(both_video_take, hand, left):
+    from websockets.sync.client import connect
+
+    from dotglove.twohands import TwoHandPipeline
+
+    take = read_take(both_video_take)
+    results, received = [], []
+    with Streamer(["ws://127.0.0.1:0"], hands=("right", "left")) as streamer:
+        ws = streamer.sinks[0]
+        with connect(ws.url) as client:
+            deadline = time.time() + 10
+            while ws.clients < 1 and time.time() < deadline:
+                time.sleep(0.02)
+            pipeline = TwoHandPipeline(take.rig, fps=take.fps)
+            with StereoCapture(_videos(both_video_take), pace_fps=0) as cap:
+                stats = run_loop(cap, pipeline, streamer, on_result=results.append)
+            pipeline.close()
+            while len(received) < stats.frames:
+                received.append(json.loads(client.recv(timeout=10)))
+    assert stats.frames == 5 and stats.dropped == 0
+    assert [m["frame"] for m in received] == list(range(5))
+    mappers = {"right": XrHandMapper(hand), "left": XrHandMapper(left)}
+    for m, res in zip(received, results, strict=True):
+        VALIDATOR.validate(m)
+        assert m["version"] == 2 and m["latency_ms"] > 0 and m["right_delay_ms"] == 0
+        for s in ("right", "left"):
+            h, r = m["hands"][s], res.hands[s]
+            assert h["status"] == r.status
+            if r.q is not None:  # the joints of that hand's model at its fitted pose
+                assert h["joints"] == mappers[s].joints(r.q).as_json()
+                assert set(h["digits"]) == set(DIGITS)
+    ok = {s: sum(m["hands"][s]["status"] == "ok" for m in received) for s in ("right", "left")}
+    assert min(ok.values()) >= 4, ok  # mp4 is lossy, as in the one-hand test
+    # each hand where it is: the right's wrist right of the left's (x right)
+    wrist = {s: received[-1]["hands"][s]["joints"][1]["position"][0] for s in ("right", "left")}
+    assert wrist["right"] > wrist["left"] + 0.05
+
+
+def test_live_command_tracks_both_hands(both_video_take, tmp_path, capsys):
+    osc = _OscReceiver()
+    out = tmp_path / "live"
+    args = ["track", "--live", "--hands", "both", "--camera", *_videos(both_video_take)]
+    args += ["--rig", str(both_video_take / "rig.yaml"), "--camera-fps", "0"]
+    try:
+        code = main([*args, "--out", str(out), "--stream", f"osc://127.0.0.1:{osc.port}"])
+        deadline = time.time() + 5
+        while len(osc.hand_json) < 10 and time.time() < deadline:
+            time.sleep(0.02)
+    finally:
+        osc.close()
+    assert code == 0
+    assert "tracked 5 frames (0 dropped)" in capsys.readouterr().out
+    assert json.loads((out / "live.json").read_text())["frames"] == 5
+    # poses.jsonl: a two-hand file, each hand readable on its own
+    records, mappers = read_recording(out / "poses.jsonl")
+    assert [r.frame for r in records] == list(range(5)) and set(mappers) == {"right", "left"}
+    # OSC: per frame a bundle per hand, its one-hand message what poses.jsonl holds
+    assert [(m["frame"], m["hand"]) for m in osc.hand_json] == [
+        (f, s) for f in range(5) for s in ("right", "left")
+    ]
+    for m in osc.hand_json:
+        VALIDATOR.validate(m)
+        rec = records[m["frame"]].hands[m["hand"]]
+        assert m["status"] == rec.status
+        if rec.q is not None:
+            assert m["joints"] == mappers[m["hand"]].joints(rec.q).as_json()
+    assert not osc.json and not osc.frames  # no one-hand addresses
+    for flag in ("--keypoints21", "--view", "--estimate-delay"):
+        assert main([*args, "--out", str(tmp_path / "refused"), flag]) == 2
+    assert "--view is not built for track --live --hands both" in capsys.readouterr().err
