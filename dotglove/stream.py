@@ -27,8 +27,8 @@ Transports (``--stream URL``, repeatable):
     the same under the hand's prefix — ``/dotglove/right/frame``,
     ``/dotglove/right/joint/NAME``, ``/dotglove/right/q``, ``/dotglove/right/json`` (that
     hand's one-hand message, :func:`one_hand_message`), ``/dotglove/left/…`` — so each
-    datagram stays the size of a one-hand one (about 6 kB; python-osc's server, for one,
-    reads 8 kB at most).
+    datagram stays the size of a one-hand one (6–7.5 kB; both hands in one bundle, over
+    12 kB, would pass the 8 kB python-osc's server reads).
 ``lsl`` (or ``lsl://NAME``)
     A Lab Streaming Layer outlet (``pylsl``; its wheel ships ``liblsl``): one string
     channel carrying the JSON, type ``HandPose``, name ``dotglove`` by default, each

@@ -689,8 +689,13 @@ def test_live_command_tracks_both_hands(both_video_take, tmp_path, capsys):
         VALIDATOR.validate(m)
         rec = records[m["frame"]].hands[m["hand"]]
         assert m["status"] == rec.status
-        if rec.q is not None:
-            assert m["joints"] == mappers[m["hand"]].joints(rec.q).as_json()
+        if rec.q is not None:  # poses.jsonl rounds q to 1e-7, the message joints to 1e-5
+            j = mappers[m["hand"]].joints(rec.q)
+            assert [x["name"] for x in m["joints"]] == list(XR_JOINTS)
+            assert np.allclose([x["position"] for x in m["joints"]], j.position_m, atol=2e-5)
+            assert np.allclose(
+                [x["orientation"] for x in m["joints"]], j.orientation_xyzw, atol=2e-5
+            )
     assert not osc.json and not osc.frames  # no one-hand addresses
     for flag in ("--keypoints21", "--view", "--estimate-delay"):
         assert main([*args, "--out", str(tmp_path / "refused"), flag]) == 2
