@@ -44,7 +44,7 @@ from dotglove.offline import poses_header, stop_on_signals
 from dotglove.outputs import OutputLock, atomic_path
 from dotglove.pipeline import FrameResult, Pipeline, PipelineOptions
 from dotglove.present import view_of_result
-from dotglove.stream import Streamer, frame_message, hand_entry, hands_message
+from dotglove.stream import Streamer, frame_message, hand_entry, hands_message, pose_args
 from dotglove.twohands import SIDES, TwoHandPipeline, TwoHandResult
 from dotglove.xrhand import XrHandMapper
 from handmodel import DotGloveError, load_glove, load_hand, load_subject
@@ -117,16 +117,6 @@ def mappers_of(pipeline: Tracker) -> Mappers:
     return XrHandMapper(pipeline.hand)
 
 
-def _hand_args(res: FrameResult, mapper: XrHandMapper) -> dict[str, Any]:
-    q = res.q
-    return {
-        "status": res.status,
-        "q": q,
-        "joints": None if q is None else mapper.joints(q),
-        "digits": getattr(res, "digits", None),
-    }
-
-
 def result_message(
     res: FrameResult | TwoHandResult,
     mapper: Mappers,
@@ -142,7 +132,7 @@ def result_message(
             frame=frame,
             capture_time_s=capture_time_s,
             latency_ms=0.0,
-            hands={s: hand_entry(**_hand_args(res.hands[s], mapper[s])) for s in SIDES},
+            hands={s: hand_entry(**pose_args(res.hands[s], mapper[s])) for s in SIDES},
             skew_ms=skew_ms,
             right_delay_ms=right_delay_ms,
         )
@@ -153,7 +143,7 @@ def result_message(
         hand=mapper.hand.side,
         skew_ms=skew_ms,
         right_delay_ms=right_delay_ms,
-        **_hand_args(res, mapper),
+        **pose_args(res, mapper),
     )
 
 

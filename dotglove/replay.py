@@ -29,7 +29,7 @@ from dotglove.formats import (
     read_poses,
 )
 from dotglove.offline import stop_on_signals
-from dotglove.stream import Streamer, frame_message, hand_entry, hands_message
+from dotglove.stream import Streamer, frame_message, hand_entry, hands_message, pose_args
 from dotglove.xrhand import XrHandMapper
 from handmodel import DotGloveError, load_hand
 
@@ -39,22 +39,11 @@ log = logging.getLogger(__name__)
 Mappers = XrHandMapper | Mapping[str, XrHandMapper]
 
 
-def _entry(record: PoseRecord, mapper: XrHandMapper) -> dict[str, Any]:
-    """A record's :func:`hand_entry` arguments, its joints mapped."""
-    q = record.q
-    return {
-        "status": record.status,
-        "q": q,
-        "joints": None if q is None else mapper.joints(q),
-        "digits": getattr(record, "digits", None),
-    }
-
-
 def _message(record: PoseRecord | TwoHandRecord, mapper: Mappers) -> dict[str, Any]:
     if isinstance(record, TwoHandRecord):
         if not isinstance(mapper, Mapping):
             raise DotGloveError("two-hand records need a mapper per hand: {side: XrHandMapper}")
-        hands = {s: hand_entry(**_entry(record.hands[s], mapper[s])) for s in HAND_SIDES}
+        hands = {s: hand_entry(**pose_args(record.hands[s], mapper[s])) for s in HAND_SIDES}
         return hands_message(
             frame=record.frame, capture_time_s=record.time_s, latency_ms=0.0, hands=hands
         )
@@ -65,7 +54,7 @@ def _message(record: PoseRecord | TwoHandRecord, mapper: Mappers) -> dict[str, A
         capture_time_s=record.time_s,
         latency_ms=0.0,
         hand=mapper.hand.side,
-        **_entry(record, mapper),
+        **pose_args(record, mapper),
     )
 
 

@@ -56,7 +56,7 @@ from urllib.parse import urlsplit
 
 import numpy as np
 
-from dotglove.xrhand import SPACE, XR_JOINTS, HandJoints
+from dotglove.xrhand import SPACE, XR_JOINTS, HandJoints, XrHandMapper
 from handmodel import DotGloveError
 
 log = logging.getLogger(__name__)
@@ -133,6 +133,19 @@ def hand_entry(
         "digits": _digits_json(digits),
         "joints": None if joints is None else joints.as_json(),
         "q": None if q is None else _round(q, 8),
+    }
+
+
+def pose_args(pose: Any, mapper: XrHandMapper) -> dict[str, Any]:
+    """A tracked frame's ``status``, ``q``, ``joints`` (mapped) and ``digits``: the
+    arguments of :func:`hand_entry` and :func:`frame_message`. ``pose``: anything with
+    ``status``, ``q`` and optionally ``digits`` (a ``FrameResult``, a ``PoseRecord``)."""
+    q = pose.q
+    return {
+        "status": pose.status,
+        "q": q,
+        "joints": None if q is None else mapper.joints(q),
+        "digits": getattr(pose, "digits", None),
     }
 
 

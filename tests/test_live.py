@@ -6,6 +6,7 @@ resolver and inlet, ``jsonschema`` against the committed schema.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import os
@@ -345,19 +346,25 @@ class _OscReceiver:
         self.server.server_close()
 
 
-def test_live_tracking_streams_every_frame_to_websocket_and_osc(video_take):
+@contextlib.contextmanager
+def _connected(ws):
+    """A websockets client of the stream's server, once the server counts it."""
     from websockets.sync.client import connect
 
+    with connect(ws.url) as client:
+        deadline = time.time() + 10
+        while ws.clients < 1 and time.time() < deadline:
+            time.sleep(0.02)
+        yield client
+
+
+def test_live_tracking_streams_every_frame_to_websocket_and_osc(video_take):
     take = read_take(video_take)
     osc = _OscReceiver()
     received: list[dict] = []
     try:
         with Streamer(["ws://127.0.0.1:0", f"osc://127.0.0.1:{osc.port}"]) as streamer:
-            ws = streamer.sinks[0]
-            with connect(ws.url) as client:
-                deadline = time.time() + 10
-                while ws.clients < 1 and time.time() < deadline:
-                    time.sleep(0.02)
+            with _connected(streamer.sinks[0]) as client:
                 pipeline = Pipeline(take.rig, fps=take.fps)
                 with StereoCapture(_videos(video_take), pace_fps=0) as cap:
                     stats = run_loop(cap, pipeline, streamer)
@@ -626,18 +633,12 @@ def both_video_take(tmp_path_factory):
 
 
 def test_live_loop_streams_both_hands_in_one_message(both_video_take, hand, left):
-    from websockets.sync.client import connect
-
     from dotglove.twohands import TwoHandPipeline
 
     take = read_take(both_video_take)
     results, received = [], []
     with Streamer(["ws://127.0.0.1:0"], hands=("right", "left")) as streamer:
-        ws = streamer.sinks[0]
-        with connect(ws.url) as client:
-            deadline = time.time() + 10
-            while ws.clients < 1 and time.time() < deadline:
-                time.sleep(0.02)
+        with _connected(streamer.sinks[0]) as client:
             pipeline = TwoHandPipeline(take.rig, fps=take.fps)
             with StereoCapture(_videos(both_video_take), pace_fps=0) as cap:
                 stats = run_loop(cap, pipeline, streamer, on_result=results.append)
