@@ -435,14 +435,10 @@ KnownPeers = {127.0.0.1}
 """
 
 
-def test_lsl_outlet_is_found_by_a_resolver(hand, tmp_path_factory, monkeypatch):
-    cfg = tmp_path_factory.mktemp("lsl") / "lsl_api.cfg"
-    cfg.write_text(LSL_LOOPBACK_CFG)
-    monkeypatch.setenv("LSLAPICFG", str(cfg))
-    pylsl = pytest.importorskip("pylsl")
-    name = f"dotglove-test-{os.getpid()}"
-    msg = _message(hand, motion_q("pinch", 3)[2], frame=2)
-    with Streamer([f"lsl://{name}"]) as streamer:
+def _lsl_sample(pylsl, name: str, hands: tuple[str, ...], msg: dict) -> tuple[dict, list]:
+    """``msg`` through an outlet of ``hands`` and a resolver's inlet: the message read
+    back and the hands the stream's description lists."""
+    with Streamer([f"lsl://{name}"], hands=hands) as streamer:
         found = pylsl.resolve_byprop("name", name, timeout=10)
         assert len(found) == 1 and found[0].type() == "HandPose"
         assert found[0].channel_format() == pylsl.cf_string
@@ -454,11 +450,31 @@ def test_lsl_outlet_is_found_by_a_resolver(hand, tmp_path_factory, monkeypatch):
             sample, _ts = inlet.pull_sample(timeout=0.2)
             if sample is not None:
                 break
+        listed = inlet.info(timeout=10).desc().child("hands")
+        sides, child = [], listed.first_child()
+        while not child.empty():
+            sides.append(child.child_value())
+            child = child.next_sibling()
         inlet.close_stream()
     assert sample is not None
-    got = json.loads(sample[0])
+    return json.loads(sample[0]), sides
+
+
+def test_lsl_outlet_is_found_by_a_resolver(hand, left, tmp_path_factory, monkeypatch):
+    cfg = tmp_path_factory.mktemp("lsl") / "lsl_api.cfg"
+    cfg.write_text(LSL_LOOPBACK_CFG)
+    monkeypatch.setenv("LSLAPICFG", str(cfg))
+    pylsl = pytest.importorskip("pylsl")
+    name = f"dotglove-test-{os.getpid()}"
+    q = motion_q("pinch", 3)[2]
+    got, sides = _lsl_sample(pylsl, name, ("right",), _message(hand, q, frame=2))
     VALIDATOR.validate(got)
-    assert got["frame"] == 2 and len(got["joints"]) == 26
+    assert got["frame"] == 2 and len(got["joints"]) == 26 and sides == ["right"]
+    both = _hands_message(hand, left, q, mirror_configuration(q, MIRROR), frame=3)
+    got, sides = _lsl_sample(pylsl, f"{name}-both", ("right", "left"), both)
+    VALIDATOR.validate(got)
+    assert got["version"] == 2 and got["hands"] == json.loads(json.dumps(both["hands"]))
+    assert sides == ["right", "left"]
 
 
 # -- replay ------------------------------------------------------------------------------------
