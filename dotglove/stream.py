@@ -56,6 +56,7 @@ from urllib.parse import urlsplit
 
 import numpy as np
 
+from dotglove.formats import HAND_SIDES  # the hands a message names, in ``hands`` order
 from dotglove.xrhand import SPACE, XR_JOINTS, HandJoints, XrHandMapper
 from handmodel import DotGloveError
 
@@ -66,8 +67,6 @@ MESSAGE_FORMAT = "dotglove-hand-frame"
 MESSAGE_VERSION = 1
 #: Both hands' message (``hands``: a layout a version-1 reader cannot read).
 HANDS_VERSION = 2
-#: The hands a message names, in the order of ``hands``.
-HAND_SIDES: tuple[str, str] = ("right", "left")
 #: The JSON Schema every message validates against.
 SCHEMA_PATH = Path(__file__).resolve().parent / "schema" / "hand_frame.schema.json"
 #: The browser client the WebSocket server serves at ``/``.
