@@ -22,10 +22,11 @@ Gloves: ``--glove`` is the right's, ``--glove-left`` the left's; ``--subject`` i
 hand's wearer (subject files are right hands), the left keeps its glove.
 
 Each hand's truth: ``truth.npz`` the right's, ``truth_left.npz`` the left's
-(:func:`synth.record_two_hands_to`). Not built for two hands (refused by the CLI):
-``--live`` and the right camera's delay compensation
-(``--right-delay-ms``/``--estimate-delay``: :class:`TwoHandPipeline` shares one stereo
-matching between the hands, where the compensation lives inside each one-hand pipeline).
+(:func:`synth.record_two_hands_to`). ``--live --hands both`` is :mod:`dotglove.live`'s
+own loop. Not built for two hands (refused by the CLI): the right camera's delay
+compensation (``--right-delay-ms``/``--estimate-delay``: :class:`TwoHandPipeline` shares
+one stereo matching between the hands, where the compensation lives inside each one-hand
+pipeline).
 """
 
 from __future__ import annotations
