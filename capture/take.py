@@ -298,6 +298,15 @@ class Take:
             )
 
     @property
+    def shown_side(self) -> str | None:
+        """The hand a rendered take shows (its ``take.json``: ``"right"``, ``"left"`` or
+        ``"both"``), None when it does not say (a recording of real cameras)."""
+        if self.meta.get("source") != "synth":
+            return None
+        hand = self.meta.get("hand")
+        return hand.get("side", "right") if isinstance(hand, dict) else None
+
+    @property
     def has_truth(self) -> bool:
         """Whether the take comes with ground truth (not yet read: see :attr:`truth`)."""
         return self._truth is not None or self._truth_path is not None

@@ -88,14 +88,6 @@ def add_hands_argument(p: argparse.ArgumentParser, what: str, hands=HANDS) -> No
     )
 
 
-def take_side(take: Any) -> str | None:
-    """The hand a rendered take shows (its ``take.json``), None when it does not say."""
-    if take.meta.get("source") != "synth":
-        return None
-    hand = take.meta.get("hand")
-    return hand.get("side", "right") if isinstance(hand, dict) else None
-
-
 def _out(doc: Any) -> None:
     sys.stdout.write((doc if isinstance(doc, str) else json.dumps(doc, indent=2)) + "\n")
 
@@ -163,7 +155,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     from handmodel import load_glove, load_hand, load_subject
 
     take = read_take(args.take)
-    shown = take_side(take)
+    shown = take.shown_side
     if shown is not None and shown != args.hands:
         what = "both hands" if shown == "both" else f"a {shown} hand"
         raise _user_error(f"the take {args.take} shows {what} (its take.json): use --hands {shown}")
@@ -312,7 +304,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         from capture.take import LEFT_TRUTH_FILE
 
         take = read_take(truth_path)
-        left = args.hand == "left" and take_side(take) == "both"
+        left = args.hand == "left" and take.shown_side == "both"
         truth_path = truth_path / (LEFT_TRUTH_FILE if left else "truth.npz")
     if not truth_path.is_file():
         raise _user_error(f"truth file {str(truth_path)!r} does not exist")

@@ -393,13 +393,11 @@ def _hand_truth(take: Take, folder: str | Path, side: str, color_mode: str) -> T
     """The truth of hand ``side`` in a take (None without one): a two-hand take keeps the
     left's in ``truth_left.npz``. Unreadable, it only costs the decoration, except for the
     ``correct`` colours, which need it."""
-    from dotglove.cli import take_side
-
     if not take.has_truth:
         return None
     try:
         t = take.truth
-        if side == "left" and take_side(take) == "both":
+        if side == "left" and take.shown_side == "both":
             t = load_truth(Path(folder) / LEFT_TRUTH_FILE)
     except CaptureError as exc:
         if color_mode == "correct":
