@@ -13,8 +13,9 @@ Ctrl-C (or SIGTERM) stops after the frame in hand.
 per-image work once per pair, then each hand): every pair becomes one two-hand message
 (:func:`dotglove.stream.hands_message`, a joint set per hand) and one two-hand line of
 ``poses.jsonl`` (``"hands"`` in the header and every frame, as ``track --hands both``
-writes). Not built for two hands: ``--subject``, ``--glove``, ``--keypoints21``,
-``--view`` and the delay compensation (refused).
+writes; ``--glove`` the right's glove, ``--glove-left`` the left's, ``--subject`` the
+right's wearer, ``--keypoints21`` per hand). Not built for two hands: ``--view`` and the
+delay compensation (refused).
 
 Per frame it measures (:class:`LiveStats`): the capture skew between the cameras, the
 age of the pair when processing starts, the processing time, and the latency from the
@@ -233,34 +234,33 @@ def run_loop(
     return stats
 
 
-#: The header entries each hand of a two-hand ``poses.jsonl`` has on its own.
-_HAND_ENTRIES = ("hand", "segment_lengths_m", "glove_dots", "subject")
-
-
 def _two_hands(
     args: argparse.Namespace, rig: Any, options: PipelineOptions
 ) -> tuple[TwoHandPipeline, dict]:
-    """``--hands both``: the pipeline of the committed hands and gloves, and the header
-    (the shared entries once, each hand's own under ``hands``, as ``track --hands both``)."""
+    """``--hands both``: the pipeline of each hand's glove (``--glove``, ``--glove-left``)
+    or the right's wearer (``--subject``), and the header ``track --hands both`` writes."""
+    from dotglove.track_both import two_hand_models, two_hands_header
+
     refused = {
-        "--subject": getattr(args, "subject", None) is not None,
-        "--glove": getattr(args, "glove", None) is not None,
-        "--keypoints21": bool(getattr(args, "keypoints21", False)),
         "--view": bool(getattr(args, "view", False)),
         "--right-delay-ms / --estimate-delay": options.desync.active,
     }
     for flag, given in refused.items():
         if given:
             raise DotGloveError(f"{flag} is not built for track --live --hands both yet")
-    pipeline = TwoHandPipeline(rig, options=options)
-    docs = {
-        s: poses_header(p.hand, p.glove, fps=0.0, n_frames=-1, source=f"live {args.camera}")
-        for s, p in pipeline.hands.items()
-    }
-    header = {k: v for k, v in docs["right"].items() if k not in _HAND_ENTRIES}
-    header["hands"] = {s: {k: docs[s][k] for k in _HAND_ENTRIES} for s in SIDES}
-    for s in SIDES:
-        header["hands"][s]["hand"] = {**header["hands"][s]["hand"], "side": s}
+    subject_path = getattr(args, "subject", None)
+    subject = None if subject_path is None else load_subject(subject_path)
+    gloves = {"right": getattr(args, "glove", None), "left": getattr(args, "glove_left", None)}
+    pipeline = TwoHandPipeline(rig, hands=two_hand_models(gloves, subject), options=options)
+    header = two_hands_header(
+        pipeline,
+        None,
+        None,
+        source=f"live {args.camera}",
+        keypoints21=bool(getattr(args, "keypoints21", False)),
+        subject=subject,
+        subject_path=subject_path,
+    )
     return pipeline, header
 
 
@@ -282,6 +282,7 @@ def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
     pipeline: Tracker
     if side == "both":
         pipeline, header = _two_hands(args, rig, options)
+        models = {s: p.hand for s, p in pipeline.hands.items()}
         hand = glove = None
     else:
         subject = load_subject(args.subject) if getattr(args, "subject", None) else None
@@ -331,6 +332,8 @@ def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
         def on_result(res: FrameResult | TwoHandResult) -> None:
             if isinstance(res, TwoHandResult):
                 hands = {s: res.hands[s].record() for s in SIDES}
+                if kp21:
+                    hands = {s: with_keypoints21(r, models[s]) for s, r in hands.items()}
                 writer.write(TwoHandRecord(res.frame, res.time_s, hands))
                 return
             writer.write(with_keypoints21(res.record(), hand) if kp21 else res.record())

@@ -68,23 +68,32 @@ _HAND_KEYS = ("hand", "segment_lengths_m", "glove_dots", "subject", "run")
 
 def two_hands_header(
     pipeline: TwoHandPipeline,
-    take: Take,
-    options: PipelineOptions,
+    take: Take | None,
+    options: PipelineOptions | None,
     *,
+    source: str | None = None,
     keypoints21: bool = False,
     subject: Subject | None = None,
     subject_path: str | Path | None = None,
 ) -> dict:
     """The ``poses.jsonl`` header of a two-hand run: shared entries, and per hand its own
-    (``subject``: the right hand's, recorded with its file ``subject_path``)."""
+    (``subject``: the right hand's, recorded with its file ``subject_path``). Without a
+    ``take`` (a live run: ``source`` names the cameras) there is no frame rate, frame
+    count or run fingerprint to record."""
+
+    def fingerprint(p: Any, s: str) -> dict | None:
+        if take is None:
+            return None
+        return run_fingerprint(take, options, p.hand, p.glove, subject if s == "right" else None)
+
     docs = {
         s: poses_header(
             p.hand,
             p.glove,
-            fps=take.fps,
-            n_frames=take.n_frames,
-            source=take.source,
-            run=run_fingerprint(take, options, p.hand, p.glove, subject if s == "right" else None),
+            fps=0.0 if take is None else take.fps,
+            n_frames=-1 if take is None else take.n_frames,
+            source=source if take is None else take.source,
+            run=fingerprint(p, s),
             keypoints21=keypoints21,
             subject=subject if s == "right" else None,
             subject_path=subject_path if s == "right" else None,

@@ -13,6 +13,7 @@ import os
 import socket
 import threading
 import time
+from pathlib import Path
 
 import cv2
 import jsonschema
@@ -22,7 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from capture import CameraError, StereoCapture, read_take, write_take
 from dotglove.cli import main
-from dotglove.formats import PoseRecord, PosesWriter, TwoHandRecord
+from dotglove.formats import PoseRecord, PosesWriter, TwoHandRecord, read_poses
 from dotglove.live import LiveStats, run_loop
 from dotglove.pipeline import Pipeline
 from dotglove.replay import read_recording, replay, replay_messages
@@ -714,6 +715,23 @@ def test_live_command_tracks_both_hands(both_video_take, tmp_path, capsys):
                 [x["orientation"] for x in m["joints"]], j.orientation_xyzw, atol=2e-5
             )
     assert not osc.json and not osc.frames  # no one-hand addresses
-    for flag in ("--keypoints21", "--view", "--estimate-delay"):
+    # a glove file per hand and each hand's 21 keypoints, as track --hands both
+    models = Path(__file__).resolve().parents[1] / "models"
+    gloves = ["--glove", str(models / "glove.json")]
+    gloves += ["--glove-left", str(models / "glove_left.json")]
+    kp = tmp_path / "kp"
+    assert main([*args, "--out", str(kp), "--keypoints21", *gloves]) == 0
+    header = json.loads((kp / "poses.jsonl").read_text().splitlines()[0])
+    assert header["keypoints21"] and set(header["hands"]) == {"right", "left"}
+    for side in ("right", "left"):
+        _, recs = read_poses(kp / "poses.jsonl", hand=side)
+        posed = [r for r in recs if r.tips_m is not None]
+        assert len(recs) == 5 and posed
+        for r in posed:
+            np.testing.assert_allclose(r.keypoints21_m[[4, 8, 12, 16, 20]], r.tips_m, atol=1e-6)
+    wrong = ["--glove-left", str(models / "glove.json")]  # a right glove on the left hand
+    assert main([*args, "--out", str(tmp_path / "wrong"), *wrong]) == 2
+    capsys.readouterr()
+    for flag in ("--view", "--estimate-delay"):
         assert main([*args, "--out", str(tmp_path / "refused"), flag]) == 2
     assert "--view is not built for track --live --hands both" in capsys.readouterr().err
