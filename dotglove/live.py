@@ -14,8 +14,8 @@ per-image work once per pair, then each hand): every pair becomes one two-hand m
 (:func:`dotglove.stream.hands_message`, a joint set per hand) and one two-hand line of
 ``poses.jsonl`` (``"hands"`` in the header and every frame, as ``track --hands both``
 writes; ``--glove`` the right's glove, ``--glove-left`` the left's, ``--subject`` the
-right's wearer, ``--keypoints21`` per hand). Not built for two hands: ``--view`` and the
-delay compensation (refused).
+right's wearer, ``--keypoints21`` per hand; ``--view`` shows both hands in one scene).
+Not built for two hands: the delay compensation (refused).
 
 Per frame it measures (:class:`LiveStats`): the capture skew between the cameras, the
 age of the pair when processing starts, the processing time, and the latency from the
@@ -241,13 +241,10 @@ def _two_hands(
     or the right's wearer (``--subject``), and the header ``track --hands both`` writes."""
     from dotglove.track_both import two_hand_models, two_hands_header
 
-    refused = {
-        "--view": bool(getattr(args, "view", False)),
-        "--right-delay-ms / --estimate-delay": options.desync.active,
-    }
-    for flag, given in refused.items():
-        if given:
-            raise DotGloveError(f"{flag} is not built for track --live --hands both yet")
+    if options.desync.active:
+        raise DotGloveError(
+            "--right-delay-ms / --estimate-delay is not built for track --live --hands both yet"
+        )
     subject_path = getattr(args, "subject", None)
     subject = None if subject_path is None else load_subject(subject_path)
     gloves = {"right": getattr(args, "glove", None), "left": getattr(args, "glove_left", None)}
@@ -324,7 +321,11 @@ def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
         if getattr(args, "view", False):
             from viewer import LiveViewer
 
-            viewer = stack.enter_context(LiveViewer(hand, glove, rig=rig))
+            if hand is None:
+                both = {s: (p.hand, p.glove) for s, p in pipeline.hands.items()}
+                viewer = stack.enter_context(LiveViewer.of_hands(both, rig=rig))
+            else:
+                viewer = stack.enter_context(LiveViewer(hand, glove, rig=rig))
             sys.stdout.write(f"viewer: {viewer.url}\n")
         writer = stack.enter_context(PosesWriter(out / "poses.jsonl", header))
         flag = stack.enter_context(stop_on_signals())
@@ -335,6 +336,8 @@ def run_live(args: argparse.Namespace, options: PipelineOptions) -> int:
                 if kp21:
                     hands = {s: with_keypoints21(r, models[s]) for s, r in hands.items()}
                 writer.write(TwoHandRecord(res.frame, res.time_s, hands))
+                if viewer is not None:
+                    viewer.show({s: view_of_result(res.hands[s]) for s in SIDES})
                 return
             writer.write(with_keypoints21(res.record(), hand) if kp21 else res.record())
             if viewer is not None and (view := view_of_result(res)) is not None:

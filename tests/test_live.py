@@ -732,6 +732,7 @@ def test_live_command_tracks_both_hands(both_video_take, tmp_path, capsys):
     wrong = ["--glove-left", str(models / "glove.json")]  # a right glove on the left hand
     assert main([*args, "--out", str(tmp_path / "wrong"), *wrong]) == 2
     capsys.readouterr()
-    for flag in ("--view", "--estimate-delay"):
-        assert main([*args, "--out", str(tmp_path / "refused"), flag]) == 2
-    assert "--view is not built for track --live --hands both" in capsys.readouterr().err
+    assert main([*args, "--out", str(tmp_path / "view"), "--view"]) == 0  # both in one scene
+    assert "viewer: http://127.0.0.1:" in capsys.readouterr().out
+    assert main([*args, "--out", str(tmp_path / "refused"), "--estimate-delay"]) == 2
+    assert "--estimate-delay is not built for track --live --hands both" in capsys.readouterr().err

@@ -25,6 +25,7 @@ from viewer import (
     HandScene,
     LiveViewer,
     StereoRig,
+    ViewerError,
     export_hands_html,
     export_html,
     stand_in_frame,
@@ -271,3 +272,28 @@ def test_two_hand_replay_shows_each_ghost_and_hides_a_hand_without_a_pose(two_ha
     assert ghost_blue_above(shots["last"], boxes["left"]) < 100
     u0, v0, u1, v1 = boxes["left"]
     assert coloured(shots["last"])[max(v0 - 100, 0) : v1, max(u0, 0) : u1].sum() < 500
+
+
+def test_live_viewer_of_two_hands_hides_the_one_without_a_pose(two_hands, tmp_path):
+    """``track --live --hands both --view``'s viewer: both hands in one live scene, each
+    with its ghost; a hand without a view this frame vanishes, and comes back."""
+    hands, gloves, frames = two_hands
+    shots = []
+    with LiveViewer.of_hands({s: (hands[s], gloves[s]) for s in SIDES}) as viewer:
+        assert [s.name for s in viewer.scenes] == list(SIDES)
+        for i, views in enumerate(
+            (dict(frames), {"right": frames["right"], "left": None}, {"left": frames["left"]})
+        ):
+            viewer.show(views)
+            shots.append(screenshot(viewer.url, tmp_path / f"both{i}.png", tmp_path))
+        with pytest.raises(ViewerError, match="this viewer's hands"):
+            viewer.show({"middle": frames["left"]})
+    boxes = hand_boxes(hands, frames)
+    for s in SIDES:
+        assert skin_in(shots[0], boxes[s]) > 10000, s
+        assert ghost_blue_above(shots[0], boxes[s]) > 2000, s
+    assert skin_in(shots[1], boxes["right"]) > 10000
+    assert skin_in(shots[1], boxes["left"]) < 500
+    assert ghost_blue_above(shots[1], boxes["left"]) < 100
+    assert skin_in(shots[2], boxes["left"]) > 10000  # back, the right as it was
+    assert skin_in(shots[2], boxes["right"]) > 10000

@@ -21,7 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from types import TracebackType
 from typing import IO, Any
 
@@ -210,6 +210,8 @@ class LiveViewer:
         How long [s] to wait for the server to start and to answer a batch.
     **scene_options
         Passed to :class:`viewer.scene.HandScene` (view target, offset, sizes, colours).
+
+    Two hands in one view: :meth:`of_hands`, then :meth:`show` takes a frame per hand.
     """
 
     def __init__(
@@ -224,10 +226,46 @@ class LiveViewer:
         **scene_options: Any,
     ) -> None:
         self.scene = HandScene(hand, glove=glove, rig=rig, color_mode=color_mode, **scene_options)
+        #: Every hand's scene; the first draws the view and the cameras.
+        self.scenes: tuple[HandScene, ...] = (self.scene,)
         self.startup_timeout_s = float(startup_timeout_s)
         self.reply_timeout_s = float(reply_timeout_s)
         self._window: _ServerWindow | None = None
         self._vis: meshcat.Visualizer | None = None
+
+    @classmethod
+    def of_hands(
+        cls,
+        hands: Mapping[str, tuple[HandModel, Any]],
+        *,
+        rig: Any = None,
+        color_mode: str = "hue",
+        **options: Any,
+    ) -> LiveViewer:
+        """Several hands in one view: ``hands`` ``{name: (HandModel, glove or None)}``
+        (two hands: ``"right"`` and ``"left"``), each under its own node and with its own
+        skin colour (:data:`viewer.replay.HAND_RGB`); ``options`` as for the constructor."""
+        from viewer.replay import HAND_RGB
+
+        if not hands:
+            raise ViewerError("of_hands() needs at least one hand, got none")
+        timeouts = {
+            k: options.pop(k) for k in ("startup_timeout_s", "reply_timeout_s") if k in options
+        }
+        scenes = [
+            HandScene(
+                hand,
+                glove=glove,
+                rig=rig,
+                color_mode=color_mode,
+                name=name,
+                **{"hand_rgb": HAND_RGB.get(name, HAND_RGB["right"]), **options},
+            )
+            for name, (hand, glove) in hands.items()
+        ]
+        out = cls(scenes[0].hand, scenes[0].glove, rig=rig, color_mode=color_mode, **timeouts)
+        out.scene, out.scenes = scenes[0], tuple(scenes)
+        return out
 
     def __enter__(self) -> LiveViewer:
         self.open()
@@ -249,7 +287,9 @@ class LiveViewer:
         try:
             self._vis = meshcat.Visualizer(window=self._window)
             with self._window.batch():
-                self.scene.setup(self._vis)
+                self.scenes[0].setup(self._vis)
+                for scene in self.scenes[1:]:
+                    scene.setup_hand(self._vis)
         except BaseException:
             self.close()
             raise
@@ -289,13 +329,40 @@ class LiveViewer:
             )
         return self._window
 
-    def show(self, frame: FrameView) -> None:
-        """Draw one frame, sent to the server as one batch."""
-        if not isinstance(frame, FrameView):
-            raise ViewerError(f"show() takes a FrameView, got {type(frame).__name__}")
+    def show(self, frame: FrameView | Mapping[str, FrameView | None]) -> None:
+        """Draw one frame, sent to the server as one batch: a :class:`FrameView`, or with
+        several hands (:meth:`of_hands`) ``{name: FrameView or None}``, a hand without a
+        view (no pose this frame) hidden."""
+        if isinstance(frame, Mapping):
+            views = dict(frame)
+            unknown = sorted(set(views) - {s.name for s in self.scenes})
+            if unknown:
+                names = [s.name for s in self.scenes]
+                raise ViewerError(f"show() got views of {unknown}; this viewer's hands: {names}")
+        elif isinstance(frame, FrameView):
+            views = {self.scene.name: frame}
+        else:
+            raise ViewerError(
+                f"show() takes a FrameView or {{hand: FrameView}}, got {type(frame).__name__}"
+            )
+        for view in views.values():
+            if view is not None and not isinstance(view, FrameView):
+                raise ViewerError(f"show() takes FrameViews, got {type(view).__name__}")
         window = self._live_window()
+        vis = self.visualizer
         with window.batch():
-            self.scene.show(self.visualizer, frame)
+            for scene in self.scenes:
+                if scene.name not in views:
+                    continue
+                view = views[scene.name]
+                if view is not None:
+                    scene.show(vis, view)
+                if len(self.scenes) > 1:  # a hand without a pose disappears, then returns
+                    vis[scene.hand_node].set_property("visible", view is not None)
+                if view is None:
+                    for node in (scene.dots_node, scene.model_node, scene.links_node):
+                        vis[node].set_property("visible", False)
+                    vis[scene.ghost_node].set_property("visible", False)
 
     def static_html(self) -> str:
         """The current scene as one self-contained HTML page (meshcat's static export)."""
