@@ -414,7 +414,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--smooth",
         action=argparse.BooleanOptionalAction,
-        help="smooth the finished track and fill short gaps (offline default; not with --live)",
+        help="smooth the finished track, fill short gaps (offline default for one hand; not live)",
     )
     p.add_argument("--live", action="store_true", help="track a live stereo camera")
     p.add_argument(

@@ -6,16 +6,17 @@ The result folder::
     out/
       poses.jsonl      header with "hands": {"right": {...}, "left": {...}}; every frame
                        {"frame", "time_s", "hands": {"right": {…}, "left": {…}}}, each hand
-                       as a one-hand frame (dotglove.formats); smoothed unless --no-smooth
-      poses_causal.jsonl  the causal result the smoothed one replaced (both hands)
+                       as a one-hand frame (dotglove.formats); smoothed with --smooth
+      poses_causal.jsonl  with --smooth: the causal result the smoothed one replaced
       dots.c3d         both gloves' markers in one file: the right's D0000…, the left's
                        D1000…, then each hand's fingertips right_thumb_tip … left_little_tip
       right/, left/    that hand's exports (poses.npz, dots.c3d, hand.bvh, hand.glb,
                        hand.trc, hand.mot), as a one-hand run writes them
       summary.json     per hand: statuses, smoothing and (a take with truth) its scores
 
-As for one hand (:func:`dotglove.offline.track_take`), per hand: the offline smoothing
-(:func:`dotglove.smoothing.smooth_two_hands`, each hand with its own filter log
+As for one hand (:func:`dotglove.offline.track_take`), per hand: the offline smoothing,
+with ``--smooth`` (off by default for two hands, :data:`SMOOTH_BY_DEFAULT`;
+:func:`dotglove.smoothing.smooth_two_hands`, each hand with its own filter log
 ``filter_log_right.npy`` / ``filter_log_left.npy`` while tracking), ``--resume`` (every
 hand's run fingerprint must match; a one-hand file is not continued), ``--keypoints21``.
 Gloves: ``--glove`` is the right's, ``--glove-left`` the left's; ``--subject`` is the right
@@ -64,6 +65,17 @@ log = logging.getLogger(__name__)
 
 # The header entries that belong to one hand (the rest is shared by both).
 _HAND_KEYS = ("hand", "segment_lengths_m", "glove_dots", "subject", "run")
+
+
+#: Whether ``track --hands both`` smooths without ``--smooth``/``--no-smooth``: not yet.
+#: Chosen on tuning seeds 0–2 (``clapping``, ``interlaced``, ``pass``: 60 frames;
+#: ``grasp_sequence`` 16 cm apart: 30 frames; fingertips of both hands): smoothed, the
+#: hands apart are better (median 0.41 → 0.30 mm, p95 1.53 → 1.17 mm, none > 10 mm off
+#: either way), but in contact the digit-frames more than 10 mm off rise from 520 to 632
+#: of 5400 and the p95 from 37.8 to 45.6 mm (the smoother carries a finger the track lost
+#: into the frames before it, and through a long `uncertain` stretch it extrapolates the
+#: digits it distrusts), though the median falls 0.51 → 0.43 mm.
+SMOOTH_BY_DEFAULT = False
 
 
 def two_hands_header(
@@ -161,7 +173,7 @@ def track_two_hands(
     subject_path: str | Path | None = None,
     resume: bool = False,
     keypoints21: bool = False,
-    smooth: bool = True,
+    smooth: bool = False,
     smooth_options: SmoothOptions | None = None,
     on_frame: Any = None,
 ) -> dict[str, Any]:
@@ -171,7 +183,8 @@ def track_two_hands(
     (:func:`two_hand_models`; default the committed ones), with ``subject`` the right
     hand's wearer it was made from (recorded in the header, from ``subject_path``).
     ``resume``, ``keypoints21``, ``smooth`` and ``smooth_options`` as for
-    :func:`dotglove.offline.track_take`, per hand. ``on_frame``: called with
+    :func:`dotglove.offline.track_take`, per hand, except that the smoothing is off by
+    default (:data:`SMOOTH_BY_DEFAULT`). ``on_frame``: called with
     ``(TwoHandResult, left_bgr, right_bgr)`` after each frame is written (the overlay); the
     images None when unreadable.
 
@@ -182,6 +195,10 @@ def track_two_hands(
         another run (with ``resume``), or cannot be written.
     """
     out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ResultFileError(f"cannot create output folder {str(out)!r}: {exc.strerror}") from exc
     poses_path = out / "poses.jsonl"
     if poses_path.exists() and not resume and not overwrite:
         raise ResultFileError(
@@ -302,6 +319,8 @@ def format_two_hands(summary: dict[str, Any]) -> str:
     for name, path in summary["outputs"].items():
         lines.append(f"{name:<11} {path}")
     smoothing = summary.get("smoothing")
+    if not smoothing:
+        lines.append("smoothing   off (two hands: --smooth smooths each hand)")
     if smoothing:
         lines.append(
             "smoothing   "
@@ -345,7 +364,7 @@ def cli_track_both(args: Any, take: Take, options: PipelineOptions) -> int:
             subject_path=args.subject,
             resume=args.resume,
             keypoints21=args.keypoints21,
-            smooth=args.smooth is not False,
+            smooth=SMOOTH_BY_DEFAULT if args.smooth is None else args.smooth,
             on_frame=on_frame,
         )
     sys.stdout.write(format_two_hands(summary) + "\n")

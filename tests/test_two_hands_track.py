@@ -44,7 +44,9 @@ def take(tmp_path_factory):
 @pytest.fixture(scope="module")
 def result(take, tmp_path_factory):
     out = tmp_path_factory.mktemp("both") / "out"
-    args = ["track", str(take), "--hands", "both", "--keypoints21", "--overlay", "video", *GLOVES]
+    args = ["track", str(take), "--hands", "both", "--smooth", "--keypoints21"]
+    args += ["--overlay", "video"]
+    args += GLOVES
     assert main([*args, "--out", str(out), "-q"]) == 0
     return out
 
@@ -336,7 +338,8 @@ def test_an_interrupted_two_hand_run_resumes_and_another_run_is_refused(
 ):
     out = _cut(result / "poses_causal.jsonl", tmp_path / "cut", 2)
     kept = (out / "poses.jsonl").read_text()
-    args = ["track", str(take), "--hands", "both", "--keypoints21", "--out", str(out), "-q"]
+    args = ["track", str(take), "--hands", "both", "--smooth", "--keypoints21", "--out", str(out)]
+    args.append("-q")
     # another run: other options, or without keypoints21
     assert main([*args, "--resume", "--no-kalman"]) == 2
     assert "tracked with another options" in capsys.readouterr().err
@@ -415,7 +418,9 @@ def test_the_right_hands_subject_is_in_its_header_and_run(take, tmp_path, capsys
     assert "--subject or --glove" in capsys.readouterr().err
 
 
-def test_a_blank_frame_is_filled_in_each_hand_and_no_smooth_keeps_the_causal(take, tmp_path):
+def test_a_blank_frame_is_filled_in_each_hand_and_by_default_the_causal_is_kept(take, tmp_path):
+    """``--smooth`` fills a black frame in each hand; without it (two hands: not smoothed
+    by default, ``SMOOTH_BY_DEFAULT``) the result is the causal track."""
     import cv2
 
     blank = tmp_path / "take"
@@ -424,8 +429,8 @@ def test_a_blank_frame_is_filled_in_each_hand_and_no_smooth_keeps_the_causal(tak
         img = cv2.imread(str(blank / cam / "000001.png"))
         cv2.imwrite(str(blank / cam / "000001.png"), np.zeros_like(img))
     args = ["track", str(blank), "--hands", "both", "-q"]
-    assert main([*args, "--out", str(tmp_path / "s")]) == 0
-    assert main([*args, "--no-smooth", "--out", str(tmp_path / "c")]) == 0
+    assert main([*args, "--smooth", "--out", str(tmp_path / "s")]) == 0
+    assert main([*args, "--out", str(tmp_path / "c")]) == 0
     smoothed = json.loads((tmp_path / "s" / "summary.json").read_text())
     assert not (tmp_path / "c" / "poses_causal.jsonl").exists()
     assert "smoothing" not in json.loads((tmp_path / "c" / "summary.json").read_text())
@@ -461,7 +466,7 @@ def test_ctrl_c_keeps_each_hands_filter_log_for_the_resume(take, tmp_path, monke
         return real(self, extracted, frame=frame, **kw)
 
     out = tmp_path / "o"
-    argv = ["track", str(take), "--hands", "both", "--out", str(out), "-q"]
+    argv = ["track", str(take), "--hands", "both", "--smooth", "--out", str(out), "-q"]
     monkeypatch.setattr(TwoHandPipeline, "process_extracted", interrupt_after_frame_1)
     assert main(argv) == 130
     first = (out / "poses.jsonl").read_text()
@@ -480,3 +485,15 @@ def test_ctrl_c_keeps_each_hands_filter_log_for_the_resume(take, tmp_path, monke
         assert summary["hands"][s]["statuses"] == {"ok": FRAMES}
         assert np.load(out / s / "poses.npz")["q"].shape == (FRAMES, 27)
     assert ezc3d.c3d(str(out / "dots.c3d"))["data"]["points"].shape[2] == FRAMES
+
+
+def test_track_two_hands_makes_its_output_folder(take, tmp_path):
+    """Called as a library (no CLI lock to create it), the folder is made, and the result
+    is the causal track (two hands are not smoothed by default)."""
+    from capture import read_take
+    from dotglove.track_both import track_two_hands
+
+    out = tmp_path / "new" / "deep"
+    summary = track_two_hands(read_take(take), out, progress=False, exports=False)
+    assert summary["processed"] == FRAMES and "smoothing" not in summary
+    assert (out / "poses.jsonl").is_file() and not (out / "poses_causal.jsonl").exists()
