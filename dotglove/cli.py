@@ -140,6 +140,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
     from dotglove.offline import format_summary, track_take
     from dotglove.outputs import OutputLock, atomic_path
 
+    if args.glove_left is not None and args.hands != "both":
+        raise _user_error("--glove-left is the left glove of --hands both; one hand: --glove")
     if args.live:
         from dotglove.live import run_live
 
@@ -150,8 +152,6 @@ def _cmd_track(args: argparse.Namespace) -> int:
         raise _user_error("track needs a TAKE folder (or --live --camera ...)")
     if args.resume and args.overwrite:
         raise _user_error("--resume and --overwrite contradict each other; choose one")
-    if args.glove_left is not None and args.hands != "both":
-        raise _user_error("--glove-left is the left glove of --hands both; one hand: --glove")
     from handmodel import load_glove, load_hand, load_subject
 
     take = read_take(args.take)

@@ -731,7 +731,9 @@ def test_live_command_tracks_both_hands(both_video_take, tmp_path, capsys):
             np.testing.assert_allclose(r.keypoints21_m[[4, 8, 12, 16, 20]], r.tips_m, atol=1e-6)
     wrong = ["--glove-left", str(models / "glove.json")]  # a right glove on the left hand
     assert main([*args, "--out", str(tmp_path / "wrong"), *wrong]) == 2
-    capsys.readouterr()
+    one_hand = [a for a in args if a not in ("--hands", "both")]
+    assert main([*one_hand, "--out", str(tmp_path / "one"), *gloves]) == 2  # no left hand
+    assert "--glove-left is the left glove of --hands both" in capsys.readouterr().err
     assert main([*args, "--out", str(tmp_path / "view"), "--view"]) == 0  # both in one scene
     assert "viewer: http://127.0.0.1:" in capsys.readouterr().out
     assert main([*args, "--out", str(tmp_path / "refused"), "--estimate-delay"]) == 2
