@@ -15,7 +15,6 @@ from viewer.overlay import (
     write_overlay_video,
 )
 from viewer.replay import (
-    HAND_RGB,
     animate,
     animate_hands,
     export_hands_html,
@@ -25,10 +24,12 @@ from viewer.replay import (
 )
 from viewer.scene import (
     COLOR_MODES,
+    HAND_RGB,
     HandScene,
     dot_colors,
     glove_positions,
     hue_rgb,
+    named_scenes,
     stand_in_frame,
 )
 
@@ -50,6 +51,7 @@ __all__ = [
     "export_html",
     "glove_positions",
     "hue_rgb",
+    "named_scenes",
     "replay_hands_html",
     "replay_html",
     "skeleton_points",

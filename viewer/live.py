@@ -31,7 +31,7 @@ import zmq
 from handmodel import HandModel
 from viewer._meshcat import meshcat
 from viewer.frame import FrameView, ViewerError
-from viewer.scene import HandScene
+from viewer.scene import HandScene, named_scenes
 
 logger = logging.getLogger(__name__)
 
@@ -244,25 +244,13 @@ class LiveViewer:
     ) -> LiveViewer:
         """Several hands in one view: ``hands`` ``{name: (HandModel, glove or None)}``
         (two hands: ``"right"`` and ``"left"``), each under its own node and with its own
-        skin colour (:data:`viewer.replay.HAND_RGB`); ``options`` as for the constructor."""
-        from viewer.replay import HAND_RGB
-
+        skin colour (:func:`viewer.scene.named_scenes`); ``options`` as for the constructor."""
         if not hands:
             raise ViewerError("of_hands() needs at least one hand, got none")
         timeouts = {
             k: options.pop(k) for k in ("startup_timeout_s", "reply_timeout_s") if k in options
         }
-        scenes = [
-            HandScene(
-                hand,
-                glove=glove,
-                rig=rig,
-                color_mode=color_mode,
-                name=name,
-                **{"hand_rgb": HAND_RGB.get(name, HAND_RGB["right"]), **options},
-            )
-            for name, (hand, glove) in hands.items()
-        ]
+        scenes = named_scenes(hands, rig=rig, color_mode=color_mode, **options)
         out = cls(scenes[0].hand, scenes[0].glove, rig=rig, color_mode=color_mode, **timeouts)
         out.scene, out.scenes = scenes[0], tuple(scenes)
         return out

@@ -22,7 +22,7 @@ from handmodel import HandModel
 from viewer._meshcat import animation as ma
 from viewer._meshcat import meshcat
 from viewer.frame import FrameView, ViewerError
-from viewer.scene import ROOT, HandScene
+from viewer.scene import ROOT, HandScene, named_scenes
 
 logger = logging.getLogger(__name__)
 
@@ -242,10 +242,6 @@ def export_html(
     return _write_page(path, lambda: replay_html(hand, frames, fps, **options), len(frames))
 
 
-#: The skin colour of each hand of a two-hand view: the left a deeper tan, to tell apart.
-HAND_RGB = {"right": 0xE8C39E, "left": 0xC99568}
-
-
 def replay_hands_html(
     hands: Mapping[str, HandModel],
     frames: Sequence[Mapping[str, FrameView | None]],
@@ -260,17 +256,8 @@ def replay_hands_html(
 ) -> str:
     """Several hands in one page (see :func:`export_hands_html`)."""
     gloves = gloves or {}
-    scenes = [
-        HandScene(
-            hand,
-            gloves.get(name),
-            rig=rig,
-            color_mode=color_mode,
-            name=name,
-            **{"hand_rgb": HAND_RGB.get(name, HAND_RGB["right"]), **scene_options},
-        )
-        for name, hand in hands.items()
-    ]
+    models = {name: (hand, gloves.get(name)) for name, hand in hands.items()}
+    scenes = named_scenes(models, rig=rig, color_mode=color_mode, **scene_options)
     vis, window = recording_visualizer()
     animate_hands(vis, scenes, frames, fps, play=play)
     return window.get_scene(title=title)
@@ -288,7 +275,7 @@ def export_hands_html(
 
     ``frames``: per frame ``{hand name: FrameView or None}`` (None: the hand has no pose
     then and is hidden). ``options``: those of :func:`export_html`, with ``gloves``
-    (``{name: Glove}``) for ``glove``; each hand's skin is :data:`HAND_RGB` of its name.
+    (``{name: Glove}``) for ``glove``; each hand's skin is :data:`viewer.scene.HAND_RGB` of its name.
     """
     return _write_page(path, lambda: replay_hands_html(hands, frames, fps, **options), len(frames))
 

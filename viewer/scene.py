@@ -12,7 +12,7 @@ controls always circle the origin.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -326,6 +326,33 @@ class HandScene:
         if frame.q_truth is not None:
             self.pose(vis, frame.q_truth, self.ghost_node)
         vis[self.ghost_node].set_property("visible", frame.q_truth is not None)
+
+
+#: The skin colour of each hand of a two-hand view: the left a deeper tan, to tell apart.
+HAND_RGB = {"right": 0xE8C39E, "left": 0xC99568}
+
+
+def named_scenes(
+    hands: Mapping[str, tuple[HandModel, Any]],
+    *,
+    rig: Any = None,
+    color_mode: str = "hue",
+    **scene_options: Any,
+) -> list[HandScene]:
+    """One :class:`HandScene` per hand of a view (``{name: (HandModel, glove or None)}``,
+    two hands: ``"right"``, ``"left"``), each under its own node, with its skin colour
+    :data:`HAND_RGB` unless ``scene_options`` gives one."""
+    return [
+        HandScene(
+            hand,
+            glove,
+            rig=rig,
+            color_mode=color_mode,
+            name=name,
+            **{"hand_rgb": HAND_RGB.get(name, HAND_RGB["right"]), **scene_options},
+        )
+        for name, (hand, glove) in hands.items()
+    ]
 
 
 def glove_positions(hand: HandModel, glove: Any, q: np.ndarray, ids: ArrayLike) -> np.ndarray:
