@@ -45,7 +45,7 @@ from dotglove.offline import poses_header, stop_on_signals
 from dotglove.outputs import OutputLock, atomic_path
 from dotglove.pipeline import FrameResult, Pipeline, PipelineOptions
 from dotglove.present import view_of_result
-from dotglove.stream import Streamer, frame_message, hand_entry, hands_message, pose_args
+from dotglove.stream import Mappers, Streamer, tracked_message
 from dotglove.twohands import SIDES, TwoHandPipeline, TwoHandResult
 from dotglove.xrhand import XrHandMapper
 from handmodel import DotGloveError, load_glove, load_hand, load_subject
@@ -107,8 +107,6 @@ class LiveStats:
 
 
 Tracker = Pipeline | TwoHandPipeline
-#: One mapper (one hand) or one per side (``TwoHandPipeline``).
-Mappers = XrHandMapper | dict[str, XrHandMapper]
 
 
 def mappers_of(pipeline: Tracker) -> Mappers:
@@ -116,36 +114,6 @@ def mappers_of(pipeline: Tracker) -> Mappers:
     if isinstance(pipeline, TwoHandPipeline):
         return {s: XrHandMapper(p.hand) for s, p in pipeline.hands.items()}
     return XrHandMapper(pipeline.hand)
-
-
-def result_message(
-    res: FrameResult | TwoHandResult,
-    mapper: Mappers,
-    *,
-    frame: int,
-    capture_time_s: float,
-    skew_ms: float,
-    right_delay_ms: float,
-) -> dict[str, Any]:
-    """The stream message of one tracked pair: one hand's, or both hands' (version 2)."""
-    if isinstance(res, TwoHandResult):
-        return hands_message(
-            frame=frame,
-            capture_time_s=capture_time_s,
-            latency_ms=0.0,
-            hands={s: hand_entry(**pose_args(res.hands[s], mapper[s])) for s in SIDES},
-            skew_ms=skew_ms,
-            right_delay_ms=right_delay_ms,
-        )
-    return frame_message(
-        frame=frame,
-        capture_time_s=capture_time_s,
-        latency_ms=0.0,
-        hand=mapper.hand.side,
-        skew_ms=skew_ms,
-        right_delay_ms=right_delay_ms,
-        **pose_args(res, mapper),
-    )
 
 
 def _right_delay_s(pipeline: Tracker) -> float:
@@ -167,7 +135,7 @@ def track_pair(
     t0 = time.perf_counter()
     res = pipeline.process(pair.left, pair.right, frame=frame, time_s=pair.left_arrival_s - start_s)
     t1 = time.perf_counter()
-    message = result_message(
+    message = tracked_message(
         res,
         mapper,
         frame=frame,

@@ -29,33 +29,11 @@ from dotglove.formats import (
     read_poses,
 )
 from dotglove.offline import stop_on_signals
-from dotglove.stream import Streamer, frame_message, hand_entry, hands_message, pose_args
+from dotglove.stream import Mappers, Streamer, tracked_message
 from dotglove.xrhand import XrHandMapper
 from handmodel import DotGloveError, load_hand
 
 log = logging.getLogger(__name__)
-
-#: One mapper (one-hand records) or one per side (two-hand records).
-Mappers = XrHandMapper | Mapping[str, XrHandMapper]
-
-
-def _message(record: PoseRecord | TwoHandRecord, mapper: Mappers) -> dict[str, Any]:
-    if isinstance(record, TwoHandRecord):
-        if not isinstance(mapper, Mapping):
-            raise DotGloveError("two-hand records need a mapper per hand: {side: XrHandMapper}")
-        hands = {s: hand_entry(**pose_args(record.hands[s], mapper[s])) for s in HAND_SIDES}
-        return hands_message(
-            frame=record.frame, capture_time_s=record.time_s, latency_ms=0.0, hands=hands
-        )
-    if isinstance(mapper, Mapping):
-        raise DotGloveError("one-hand records need one XrHandMapper, got one per hand")
-    return frame_message(
-        frame=record.frame,
-        capture_time_s=record.time_s,
-        latency_ms=0.0,
-        hand=mapper.hand.side,
-        **pose_args(record, mapper),
-    )
 
 
 def replay_messages(
@@ -63,7 +41,7 @@ def replay_messages(
 ) -> list[dict[str, Any]]:
     """The stream messages of recorded frames (without latency), in order: one-hand
     records with one mapper, :class:`TwoHandRecord` with ``{side: mapper}``."""
-    return [_message(r, mapper) for r in records]
+    return [tracked_message(r, mapper, frame=r.frame, capture_time_s=r.time_s) for r in records]
 
 
 def default_mappers(records: Sequence[PoseRecord | TwoHandRecord]) -> Mappers:

@@ -49,6 +49,7 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
 from typing import Any
@@ -194,6 +195,42 @@ def hands_message(
         **_frame_entries(frame, capture_time_s, latency_ms, skew_ms, right_delay_ms, HANDS_VERSION),
         "hands": {s: hands[s] for s in HAND_SIDES},
     }
+
+
+#: One mapper (one hand) or one per side (two hands).
+Mappers = XrHandMapper | Mapping[str, XrHandMapper]
+
+
+def tracked_message(
+    tracked: Any,
+    mapper: Mappers,
+    *,
+    frame: int,
+    capture_time_s: float,
+    latency_ms: float = 0.0,
+    skew_ms: float | None = None,
+    right_delay_ms: float | None = None,
+) -> dict[str, Any]:
+    """The message of a tracked frame: one hand's (``tracked`` a ``FrameResult`` or a
+    ``PoseRecord``, with its hand's ``mapper``) or both hands' (anything with ``hands``,
+    ``{side: one hand's frame}``: a ``TwoHandResult``, a ``TwoHandRecord``; ``mapper``
+    ``{side: XrHandMapper}``)."""
+    frame_args = {
+        "frame": frame,
+        "capture_time_s": capture_time_s,
+        "latency_ms": latency_ms,
+        "skew_ms": skew_ms,
+        "right_delay_ms": right_delay_ms,
+    }
+    hands = getattr(tracked, "hands", None)
+    if hands is not None:
+        if not isinstance(mapper, Mapping):
+            raise StreamError("two-hand frames need a mapper per hand: {side: XrHandMapper}")
+        entries = {s: hand_entry(**pose_args(hands[s], mapper[s])) for s in HAND_SIDES}
+        return hands_message(hands=entries, **frame_args)
+    if isinstance(mapper, Mapping):
+        raise StreamError("one-hand frames need one XrHandMapper, got one per hand")
+    return frame_message(hand=mapper.hand.side, **frame_args, **pose_args(tracked, mapper))
 
 
 def one_hand_message(message: dict[str, Any], side: str) -> dict[str, Any]:
