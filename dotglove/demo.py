@@ -176,7 +176,7 @@ def run_demo_both(
 
     from capture import read_take
     from dotglove.outputs import OutputLock
-    from dotglove.track_both import track_two_hands, two_hand_truths
+    from dotglove.track_both import track_two_hands, two_hand_models, two_hand_truths
     from synth import record_two_hands_to
 
     if live:
@@ -185,8 +185,8 @@ def run_demo_both(
         raise DotGloveError(f"the two-hand demo renders one clip, got {len(clips)}: {clips}")
     ((motion, n_frames),) = clips
     out = Path(out_dir)
-    gloves = {s: load_glove(side=s) for s in ("right", "left")}
-    hands = {s: load_hand(dims=g.dims, side=s) for s, g in gloves.items()}  # as tracked
+    models = two_hand_models()  # the committed hands and gloves, as tracked
+    hands = {s: hand for s, (hand, _) in models.items()}
     views: list[dict] = []
     middle = n_frames // 2
     with OutputLock(out), tempfile.TemporaryDirectory(prefix=".demo-take-", dir=out) as tmp:
@@ -212,9 +212,14 @@ def run_demo_both(
                     cv2.imwrite(str(out / "overlay.png"), img)
 
             doc = track_two_hands(
-                take, out, overwrite=True, progress=progress, truths=truths, on_frame=on_frame
+                take,
+                out,
+                overwrite=True,
+                progress=progress,
+                truths=truths,
+                hands=models,
+                on_frame=on_frame,
             )
-    models = {s: (hands[s], gloves[s]) for s in hands}
     html = write_hands_html(
         out / "viewer.html", models, views[::2], take.rig, take.fps / 2, **_REPLAY
     )

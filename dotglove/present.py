@@ -487,19 +487,17 @@ def two_hand_overlay(
     out_dir: str | Path,
     take: Take,
     kind: str | None,
+    hands: Mapping[str, HandModel],
     *,
-    hands: dict[str, HandModel] | None = None,
     keep: bool = False,
 ) -> Iterator[Callable[[TwoHandResult, np.ndarray | None, np.ndarray | None], None] | None]:
     """The ``on_frame`` of :func:`dotglove.track_both.track_two_hands` that writes the
     two-hand overlay of ``kind`` (``"video"``, ``"png"``; None: yields None, no overlay)
-    into ``out_dir``, drawn with ``hands`` (``{side: HandModel}``, those the run tracks;
-    default the committed ones). ``keep``: a resumed run (:class:`OverlayWriter`)."""
+    into ``out_dir``, drawn with ``hands`` (``{side: HandModel}``, those the run tracks).
+    ``keep``: a resumed run (:class:`OverlayWriter`)."""
     if kind is None:
         yield None
         return
-    if hands is None:
-        hands = {s: load_hand(dims=load_glove(side=s).dims, side=s) for s in HAND_SIDES}
     with TwoHandOverlayWriter(out_dir, hands, take.rig, kind, take.fps, keep=keep) as writer:
 
         def on_frame(result: TwoHandResult, left: np.ndarray | None, _right: object) -> None:

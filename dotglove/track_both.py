@@ -349,7 +349,7 @@ def cli_track_both(args: Any, take: Take, options: PipelineOptions) -> int:
     hands = two_hand_models({"right": args.glove, "left": args.glove_left}, subject)
     out = Path(args.out)
     drawn = {s: hand for s, (hand, _) in hands.items()}
-    overlay = two_hand_overlay(out, take, args.overlay, hands=drawn, keep=args.resume)
+    overlay = two_hand_overlay(out, take, args.overlay, drawn, keep=args.resume)
     with OutputLock(out), overlay as on_frame:
         summary = track_two_hands(
             take,
