@@ -275,7 +275,8 @@ def export_hands_html(
 
     ``frames``: per frame ``{hand name: FrameView or None}`` (None: the hand has no pose
     then and is hidden). ``options``: those of :func:`export_html`, with ``gloves``
-    (``{name: Glove}``) for ``glove``; each hand's skin is :data:`viewer.scene.HAND_RGB` of its name.
+    (``{name: Glove}``) for ``glove``; each hand's skin is :data:`viewer.scene.HAND_RGB`
+    of its name.
     """
     return _write_page(path, lambda: replay_hands_html(hands, frames, fps, **options), len(frames))
 
